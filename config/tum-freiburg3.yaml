@@ -1,0 +1,2 @@
+# TUM RGB-D, freiburg3 Asus Xtion (factory-registered depth).
+camera: {fx: 535.4, fy: 539.2, cx: 320.1, cy: 247.6, width: 640, height: 480}

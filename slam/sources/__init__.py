@@ -1,0 +1,57 @@
+"""Sequence sources behind one factory: `open_source(path, config)` returns a `Source` for a
+ROS1 bag, a ROS2 bag (.db3 / .mcap, file or folder), a TUM folder or a 7-Scenes folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from slam.config import SlamConfig
+from slam.errors import InputError
+from slam.sources.base import Source
+
+__all__ = ["Source", "open_source", "open_bag", "open_dataset"]
+
+
+def _is_bag(path: Path) -> bool:
+    if path.is_file():
+        return path.suffix in (".bag", ".db3", ".mcap")
+    return path.is_dir() and (path / "metadata.yaml").exists()
+
+
+def open_bag(path: str | Path, config: SlamConfig) -> Source:
+    from slam.sources.rosbag import BagSource
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "does not exist")
+    return BagSource(path, config)
+
+
+def open_dataset(path: str | Path, config: SlamConfig) -> Source:
+    from slam.sources.sevenscenes import SevenScenesSource, is_sevenscenes
+    from slam.sources.tum import TumSource, is_tum
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "does not exist")
+    if not path.is_dir():
+        raise InputError(path, "is a file, a dataset is a folder (use --bag for bags)")
+    if not any(path.iterdir()):
+        raise InputError(path, "folder is empty")
+    if is_tum(path):
+        return TumSource(path, config)
+    if is_sevenscenes(path):
+        return SevenScenesSource(path, config)
+    raise InputError(path, "not a dataset folder: neither rgb.txt+depth.txt (TUM) nor frame-*.color.jpg (7-Scenes)")
+
+
+def open_source(path: str | Path, config: SlamConfig) -> Source:
+    """Any source, by what the path holds."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "does not exist")
+    if _is_bag(path):
+        return open_bag(path, config)
+    if path.is_file():
+        raise InputError(path, "not a bag (.bag, .db3, .mcap) and not a dataset folder")
+    return open_dataset(path, config)

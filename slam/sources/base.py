@@ -1,0 +1,106 @@
+"""The source interface: every RGB-D sequence (bag, dataset folder, synthetic world) becomes a
+lazy stream of `RGBDFrame`s with one camera, plus ground truth where the source has it."""
+
+from __future__ import annotations
+
+import abc
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from slam.errors import InputError
+from slam.types import CameraIntrinsics, RGBDFrame, SourceInfo, Trajectory
+
+
+class Source(abc.ABC):
+    """A sequence of registered colour/depth frames. Iterating reads frames lazily, so memory
+    stays flat whatever the sequence's size; iterating again starts from the beginning."""
+
+    path: Path
+    format: str
+
+    @property
+    @abc.abstractmethod
+    def camera(self) -> CameraIntrinsics: ...
+
+    @abc.abstractmethod
+    def __len__(self) -> int:
+        """Number of frames the stream yields (paired, within `max_frames`)."""
+
+    @abc.abstractmethod
+    def __iter__(self) -> Iterator[RGBDFrame]: ...
+
+    @property
+    def ground_truth(self) -> Trajectory | None:
+        """Ground-truth `T_world_cam` with its own stamps (not necessarily the frames'), or None."""
+        return None
+
+    @property
+    def problems(self) -> list[str]:
+        """Problems met while reading (a damaged tail, unpaired frames): reported, not fatal."""
+        return []
+
+    @abc.abstractmethod
+    def info(self) -> SourceInfo: ...
+
+
+def check_frame_shapes(path: Path | str, rgb: np.ndarray, depth: np.ndarray, camera: CameraIntrinsics) -> None:
+    """Colour and depth must match each other and the camera: a clear error otherwise."""
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise InputError(path, f"colour image has shape {rgb.shape}, expected HxWx3")
+    if rgb.shape[:2] != depth.shape[:2]:
+        raise InputError(
+            path,
+            f"colour is {rgb.shape[1]}x{rgb.shape[0]} but depth is {depth.shape[1]}x{depth.shape[0]}",
+        )
+    if (camera.width, camera.height) != (rgb.shape[1], rgb.shape[0]):
+        raise InputError(
+            path,
+            f"images are {rgb.shape[1]}x{rgb.shape[0]} but the intrinsics are for "
+            f"{camera.width}x{camera.height}",
+        )
+
+
+def depth_mm_to_m(depth_mm: np.ndarray) -> np.ndarray:
+    """uint16 millimetres (0 and 65535 invalid) to float32 metres with 0 = no depth."""
+    depth = depth_mm.astype(np.float32) * np.float32(0.001)
+    depth[depth_mm == 65535] = 0.0
+    return depth
+
+
+def depth_m_to_mm(depth_m: np.ndarray) -> np.ndarray:
+    """float32 metres (0 = none, NaN tolerated) to uint16 millimetres, 0 = no depth."""
+    mm = np.nan_to_num(depth_m, nan=0.0, posinf=0.0, neginf=0.0) * 1000.0
+    return np.clip(np.rint(mm), 0, 65534).astype(np.uint16)
+
+
+def associate(
+    a_stamps_s: np.ndarray, b_stamps_s: np.ndarray, tolerance_s: float
+) -> list[tuple[int, int]]:
+    """One-to-one association of two stamp lists: nearest pairs within `tolerance_s`, greedy by
+    smallest difference (as the TUM benchmark's associate.py). Returns (i, j) sorted by i."""
+    a = np.asarray(a_stamps_s, dtype=np.float64)
+    b = np.asarray(b_stamps_s, dtype=np.float64)
+    if len(a) == 0 or len(b) == 0:
+        return []
+    order = np.argsort(b)
+    b_sorted = b[order]
+    candidates: list[tuple[float, int, int]] = []
+    pos = np.searchsorted(b_sorted, a)
+    for i, p in enumerate(pos):
+        for q in range(max(p - 2, 0), min(p + 2, len(b_sorted))):
+            d = abs(a[i] - b_sorted[q])
+            if d <= tolerance_s:
+                candidates.append((d, i, int(order[q])))
+    candidates.sort()
+    used_a: set[int] = set()
+    used_b: set[int] = set()
+    pairs: list[tuple[int, int]] = []
+    for _, i, j in candidates:
+        if i not in used_a and j not in used_b:
+            used_a.add(i)
+            used_b.add(j)
+            pairs.append((i, j))
+    pairs.sort()
+    return pairs

@@ -1,0 +1,108 @@
+"""7-Scenes-style folders: frame-XXXXXX.color.jpg / .depth.png (mm, 0 and 65535 invalid) /
+.pose.txt (camera-to-world 4x4), camera-intrinsics.txt (3x3 K); frame i is at i / fps."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from slam.config import SlamConfig
+from slam.errors import InputError
+from slam.sources.base import Source, check_frame_shapes, depth_mm_to_m
+from slam.sources.images import read_depth_raw, read_rgb
+from slam.types import CameraIntrinsics, RGBDFrame, SourceInfo, Trajectory
+
+_COLOR = re.compile(r"^frame-(\d+)\.color\.(jpg|png)$")
+
+
+def is_sevenscenes(path: Path) -> bool:
+    return path.is_dir() and any(_COLOR.match(p.name) for p in path.iterdir())
+
+
+class SevenScenesSource(Source):
+    format = "7scenes"
+
+    def __init__(self, path: Path, config: SlamConfig) -> None:
+        self.path = Path(path)
+        self._config = config
+        entries = sorted(
+            (int(m.group(1)), p) for p in self.path.iterdir() if (m := _COLOR.match(p.name))
+        )
+        if not entries:
+            raise InputError(self.path, "no frame-XXXXXX.color.jpg files in this folder")
+        if config.source.max_frames:
+            entries = entries[: config.source.max_frames]
+        self._numbers = [n for n, _ in entries]
+        self._colour = [p for _, p in entries]
+        self._fps = config.source.sevenscenes_fps
+        self._camera, self._camera_origin = self._read_intrinsics()
+        self._gt = self._read_poses()
+
+    def _read_intrinsics(self) -> tuple[CameraIntrinsics, str]:
+        k_path = self.path / "camera-intrinsics.txt"
+        first = read_rgb(self._colour[0])
+        h, w = first.shape[:2]
+        if k_path.exists():
+            try:
+                K = np.loadtxt(k_path)
+            except ValueError:
+                raise InputError(k_path, "not a 3x3 matrix of numbers") from None
+            if K.shape != (3, 3) or K[0, 0] <= 0 or K[1, 1] <= 0:
+                raise InputError(k_path, f"expected a 3x3 K with positive focal lengths, got shape {K.shape}")
+            return CameraIntrinsics(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), w, h), "file"
+        if self._config.camera is not None:
+            return self._config.camera.intrinsics(), "config"
+        raise InputError(self.path, "no camera-intrinsics.txt and no camera in the configuration (--config 7scenes.yaml)")
+
+    def _read_poses(self) -> Trajectory | None:
+        stamps, poses = [], []
+        for n in self._numbers:
+            p = self.path / f"frame-{n:06d}.pose.txt"
+            if not p.exists():
+                return None if not poses else self._partial_gt_error(p)
+            try:
+                T = np.loadtxt(p)
+            except ValueError:
+                raise InputError(p, "not a 4x4 matrix of numbers") from None
+            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                raise InputError(p, f"expected a finite 4x4 pose, got shape {T.shape}")
+            stamps.append(n / self._fps)
+            poses.append(T)
+        return Trajectory(np.array(stamps), np.array(poses))
+
+    def _partial_gt_error(self, p: Path):
+        raise InputError(p, "pose file missing while earlier frames have one")
+
+    @property
+    def camera(self) -> CameraIntrinsics:
+        return self._camera
+
+    @property
+    def ground_truth(self) -> Trajectory | None:
+        return self._gt
+
+    def __len__(self) -> int:
+        return len(self._colour)
+
+    def __iter__(self) -> Iterator[RGBDFrame]:
+        for index, (n, colour) in enumerate(zip(self._numbers, self._colour)):
+            rgb = read_rgb(colour)
+            depth_path = self.path / f"frame-{n:06d}.depth.png"
+            depth = depth_mm_to_m(read_depth_raw(depth_path))
+            check_frame_shapes(depth_path, rgb, depth, self._camera)
+            yield RGBDFrame(index, n / self._fps, rgb, depth, self._camera)
+
+    def info(self) -> SourceInfo:
+        return SourceInfo(
+            path=str(self.path),
+            format=self.format,
+            frame_count=len(self),
+            camera=self._camera,
+            camera_origin=self._camera_origin,
+            depth_encoding="16-bit PNG, millimetres (0 and 65535 invalid)",
+            duration_s=(self._numbers[-1] - self._numbers[0]) / self._fps,
+            has_ground_truth=self._gt is not None,
+        )
