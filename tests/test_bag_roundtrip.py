@@ -1,0 +1,88 @@
+"""`slam convert` of the real 7-Scenes folder to ROS1 and ROS2 bags, raw and compressed, read
+back through the bag source: `slam info` reports the sequence and every frame equals the source
+(colour exactly for raw and PNG, within JPEG loss otherwise; depth exactly in millimetres)."""
+
+from __future__ import annotations
+
+import re
+import shutil
+
+import numpy as np
+import pytest
+
+from slam.config import load_config
+from slam.sources import open_source
+
+from .conftest import run_slam
+
+CASES = [
+    ("ros1", False, "redkitchen.bag"),
+    ("ros1", True, "redkitchen-compressed.bag"),
+    ("ros2", False, "redkitchen-ros2"),
+    ("ros2", True, "redkitchen-ros2-compressed"),
+]
+
+
+def _info_fields(text: str) -> dict[str, str]:
+    return {m.group(1).strip(): m.group(2).strip() for m in re.finditer(r"^(\S[^\n]*?)\s{2,}(.*)$", text, re.M)}
+
+
+def _assert_same_frames(folder, bag, exact_colour: bool, max_frames: int | None = None) -> int:
+    cfg = load_config(overrides=[f"source.max_frames={max_frames}"] if max_frames else [])
+    n = 0
+    worst_mean = 0.0
+    for a, b in zip(open_source(folder, cfg), open_source(bag, cfg), strict=True):
+        assert abs(a.stamp_s - b.stamp_s) < 1e-6
+        np.testing.assert_array_equal(np.rint(a.depth_m * 1000), np.rint(b.depth_m * 1000))
+        if exact_colour:
+            np.testing.assert_array_equal(a.rgb, b.rgb)
+        else:
+            diff = np.abs(a.rgb.astype(np.int16) - b.rgb.astype(np.int16))
+            worst_mean = max(worst_mean, float(diff.mean()))
+        n += 1
+    assert worst_mean < 3.0, f"JPEG colour differs by {worst_mean:.2f} on average"
+    return n
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmt,compressed,name", CASES)
+def test_convert_full_sequence_and_read_back(tmp_path, redkitchen, fmt, compressed, name):
+    out = tmp_path / name
+    args = ["convert", redkitchen, out, "--format", fmt] + (["--compressed"] if compressed else [])
+    res = run_slam(*args)
+    assert res.returncode == 0, res.stderr
+    assert "wrote 1000 frames" in res.stdout
+    info = run_slam("info", out)
+    assert info.returncode == 0, info.stderr
+    fields = _info_fields(info.stdout)
+    assert fields["format"] == fmt
+    assert fields["frames"] == "1000"
+    assert fields["resolution"] == "640x480"
+    assert fields["intrinsics"].startswith("fx=585 fy=585 cx=320 cy=240")
+    assert fields["ground truth"] == "yes"
+    assert ("compressedDepth" in fields["depth"]) == compressed
+    assert _assert_same_frames(redkitchen, out, exact_colour=not compressed) == 1000
+    src = open_source(out, load_config())
+    gt_bag, gt_folder = src.ground_truth, open_source(redkitchen, load_config()).ground_truth
+    np.testing.assert_allclose(gt_bag.T_world_cam, gt_folder.T_world_cam, atol=1e-8)
+    shutil.rmtree(out) if out.is_dir() else out.unlink()
+
+
+def test_png_compressed_colour_is_lossless_and_mcap_storage_reads(tmp_path, redkitchen):
+    out = tmp_path / "png-mcap"
+    res = run_slam("convert", redkitchen, out, "--format", "ros2", "--storage", "mcap", "--compressed",
+                   "--rgb-format", "png", "--set", "source.max_frames=25")
+    assert res.returncode == 0, res.stderr
+    assert any(p.suffix == ".mcap" for p in out.iterdir())
+    assert _assert_same_frames(redkitchen, out, exact_colour=True, max_frames=25) == 25
+
+
+def test_convert_refuses_to_overwrite(tmp_path, redkitchen):
+    out = tmp_path / "a.bag"
+    assert run_slam("convert", redkitchen, out, "--set", "source.max_frames=3").returncode == 0
+    size = out.stat().st_size
+    res = run_slam("convert", redkitchen, out, "--set", "source.max_frames=5")
+    assert res.returncode == 2 and "exists already" in res.stderr and str(out) in res.stderr
+    assert out.stat().st_size == size  # the existing bag is untouched
+    assert run_slam("convert", redkitchen, out, "--set", "source.max_frames=5", "--overwrite").returncode == 0
+    assert len(open_source(out, load_config())) == 5
