@@ -1,0 +1,264 @@
+"""The keyframe pose graph: GTSAM iSAM2 over `X(i)` poses with odometry and gated robust loop factors.
+
+Keys are `gtsam.symbol_shorthand.X(kf_id)` for keyframe poses (`L(k)` stays free for object
+landmarks). The first keyframe gets a tight prior, each later one a `BetweenFactorPose3` from the
+previous keyframe (Gaussian, sigmas rotation rad first, then translation m, as GTSAM orders Pose3's
+tangent). iSAM2 is updated once per keyframe.
+
+A loop constraint is committed only when it is consistent with the graph (`add_loop`):
+1. innovation gate: the residual of the loop measurement against the current estimate, weighted
+   by the loop's covariance plus the graph's marginal covariance of the relative pose (iSAM2 joint
+   marginal of the two keyframes), is a chi-square (6 dof) value that must stay under the
+   `loop_gate_probability` quantile;
+2. trial optimisation: on a copy of the graph plus the robust loop factor, Levenberg-Marquardt from
+   the current estimate; the loop's own (non-robust) residual chi-square afterwards and twice the
+   increase of the graph error (GTSAM's error is half the chi-square) must both stay under the same
+   quantile. A robust kernel lets an outlier loop sit with a large residual instead of bending the
+   graph, so check 2 also catches an outlier that check 1 missed.
+Only then is the factor committed: iSAM2 is re-seeded from the trial optimum (a batch step, once
+per accepted loop) and iterated. A rejected loop never enters the graph, so the poses stay exactly
+as they were.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import X
+from scipy.stats import chi2
+
+from slam.config import BackendConfig
+from slam.types import LoopConstraint, OdometryEdge
+
+
+@dataclass(frozen=True)
+class LoopDecision:
+    """What `PoseGraph.add_loop` did with a loop constraint, and the numbers it decided on.
+    Chi-square values are dimensionless (6 dof); NaN where the check did not run."""
+
+    accepted: bool
+    reason: str
+    query_kf: int
+    match_kf: int
+    innovation_chi2: float = float("nan")  # residual vs current estimate, full covariance
+    residual_chi2: float = float("nan")  # loop's own residual after the trial optimisation
+    error_increase: float = float("nan")  # graph error after - before (GTSAM units: chi2 / 2)
+    gate_chi2: float = float("nan")  # the bound all three were held to (error: 2x increase)
+
+
+def _pose3(T: np.ndarray) -> gtsam.Pose3:
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError(f"a pose must be a finite 4x4 matrix, got shape {T.shape}")
+    return gtsam.Pose3(gtsam.Rot3.ClosestTo(T[:3, :3]), T[:3, 3].copy())
+
+
+def _sigmas(sigmas: np.ndarray, what: str) -> np.ndarray:
+    s = np.asarray(sigmas, dtype=np.float64).reshape(-1)
+    if s.shape != (6,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
+        raise ValueError(f"{what} sigmas must be 6 positive finite numbers (rad x3, m x3), got {sigmas!r}")
+    return s
+
+
+class PoseGraph:
+    """Keyframe poses `T_world_cam` optimised incrementally by iSAM2 (see the module docstring)."""
+
+    def __init__(self, config: BackendConfig) -> None:
+        self.config = config
+        self._isam = gtsam.ISAM2(self._isam_params())
+        self._graph = gtsam.NonlinearFactorGraph()  # every committed factor (trial checks, error)
+        self._estimate = gtsam.Values()
+        self._kf_ids: list[int] = []
+        self._kf_set: set[int] = set()
+        # (from_kf, to_kf, measurement, Gaussian sigmas) of every committed between factor, for g2o
+        self._edges: list[tuple[int, int, gtsam.Pose3, np.ndarray]] = []
+        self._gate_chi2 = float(chi2.ppf(config.loop_gate_probability, 6))
+        self._loops_accepted = 0
+        self._loops_rejected = 0
+
+    # --- building the graph ------------------------------------------------------------------
+
+    def add_keyframe(self, kf_id: int, T_world_cam_guess: np.ndarray, edge: OdometryEdge | None) -> None:
+        """Add keyframe `kf_id`. The first one needs no edge: it is anchored at `T_world_cam_guess`
+        by the prior. Every later one needs the `OdometryEdge` from the previous keyframe; its
+        initial value is the previous keyframe's current (possibly loop-corrected) estimate composed
+        with the edge, so `T_world_cam_guess` (an odometry-frame pose) only anchors the first."""
+        kf_id = int(kf_id)
+        if kf_id in self._kf_set:
+            raise ValueError(f"keyframe {kf_id} is already in the graph")
+        factors = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        if not self._kf_ids:
+            if edge is not None:
+                raise ValueError("the first keyframe takes no odometry edge")
+            c = self.config
+            prior_sigmas = np.array([c.prior_rotation_sigma_rad] * 3 + [c.prior_translation_sigma_m] * 3)
+            pose = _pose3(T_world_cam_guess)
+            factors.add(
+                gtsam.PriorFactorPose3(X(kf_id), pose, gtsam.noiseModel.Diagonal.Sigmas(prior_sigmas))
+            )
+        else:
+            prev = self._kf_ids[-1]
+            if edge is None:
+                raise ValueError(f"keyframe {kf_id} needs an odometry edge from keyframe {prev}")
+            if edge.from_kf != prev or edge.to_kf != kf_id:
+                raise ValueError(
+                    f"odometry edge {edge.from_kf}->{edge.to_kf} does not join keyframe {prev} to {kf_id}"
+                )
+            sigmas = _sigmas(edge.sigmas, "odometry")
+            measured = _pose3(edge.T_from_to)
+            factors.add(
+                gtsam.BetweenFactorPose3(
+                    X(prev), X(kf_id), measured, gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+                )
+            )
+            pose = self._estimate.atPose3(X(prev)).compose(measured)
+            self._edges.append((prev, kf_id, measured, sigmas))
+        values.insert(X(kf_id), pose)
+        self._graph.push_back(factors)
+        self._isam.update(factors, values)
+        self._estimate = self._isam.calculateEstimate()
+        self._kf_ids.append(kf_id)
+        self._kf_set.add(kf_id)
+
+    def add_loop(self, loop: LoopConstraint) -> LoopDecision:
+        """Gate `loop` (module docstring) and, if consistent, add it with the robust noise model
+        of the configuration and optimise. Returns the decision with its numbers."""
+        q, m = int(loop.query_kf), int(loop.match_kf)
+
+        def reject(reason: str, **numbers: float) -> LoopDecision:
+            self._loops_rejected += 1
+            return LoopDecision(False, reason, q, m, gate_chi2=self._gate_chi2, **numbers)
+
+        missing = [k for k in (q, m) if k not in self._kf_set]
+        if missing:
+            return reject(f"keyframe {missing[0]} is not in the graph")
+        if q == m:
+            return reject("a loop needs two different keyframes")
+        sigmas = _sigmas(loop.sigmas, "loop")
+        measured = _pose3(loop.T_match_query)
+        gaussian = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+        gate = self._gate_chi2
+
+        # 1. innovation against the current estimate with the graph's relative-pose covariance
+        T_rel = self._estimate.atPose3(X(m)).between(self._estimate.atPose3(X(q)))
+        residual = gtsam.Pose3.Logmap(measured.between(T_rel))
+        cov_rel = self._relative_covariance(m, q, T_rel)
+        innovation = float(residual @ np.linalg.solve(cov_rel + np.diag(sigmas**2), residual))
+        if not innovation <= gate:
+            return reject(
+                f"innovation chi2 {innovation:.1f} over gate {gate:.1f}", innovation_chi2=innovation
+            )
+
+        # 2. trial optimisation on a copy; the iSAM2 graph is untouched until accepted. First with
+        # the Gaussian loop (a robust kernel evaluated at the drifted estimate would down-weight
+        # every true loop whose drift exceeds a few loop sigmas), then with the robust one from there.
+        factor = gtsam.BetweenFactorPose3(X(m), X(q), measured, self._loop_noise(gaussian))
+        check_factor = gtsam.BetweenFactorPose3(X(m), X(q), measured, gaussian)
+        lm_params = gtsam.LevenbergMarquardtParams()
+        lm_params.setMaxIterations(self.config.loop_check_max_iterations)
+        result = self._estimate
+        for loop_factor in (check_factor, factor):
+            trial = gtsam.NonlinearFactorGraph(self._graph)
+            trial.add(loop_factor)
+            result = gtsam.LevenbergMarquardtOptimizer(trial, result, lm_params).optimize()
+        error_increase = float(trial.error(result) - self._graph.error(self._estimate))
+        residual_chi2 = float(2.0 * check_factor.error(result))
+        numbers = dict(
+            innovation_chi2=innovation, residual_chi2=residual_chi2, error_increase=error_increase
+        )
+        if not residual_chi2 <= gate:
+            return reject(f"residual chi2 after optimisation {residual_chi2:.1f} over gate {gate:.1f}", **numbers)
+        if not 2.0 * error_increase <= gate:
+            return reject(f"graph error increase {error_increase:.1f} over gate {gate / 2:.1f}", **numbers)
+
+        # commit: iSAM2 is re-seeded with the whole graph linearised at the trial optimum (it cannot
+        # move existing linearisation points otherwise), then iterated to convergence.
+        self._graph.add(factor)
+        self._isam = gtsam.ISAM2(self._isam_params())
+        self._isam.update(self._graph, result)
+        for _ in range(self.config.loop_update_iterations - 1):
+            self._isam.update()
+        self._estimate = self._isam.calculateEstimate()
+        self._edges.append((m, q, measured, sigmas))
+        self._loops_accepted += 1
+        return LoopDecision(True, "consistent", q, m, gate_chi2=gate, **numbers)
+
+    # --- reading the graph -------------------------------------------------------------------
+
+    def poses(self) -> dict[int, np.ndarray]:
+        """Current optimised `T_world_cam` (4x4, m) of every keyframe, by keyframe id."""
+        return {k: self._estimate.atPose3(X(k)).matrix() for k in self._kf_ids}
+
+    def pose(self, kf_id: int) -> np.ndarray:
+        """Current optimised `T_world_cam` (4x4, m) of keyframe `kf_id`."""
+        if int(kf_id) not in self._kf_set:
+            raise KeyError(f"keyframe {kf_id} is not in the graph")
+        return self._estimate.atPose3(X(int(kf_id))).matrix()
+
+    @property
+    def keyframe_ids(self) -> list[int]:
+        return list(self._kf_ids)
+
+    def total_error(self) -> float:
+        """GTSAM error of the whole graph at the current estimate (half the weighted chi-square,
+        robust kernels applied to loop factors)."""
+        return float(self._graph.error(self._estimate))
+
+    @property
+    def num_loops_accepted(self) -> int:
+        return self._loops_accepted
+
+    @property
+    def num_loops_rejected(self) -> int:
+        return self._loops_rejected
+
+    def write_g2o(self, path: str | Path) -> None:
+        """Write the graph with GTSAM's g2o writer (atomically): one VERTEX_SE3:QUAT per keyframe
+        with its keyframe id as vertex id, one EDGE_SE3:QUAT per odometry edge and accepted loop
+        (Gaussian information; g2o has no robust kernels and GTSAM's writer skips the prior)."""
+        graph = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        for k in self._kf_ids:
+            values.insert(k, self._estimate.atPose3(X(k)))
+        for a, b, measured, sigmas in self._edges:
+            graph.add(gtsam.BetweenFactorPose3(a, b, measured, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+        try:
+            gtsam.writeG2o(graph, values, str(tmp))
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+
+    # --- helpers -----------------------------------------------------------------------------
+
+    def _isam_params(self) -> gtsam.ISAM2Params:
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(self.config.relinearize_threshold)
+        params.relinearizeSkip = self.config.relinearize_skip
+        return params
+
+    def _loop_noise(self, gaussian):
+        kernel = self.config.loop_robust_kernel
+        width = self.config.loop_robust_width
+        est = gtsam.noiseModel.mEstimator
+        if kernel == "none":
+            return gaussian
+        m_estimator = {"cauchy": est.Cauchy, "huber": est.Huber, "dcs": est.DCS}[kernel].Create(width)
+        return gtsam.noiseModel.Robust.Create(m_estimator, gaussian)
+
+    def _relative_covariance(self, m: int, q: int, T_rel: gtsam.Pose3) -> np.ndarray:
+        """Covariance (6x6, tangent of T_rel, rotation first) of T_match_query = T_m^-1 T_q from
+        the iSAM2 joint marginal of the two keyframes: with right perturbations, the relative pose's
+        error is xi_q - Ad(T_rel^-1) xi_m."""
+        joint = self._isam.jointMarginalCovariance(gtsam.KeyVector([X(m), X(q)]))
+        S_mm, S_mq, S_qq = joint.at(X(m), X(m)), joint.at(X(m), X(q)), joint.at(X(q), X(q))
+        A = T_rel.inverse().AdjointMap()
+        cov = A @ S_mm @ A.T - A @ S_mq - S_mq.T @ A.T + S_qq
+        return 0.5 * (cov + cov.T)

@@ -1,0 +1,158 @@
+"""Tests of backend/graph.py: a square trajectory with injected odometry drift, closed by a loop."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from backend.graph import PoseGraph
+from slam.config import load_config
+from slam.types import LoopConstraint, OdometryEdge
+
+ODOM_SIGMAS = np.array([0.02] * 3 + [0.02] * 3)  # rad, m
+LOOP_SIGMAS = np.array([0.01] * 3 + [0.01] * 3)
+
+
+def _T(yaw_rad: float = 0.0, t=(0.0, 0.0, 0.0)) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("y", yaw_rad).as_matrix()  # camera y points down: yaw about y
+    T[:3, 3] = t
+    return T
+
+
+def _square() -> list[np.ndarray]:
+    """A 2 m square walked forward (camera z) with a 90 deg turn at each corner; 17 keyframes, the
+    last one back at the first's pose."""
+    poses, cur = [], np.eye(4)
+    for _side in range(4):
+        for _ in range(4):
+            poses.append(cur.copy())
+            cur = cur @ _T(t=(0.0, 0.0, 0.5))
+        cur = cur @ _T(np.pi / 2)
+    poses.append(cur.copy())
+    return poses
+
+
+def _drifting_graph(gt: list[np.ndarray], **overrides) -> PoseGraph:
+    """Odometry edges carry a bias of 0.7 deg yaw and 1 cm sideways per edge."""
+    sets = [f"backend.{k}={v}" for k, v in overrides.items()]
+    graph = PoseGraph(load_config(overrides=sets).backend)
+    bias = _T(np.deg2rad(0.7), (0.01, 0.0, 0.0))
+    graph.add_keyframe(0, gt[0], None)
+    for i in range(1, len(gt)):
+        rel = np.linalg.inv(gt[i - 1]) @ gt[i] @ bias
+        graph.add_keyframe(i, gt[i], OdometryEdge(i - 1, i, rel, ODOM_SIGMAS))
+    return graph
+
+
+def _position_errors_m(graph: PoseGraph, gt: list[np.ndarray]) -> np.ndarray:
+    poses = graph.poses()
+    return np.array([np.linalg.norm(poses[i][:3, 3] - gt[i][:3, 3]) for i in range(len(gt))])
+
+
+def _true_loop(gt: list[np.ndarray]) -> LoopConstraint:
+    n = len(gt) - 1
+    return LoopConstraint(n, 0, np.linalg.inv(gt[0]) @ gt[n], LOOP_SIGMAS, score=0.9, inliers=120)
+
+
+@pytest.mark.parametrize("kernel", ["cauchy", "huber", "dcs", "none"])
+def test_true_loop_removes_drift(kernel: str) -> None:
+    gt = _square()
+    graph = _drifting_graph(gt, loop_robust_kernel=kernel)
+    before = _position_errors_m(graph, gt)
+    assert 0.2 < before[-1] < 0.4  # the injected drift: ~27 cm at the end
+
+    decision = graph.add_loop(_true_loop(gt))
+
+    assert decision.accepted, decision.reason
+    assert decision.innovation_chi2 < decision.gate_chi2
+    assert graph.num_loops_accepted == 1 and graph.num_loops_rejected == 0
+    after = _position_errors_m(graph, gt)
+    assert after[-1] < 0.01  # the end is pinned back to the start
+    assert after[-1] < before[-1] / 20
+    assert after.mean() < before.mean() / 3  # the whole loop is corrected, not just its end
+    assert after.max() < 0.08
+
+
+def test_keyframe_after_loop_continues_from_corrected_pose() -> None:
+    gt = _square()
+    graph = _drifting_graph(gt)
+    assert graph.add_loop(_true_loop(gt)).accepted
+    n = len(gt) - 1
+    step = _T(t=(0.0, 0.0, 0.5))
+    graph.add_keyframe(n + 1, np.eye(4), OdometryEdge(n, n + 1, step, ODOM_SIGMAS))
+    assert np.linalg.norm(graph.pose(n + 1)[:3, 3] - (gt[n] @ step)[:3, 3]) < 0.02
+
+
+def test_false_loop_is_rejected_and_leaves_poses_unchanged() -> None:
+    gt = _square()
+    graph = _drifting_graph(gt)
+    poses_before = graph.poses()
+    error_before = graph.total_error()
+    n = len(gt) - 1
+    wrong = np.linalg.inv(gt[0]) @ gt[n]
+    wrong[:3, 3] += (3.0, 0.0, 0.0)  # 3 m off
+
+    decision = graph.add_loop(LoopConstraint(n, 0, wrong, LOOP_SIGMAS, score=0.9, inliers=80))
+
+    assert not decision.accepted
+    assert decision.innovation_chi2 > decision.gate_chi2
+    assert graph.num_loops_rejected == 1 and graph.num_loops_accepted == 0
+    assert graph.total_error() == error_before
+    for k, T in graph.poses().items():
+        assert np.array_equal(T, poses_before[k])
+    # the true loop is still accepted afterwards: the rejected one left nothing behind
+    assert graph.add_loop(_true_loop(gt)).accepted
+    assert _position_errors_m(graph, gt)[-1] < 0.01
+
+
+def test_loop_rotated_by_20_degrees_is_rejected() -> None:
+    gt = _square()
+    graph = _drifting_graph(gt)
+    n = len(gt) - 1
+    wrong = np.linalg.inv(gt[0]) @ gt[n] @ _T(np.deg2rad(20.0))
+    decision = graph.add_loop(LoopConstraint(n, 0, wrong, LOOP_SIGMAS, score=0.5, inliers=40))
+    assert not decision.accepted
+
+
+def test_loop_to_unknown_keyframe_is_rejected() -> None:
+    gt = _square()
+    graph = _drifting_graph(gt)
+    decision = graph.add_loop(LoopConstraint(99, 0, np.eye(4), LOOP_SIGMAS, score=0.9, inliers=100))
+    assert not decision.accepted and "99" in decision.reason
+
+
+def test_edges_must_chain_keyframes() -> None:
+    graph = PoseGraph(load_config().backend)
+    graph.add_keyframe(0, np.eye(4), None)
+    with pytest.raises(ValueError):
+        graph.add_keyframe(1, np.eye(4), None)
+    with pytest.raises(ValueError):
+        graph.add_keyframe(2, np.eye(4), OdometryEdge(5, 2, np.eye(4), ODOM_SIGMAS))
+    with pytest.raises(ValueError):
+        graph.add_keyframe(1, np.eye(4), OdometryEdge(0, 1, np.eye(4), np.zeros(6)))
+
+
+def test_first_keyframe_is_anchored_at_its_guess() -> None:
+    T0 = _T(0.3, (1.0, -2.0, 0.5))
+    graph = PoseGraph(load_config().backend)
+    graph.add_keyframe(7, T0, None)
+    graph.add_keyframe(9, np.eye(4), OdometryEdge(7, 9, _T(t=(0.0, 0.0, 1.0)), ODOM_SIGMAS))
+    assert np.allclose(graph.pose(7), T0, atol=1e-6)
+    assert np.allclose(graph.pose(9), T0 @ _T(t=(0.0, 0.0, 1.0)), atol=1e-6)
+
+
+def test_g2o_file_is_readable_by_gtsam(tmp_path) -> None:
+    gt = _square()
+    graph = _drifting_graph(gt)
+    assert graph.add_loop(_true_loop(gt)).accepted
+    path = tmp_path / "graph.g2o"
+    graph.write_g2o(path)
+
+    factors, values = gtsam.readG2o(str(path), True)
+    assert values.size() == len(gt)  # one vertex per keyframe
+    assert factors.size() == len(gt) - 1 + 1  # odometry edges + the loop
+    assert np.allclose(values.atPose3(16).matrix(), graph.pose(16), atol=1e-6)
+    assert [p.name for p in tmp_path.iterdir()] == ["graph.g2o"]  # no temporary file left
