@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import shutil
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -41,8 +42,11 @@ def write_bag(
     storage: str = "sqlite3",
     rgb_format: str = "jpeg",
     overwrite: bool = False,
+    damage: Callable[[int, bytes], bytes] | None = None,
 ) -> int:
-    """Write `source` to `out` (a .bag file for ros1; a bag folder for ros2). Returns frames written."""
+    """Write `source` to `out` (a .bag file for ros1; a bag folder for ros2). Returns frames written.
+    `damage(frame_index, serialised_message)`, used by `slam perturb`, may alter the bytes of
+    each image message before it is written."""
     from rosbags.typesys import Stores, get_typestore
 
     out = Path(out)
@@ -101,8 +105,11 @@ def write_bag(
         cal = {"D": D, "K": K, "R": R, "P": P} if ros1 else {"d": D, "k": K, "r": R, "p": P}
         Pose, Point, Quat = T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
         PoseStamped = T["geometry_msgs/msg/PoseStamped"]
+        last_ns = -1
         for frame in source:
-            stamp_ns = int(round(frame.stamp_s * 1e9))
+            # Log time as a recorder writes it: always increasing, even where header stamps are not.
+            stamp_ns = max(int(round(frame.stamp_s * 1e9)), last_ns + 1)
+            last_ns = stamp_ns
             h = header(frame.stamp_s, CAMERA_FRAME)
             depth_mm = depth_m_to_mm(frame.depth_m)
             H, W = frame.depth_m.shape
@@ -119,8 +126,11 @@ def write_bag(
             m_info = Info(header=h, height=cam.height, width=cam.width, distortion_model="plumb_bob",
                           binning_x=0, binning_y=0,
                           roi=Roi(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False), **cal)
-            writer.write(c_rgb, stamp_ns, serialize(m_rgb, img_type))
-            writer.write(c_depth, stamp_ns, serialize(m_depth, img_type))
+            raw_rgb, raw_depth = serialize(m_rgb, img_type), serialize(m_depth, img_type)
+            if damage is not None:
+                raw_rgb, raw_depth = damage(count, bytes(raw_rgb)), damage(count, bytes(raw_depth))
+            writer.write(c_rgb, stamp_ns, raw_rgb)
+            writer.write(c_depth, stamp_ns, raw_depth)
             writer.write(c_info, stamp_ns, serialize(m_info, "sensor_msgs/msg/CameraInfo"))
             if c_gt is not None:
                 mask, poses = poses_at(gt, np.array([frame.stamp_s]), 0.02)

@@ -32,6 +32,11 @@ class Source(abc.ABC):
     def __iter__(self) -> Iterator[RGBDFrame]: ...
 
     @property
+    @abc.abstractmethod
+    def stamps_s(self) -> np.ndarray:
+        """Stamps (s) of the frames the stream yields, known without decoding images."""
+
+    @property
     def ground_truth(self) -> Trajectory | None:
         """Ground-truth `T_world_cam` with its own stamps (not necessarily the frames'), or None."""
         return None

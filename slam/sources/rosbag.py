@@ -89,6 +89,8 @@ class BagSource(Source):
         self._paths, self.format = _bag_paths(self.path)
         self._ros1 = self.format == "ros1"
         self._problems: list[str] = []
+        self.skipped_frames = 0  # frames lost to messages that do not decode
+        self._read_problems: list[str] = []  # met while iterating (reset by each iteration)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -261,8 +263,12 @@ class BagSource(Source):
         want_depth = {j: k for k, (_, j) in enumerate(pairs)}
         pending_rgb: dict[int, tuple[bytes, str]] = {}
         pending_depth: dict[int, tuple[bytes, str]] = {}
-        next_out = 0
+        next_out = 0  # position in `pairs`
+        emitted = 0  # frames yielded (skipped frames leave no gap in RGBDFrame.index)
         n_rgb = n_depth = 0
+        if record_damage:
+            self._read_problems = []
+            self.skipped_frames = 0
         reader = self._reader_cls(self._paths)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -277,7 +283,7 @@ class BagSource(Source):
                     break
                 except Exception as exc:
                     if record_damage and self._damaged_at is None:
-                        self._problems.append(f"bag is damaged after frame {next_out} ({_short(exc)}); the frames before were used")
+                        self._read_problems.append(f"bag is damaged after frame {next_out} ({_short(exc)}); the frames before were used")
                     return
                 if conn.topic == self.rgb_topic:
                     k = want_rgb.get(n_rgb)
@@ -299,21 +305,33 @@ class BagSource(Source):
                     except Exception as exc:
                         if not record_damage:
                             raise InputError(self.path, f"{self.rgb_topic}: {_short(exc)}") from None
-                        self._problems.append(f"{self.rgb_topic} message {i} cannot be decoded ({_short(exc)}); stopped after {next_out} frames")
-                        return
+                        self._skip(f"{self.rgb_topic} message {i}", exc)
+                        next_out += 1
+                        continue
                     try:
                         depth = self._decode_depth(reader.deserialize(raw_depth, t_depth), t_depth)
                     except Exception as exc:
                         if not record_damage:
                             raise InputError(self.path, f"{self.depth_topic}: {_short(exc)}") from None
-                        self._problems.append(f"{self.depth_topic} message {j} cannot be decoded ({_short(exc)}); stopped after {next_out} frames")
-                        return
+                        self._skip(f"{self.depth_topic} message {j}", exc)
+                        next_out += 1
+                        continue
                     if rgb.shape[:2] != depth.shape or rgb.shape[:2] != (self._camera.height, self._camera.width):
                         check_frame_shapes(self.path, rgb, depth, self._camera)
-                    yield RGBDFrame(next_out, float(self._rgb_stamps[i]), rgb, depth, self._camera)
+                    yield RGBDFrame(emitted, float(self._rgb_stamps[i]), rgb, depth, self._camera)
+                    emitted += 1
                     next_out += 1
         finally:
             reader.close()
+
+    def _skip(self, what: str, exc: Exception) -> None:
+        """A message that does not decode costs its frame, not the run: count it, keep going."""
+        self.skipped_frames += 1
+        text = f"{what} cannot be decoded ({_short(exc)}); frame skipped"
+        if self.skipped_frames <= 5:
+            self._read_problems.append(text)
+        elif self.skipped_frames == 6:
+            self._read_problems.append("more undecodable messages follow; see skipped_frames")
 
     # --- Source interface -----------------------------------------------------------------------
 
@@ -327,10 +345,14 @@ class BagSource(Source):
 
     @property
     def problems(self) -> list[str]:
-        return list(self._problems)
+        return self._problems + self._read_problems
 
     def __len__(self) -> int:
         return len(self._pairs)
+
+    @property
+    def stamps_s(self) -> np.ndarray:
+        return self._rgb_stamps[[i for i, _ in self._pairs]]
 
     def __iter__(self) -> Iterator[RGBDFrame]:
         return self._frames()
@@ -343,7 +365,7 @@ class BagSource(Source):
         else:
             depth_enc = "Image " + self._depth_encoding_name()
         used = {self.rgb_topic, self.depth_topic, self.info_topic, self.gt_topic}
-        stamps = self._rgb_stamps[[i for i, _ in self._pairs]]
+        stamps = self.stamps_s
         return SourceInfo(
             path=str(self.path),
             format=self.format,

@@ -87,6 +87,10 @@ class SevenScenesSource(Source):
     def __len__(self) -> int:
         return len(self._colour)
 
+    @property
+    def stamps_s(self) -> np.ndarray:
+        return np.array(self._numbers, dtype=np.float64) / self._fps
+
     def __iter__(self) -> Iterator[RGBDFrame]:
         for index, (n, colour) in enumerate(zip(self._numbers, self._colour)):
             rgb = read_rgb(colour)

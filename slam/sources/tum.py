@@ -112,6 +112,10 @@ class TumSource(Source):
     def __len__(self) -> int:
         return len(self._pairs)
 
+    @property
+    def stamps_s(self) -> np.ndarray:
+        return np.array([stamp for stamp, _, _ in self._pairs], dtype=np.float64)
+
     def __iter__(self) -> Iterator[RGBDFrame]:
         for index, (stamp, rp, dp) in enumerate(self._pairs):
             rgb = read_rgb(rp)
