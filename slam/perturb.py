@@ -16,7 +16,7 @@ without a range the fault applies to every frame). Kinds and their PARAM:
 | `blur` | kernel px (15) | horizontal motion blur |
 | `kidnap` | frames (60) | at START the camera jumps: N frames are cut, later stamps close the gap |
 | `corrupt` | fraction (0.02) | bags only: scrambles the payload of image messages |
-| `truncate` | fraction kept (0.8) | bags only: cuts the bag file |
+| `truncate` | fraction (0.02) | bags only: cuts image messages to half their length |
 
 Randomness comes from `--seed`, so the same command writes the same damage.
 """
@@ -37,7 +37,7 @@ from slam.types import RGBDFrame, Trajectory
 
 DEFAULTS = {
     "drop": 0.1, "duplicate": 0.05, "reorder": 0.05, "desync": 3, "black": None, "depth_holes": 0.3,
-    "zero_depth": None, "noise": 0.05, "blur": 15, "kidnap": 60, "corrupt": 0.02, "truncate": 0.8,
+    "zero_depth": None, "noise": 0.05, "blur": 15, "kidnap": 60, "corrupt": 0.02, "truncate": 0.02,
 }
 BAG_ONLY = ("corrupt", "truncate")
 
@@ -224,34 +224,25 @@ class PerturbedSource(Source):
         return self.base.info()
 
 
-def corrupting(faults: list[Fault], seed: int):
-    """A `damage` hook for write_bag: scrambles image payloads (after the header) at random."""
-    corrupt = [f for f in faults if f.kind == "corrupt"]
-    if not corrupt:
+def damaging(faults: list[Fault], seed: int):
+    """A `damage` hook for write_bag: scrambles (corrupt) or cuts (truncate) image messages at random."""
+    bad = [f for f in faults if f.kind in BAG_ONLY]
+    if not bad:
         return None
     rng = np.random.default_rng([seed, 11])
 
     def damage(frame_index: int, raw: bytes) -> bytes:
-        if any(f.covers(frame_index) and rng.random() < f.param for f in corrupt):
-            b = bytearray(raw)
-            n = len(b) - 32
-            if n > 0:
-                b[32:] = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
-            return bytes(b)
+        for f in bad:
+            if f.covers(frame_index) and rng.random() < f.param:
+                if f.kind == "truncate":
+                    return raw[: len(raw) // 2]
+                b = bytearray(raw)
+                if len(b) > 32:
+                    b[32:] = rng.integers(0, 256, len(b) - 32, dtype=np.uint8).tobytes()
+                return bytes(b)
         return raw
 
     return damage
-
-
-def truncate_bag(path: Path, faults: list[Fault]) -> None:
-    """Cut a written bag (the file, or a ROS2 bag's storage file) to the kept fraction."""
-    for f in faults:
-        if f.kind != "truncate":
-            continue
-        target = path if path.is_file() else next(p for p in path.iterdir() if p.suffix in (".db3", ".mcap"))
-        size = target.stat().st_size
-        with open(target, "r+b") as fh:
-            fh.truncate(int(size * f.param))
 
 
 def perturb(source: Source, out: Path, faults: list[Fault], *, fmt: str, seed: int = 0, overwrite: bool = False) -> int:
@@ -265,6 +256,4 @@ def perturb(source: Source, out: Path, faults: list[Fault], *, fmt: str, seed: i
         return write_tum_folder(damaged, damaged.camera, out, ground_truth=damaged.ground_truth, overwrite=overwrite)
     from slam.sources.bag_writer import write_bag
 
-    n = write_bag(damaged, out, format=fmt, overwrite=overwrite, damage=corrupting(faults, seed))
-    truncate_bag(Path(out), faults)
-    return n
+    return write_bag(damaged, out, format=fmt, overwrite=overwrite, damage=damaging(faults, seed))

@@ -66,13 +66,14 @@ def test_cli_writes_tum_copy_with_ground_truth_and_is_deterministic(tmp_path, re
     assert (a / "rgb.txt").read_text() == (b / "rgb.txt").read_text()
     src = open_source(a, load_config())
     assert len(src) < 50 and src.ground_truth is not None and len(src.ground_truth) == len(src)
-    res = run_slam("perturb", redkitchen, tmp_path / "c", "--fault", "truncate:0.5")
+    res = run_slam("perturb", redkitchen, tmp_path / "c", "--fault", "truncate:0.1")
     assert res.returncode == 2 and "bags" in res.stderr
 
 
-def test_corrupted_bag_messages_cost_frames_not_the_run(tmp_path, redkitchen):
+@pytest.mark.parametrize("fault", ["corrupt:0.2@10-", "truncate:0.2@10-"])
+def test_damaged_bag_messages_cost_frames_not_the_run(tmp_path, redkitchen, fault):
     out = tmp_path / "bad.bag"
-    res = run_slam("perturb", redkitchen, out, "--format", "ros1", "--fault", "corrupt:0.2@10-", "--set", "source.max_frames=40")
+    res = run_slam("perturb", redkitchen, out, "--format", "ros1", "--fault", fault, "--set", "source.max_frames=40")
     assert res.returncode == 0, res.stderr
     src = open_source(out, load_config())
     frames = list(src)
