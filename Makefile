@@ -33,6 +33,7 @@ $(VENV)/.installed: pyproject.toml
 
 bench: install
 	$(BIN)/python benchmarks/decode_throughput.py
+	$(BIN)/python benchmarks/render_speed.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache
