@@ -1,0 +1,475 @@
+"""Object landmarks: tracked boxes segmented into per-keyframe object observations, associated across keyframes.
+
+Segmentation (`segment_objects`), per keyframe and per tracked box (score >= `min_box_score`):
+the keyframe's labelled points (semantics/labels.py) that project into the box but into no box
+of another class nested in it (`nested_box_fraction` of its area inside: the cup on the
+table), and whose distribution rates the box's class above background. The object's reference
+depth is the `reference_depth_percentile` of the depths of those points in the box's central
+part (`centre_fraction`; a low percentile, as objects stand in front of what their box also
+shows: the wall through a chair's back, the table under a cup). Points within a depth band
+around it (`depth_band_factor` x the box's metric size, at least `depth_band_min_m`) are linked
+into clusters (points closer than `cluster_radius_m` are connected) and the cluster holding the
+most central points is the object. Same-class boxes of one keyframe whose objects share at
+least `same_object_overlap` of the smaller one's points are one object. An `ObjectObservation`
+keeps everything in the keyframe's camera frame: points, centroid, mean class distribution,
+score and the centroid's 1-sigma noise (depth noise base + quadratic z^2 along the optical
+axis, plus a partial-view term proportional to the observed extent on every axis).
+
+Association (`LandmarkMap.update`): an observation, moved into the world by its keyframe's
+pose, joins a landmark of the same class when the Mahalanobis distance of the centroids under
+the sum of both covariances is inside the chi-square (3 dof) `gate_probability` quantile and
+the distance under `max_association_distance_m` — or, for partial views of large objects, when
+at least `overlap_fraction` of its points lie inside the landmark's oriented box grown by
+`box_margin_m`. The observations of one keyframe are assigned jointly (Hungarian, at most one
+observation per landmark); the others start landmarks. A landmark is a function of its
+observations and the current poses: `reanchor(poses)` recomputes the landmarks whose keyframes
+moved and then merges duplicates — two same-class landmarks that no keyframe saw together and
+that pass the same test (the smaller one, by points, against the other) become one, keeping the
+one with more observations (then the lower id). Landmarks seen by fewer than `min_observations`
+keyframes are kept but not confirmed (`landmarks()` leaves them out).
+
+A landmark's centroid is the information-weighted mean of its observations' world centroids
+and its covariance that mean's covariance (what the pose graph's L(k) estimates). Its oriented
+extent comes from the union of its observations' world points, voxelised at `map_voxel_size_m`;
+voxels included by fewer than `voxel_support_fraction` of the observations that the
+best-supported voxel has are dropped (what a box catches around its object changes with the
+view, the object stays); at most `extent_max_observations` observations, spread evenly over
+its history, enter the extent (its cost stays bounded): PCA in the plane orthogonal to `up_axis` (or 3D PCA with `up_axis:
+none`), spanning the `extent_percentile` .. 100 - p percentiles on each axis. Its class
+distribution is the mean of its observations' distributions, its confidence the mean
+observation score times 1 - 0.5^n (n observations).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+from scipy.stats import chi2
+
+from slam.config import LandmarksConfig
+from slam.types import CameraIntrinsics, Detections, TrackedBoxes
+from semantics.labels import KeyframeObservation, voxel_means
+
+_UP = {"x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1), "-x": (-1, 0, 0), "-y": (0, -1, 0), "-z": (0, 0, -1)}
+
+
+# --- per-keyframe object observations ---------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ObjectObservation:
+    """One object seen in one keyframe, in that keyframe's camera frame (OpenCV optical, m)."""
+
+    kf_id: int
+    class_id: int  # index into the class list (as Detections.class_ids)
+    score: float  # the box's score (moving average for tracked boxes), [0, 1]
+    track_id: int  # the tracked box's id (-1 for plain detections)
+    box_xyxy: np.ndarray  # (4,) px
+    points_cam: np.ndarray  # (M, 3) m, the object's points
+    centroid_cam: np.ndarray  # (3,) m, mean of points_cam
+    distribution: np.ndarray  # (C + 1,) mean class distribution of the points, background last
+    sigmas_cam: np.ndarray  # (3,) m, 1-sigma of the centroid along camera x, y, z
+
+    @property
+    def covariance_cam(self) -> np.ndarray:
+        """(3, 3) m^2, diagonal in the camera frame."""
+        return np.diag(self.sigmas_cam**2)
+
+
+def _clusters(points: np.ndarray, radius_m: float) -> np.ndarray:
+    """(N,) connected-component label of each point (points closer than radius_m are linked)."""
+    n = len(points)
+    if n == 0:
+        return np.zeros(0, np.int64)
+    pairs = cKDTree(points).query_pairs(radius_m, output_type="ndarray")
+    adj = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return connected_components(adj, directed=False)[1]
+
+
+def _centroid_sigmas(points_cam: np.ndarray, centroid_cam: np.ndarray, config: LandmarksConfig) -> np.ndarray:
+    extent = float(np.max(np.ptp(points_cam, axis=0))) if len(points_cam) > 1 else 0.0
+    view = max(config.view_sigma_min_m, config.view_sigma_fraction * extent)
+    z = float(centroid_cam[2])
+    depth = config.depth_sigma_base_m + config.depth_sigma_quadratic_per_m * z * z
+    return np.array([view, view, float(np.hypot(view, depth))])
+
+
+def _boxes(boxes: TrackedBoxes | Detections) -> list[tuple[np.ndarray, int, float, int]]:
+    if isinstance(boxes, TrackedBoxes):
+        return [(np.asarray(b.box_xyxy, np.float64), int(b.class_id), float(b.avg_score), int(b.track_id)) for b in boxes.boxes]
+    return [
+        (np.asarray(b, np.float64), int(c), float(s), -1)
+        for b, c, s in zip(boxes.boxes_xyxy, boxes.class_ids, boxes.scores)
+    ]
+
+
+def segment_objects(
+    observation: KeyframeObservation,
+    boxes: TrackedBoxes | Detections,
+    camera: CameraIntrinsics,
+    config: LandmarksConfig,
+) -> list[ObjectObservation]:
+    """The objects of one keyframe: for each box, the depth-consistent cluster of its labelled
+    points (module docstring), same-class boxes on one object merged; highest score first."""
+    pts, uv, dist = observation.points_cam, observation.pixels_uv, observation.distributions
+    if len(pts) == 0:
+        return []
+    u, v, z = uv[:, 0], uv[:, 1], pts[:, 2]
+    found: list[tuple[int, float, int, np.ndarray, np.ndarray]] = []  # class, score, track, box, point idx
+    strong = [b for b in _boxes(boxes) if b[2] >= config.min_box_score and 0 <= b[1] < dist.shape[1] - 1]
+
+    def in_box(b: np.ndarray) -> np.ndarray:
+        return (u >= b[0]) & (u < b[2]) & (v >= b[1]) & (v < b[3])
+
+    def area(b: np.ndarray) -> float:
+        return float((b[2] - b[0]) * (b[3] - b[1]))
+
+    def contained(small: np.ndarray, big: np.ndarray) -> float:
+        w = min(small[2], big[2]) - max(small[0], big[0])
+        h = min(small[3], big[3]) - max(small[1], big[1])
+        return max(w, 0.0) * max(h, 0.0) / max(area(small), 1e-9)
+
+    for box, cls, score, track in sorted(strong, key=lambda b: -b[2]):
+        x1, y1, x2, y2 = box
+        inside = in_box(box) & (dist[:, cls] > dist[:, -1])
+        for other, o_cls, _, _ in strong:  # a box of another class (nearly) inside this one: its object
+            if o_cls != cls and area(other) < area(box) and contained(other, box) >= config.nested_box_fraction:
+                inside &= ~in_box(other)
+        idx = np.flatnonzero(inside)
+        if len(idx) < config.min_points:
+            continue
+        cx, cy = (x1 + x2) / 2, (y1 + y2) / 2
+        hw, hh = (x2 - x1) * config.centre_fraction / 2, (y2 - y1) * config.centre_fraction / 2
+        central = (np.abs(u[idx] - cx) <= hw) & (np.abs(v[idx] - cy) <= hh)
+        z_ref = float(np.percentile(z[idx][central] if central.any() else z[idx], config.reference_depth_percentile))
+        size_m = max(x2 - x1, y2 - y1) * z_ref / camera.fx
+        band = max(config.depth_band_min_m, config.depth_band_factor * size_m)
+        keep = np.abs(z[idx] - z_ref) <= band
+        idx, central = idx[keep], central[keep]
+        if len(idx) < config.min_points:
+            continue
+        labels = _clusters(pts[idx], config.cluster_radius_m)
+        n_lab = labels.max() + 1
+        votes = np.bincount(labels[central], minlength=n_lab) if central.any() else np.zeros(n_lab)
+        sizes = np.bincount(labels, minlength=n_lab)
+        best = int(np.lexsort((sizes, votes))[-1])  # most central points, then largest
+        idx = idx[labels == best]
+        if len(idx) < config.min_points:
+            continue
+        found.append((cls, score, track, box, idx))
+
+    objects: list[tuple[int, float, int, np.ndarray, np.ndarray]] = []
+    for cand in found:  # highest score first: a later same-object box joins the earlier one
+        for k, obj in enumerate(objects):
+            if obj[0] != cand[0]:
+                continue
+            shared = len(np.intersect1d(obj[4], cand[4], assume_unique=True))
+            if shared >= config.same_object_overlap * min(len(obj[4]), len(cand[4])):
+                objects[k] = (obj[0], obj[1], obj[2], obj[3], np.union1d(obj[4], cand[4]))
+                break
+        else:
+            objects.append(cand)
+
+    out = []
+    for cls, score, track, box, idx in objects:
+        p = pts[idx]
+        c = p.mean(axis=0)
+        d = dist[idx].mean(axis=0)
+        out.append(
+            ObjectObservation(
+                int(observation.kf_id), cls, score, track, np.asarray(box, np.float64), p, c,
+                d / d.sum(), _centroid_sigmas(p, c, config),
+            )
+        )
+    return out
+
+
+# --- landmarks --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Landmark:
+    """One physical object in the world frame of the poses it was computed with (m)."""
+
+    id: int
+    class_id: int
+    class_name: str
+    confidence: float  # mean observation score x (1 - 0.5^n), [0, 1]
+    distribution: np.ndarray  # (C + 1,) mean class distribution, background last
+    centroid_m: np.ndarray  # (3,) world, information-weighted mean of the observation centroids
+    covariance_m2: np.ndarray  # (3, 3) world, covariance of that mean
+    box_centre_m: np.ndarray  # (3,) world, centre of the oriented extent
+    extent_m: np.ndarray  # (3,) box size along the columns of rotation
+    rotation: np.ndarray  # (3, 3) world_from_box, columns = box axes (right-handed)
+    yaw_rad: float  # rotation of the first box axis about the up axis (0 with up_axis none)
+    n_observations: int
+    keyframes: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class LandmarkUpdate:
+    """What `LandmarkMap.update` did: `assigned[i]` is the landmark id observation i joined (or
+    started; those ids are in `created`); `merged` lists (kept id, dropped id) duplicates."""
+
+    assigned: tuple[int, ...]
+    created: tuple[int, ...]
+    merged: tuple[tuple[int, int], ...]
+
+
+@dataclass
+class _Track:
+    id: int
+    class_id: int
+    observations: list[ObjectObservation] = field(default_factory=list)
+    value: Landmark | None = None
+    world_points: np.ndarray | None = None  # (P, 3) m, voxelised union of the observations' points
+    poses_used: dict[int, np.ndarray] = field(default_factory=dict)  # kf -> T_world_cam used for `value`
+
+
+def _moved(T_old: np.ndarray | None, T_new: np.ndarray, tolerance_m: float) -> bool:
+    """Whether a pose moved: its origin or a point 1 m in front of it (rotation) by more
+    than tolerance_m."""
+    if T_old is None:
+        return True
+    T_new = np.asarray(T_new, np.float64)
+    d0 = T_new[:3, 3] - T_old[:3, 3]
+    d1 = d0 + T_new[:3, 2] - T_old[:3, 2]
+    return bool(max(np.linalg.norm(d0), np.linalg.norm(d1)) > tolerance_m)
+
+
+def _horizontal_basis(up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit axes (e1, e2) of the plane orthogonal to `up`: e1 = world x (y when up is +-x) made
+    orthogonal to up, e2 = up x e1 — for up = z, yaw = atan2(R[1, 0], R[0, 0]) as in objects.json."""
+    ref = np.array([1.0, 0, 0]) if abs(up[0]) < 0.9 else np.array([0, 1.0, 0])
+    e1 = ref - (ref @ up) * up
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(up, e1)
+
+
+def _oriented_extent(points: np.ndarray, up: np.ndarray | None, percentile: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(box centre (3,), extent (3,), rotation (3, 3) world_from_box) of world points."""
+    mean = points.mean(axis=0)
+    q = points - mean
+    if up is not None:
+        up = up / np.linalg.norm(up)
+        e1, e2 = _horizontal_basis(up)
+        flat = np.stack([q @ e1, q @ e2], axis=1)
+        if len(points) >= 2:
+            w, V = np.linalg.eigh(flat.T @ flat)
+            a = V[:, np.argmax(w)]
+        else:
+            a = np.array([1.0, 0.0])
+        ax1 = a[0] * e1 + a[1] * e2
+        R = np.stack([ax1, np.cross(up, ax1), up], axis=1)
+    else:
+        if len(points) >= 3:
+            w, V = np.linalg.eigh(q.T @ q)
+            R = V[:, ::-1].copy()
+        else:
+            R = np.eye(3)
+        if np.linalg.det(R) < 0:
+            R[:, 2] *= -1
+    local = q @ R
+    lo = np.percentile(local, percentile, axis=0)
+    hi = np.percentile(local, 100 - percentile, axis=0)
+    return mean + R @ ((lo + hi) / 2), hi - lo, R
+
+
+class LandmarkMap:
+    """Object landmarks from keyframe-local observations and the current keyframe poses."""
+
+    def __init__(self, config: LandmarksConfig, class_names: Sequence[str]) -> None:
+        self.config = config
+        self.class_names = tuple(class_names)
+        self._tracks: dict[int, _Track] = {}
+        self._next_id = 0
+        self._gate = float(chi2.ppf(config.gate_probability, 3))
+        self._up = None if config.up_axis == "none" else np.array(_UP[config.up_axis], np.float64)
+        self.recomputed: list[int] = []  # landmarks the last reanchor recomputed
+
+    # --- building ----------------------------------------------------------------------------
+
+    def update(
+        self, kf_id: int, observations: Sequence[ObjectObservation], poses: Mapping[int, np.ndarray]
+    ) -> LandmarkUpdate:
+        """Re-anchor to `poses` (T_world_cam by keyframe id; must hold `kf_id` and every keyframe
+        that saw a landmark), then associate the observations of keyframe `kf_id`."""
+        merged = list(self.reanchor(poses))
+        T = np.asarray(poses[int(kf_id)], np.float64)
+        R, t = T[:3, :3], T[:3, 3]
+        obs = list(observations)
+        for o in obs:
+            if o.kf_id != int(kf_id):
+                raise ValueError(f"observation of keyframe {o.kf_id} given for keyframe {kf_id}")
+        ids = [k for k, tr in self._tracks.items() if tr.value is not None]
+        cost = np.full((len(obs), len(ids)), np.inf)
+        for i, o in enumerate(obs):
+            c_w = R @ o.centroid_cam + t
+            S_o = R @ o.covariance_cam @ R.T
+            p_w = o.points_cam @ R.T + t
+            for j, lm_id in enumerate(ids):
+                lm = self._tracks[lm_id].value
+                if lm.class_id != o.class_id or int(kf_id) in lm.keyframes:
+                    continue
+                cost[i, j] = self._match_cost(c_w, S_o, p_w, lm)
+        assigned = [-1] * len(obs)
+        if len(obs) and len(ids):
+            big = 1e9
+            rows, cols = linear_sum_assignment(np.where(np.isfinite(cost), cost, big))
+            for r, c in zip(rows, cols):
+                if np.isfinite(cost[r, c]):
+                    assigned[r] = ids[c]
+        created = []
+        for i, o in enumerate(obs):
+            if assigned[i] < 0:
+                assigned[i] = self._next_id
+                self._tracks[self._next_id] = _Track(self._next_id, o.class_id)
+                created.append(self._next_id)
+                self._next_id += 1
+            tr = self._tracks[assigned[i]]
+            tr.observations.append(o)
+            self._recompute(tr, poses)
+        merged += self._merge_duplicates(poses, set(assigned))
+        final = [self._resolve(a, merged) for a in assigned]
+        return LandmarkUpdate(tuple(final), tuple(c for c in created if c in self._tracks), tuple(merged))
+
+    def reanchor(self, poses: Mapping[int, np.ndarray]) -> list[tuple[int, int]]:
+        """Recompute the landmarks whose keyframes' poses changed (only those: a keyframe moved
+        when its origin or the point 1 m in front of it moved by more than `reanchor_tolerance_m`),
+        then merge the duplicates the new poses reveal. Returns the (kept id, dropped id) merges."""
+        self.recomputed = []
+        for tr in self._tracks.values():
+            tol = self.config.reanchor_tolerance_m
+            if any(_moved(tr.poses_used.get(o.kf_id), poses[o.kf_id], tol) for o in tr.observations):
+                self._recompute(tr, poses)
+                self.recomputed.append(tr.id)
+        return self._merge_duplicates(poses, set(self.recomputed))
+
+    # --- reading -----------------------------------------------------------------------------
+
+    def landmarks(self, confirmed_only: bool = True) -> list[Landmark]:
+        """Landmarks by id; `confirmed_only`: seen by at least `min_observations` keyframes."""
+        out = [tr.value for _, tr in sorted(self._tracks.items()) if tr.value is not None]
+        if confirmed_only:
+            out = [lm for lm in out if lm.n_observations >= self.config.min_observations]
+        return out
+
+    def landmark(self, lm_id: int) -> Landmark:
+        return self._tracks[int(lm_id)].value
+
+    def observations(self, lm_id: int) -> list[ObjectObservation]:
+        """The keyframe-local observations of landmark `lm_id` (in the order they came)."""
+        return list(self._tracks[int(lm_id)].observations)
+
+    def __len__(self) -> int:
+        return len(self._tracks)
+
+    # --- internals ---------------------------------------------------------------------------
+
+    @staticmethod
+    def _resolve(lm_id: int, merged: list[tuple[int, int]]) -> int:
+        for keep, drop in merged:
+            if lm_id == drop:
+                lm_id = keep
+        return lm_id
+
+    def _recompute(self, tr: _Track, poses: Mapping[int, np.ndarray]) -> None:
+        cents, infos, pts, dists, scores = [], [], [], [], []
+        n_obs = len(tr.observations)
+        k_max = self.config.extent_max_observations
+        for_extent = set(np.unique(np.linspace(0, n_obs - 1, min(n_obs, k_max)).round().astype(int)).tolist())
+        for k, o in enumerate(tr.observations):
+            T = np.asarray(poses[o.kf_id], np.float64)
+            R, t = T[:3, :3], T[:3, 3]
+            cents.append(R @ o.centroid_cam + t)
+            infos.append(R @ np.diag(1.0 / o.sigmas_cam**2) @ R.T)
+            if k in for_extent:
+                pts.append(o.points_cam @ R.T + t)
+            dists.append(o.distribution)
+            scores.append(o.score)
+        info = np.sum(infos, axis=0)
+        cov = np.linalg.inv(info)
+        centroid = cov @ np.sum([I @ c for I, c in zip(infos, cents)], axis=0)
+        world, inverse = voxel_means(np.concatenate(pts), self.config.map_voxel_size_m)
+        if len(pts) > 1 and self.config.voxel_support_fraction > 0:
+            # voxels that few of the observations include (the floor around a table, a wall
+            # behind a chair: what each box catches from its own view) are not the object
+            owner = np.repeat(np.arange(len(pts)), [len(q) for q in pts])
+            pairs = np.unique(inverse.astype(np.int64) * len(pts) + owner)  # (voxel, observation) once
+            support = np.bincount(pairs // len(pts), minlength=len(world))
+            keep = support >= self.config.voxel_support_fraction * support.max()
+            if keep.sum() >= 3:
+                world = world[keep]
+        box_c, extent, R_box = _oriented_extent(world, self._up, self.config.extent_percentile)
+        yaw = 0.0
+        if self._up is not None:
+            e1, e2 = _horizontal_basis(self._up / np.linalg.norm(self._up))
+            yaw = float(np.arctan2(R_box[:, 0] @ e2, R_box[:, 0] @ e1))
+        n = len(tr.observations)
+        dist = np.mean(dists, axis=0)
+        kfs = tuple(sorted({o.kf_id for o in tr.observations}))
+        tr.value = Landmark(
+            tr.id, tr.class_id, self.class_names[tr.class_id] if tr.class_id < len(self.class_names) else str(tr.class_id),
+            float(np.mean(scores) * (1.0 - 0.5**n)), dist / dist.sum(), centroid, 0.5 * (cov + cov.T),
+            box_c, extent, R_box, yaw, n, kfs,
+        )
+        tr.world_points = world
+        tr.poses_used = {o.kf_id: np.array(poses[o.kf_id], np.float64) for o in tr.observations}
+
+    def _inside_fraction(self, points_m: np.ndarray, lm: Landmark) -> float:
+        """Fraction of world points inside the landmark's box grown by `box_margin_m`."""
+        if len(points_m) == 0:
+            return 0.0
+        local = (points_m - lm.box_centre_m) @ lm.rotation
+        return float(np.mean(np.all(np.abs(local) <= lm.extent_m / 2 + self.config.box_margin_m, axis=1)))
+
+    def _match_cost(self, c_w: np.ndarray, S: np.ndarray, points_w: np.ndarray, lm: Landmark) -> float:
+        """Association cost of a centroid (covariance S) with its points against a landmark:
+        the Mahalanobis distance squared when inside the gate (and the centroids closer than
+        `max_association_distance_m`), else gate x (1 - overlap) when enough of the points lie in
+        the landmark's box, else inf."""
+        d = c_w - lm.centroid_m
+        if np.linalg.norm(d) <= self.config.max_association_distance_m:
+            m2 = float(d @ np.linalg.solve(S + lm.covariance_m2, d))
+            if m2 <= self._gate:
+                return m2
+        reach = np.linalg.norm(lm.extent_m) / 2 + self.config.box_margin_m + self.config.max_association_distance_m
+        if np.linalg.norm(c_w - lm.box_centre_m) > reach:
+            return np.inf
+        frac = self._inside_fraction(points_w, lm)
+        return self._gate * (1.0 - frac) if frac >= self.config.overlap_fraction else np.inf
+
+    def _merge_duplicates(self, poses: Mapping[int, np.ndarray], touched: set[int]) -> list[tuple[int, int]]:
+        """Merge duplicate pairs with at least one landmark in `touched` (those that changed);
+        the one with more observations (then the lower id) is kept and counts as changed."""
+        merged: list[tuple[int, int]] = []
+        touched = {t for t in touched if t in self._tracks}
+        while touched:
+            a_id = min(touched)
+            touched.discard(a_id)
+            a = self._tracks[a_id]
+            for b in sorted(self._tracks.values(), key=lambda tr: (-len(tr.observations), tr.id)):
+                la, lb = a.value, b.value
+                if b.id == a.id or la.class_id != lb.class_id or set(la.keyframes) & set(lb.keyframes):
+                    continue
+                reach = (np.linalg.norm(la.extent_m) + np.linalg.norm(lb.extent_m)) / 2 + self.config.max_association_distance_m
+                if np.linalg.norm(la.box_centre_m - lb.box_centre_m) > reach:
+                    continue
+                small, big = (b, a) if len(b.world_points) <= len(a.world_points) else (a, b)
+                if not np.isfinite(self._match_cost(small.value.centroid_m, small.value.covariance_m2, small.world_points, big.value)):
+                    continue
+                keep, drop = sorted((a, b), key=lambda tr: (-len(tr.observations), tr.id))
+                keep.observations.extend(drop.observations)
+                del self._tracks[drop.id]
+                touched.discard(drop.id)
+                self._recompute(keep, poses)
+                merged.append((keep.id, drop.id))
+                touched.add(keep.id)
+                break
+        return merged

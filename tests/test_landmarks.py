@@ -1,0 +1,371 @@
+"""Object landmarks: segmentation of boxes into object observations, association across keyframes,
+re-anchoring and duplicate merging after a pose change, landmark factors in the pose graph, and
+real 7-Scenes frames with the ONNX detector (one landmark per physical object)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from backend.graph import LandmarkMeasurement, PoseGraph
+from slam.config import load_config
+from slam.types import CameraIntrinsics, Detections, OdometryEdge
+from semantics.labels import label_keyframe
+from semantics.landmarks import LandmarkMap, ObjectObservation, segment_objects
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+KITCHEN = SHARED / "data" / "7scenes-redkitchen"
+MODEL = SHARED / "models" / "yolox-nano" / "yolox_nano.onnx"
+CAM = CameraIntrinsics(100.0, 100.0, 49.5, 39.5, 100, 80)
+
+
+def _cfg(**landmarks):
+    return load_config(overrides=[f"landmarks.{k}={v}" for k, v in landmarks.items()])
+
+
+def _T(yaw_rad: float = 0.0, t=(0.0, 0.0, 0.0)) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("y", yaw_rad).as_matrix()
+    T[:3, 3] = t
+    return T
+
+
+def _dets(boxes, scores, classes):
+    return Detections(np.array(boxes, np.float32).reshape(-1, 4), np.array(scores, np.float32),
+                      np.array(classes, np.int64), 0.0)
+
+
+def _box_obs(kf_id: int, centre_cam, size=(0.3, 0.3, 0.3), class_id=0, n=6, score=0.9, sigma=0.03):
+    """An object observation of a cube of points in a keyframe's camera frame."""
+    g = (np.arange(n) + 0.5) / n - 0.5
+    pts = np.stack(np.meshgrid(g, g, g), axis=-1).reshape(-1, 3) * np.array(size) + np.asarray(centre_cam, float)
+    dist = np.full(4, 0.1)
+    dist[class_id] = 0.7
+    return ObjectObservation(kf_id, class_id, score, -1, np.zeros(4), pts, pts.mean(axis=0), dist,
+                             np.full(3, sigma))
+
+
+# --- segmentation --------------------------------------------------------------------------------
+
+
+def test_object_in_front_of_a_wall_is_segmented_from_its_box():
+    """A 20 x 20 px square at 1.5 m in front of a wall at 3 m; its box is larger than the object.
+    The observation holds only the object's points (the wall through the box is cut off by the
+    depth band), centroid on the object; a box of the same class on the same object is no second
+    object; a weak box makes none."""
+    cfg = _cfg()
+    depth = np.full((80, 100), 3.0, np.float32)
+    depth[30:50, 40:60] = 1.5
+    dets = _dets([[35, 25, 65, 55], [38, 28, 62, 52], [0, 0, 20, 20]], [0.9, 0.8, 0.1], [1, 1, 0])
+    obs = label_keyframe(3, depth, CAM, dets, 2, voxel_size_m=0.02, max_distance_m=4.0, background_boost=0.1)
+    objs = segment_objects(obs, dets, CAM, cfg.landmarks)
+    assert len(objs) == 1
+    o = objs[0]
+    assert o.kf_id == 3 and o.class_id == 1 and o.score == pytest.approx(0.9)
+    assert np.all(np.abs(o.points_cam[:, 2] - 1.5) < 0.02)
+    # the object spans u 40-60 px, v 30-50 px at 1.5 m: x in [-0.14, 0.16], y in [-0.14, 0.16]
+    np.testing.assert_allclose(o.centroid_cam, [0.0075, 0.0075, 1.5], atol=0.02)
+    assert o.distribution.argmax() == 1 and o.distribution.sum() == pytest.approx(1.0)
+    # depth sigma: base + quadratic z^2, combined with the view term (15 % of a 0.3 m extent)
+    depth_sigma = 0.005 + 0.0025 * 1.5**2
+    view = 0.15 * np.ptp(o.points_cam, axis=0).max()
+    np.testing.assert_allclose(o.sigmas_cam, [view, view, np.hypot(view, depth_sigma)], rtol=1e-9)
+
+
+# --- association, re-anchoring, merging ------------------------------------------------------------
+
+
+def test_observations_associate_and_a_corrected_pose_merges_the_duplicate():
+    """One object seen from keyframes 0, 1, 2: with keyframe 2's pose off by 0.8 m the third view
+    starts a second landmark; once the pose is corrected the re-anchoring merges it back."""
+    cfg = _cfg(up_axis="-y", min_observations=1)
+    lmap = LandmarkMap(cfg.landmarks, ("chair", "table", "cup"))
+    poses = {0: np.eye(4), 1: _T(0.3, (0.5, 0.0, 0.0)), 2: _T(-0.4, (-0.6, 0.0, 0.2))}
+    obj_world = np.array([0.2, 0.1, 2.0])
+
+    def seen_from(k, T_true):
+        c = (np.linalg.inv(T_true) @ np.append(obj_world, 1.0))[:3]
+        return _box_obs(k, c)
+
+    assert lmap.update(0, [seen_from(0, poses[0])], poses).assigned == (0,)
+    assert lmap.update(1, [seen_from(1, poses[1])], poses).assigned == (0,)
+    wrong = dict(poses)
+    wrong[2] = _T(0.0, (0.8, 0.0, 0.0)) @ poses[2]
+    up = lmap.update(2, [seen_from(2, poses[2])], wrong)
+    assert up.assigned == (1,) and up.created == (1,) and up.merged == ()
+    assert len(lmap.landmarks()) == 2
+    merged = lmap.reanchor(poses)
+    assert merged == [(0, 1)]
+    assert lmap.recomputed == [1]  # only the landmark seen by the moved keyframe
+    (lm,) = lmap.landmarks()
+    assert lm.id == 0 and lm.n_observations == 3 and lm.keyframes == (0, 1, 2)
+    np.testing.assert_allclose(lm.centroid_m, obj_world, atol=1e-9)
+    np.testing.assert_allclose(lm.box_centre_m, obj_world, atol=1e-9)
+    # three yawed copies of a cube (points 0.25 m apart at the ends): vertical extent exact, the
+    # horizontal ones between the cube's side and its union's diagonal
+    assert lm.extent_m[2] == pytest.approx(0.25) and np.all((lm.extent_m[:2] > 0.25) & (lm.extent_m[:2] < 0.36))
+    np.testing.assert_allclose(lm.rotation[:, 2], [0, -1, 0], atol=1e-12)
+    assert lm.confidence == pytest.approx(0.9 * (1 - 0.5**3))
+    # centroid covariance: three observations of 3 cm isotropic noise
+    np.testing.assert_allclose(lm.covariance_m2, np.eye(3) * 0.03**2 / 3, atol=1e-12)
+
+
+def test_reanchor_moves_landmarks_rigidly_and_keeps_two_objects_seen_together():
+    """Two chairs 0.35 m apart seen together by both keyframes stay two landmarks (never merged,
+    though within the gate); moving every pose by one rigid motion moves every landmark by it."""
+    cfg = _cfg(up_axis="-y", min_observations=2)
+    lmap = LandmarkMap(cfg.landmarks, ("chair", "table", "cup"))
+    poses = {0: np.eye(4), 1: _T(0.2, (0.3, 0.0, 0.1))}
+    chairs = [np.array([0.0, 0.0, 2.0]), np.array([0.35, 0.0, 2.0])]
+    for k in (0, 1):
+        obs = [_box_obs(k, (np.linalg.inv(poses[k]) @ np.append(c, 1))[:3], size=(0.3, 0.3, 0.3)) for c in chairs]
+        lmap.update(k, obs, poses)
+    lms = lmap.landmarks()
+    assert len(lms) == 2 and all(lm.n_observations == 2 for lm in lms)
+    before = {lm.id: lm for lm in lms}
+    G = _T(0.7, (1.0, -0.5, 3.0))
+    moved = {k: G @ T for k, T in poses.items()}
+    assert lmap.reanchor(moved) == []
+    assert sorted(lmap.recomputed) == [0, 1]
+    for lm in lmap.landmarks():
+        b = before[lm.id]
+        np.testing.assert_allclose(lm.centroid_m, G[:3, :3] @ b.centroid_m + G[:3, 3], atol=1e-9)
+        np.testing.assert_allclose(lm.covariance_m2, G[:3, :3] @ b.covariance_m2 @ G[:3, :3].T, atol=1e-12)
+        # the points are voxelised on the world grid for the extent: equal up to a voxel
+        np.testing.assert_allclose(lm.extent_m, b.extent_m, atol=cfg.landmarks.map_voxel_size_m)
+    assert lmap.reanchor(moved) == [] and lmap.recomputed == []  # nothing moved: nothing recomputed
+    nudged = {k: _T(0.0, (0.0005, 0.0, 0.0)) @ T for k, T in moved.items()}  # 0.5 mm < 2 mm tolerance
+    assert lmap.reanchor(nudged) == [] and lmap.recomputed == []
+    nudged[1] = _T(0.0, (0.005, 0.0, 0.0)) @ moved[1]  # 5 mm: both landmarks saw keyframe 1
+    lmap.reanchor(nudged)
+    assert sorted(lmap.recomputed) == [0, 1]
+
+
+# --- landmarks in the pose graph --------------------------------------------------------------------
+
+
+def _square() -> list[np.ndarray]:
+    poses, cur = [], np.eye(4)
+    for _side in range(4):
+        for _ in range(4):
+            poses.append(cur.copy())
+            cur = cur @ _T(t=(0.0, 0.0, 0.5))
+        cur = cur @ _T(np.pi / 2)
+    poses.append(cur.copy())
+    return poses
+
+
+def _graph_with_landmarks(use_landmarks: bool, merge_pairs: bool = False) -> tuple[PoseGraph, list[np.ndarray], np.ndarray]:
+    """The square of test_backend with biased odometry; landmarks on a ring outside it, each
+    observed (with 1 cm noise) by every keyframe that has it 0.3-3.5 m in front. `merge_pairs`:
+    only the first four and the last four keyframes observe landmarks, and the last ones give
+    them new ids (k + 100), as if the association had missed them."""
+    gt = _square()
+    rng = np.random.default_rng(4)
+    ang = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    lms = np.stack([1.0 + 2.2 * np.cos(ang), -0.3 + 0.2 * np.sin(3 * ang), 1.0 + 2.2 * np.sin(ang)], axis=1)
+    graph = PoseGraph(load_config().backend)
+    bias = _T(np.deg2rad(0.7), (0.01, 0.0, 0.0))
+    added: set[int] = set()
+    for i, T in enumerate(gt):
+        edge = None if i == 0 else OdometryEdge(i - 1, i, np.linalg.inv(gt[i - 1]) @ T @ bias, np.full(6, 0.02))
+        graph.add_keyframe(i, T, edge)
+        if not use_landmarks or (merge_pairs and 3 < i < 13):
+            continue
+        meas = []
+        for k, p in enumerate(lms):
+            p_cam = (np.linalg.inv(T) @ np.append(p, 1.0))[:3]
+            if not (0.3 < p_cam[2] < 3.5 and abs(p_cam[0]) < p_cam[2]):
+                continue
+            lm_id = k + 100 if merge_pairs and i >= 13 else k
+            if lm_id not in added:
+                T_est = graph.pose(i)
+                graph.add_landmark(lm_id, (T_est @ np.append(p_cam, 1.0))[:3])
+                added.add(lm_id)
+            meas.append(LandmarkMeasurement(lm_id, p_cam + rng.normal(0, 0.01, 3), np.full(3, 0.02)))
+        graph.add_landmark_observations(i, meas)
+    return graph, gt, lms
+
+
+def _errors(graph: PoseGraph, gt: list[np.ndarray]) -> np.ndarray:
+    poses = graph.poses()
+    return np.array([np.linalg.norm(poses[i][:3, 3] - gt[i][:3, 3]) for i in range(len(gt))])
+
+
+def test_landmark_observations_remove_odometry_drift():
+    plain, gt, _ = _graph_with_landmarks(False)
+    with_lm, _, lms = _graph_with_landmarks(True)
+    e0, e1 = _errors(plain, gt), _errors(with_lm, gt)
+    assert e0[-1] > 0.2  # ~27 cm of drift at the end without landmarks
+    assert e1[-1] < e0[-1] / 5 and e1.max() < 0.06, (e0[-1], e1)
+    pos = with_lm.landmark_positions()
+    assert len(pos) >= 10 and with_lm.num_landmark_observations > 40
+    err = [np.linalg.norm(pos[k] - lms[k]) for k in pos]
+    assert max(err) < 0.08, err
+
+
+def test_merging_duplicate_landmarks_closes_the_loop():
+    """Seen at the start and again at the end of the square under other ids, the objects do not
+    tie the end to the start (odometry drift stays); merging each duplicate pair closes the loop."""
+    graph, gt, lms = _graph_with_landmarks(True, merge_pairs=True)
+    before = _errors(graph, gt)[-1]
+    pos = graph.landmark_positions()
+    pairs = [(k, k + 100) for k in range(len(lms)) if k in pos and k + 100 in pos]
+    assert len(pairs) >= 3
+    for keep, drop in pairs:
+        graph.merge_landmarks(keep, drop)
+    after = _errors(graph, gt)[-1]
+    pos2 = graph.landmark_positions()
+    assert all(drop not in pos2 and keep in pos2 for keep, drop in pairs)
+    assert before > 0.2 and after < before / 3, (before, after)  # 24 cm -> 6 cm
+    for keep, _ in pairs:
+        assert np.linalg.norm(pos2[keep] - lms[keep]) < 0.08
+    with pytest.raises(ValueError, match="never added"):
+        graph.add_landmark_observation(3, 999, np.array([0.0, 0.0, 1.0]), np.full(3, 0.02))
+
+
+# --- real frames ---------------------------------------------------------------------------------------
+
+
+def _kitchen_run(segments, keyframe_every: int, cfg):
+    """Detection (every detect_every_n_frames) + median flow + labelling + landmarks over the
+    frame ranges in `segments` (the tracker restarts at each), a keyframe every
+    `keyframe_every` frames with its ground-truth pose. Returns the map, the poses and the
+    confirmed landmarks after each segment."""
+    from slam.sources.base import depth_mm_to_m
+    from slam.sources.images import read_depth_raw, read_rgb
+    from semantics.detector import make_detector
+    from semantics.labels import label_keyframe_with_config
+    from semantics.tracking import BoxTracker
+
+    sc = cfg.semantics
+    cam = CameraIntrinsics(585.0, 585.0, 320.0, 240.0, 640, 480)
+    det = make_detector(f"onnx:{MODEL}", sc)
+    lmap = LandmarkMap(cfg.landmarks, sc.classes)
+    poses: dict[int, np.ndarray] = {}
+    snapshots = []
+    for frames in segments:
+        tracker = BoxTracker(sc)
+        for i in frames:
+            rgb = read_rgb(KITCHEN / f"frame-{i:06d}.color.jpg")
+            d = det.detect(rgb, None, i / 30) if i % sc.detect_every_n_frames == 0 else None
+            boxes = tracker.update(rgb, d, i / 30)
+            if i % keyframe_every == 0:
+                depth = depth_mm_to_m(read_depth_raw(KITCHEN / f"frame-{i:06d}.depth.png"))
+                poses[i] = np.loadtxt(KITCHEN / f"frame-{i:06d}.pose.txt")
+                kobs = label_keyframe_with_config(i, depth, cam, boxes.as_detections(), sc)
+                lmap.update(i, segment_objects(kobs, boxes, cam, cfg.landmarks), poses)
+        snapshots.append(lmap.landmarks())
+    return lmap, poses, snapshots
+
+
+@pytest.fixture(scope="module")
+def kitchen():
+    if not MODEL.exists() or not (KITCHEN / "frame-000999.color.jpg").exists():
+        pytest.skip(f"needs {MODEL} and {KITCHEN} (../shared reference data)")
+    return _kitchen_run([range(151), range(900, 1000)], 10, _cfg(up_axis="none"))
+
+
+def _by_class(lms):
+    out = {}
+    for lm in lms:
+        out.setdefault(lm.class_name, []).append(lm)
+    return out
+
+
+def _no_duplicates(lms, min_gap_m=0.3):
+    for group in _by_class(lms).values():
+        for i, a in enumerate(group):
+            for b in group[i + 1:]:
+                assert np.linalg.norm(a.centroid_m - b.centroid_m) > min_gap_m, (a.class_name, a.id, b.id)
+
+
+def test_kitchen_one_landmark_per_object(kitchen):
+    """Frames 0-150 of redkitchen (looked at: the dining table with a mug on it, the chair beside
+    it on the left, the chair behind it, the front chair's back at the bottom edge in the first
+    frames only; then the counter), ONNX every 5th frame, median flow between, a keyframe every
+    10th frame with its ground-truth pose: one confirmed landmark for the table, one for the cup,
+    one each for the two chairs, no duplicates; the cup lies on the table."""
+    _, poses, (lms, _) = kitchen
+    by_class = _by_class(lms)
+    assert len(by_class.get("table", [])) == 1 and len(by_class.get("cup", [])) == 1, by_class.keys()
+    chairs = by_class.get("chair", [])
+    assert len(chairs) == 2, [(c.centroid_m, c.keyframes) for c in chairs]
+    _no_duplicates(lms)
+    table, cup = by_class["table"][0], by_class["cup"][0]
+    assert table.n_observations >= 8 and cup.n_observations >= 8  # seen in frames 0-80
+    assert all(c.n_observations >= 5 for c in chairs)
+    # the cup sits on the table top: inside the table's box grown by 10 cm, above its centre
+    local = table.rotation.T @ (cup.centroid_m - table.box_centre_m)
+    assert np.all(np.abs(local) <= table.extent_m / 2 + 0.10), (local, table.extent_m)
+    up = -poses[0][:3, 1]  # the first camera is roughly upright: its -y is about up
+    assert (cup.centroid_m - table.centroid_m) @ up > 0.03
+    assert 0.8 < table.extent_m.max() < 2.0 and cup.extent_m.max() < 0.4
+
+
+def test_kitchen_loop_end_sees_the_same_landmarks(kitchen):
+    """Frames 900-999 come back to the table (looked at: the mug and a small cup on the table, the
+    two chairs behind it, the chair on the left at the edge from frame 970, two screens on the
+    wall): the table, the cup and both chairs of the start are observed again by their own
+    landmarks; the table stays one landmark, the second cup, the second chair behind the table and
+    the two screens are one each, no duplicates. Re-anchoring with every pose moved rigidly moves every landmark with them."""
+    lmap, poses, (start, end) = kitchen
+    by_id = {lm.id: lm for lm in end}
+    for lm in start:
+        if lm.class_name in ("table", "cup", "chair"):
+            assert max(by_id[lm.id].keyframes) >= 900, (lm.class_name, lm.id, by_id[lm.id].keyframes)
+    by_class = _by_class(end)
+    assert len(by_class["table"]) == 1 and len(by_class["cup"]) == 2 and len(by_class["monitor"]) == 2
+    assert len(by_class["chair"]) == 3, [(c.id, c.centroid_m, c.keyframes) for c in by_class["chair"]]
+    _no_duplicates(end)
+    G = _T(0.5, (0.2, 0.1, -0.3))
+    before = {lm.id: lm.centroid_m for lm in lmap.landmarks(confirmed_only=False)}
+    assert lmap.reanchor({k: G @ T for k, T in poses.items()}) == []
+    for lm in lmap.landmarks(confirmed_only=False):
+        np.testing.assert_allclose(lm.centroid_m, G[:3, :3] @ before[lm.id] + G[:3, 3], atol=1e-9)
+
+
+def test_loop_closure_merges_the_objects_seen_again():
+    """Objects on a ring around the drifting square, seen through LandmarkMap + PoseGraph
+    (slam/objects.py) from the first and the last four keyframes: at the end of the square the drift (~27 cm) makes the objects of the start
+    look like new ones; once the true loop is accepted, re-anchoring merges every duplicate, in
+    the map and in the graph, and each object is one landmark near its true position."""
+    from slam.objects import add_keyframe_objects, reanchor_objects
+    from slam.types import LoopConstraint
+
+    cfg = _cfg(up_axis="-y", min_observations=1)
+    gt = _square()
+    ang = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    objs = np.stack([1.0 + 2.2 * np.cos(ang), np.zeros(8), 1.0 + 2.2 * np.sin(ang)], axis=1)
+    lmap = LandmarkMap(cfg.landmarks, ("chair", "table", "cup"))
+    graph = PoseGraph(cfg.backend)
+    bias = _T(np.deg2rad(0.7), (0.01, 0.0, 0.0))
+    visible: set[int] = set()
+    for i, T in enumerate(gt):
+        edge = None if i == 0 else OdometryEdge(i - 1, i, np.linalg.inv(gt[i - 1]) @ T @ bias, np.full(6, 0.02))
+        graph.add_keyframe(i, T, edge)
+        seen = []
+        for k, p in enumerate(objs if i <= 3 or i >= 13 else []):  # objects only near the start
+            c = (np.linalg.inv(T) @ np.append(p, 1.0))[:3]
+            if 0.3 < c[2] < 3.5 and abs(c[0]) < c[2]:
+                seen.append(_box_obs(i, c, size=(0.2, 0.2, 0.2), class_id=k % 3, sigma=0.01))
+                visible.add(k)
+        add_keyframe_objects(lmap, graph, i, seen)
+    objs = objs[sorted(visible)]
+    drifted = len(lmap.landmarks())
+    assert len(objs) >= 4 and drifted > len(objs)  # duplicates before the loop
+    n = len(gt) - 1
+    decision = graph.add_loop(LoopConstraint(n, 0, np.linalg.inv(gt[0]) @ gt[n], np.full(6, 0.01), 0.9, 100))
+    assert decision.accepted, decision.reason
+    merged = reanchor_objects(lmap, graph)
+    assert len(merged) == drifted - len(objs)
+    lms = lmap.landmarks()
+    assert len(lms) == len(objs) and len(graph.landmark_positions()) == len(objs)
+    for lm in lms:
+        err = np.linalg.norm(objs - lm.centroid_m, axis=1)
+        assert err.min() < 0.08 and lm.class_id == sorted(visible)[int(np.argmin(err))] % 3
+    for lm_id, p in graph.landmark_positions().items():
+        assert np.linalg.norm(p - lmap.landmark(lm_id).centroid_m) < 0.05
