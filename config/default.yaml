@@ -14,3 +14,293 @@ source:
 # Fallback intrinsics, used only when the source carries none (no CameraInfo, no
 # camera-intrinsics.txt). null = none; a source without intrinsics is then an error.
 camera: null
+
+# ORB features on the colour image, lifted to 3D with the depth map (frontend/features.py).
+features:
+  max_features: 1000         # ORB keypoints per frame, count
+  scale_factor: 1.2          # ORB pyramid scale between levels, ratio
+  pyramid_levels: 8          # ORB pyramid levels, count
+  fast_threshold: 20         # FAST corner threshold, grey levels
+  image_scale: 1.0           # detect on the grey image resized by this factor, ratio
+  min_depth_m: 0.3           # depth below this is no depth, m
+  max_depth_m: 4.5           # depth beyond this is no depth, m
+  depth_window_px: 2         # half-size of the depth window checked around a keypoint, px
+  max_depth_spread: 0.04     # no depth where the window's (max-min)/depth exceeds this (edges), ratio
+  opencv_threads: 1          # cv2.setNumThreads for the frontend (0 = OpenCV default), count
+  colour_focal_scale: 1.0    # colour camera focal / the source's (depth) intrinsics; 1 = registered images, ratio
+
+# Frame-to-keyframe visual odometry, KISS-ICP depth fallback (frontend/odometry.py, icp.py).
+# Edge sigmas: rotation rad, translation m.
+odometry:
+  match_ratio: 0.85          # Lowe ratio between best and second match, ratio
+  max_hamming_bits: 64       # largest descriptor distance of a match, bits
+  prior_gate_px: 50.0        # drop matches farther than this from the motion prior's prediction, px
+  ransac_reprojection_px: 3.0  # PnP RANSAC inlier threshold, px
+  ransac_iterations: 100     # PnP RANSAC iterations, count
+  ransac_confidence: 0.99    # PnP RANSAC confidence, probability
+  refine_iterations: 8       # Gauss-Newton refinement iterations, count
+  huber_px: 2.0              # Huber threshold of the refinement, px
+  min_inliers: 20            # fewest PnP inliers for a tracked frame, count
+  symmetric_refinement: true # average the PnP pose with the reverse refinement (frame depth -> keyframe pixels)
+  min_sigma_rot_rad: 0.002   # floor of an odometry edge's rotation sigma, rad
+  min_sigma_trans_m: 0.003   # floor of an odometry edge's translation sigma, m
+  sigma_scale: 9.0           # factor on the PnP covariance sigmas (correlated errors, depth/colour misalignment), ratio
+  icp_fallback: true         # use KISS-ICP on the depth cloud when features fail
+  icp_stride_px: 4           # depth image subsampling for the ICP cloud, px
+  icp_min_range_m: 0.3       # KISS-ICP data.min_range, m
+  icp_max_range_m: 5.0       # KISS-ICP data.max_range (its default is 100 m for LiDAR), m
+  icp_voxel_size_m: 0.05     # KISS-ICP mapping.voxel_size, m
+  icp_max_points_per_voxel: 20  # KISS-ICP mapping.max_points_per_voxel, count
+  icp_initial_threshold_m: 0.1  # KISS-ICP adaptive_threshold.initial_threshold, m
+  icp_min_motion_m: 0.01     # KISS-ICP adaptive_threshold.min_motion_th, m
+  icp_max_iterations: 50     # KISS-ICP registration.max_num_iterations, count
+  icp_min_points: 500        # fewest valid depth points for ICP, count
+  icp_max_correction_m: 0.15 # reject an ICP pose farther than this from the prior, m
+  icp_max_correction_deg: 10.0  # reject an ICP pose rotated more than this from the prior, deg
+  icp_sigma_rot_rad: 0.02    # rotation sigma of an ICP odometry edge, rad
+  icp_sigma_trans_m: 0.03    # translation sigma of an ICP odometry edge, m
+  lost_sigma_rot_rad: 0.5    # rotation sigma of an edge across lost frames, rad
+  lost_sigma_trans_m: 0.5    # translation sigma of an edge across lost frames, m
+
+# When the tracked frame becomes a keyframe (frontend/keyframes.py).
+keyframes:
+  max_translation_m: 0.25    # new keyframe after this much motion from the keyframe, m
+  max_rotation_deg: 15.0     # new keyframe after this much rotation from the keyframe, deg
+  min_inliers: 50            # new keyframe when PnP inliers against the keyframe fall below this, count
+  min_inlier_fraction: 0.55  # ... or below this fraction of the first tracked frame's inliers, ratio
+  max_frames: 150            # new keyframe after this many frames at the latest, count
+  min_frames: 2              # no new keyframe sooner (unless tracking degrades), count
+
+# Bag-of-words loop detection and geometric verification (frontend/vocabulary.py, bow.py, loops.py).
+loops:
+  enabled: true              # detect loops at all
+  word_radius_bits: 48       # a descriptor joins the nearest word within this distance, else founds one, bits
+  bow_features: 400          # strongest keypoints of a keyframe that enter its bag of words, count
+  exclude_recent_s: 10.0     # no candidates from the last this many seconds, s
+  normalization_keyframes: 3 # normalise by the best score against this many most recent keyframes, count
+  min_reference_score: 0.01  # skip the query when its score against recent keyframes is below this, score
+  min_normalized_score: 0.15 # least BoW score / recent-keyframe score of a candidate, ratio
+  min_common_words: 0.05     # least shared words of a candidate, fraction of the query's words
+  island_keyframes: 3        # candidates within this many keyframe ids form one island, count
+  temporal_consistency: 2    # consecutive queries whose islands agree before verification, count
+  max_islands: 3             # best islands followed and verified per query, count
+  max_verifications: 2       # keyframes of an island verified per query (until one passes), count
+  match_ratio: 0.85          # Lowe ratio of the verification matches, ratio
+  max_hamming_bits: 64       # largest descriptor distance of a verification match, bits
+  ransac_reprojection_px: 4.0  # verification PnP RANSAC inlier threshold, px
+  ransac_iterations: 500     # verification PnP RANSAC iterations, count
+  min_inliers: 40            # fewest PnP inliers of a verified loop, count
+  min_inlier_fraction: 0.25  # fewest inliers / matches of a verified loop, ratio
+  max_translation_m: 3.0     # reject a loop whose relative pose moves more than this, m
+  max_rotation_deg: 35.0     # reject a loop turning more than this (ORB is not affine invariant; wide-angle poses err 3-6 deg), deg
+  min_sigma_rot_rad: 0.01    # floor of a loop's rotation sigma, rad
+  min_sigma_trans_m: 0.02    # floor of a loop's translation sigma, m
+  sigma_scale: 9.0           # factor on the loop PnP covariance sigmas, ratio
+
+# GTSAM pose graph over keyframes (backend/graph.py). Sigmas: rotation rad, translation m.
+backend:
+  prior_rotation_sigma_rad: 1.0e-6   # prior on the first keyframe, rotation 1-sigma, rad
+  prior_translation_sigma_m: 1.0e-6  # prior on the first keyframe, translation 1-sigma, m
+  loop_robust_kernel: cauchy         # robust M-estimator on loop factors: cauchy, huber, dcs, none
+  loop_robust_width: 1.0             # robust kernel parameter, whitened units (sigmas)
+  loop_gate_probability: 0.999       # chi-square (6 dof) quantile of the loop consistency gate
+  loop_check_max_iterations: 50      # Levenberg-Marquardt iterations of a loop's trial optimisation
+  loop_update_iterations: 2          # iSAM2 update iterations after an accepted loop
+  relinearize_threshold: 0.01        # iSAM2 relinearisation threshold, rad or m (tangent delta)
+  relinearize_skip: 1                # iSAM2 relinearises every N updates
+  landmark_robust_kernel: huber      # robust M-estimator on landmark observation factors: cauchy, huber, dcs, none
+  landmark_robust_width: 1.345       # landmark robust kernel parameter, whitened units (sigmas)
+  landmark_merge_sigma_m: 1.0e-3     # merged landmarks tied by a zero Point3 difference with this sigma, m
+
+# Evaluation (`slam eval traj`, `slam eval loops`).
+evaluation:
+  association_max_dt_s: 0.02         # stamp association: max |t_est - t_gt|, s (TUM tools' default)
+  rpe_delta_frames: 1                # RPE over pose pairs this many poses apart
+  rpe_delta_s: 1.0                   # second RPE over pose pairs this far apart, s
+  loop_true_max_distance_m: 0.75     # a loop is true when GT camera centres are this close, m
+  loop_true_max_angle_deg: 45.0      # ... and GT orientations differ by at most this, deg
+  loop_min_time_gap_s: 10.0          # GT loop pairs are at least this far apart in time, s
+  loop_pose_max_error_m: 0.10        # accepted loop's relative pose agrees with GT: translation, m
+  loop_pose_max_error_deg: 5.0       # ... and rotation, deg
+  landmark_match_distance_m: 0.5     # eval semantics: landmark matches a GT object of its class this close, m
+  landmark_position: box_centre    # eval semantics compares box centres (box_centre) or centroids (centroid)
+  landmark_min_gt_frames: 10         # GT objects boxed in fewer frames are not counted in recall, frames
+  semantic_box_margin_m: 0.03        # map points within this of a GT object's box take its class, m
+  semantic_class_aliases: {desk: table, tv: monitor}   # GT class -> project class (others by name)
+
+# Semantics (semantics/): detectors, median-flow box tracking (thesis §4.2), per-point class
+# distributions (§4.3), depth encodings (§4.1). Classes index `classes`; background comes last.
+semantics:
+  detector: none                 # none | onnx:MODEL.onnx | file:DETECTIONS.json
+  classes: [chair, table, sofa, bed, monitor, cup, bottle, laptop, plant, book, keyboard,
+            microwave, oven, sink, refrigerator, toilet, clock, vase]   # project classes
+  class_map: coco_classes.yaml   # COCO name -> project class (a path, or a file in config/)
+  score_threshold: 0.3           # detections below this score are dropped, [0, 1]
+  nms_iou: 0.45                  # per-class NMS IoU threshold (SSD's 0.45, §3.1.3), [0, 1]
+  onnx_input_size_px: 416        # square input of YOLOX-style ONNX models, px
+  onnx_pad_value: 114            # letterbox padding of the ONNX input, grey level 0-255
+  file_stamp_tolerance_s: 0.02   # file detector: nearest stamp within this, s
+  detect_every_n_frames: 5       # detector every N frames (and on keyframes), frames
+  track_match_iou: 0.7           # same-class detection above this IoU replaces a tracked box
+  track_window_frames: 15        # moving average of tracked scores over W frames, frames
+  track_min_score: 0.05          # tracked boxes below this score are dropped, [0, 1]
+  track_grid_points: 10          # median flow: N x N grid of points per box, points per side
+  track_lk_window_px: 11         # Lucas-Kanade window side, px
+  track_lk_levels: 3             # Lucas-Kanade pyramid levels, levels
+  track_fb_error_max_px: 2.0     # forward-backward error above this drops a point, px
+  track_lk_error_max: 20.0       # LK patch error (mean |grey difference|) above this drops a point, 0-255
+  track_max_residual_px: 10.0    # median |displacement - median| above this fails a track, px
+  track_min_points: 4            # fewer surviving points than this fails a track, points
+  track_min_box_px: 4.0          # boxes narrower/lower than this after clipping are dropped, px
+  label_max_distance_m: 4.0      # no class distribution for depth beyond this, m
+  label_voxel_size_m: 0.05       # voxel size of keyframe points and of the fused map, m
+  label_pixel_stride: 2          # back-project every N-th depth pixel in u and v, px
+  label_background_boost: 0.10   # pixels in no box: background score raised by 10 %, fraction
+  label_max_box_score: 0.99      # box scores clipped to this, so no class reaches probability 0
+  eval_iou_threshold: 0.5        # `slam eval detections`: match at this IoU (§3.1.4), [0, 1]
+  eval_ap_method: 11point        # AP: 11-point max-precision (thesis Table 3.2) | area (VOC 2010+)
+  encoding_max_depth_m: 8.0      # depth encodings map [0, this] onto the colour scale, m
+  overlay_grey_min: 0.6          # RGB-overlaid depth: grey shifted into [0.6, 1.4], lower end
+  overlay_grey_max: 1.4          # ... upper end
+  ssd_threads: 1                 # ssd detector: torch threads when built (0 = torch default), threads
+  ssd_top_k: 200                 # ssd detector: candidates per class before NMS, boxes
+  ssd_max_detections: 100        # ssd detector: detections per frame after NMS, boxes
+  ssd_fusion: detection          # ssd:A,B fusion: detection (NMS over the union) | decision (average per default box)
+  ssd_decision_weight: 0.5       # decision-level fusion: weight of network A, [0, 1]
+  ssd_input_width_px: 160        # train-detector: network input width (frames are resized to it), px
+  ssd_input_height_px: 120       # train-detector: network input height, px
+  ssd_train_epochs: 30           # train-detector: passes over the training frames, epochs
+  ssd_train_batch_size: 16       # train-detector: frames per iteration, frames
+  ssd_train_lr: 0.01             # train-detector: AdamW peak learning rate (cosine to 1 %)
+  ssd_train_weight_decay: 0.0001 # train-detector: AdamW weight decay
+  ssd_train_warmup_iterations: 100  # train-detector: linear warm-up, iterations
+  ssd_train_seed: 0              # train-detector: seed of init, order and augmentation
+  ssd_train_threads: 2           # train-detector: torch.set_num_threads, threads
+  ssd_train_max_minutes: 0.0     # train-detector: stop and save after this wall time (0 = none), min
+  ssd_match_iou: 0.5             # train-detector: positive default boxes above this IoU, [0, 1]
+  ssd_neg_pos_ratio: 3.0         # train-detector: hard negatives per positive, ratio
+  ssd_min_box_px: 6.0            # train-detector: ignore boxes narrower/lower than this at input size, px
+  ssd_aug_crop_prob: 0.5         # train-detector: random crop (zoom in) probability
+  ssd_aug_crop_min_scale: 0.5    # train-detector: smallest crop side, fraction of the image side
+  ssd_aug_flip_prob: 0.5         # train-detector: horizontal flip probability
+  ssd_aug_brightness: 0.25       # train-detector: colour gain in [1 - x, 1 + x], fraction
+  ssd_aug_contrast: 0.25         # train-detector: contrast factor in [1 - x, 1 + x], fraction
+  ssd_aug_saturation: 0.25       # train-detector: saturation factor in [1 - x, 1 + x], fraction
+  ssd_labels_stamp_tolerance_s: 0.02  # labelled folders: boxes.json entry of the nearest stamp within this, s
+
+# Object landmarks (semantics/landmarks.py): tracked boxes -> object observations per keyframe,
+# associated across keyframes; their noise as pose-graph factors.
+landmarks:
+  min_box_score: 0.3             # boxes below this (moving-average) score make no object observation
+  centre_fraction: 0.5           # central part of a box (fraction of width/height) gives the reference depth
+  nested_box_fraction: 1.0       # another class's box this much inside a box is nested: not the outer object
+  reference_depth_percentile: 15.0  # reference depth: this percentile of the box centre's depths, %
+  depth_band_factor: 0.75        # object points within this x the box's metric size of the reference depth
+  depth_band_min_m: 0.15         # ... but at least this far, m
+  cluster_radius_m: 0.08         # object points closer than this form one cluster, m
+  min_points: 5                  # object observations with fewer points are dropped, points
+  same_object_overlap: 0.5       # same-class boxes of a keyframe sharing this fraction of points are one object
+  depth_sigma_base_m: 0.005      # centroid depth sigma = base + quadratic * z^2: base, m
+  depth_sigma_quadratic_per_m: 0.0025  # ... quadratic coefficient, 1/m
+  view_sigma_fraction: 0.15      # centroid sigma from partial views: fraction of the observed extent
+  view_sigma_min_m: 0.02         # ... at least this, m
+  gate_probability: 0.99         # association / duplicate merge: chi-square (3 dof) quantile
+  max_association_distance_m: 1.0  # never associate farther than this, m
+  overlap_fraction: 0.5          # this fraction of points inside a same-class landmark's box also associates
+  box_margin_m: 0.05             # landmark boxes grown by this on every side for that test, m
+  min_observations: 3            # landmarks seen by fewer keyframes are not confirmed/exported, keyframes
+  up_axis: z                     # world up axis for ground-plane extents: x y z -x -y -z none (3D PCA)
+  extent_percentile: 2.0         # extents span percentiles p .. 100-p along each axis, %
+  reanchor_tolerance_m: 0.002    # recompute a landmark when a keyframe of it moved more than this, m
+  extent_max_observations: 20    # extent from at most this many observations, spread over the history
+  map_voxel_size_m: 0.03         # landmark world points voxelised at this size for the extent, m
+  voxel_support_fraction: 0.3    # extent uses voxels seen by >= this fraction of the best voxel's observations
+
+# The semantics stage of `slam run` (slam/semantic_stage.py).
+semantic_stage:
+  detect_on_keyframes: true      # detector also on every frame that becomes a keyframe, -
+  track_image_scale: 1.0         # box tracking on the grey image resized by this factor, -
+  up_axis_from_first_keyframe: true  # landmarks' up = first keyframe camera's -y snapped to a world axis (false: landmarks.up_axis)
+  thumbnail_every_n_keyframes: 5 # thumbnail with tracked boxes of every N-th keyframe, keyframes
+  max_thumbnails: 48             # thumbnails kept at most (then every other dropped, N doubled), count
+
+synth:                           # the synthetic world generator (slam synth, slam demo)
+  seed: 0                        # random seed of house, textures, path and noise
+  frames: 360                    # frames to render, count
+  rooms: 2                       # rooms in a row joined by corridors, count
+  width_px: 640                  # image width, px
+  height_px: 480                 # image height, px
+  fx_px: 525.0                   # focal length x (principal point at the image centre), px
+  fy_px: 525.0                   # focal length y, px
+  fps_hz: 15.0                   # frame rate, Hz
+  start_stamp_s: 100.0           # stamp of the first frame, s
+  speed_m_s: 0.35                # walking speed, m/s
+  camera_height_m: 1.3           # mean camera height above the floor, m
+  height_amplitude_m: 0.06       # slow up/down motion, m
+  pitch_deg: -10.0               # mean pitch (negative looks down), deg
+  pitch_amplitude_deg: 3.0       # pitch oscillation, deg
+  roll_amplitude_deg: 2.0        # roll oscillation, deg
+  path_lobe_radius_m: 0.65       # radius of the two touching loops walked in each room, m
+  path_clearance_m: 0.35         # furniture keeps this distance from the loops, m
+  look_outward_deg: 35.0         # largest turn of the view towards the walls, deg
+  bare_wall_s: 0.0               # look straight at a bare wall this long in the first loop (0 = never), s
+  path_smoothing_m: 0.1          # Gaussian smoothing of path corners (sigma along the path), m
+  room_width_min_m: 5.2          # room size along the row, lower bound, m
+  room_width_max_m: 6.2          # ... upper bound, m
+  room_depth_min_m: 6.4          # room size across the row, lower bound, m
+  room_depth_max_m: 7.0          # ... upper bound, m
+  room_height_m: 2.6             # ceiling height, m
+  corridor_length_m: 2.0         # corridor between two rooms, m
+  corridor_width_m: 1.1          # corridor and door opening width, m
+  texture_size_px: 256           # side of every procedural texture, texels
+  ambient: 0.5                   # ambient light, fraction of albedo
+  key_light: 0.45                # Lambert weight of the moving key light, fraction of albedo
+  fill_light: 0.15               # Lambert weight of the opposite fill light, fraction of albedo
+  light_gain_amplitude: 0.15     # light intensity varies by +- this, fraction
+  light_period_s: 12.0           # period of the intensity variation, s
+  light_azimuth_rate_deg_s: 4.0  # the key light's direction turns at this rate, deg/s
+  colour_noise_std: 1.0          # Gaussian colour noise, grey levels
+  depth_min_range_m: 0.4         # no depth closer than this, m
+  depth_max_range_m: 4.5         # no depth beyond this, m
+  depth_noise_base_m: 0.001      # sigma = base + quadratic * z^2: base, m
+  depth_noise_quadratic_per_m: 0.0012  # sigma = base + quadratic * z^2: quadratic, 1/m
+  depth_baseline_m: 0.075        # baseline of the disparity quantisation, m
+  depth_subpixel: 8              # disparity quantised to 1/N px (0 = off), 1/px
+  depth_max_incidence_deg: 78.0  # no depth at more oblique incidence, deg
+  depth_edge_jump_ratio: 0.05    # neighbours differing by this fraction of depth form an edge, ratio
+  depth_edge_dropout_prob: 0.7   # edge pixels without depth, probability
+  depth_random_dropout_prob: 0.002  # any pixel without depth, probability
+  visibility_stride_px: 4        # visible fraction computed on every N-th pixel, px
+  min_box_pixels: 30             # objects covering fewer pixels get no 2D box, px
+  revisit_min_gap_s: 4.0         # revisit pairs at least this far apart in time, s
+  revisit_min_overlap: 0.5       # revisit pairs share at least this fraction of their views, fraction
+  revisit_max_distance_m: 1.5    # revisit candidates: camera centres at most this far apart, m
+  revisit_max_angle_deg: 60.0    # revisit candidates: view directions at most this far apart, deg
+  revisit_depth_tolerance_m: 0.05  # shared point: depth difference within this, m
+  revisit_stride_px: 8           # overlap on every N-th pixel, px
+
+# The run report (report.html) and `slam view` (slam/report_html.py, slam/view.py).
+report:
+  dpi: 100                   # resolution of the report's plots, dots per inch
+  max_thumbnails: 12         # keyframe thumbnails shown in the report's strip, count
+  thumbnail_width_px: 200    # width of a keyframe thumbnail, px
+  max_map_points: 200000     # semantic map points drawn (evenly subsampled beyond this), count
+  view_width_px: 1200        # width of the `slam view` image, px
+  view_height_px: 900        # height of the `slam view` image, px
+
+# Baselines of benchmarks/baselines.py, tuned for indoor range.
+benchmarks:
+  open3d_min_depth_m: 0.3    # Open3D odometry: depth below this is ignored, m
+  open3d_max_depth_m: 4.0    # Open3D odometry: depth beyond this is ignored (and truncated), m
+  open3d_depth_diff_max_m: 0.03  # Open3D odometry: largest depth difference of a correspondence (its default), m
+  kiss_min_range_m: 0.3      # KISS-ICP data.min_range, m
+  kiss_max_range_m: 4.5      # KISS-ICP data.max_range (its default is 100 m for LiDAR), m
+  kiss_voxel_size_m: 0.04    # KISS-ICP mapping.voxel_size, m
+  kiss_stride_px: 4          # depth image subsampling for the KISS-ICP cloud, px
+
+# The rerun recording of `--rerun FILE.rrd` (slam/rerun_log.py).
+rerun:
+  timeline: time             # name of the one timeline: seconds since the first frame, s
+  image_every_n_frames: 1    # colour, depth and boxes logged every N-th frame, frames
+  jpeg_quality: 85           # colour images logged as JPEG of this quality, percent
+  trajectory_every_n_frames: 10  # the camera path line is re-logged every N-th frame, frames

@@ -9,7 +9,7 @@ Stages receive their own section (a frozen pydantic model) as a typed value.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -21,7 +21,7 @@ DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class CameraConfig(_Section):
@@ -54,11 +54,512 @@ class SourceConfig(_Section):
     sevenscenes_fps: float = Field(30.0, gt=0, description="7-Scenes frame rate, Hz")
 
 
+class BackendConfig(_Section):
+    """The GTSAM pose graph (backend/graph.py): prior, loop noise model, consistency gate, iSAM2."""
+
+    prior_rotation_sigma_rad: float = Field(
+        1e-6, gt=0, description="prior on the first keyframe, rotation 1-sigma, rad"
+    )
+    prior_translation_sigma_m: float = Field(
+        1e-6, gt=0, description="prior on the first keyframe, translation 1-sigma, m"
+    )
+    loop_robust_kernel: Literal["cauchy", "huber", "dcs", "none"] = Field(
+        "cauchy", description="robust M-estimator on loop factors (none = Gaussian), -"
+    )
+    loop_robust_width: float = Field(
+        1.0, gt=0, description="robust kernel parameter, in whitened units (sigmas), -"
+    )
+    loop_gate_probability: float = Field(
+        0.999,
+        gt=0,
+        lt=1,
+        description="consistency gate: chi-square (6 dof) quantile a loop's innovation, its "
+        "residual after optimisation and 2x the graph-error increase must stay under, -",
+    )
+    loop_check_max_iterations: int = Field(
+        50, gt=0, description="Levenberg-Marquardt iterations of the trial optimisation, -"
+    )
+    loop_update_iterations: int = Field(
+        2, ge=1, description="iSAM2 update iterations after an accepted loop, -"
+    )
+    relinearize_threshold: float = Field(
+        0.01, gt=0, description="iSAM2 relinearisation threshold on the tangent delta, rad or m"
+    )
+    relinearize_skip: int = Field(1, ge=1, description="iSAM2 relinearises every N updates, -")
+    landmark_robust_kernel: Literal["cauchy", "huber", "dcs", "none"] = Field(
+        "huber", description="robust M-estimator on landmark observation factors (none = Gaussian), -"
+    )
+    landmark_robust_width: float = Field(
+        1.345, gt=0, description="landmark robust kernel parameter, in whitened units (sigmas), -"
+    )
+    landmark_merge_sigma_m: float = Field(
+        1e-3, gt=0, description="two merged landmarks are tied by a zero Point3 difference with this 1-sigma, m"
+    )
+
+
+class EvaluationConfig(_Section):
+    """Trajectory and loop-closure evaluation (slam/evaluation/, `slam eval`)."""
+
+    association_max_dt_s: float = Field(
+        0.02, gt=0, description="stamp association: max |t_est - t_gt|, s"
+    )
+    rpe_delta_frames: int = Field(1, ge=1, description="RPE over pairs this many poses apart, -")
+    rpe_delta_s: float = Field(1.0, gt=0, description="second RPE over pairs this far apart, s")
+    loop_true_max_distance_m: float = Field(
+        0.75, gt=0, description="a loop is true when GT camera centres are this close, m"
+    )
+    loop_true_max_angle_deg: float = Field(
+        45.0, gt=0, le=180, description="... and GT orientations differ by at most this, deg"
+    )
+    loop_min_time_gap_s: float = Field(
+        10.0, ge=0, description="GT loop pairs must be at least this far apart in time, s"
+    )
+    loop_pose_max_error_m: float = Field(
+        0.10, gt=0, description="accepted loop's estimated relative pose agrees with GT: translation, m"
+    )
+    loop_pose_max_error_deg: float = Field(
+        5.0, gt=0, description="... and rotation, deg"
+    )
+    landmark_match_distance_m: float = Field(
+        0.5, gt=0, description="`slam eval semantics`: a landmark matches a ground-truth object of its class this close (aligned centroids), m"
+    )
+    landmark_position: Literal["box_centre", "centroid"] = Field(
+        "box_centre", description="`slam eval semantics` compares landmark and object box centres, or centroids, -"
+    )
+    landmark_min_gt_frames: int = Field(
+        10, ge=0, description="ground-truth objects with a 2D box in fewer frames are not counted in recall, frames"
+    )
+    semantic_box_margin_m: float = Field(
+        0.03, ge=0, description="map points within this of a ground-truth object's box take its class, m"
+    )
+    semantic_class_aliases: dict[str, str] = Field(
+        {"desk": "table", "tv": "monitor"},
+        description="ground-truth class -> project class for semantic evaluation (others by equal name), -",
+    )
+
+
+class SemanticsConfig(_Section):
+    """Detectors, box tracking (thesis §4.2), per-point class distributions (§4.3), depth
+    encodings (§4.1) — semantics/."""
+
+    detector: str = Field(
+        "none", description="detector: none | onnx:MODEL.onnx | file:DETECTIONS.json, -"
+    )
+    classes: tuple[str, ...] = Field(
+        ("chair", "table", "sofa", "bed", "monitor", "cup", "bottle", "laptop", "plant",
+         "book", "keyboard", "microwave", "oven", "sink", "refrigerator", "toilet", "clock",
+         "vase"),
+        min_length=1,
+        description="the project's object classes (background is implicit, after the last), -",
+    )
+    class_map: str = Field(
+        "coco_classes.yaml",
+        description="COCO name -> project class map for onnx detectors (path, or a file in config/), -",
+    )
+    score_threshold: float = Field(
+        0.3, ge=0, le=1, description="detections below this score are dropped, -"
+    )
+    nms_iou: float = Field(
+        0.45, gt=0, le=1, description="per-class NMS: boxes overlapping more than this IoU are removed, -"
+    )
+    onnx_input_size_px: int = Field(
+        416, gt=0, description="square network input of YOLOX-style ONNX models, px"
+    )
+    onnx_pad_value: int = Field(
+        114, ge=0, le=255, description="letterbox padding value of the ONNX input, grey level 0-255"
+    )
+    file_stamp_tolerance_s: float = Field(
+        0.02, gt=0, description="file detector: a frame gets the boxes of the nearest stamp within this, s"
+    )
+    detect_every_n_frames: int = Field(
+        5, ge=1, description="run the detector every N frames (and on keyframes); tracking in between, frames"
+    )
+    track_match_iou: float = Field(
+        0.7, gt=0, le=1, description="a same-class detection above this IoU replaces a tracked box, -"
+    )
+    track_window_frames: int = Field(
+        15, ge=1, description="moving average of tracked-box scores over this many frames (W), frames"
+    )
+    track_min_score: float = Field(
+        0.05, ge=0, le=1, description="tracked boxes whose score falls below this are dropped, -"
+    )
+    track_grid_points: int = Field(
+        10, ge=2, description="median flow: grid of N x N points inside each box, points per side"
+    )
+    track_lk_window_px: int = Field(
+        11, ge=3, description="Lucas-Kanade window side, px"
+    )
+    track_lk_levels: int = Field(
+        3, ge=0, description="Lucas-Kanade pyramid levels above the full image, levels"
+    )
+    track_fb_error_max_px: float = Field(
+        2.0, gt=0, description="median flow: points with forward-backward error above this are dropped, px"
+    )
+    track_lk_error_max: float = Field(
+        20.0, gt=0, description="median flow: points whose LK patch error (mean |grey difference|) exceeds this are dropped, grey levels 0-255"
+    )
+    track_max_residual_px: float = Field(
+        10.0, gt=0, description="median flow fails when the median |displacement - median| exceeds this, px"
+    )
+    track_min_points: int = Field(
+        4, ge=2, description="median flow fails with fewer surviving points than this, points"
+    )
+    track_min_box_px: float = Field(
+        4.0, gt=0, description="tracked boxes narrower or lower than this (after clipping) are dropped, px"
+    )
+    label_max_distance_m: float = Field(
+        4.0, gt=0, description="depth beyond this gets no class distribution, m"
+    )
+    label_voxel_size_m: float = Field(
+        0.05, gt=0, description="voxel size of keyframe points and of the fused map, m"
+    )
+    label_pixel_stride: int = Field(
+        2, ge=1, description="back-project every N-th depth pixel in u and v before voxelising, px"
+    )
+    label_background_boost: float = Field(
+        0.10, ge=0, description="pixels in no box: background score raised by this fraction, -"
+    )
+    label_max_box_score: float = Field(
+        0.99, gt=0, lt=1, description="box scores are clipped to this in the class update, so no class reaches probability 0, -"
+    )
+    eval_iou_threshold: float = Field(
+        0.5, gt=0, le=1, description="`slam eval detections`: a detection matches ground truth at this IoU, -"
+    )
+    eval_ap_method: Literal["11point", "area"] = Field(
+        "11point", description="AP: mean of the max-precision envelope at recall 0, 0.1, ..., 1 (thesis), or its area, -"
+    )
+    encoding_max_depth_m: float = Field(
+        8.0, gt=0, description="depth encodings map [0, this] onto the colour scale, m"
+    )
+    overlay_grey_min: float = Field(
+        0.6, gt=0, description="RGB-overlaid depth: grey image shifted into [min, max], lower end, -"
+    )
+    overlay_grey_max: float = Field(
+        1.4, gt=0, description="RGB-overlaid depth: upper end of the grey interval, -"
+    )
+    ssd_threads: int = Field(1, ge=0, description="ssd detector: torch.set_num_threads when it is built (0 = leave torch's default), threads")
+    ssd_top_k: int = Field(200, ge=1, description="ssd detector: candidates per class before NMS, boxes")
+    ssd_max_detections: int = Field(100, ge=1, description="ssd detector: detections per frame after NMS, boxes")
+    ssd_fusion: Literal["detection", "decision"] = Field(
+        "detection", description="ssd:A,B fusion: NMS over both networks' boxes (detection) or weighted average per default box (decision), -"
+    )
+    ssd_decision_weight: float = Field(0.5, ge=0, le=1, description="decision-level fusion: weight of network A (B gets 1 - this), -")
+    ssd_input_width_px: int = Field(160, ge=32, description="train-detector: network input width (stored in the weights), px")
+    ssd_input_height_px: int = Field(120, ge=32, description="train-detector: network input height (stored in the weights), px")
+    ssd_train_epochs: int = Field(30, ge=1, description="train-detector: passes over the training frames, epochs")
+    ssd_train_batch_size: int = Field(16, ge=1, description="train-detector: frames per iteration, frames")
+    ssd_train_lr: float = Field(0.01, gt=0, description="train-detector: AdamW peak learning rate (cosine decay to 1 %), 1/iteration")
+    ssd_train_weight_decay: float = Field(0.0001, ge=0, description="train-detector: AdamW weight decay, -")
+    ssd_train_warmup_iterations: int = Field(100, ge=0, description="train-detector: linear learning-rate warm-up, iterations")
+    ssd_train_seed: int = Field(0, ge=0, description="train-detector: seed of initialisation, order and augmentation, -")
+    ssd_train_threads: int = Field(2, ge=1, description="train-detector: torch.set_num_threads, threads")
+    ssd_train_max_minutes: float = Field(0.0, ge=0, description="train-detector: stop (and save) after this wall time, 0 = no limit (then not reproducible), min")
+    ssd_match_iou: float = Field(0.5, gt=0, le=1, description="train-detector: default boxes with IoU above this with a ground-truth box are positives, -")
+    ssd_neg_pos_ratio: float = Field(3.0, gt=0, description="train-detector: hard negatives per positive in the class loss, ratio")
+    ssd_min_box_px: float = Field(6.0, ge=0, description="train-detector: ground-truth boxes narrower or lower than this at the input size are ignored, px")
+    ssd_aug_crop_prob: float = Field(0.5, ge=0, le=1, description="train-detector: probability of a random crop (zoom in), probability")
+    ssd_aug_crop_min_scale: float = Field(0.5, gt=0, le=1, description="train-detector: smallest crop side, fraction of the image side")
+    ssd_aug_flip_prob: float = Field(0.5, ge=0, le=1, description="train-detector: probability of a horizontal flip, probability")
+    ssd_aug_brightness: float = Field(0.25, ge=0, lt=1, description="train-detector: colour gain drawn in [1 - this, 1 + this], fraction")
+    ssd_aug_contrast: float = Field(0.25, ge=0, lt=1, description="train-detector: contrast factor drawn in [1 - this, 1 + this], fraction")
+    ssd_aug_saturation: float = Field(0.25, ge=0, lt=1, description="train-detector: saturation factor drawn in [1 - this, 1 + this], fraction")
+    ssd_labels_stamp_tolerance_s: float = Field(0.02, gt=0, description="labelled folders: a frame gets the boxes.json entry of the nearest stamp within this, s")
+
+
+
+class LandmarksConfig(_Section):
+    """Object landmarks (semantics/landmarks.py): segmenting tracked boxes into object
+    observations, associating them across keyframes, their noise in the pose graph."""
+
+    min_box_score: float = Field(
+        0.3, ge=0, le=1, description="boxes whose (moving-average) score is below this make no object observation, -"
+    )
+    centre_fraction: float = Field(
+        0.5, gt=0, le=1, description="the central part of a box (this fraction of its width and height) gives the object's reference depth, -"
+    )
+    nested_box_fraction: float = Field(
+        1.0, gt=0, le=1, description="a box of another class with this fraction of its area inside a box is nested: its points are not the outer object's, -"
+    )
+    reference_depth_percentile: float = Field(
+        15.0, ge=0, le=100, description="an object's reference depth: this percentile of the depths in its box's central part, %"
+    )
+    depth_band_factor: float = Field(
+        0.75, gt=0, description="object points lie within this x the box's metric size (larger side at the reference depth) of the reference depth, -"
+    )
+    depth_band_min_m: float = Field(
+        0.15, gt=0, description="... but at least this far, m"
+    )
+    cluster_radius_m: float = Field(
+        0.08, gt=0, description="object points closer than this are one connected cluster, m"
+    )
+    min_points: int = Field(5, ge=1, description="object observations with fewer points are dropped, points")
+    same_object_overlap: float = Field(
+        0.5, gt=0, le=1, description="two same-class boxes of one keyframe sharing this fraction of the smaller one's points are one object, -"
+    )
+    depth_sigma_base_m: float = Field(
+        0.005, gt=0, description="centroid depth noise sigma = base + quadratic * z^2: base, m"
+    )
+    depth_sigma_quadratic_per_m: float = Field(
+        0.0025, ge=0, description="... quadratic coefficient, 1/m"
+    )
+    view_sigma_fraction: float = Field(
+        0.15, ge=0, description="centroid noise from seeing only part of an object: this fraction of the observed extent, -"
+    )
+    view_sigma_min_m: float = Field(0.02, gt=0, description="... but at least this, m")
+    gate_probability: float = Field(
+        0.99, gt=0, lt=1, description="association and duplicate merging: chi-square (3 dof) quantile of the centroid Mahalanobis distance, -"
+    )
+    max_association_distance_m: float = Field(
+        1.0, gt=0, description="an observation never joins a landmark whose centroid is farther than this, m"
+    )
+    overlap_fraction: float = Field(
+        0.5, gt=0, le=1, description="an observation (or landmark) with this fraction of its points inside a same-class landmark's box also joins it, -"
+    )
+    box_margin_m: float = Field(
+        0.05, ge=0, description="landmark boxes are grown by this on every side for that test, m"
+    )
+    min_observations: int = Field(
+        3, ge=1, description="landmarks seen by fewer keyframes are not confirmed (not exported), keyframes"
+    )
+    up_axis: Literal["x", "y", "z", "-x", "-y", "-z", "none"] = Field(
+        "z", description="world up axis for the ground-plane oriented extent (none: 3D PCA), -"
+    )
+    extent_percentile: float = Field(
+        2.0, ge=0, lt=50, description="extents span the percentiles p .. 100-p of the points along each axis, %"
+    )
+    voxel_support_fraction: float = Field(
+        0.3, ge=0, le=1, description="a landmark's extent uses the voxels included by at least this fraction of the best-supported voxel's observations, -"
+    )
+    reanchor_tolerance_m: float = Field(
+        0.002, ge=0, description="re-anchoring recomputes a landmark when one of its keyframes (origin or the point 1 m in front) moved more than this, m"
+    )
+    extent_max_observations: int = Field(
+        20, ge=1, description="a landmark's extent uses at most this many of its observations, spread over its history, observations"
+    )
+    map_voxel_size_m: float = Field(
+        0.03, gt=0, description="a landmark's world points are voxelised at this size for its extent, m"
+    )
+
+class FeaturesConfig(_Section):
+    """ORB features on the colour image, lifted to 3D with the depth map (frontend.features)."""
+
+    max_features: int = Field(1000, gt=0, description="ORB keypoints per frame, count")
+    scale_factor: float = Field(1.2, gt=1.0, le=2.0, description="ORB pyramid scale between levels, ratio")
+    pyramid_levels: int = Field(8, ge=1, le=16, description="ORB pyramid levels, count")
+    fast_threshold: int = Field(20, ge=1, le=255, description="FAST corner threshold, grey levels")
+    image_scale: float = Field(1.0, gt=0.1, le=1.0, description="detect on the grey image resized by this factor, ratio")
+    min_depth_m: float = Field(0.3, ge=0.0, description="depth below this is no depth, m")
+    max_depth_m: float = Field(4.5, gt=0.0, description="depth beyond this is no depth, m")
+    depth_window_px: int = Field(2, ge=0, le=5, description="half-size of the depth window checked around a keypoint, px")
+    max_depth_spread: float = Field(0.04, gt=0.0, description="no depth where the window's (max-min)/depth exceeds this (edges), ratio")
+    opencv_threads: int = Field(1, ge=0, description="cv2.setNumThreads for the frontend (0 = OpenCV default), count")
+    colour_focal_scale: float = Field(1.0, gt=0.5, lt=2.0, description="colour camera focal length / the source's (depth) intrinsics; 1 = registered images, ratio")
+
+
+class OdometryConfig(_Section):
+    """Frame-to-keyframe visual odometry with a KISS-ICP depth fallback (frontend.odometry, frontend.icp)."""
+
+    match_ratio: float = Field(0.85, gt=0.0, le=1.0, description="Lowe ratio between best and second match, ratio")
+    max_hamming_bits: int = Field(64, ge=1, le=256, description="largest descriptor distance of a match, bits")
+    prior_gate_px: float = Field(50.0, gt=0.0, description="drop matches farther than this from the motion prior's prediction, px")
+    ransac_reprojection_px: float = Field(3.0, gt=0.0, description="PnP RANSAC inlier threshold, px")
+    ransac_iterations: int = Field(100, ge=1, description="PnP RANSAC iterations, count")
+    ransac_confidence: float = Field(0.99, gt=0.0, lt=1.0, description="PnP RANSAC confidence, probability")
+    refine_iterations: int = Field(8, ge=0, description="Gauss-Newton refinement iterations, count")
+    huber_px: float = Field(2.0, gt=0.0, description="Huber threshold of the refinement, px")
+    min_inliers: int = Field(20, ge=6, description="fewest PnP inliers for a tracked frame, count")
+    symmetric_refinement: bool = Field(True, description="average the PnP pose with the reverse refinement (frame depth -> keyframe pixels)")
+    min_sigma_rot_rad: float = Field(0.002, gt=0.0, description="floor of an odometry edge's rotation sigma, rad")
+    min_sigma_trans_m: float = Field(0.003, gt=0.0, description="floor of an odometry edge's translation sigma, m")
+    sigma_scale: float = Field(9.0, gt=0.0, description="factor on the PnP covariance sigmas (correlated errors, depth/colour misalignment), ratio")
+    icp_fallback: bool = Field(True, description="use KISS-ICP on the depth cloud when features fail")
+    icp_stride_px: int = Field(4, ge=1, description="depth image subsampling for the ICP cloud, px")
+    icp_min_range_m: float = Field(0.3, ge=0.0, description="KISS-ICP data.min_range, m")
+    icp_max_range_m: float = Field(5.0, gt=0.0, description="KISS-ICP data.max_range, m")
+    icp_voxel_size_m: float = Field(0.05, gt=0.0, description="KISS-ICP mapping.voxel_size, m")
+    icp_max_points_per_voxel: int = Field(20, ge=1, description="KISS-ICP mapping.max_points_per_voxel, count")
+    icp_initial_threshold_m: float = Field(0.1, gt=0.0, description="KISS-ICP adaptive_threshold.initial_threshold, m")
+    icp_min_motion_m: float = Field(0.01, gt=0.0, description="KISS-ICP adaptive_threshold.min_motion_th, m")
+    icp_max_iterations: int = Field(50, ge=1, description="KISS-ICP registration.max_num_iterations, count")
+    icp_min_points: int = Field(500, ge=10, description="fewest valid depth points for ICP, count")
+    icp_max_correction_m: float = Field(0.15, gt=0.0, description="reject an ICP pose farther than this from the prior, m")
+    icp_max_correction_deg: float = Field(10.0, gt=0.0, description="reject an ICP pose rotated more than this from the prior, deg")
+    icp_sigma_rot_rad: float = Field(0.02, gt=0.0, description="rotation sigma of an ICP odometry edge, rad")
+    icp_sigma_trans_m: float = Field(0.03, gt=0.0, description="translation sigma of an ICP odometry edge, m")
+    lost_sigma_rot_rad: float = Field(0.5, gt=0.0, description="rotation sigma of an edge across lost frames, rad")
+    lost_sigma_trans_m: float = Field(0.5, gt=0.0, description="translation sigma of an edge across lost frames, m")
+
+
+class KeyframesConfig(_Section):
+    """When the tracked frame becomes a keyframe (frontend.keyframes)."""
+
+    max_translation_m: float = Field(0.25, gt=0.0, description="new keyframe after this much motion from the keyframe, m")
+    max_rotation_deg: float = Field(15.0, gt=0.0, description="new keyframe after this much rotation from the keyframe, deg")
+    min_inliers: int = Field(50, ge=1, description="new keyframe when PnP inliers against the keyframe fall below this, count")
+    min_inlier_fraction: float = Field(0.55, ge=0.0, le=1.0, description="new keyframe when inliers fall below this fraction of the first tracked frame's, ratio")
+    max_frames: int = Field(150, ge=1, description="new keyframe after this many frames at the latest, count")
+    min_frames: int = Field(2, ge=1, description="no new keyframe sooner than this many frames after the last (unless tracking degrades), count")
+
+
+class LoopsConfig(_Section):
+    """Bag-of-words loop detection and geometric verification (frontend.vocabulary, frontend.bow, frontend.loops)."""
+
+    enabled: bool = Field(True, description="detect loops at all")
+    word_radius_bits: int = Field(48, ge=1, le=256, description="a descriptor joins the nearest word within this distance, else founds a new word, bits")
+    bow_features: int = Field(400, ge=10, description="strongest keypoints of a keyframe that enter its bag of words, count")
+    exclude_recent_s: float = Field(10.0, ge=0.0, description="no candidates from the last this many seconds of the trajectory, s")
+    normalization_keyframes: int = Field(3, ge=1, description="normalise scores by the best score against this many most recent keyframes, count")
+    min_reference_score: float = Field(0.01, ge=0.0, description="skip the query when its score against recent keyframes is below this, score")
+    min_normalized_score: float = Field(0.15, ge=0.0, description="least BoW score / recent-keyframe score of a candidate, ratio")
+    min_common_words: float = Field(0.05, ge=0.0, le=1.0, description="least shared words of a candidate, fraction of the query's words")
+    island_keyframes: int = Field(3, ge=0, description="candidates within this many keyframe ids form one island, count")
+    temporal_consistency: int = Field(2, ge=1, description="consecutive queries whose islands agree before a candidate is verified, count")
+    max_islands: int = Field(3, ge=1, description="best islands followed and verified per query, count")
+    max_verifications: int = Field(2, ge=1, description="keyframes of an island verified per query (until one passes), count")
+    match_ratio: float = Field(0.85, gt=0.0, le=1.0, description="Lowe ratio of the verification matches, ratio")
+    max_hamming_bits: int = Field(64, ge=1, le=256, description="largest descriptor distance of a verification match, bits")
+    ransac_reprojection_px: float = Field(4.0, gt=0.0, description="verification PnP RANSAC inlier threshold, px")
+    ransac_iterations: int = Field(500, ge=1, description="verification PnP RANSAC iterations, count")
+    min_inliers: int = Field(40, ge=6, description="fewest PnP inliers of a verified loop, count")
+    min_inlier_fraction: float = Field(0.25, ge=0.0, le=1.0, description="fewest inliers / matches of a verified loop, ratio")
+    max_translation_m: float = Field(3.0, gt=0.0, description="reject a loop whose relative pose moves more than this, m")
+    max_rotation_deg: float = Field(35.0, gt=0.0, description="reject a loop whose relative pose turns more than this (ORB is not affine invariant; wide-angle loop poses err by 3-6 deg), deg")
+    min_sigma_rot_rad: float = Field(0.01, gt=0.0, description="floor of a loop's rotation sigma, rad")
+    min_sigma_trans_m: float = Field(0.02, gt=0.0, description="floor of a loop's translation sigma, m")
+    sigma_scale: float = Field(9.0, gt=0.0, description="factor on the loop PnP covariance sigmas, ratio")
+
+
+class SynthConfig(_Section):
+    """The synthetic world generator (`slam synth`, `slam demo`): house, camera path, renderer,
+    Kinect-like depth model and the ground truth it derives."""
+
+    seed: int = Field(0, ge=0, description="random seed of house, textures, path and noise, -")
+    frames: int = Field(360, ge=1, description="frames to render, count")
+    rooms: int = Field(2, ge=1, le=6, description="rooms in a row, joined by corridors, count")
+    width_px: int = Field(640, ge=16, description="image width, px")
+    height_px: int = Field(480, ge=16, description="image height, px")
+    fx_px: float = Field(525.0, gt=0, description="focal length x (principal point at the image centre), px")
+    fy_px: float = Field(525.0, gt=0, description="focal length y, px")
+    fps_hz: float = Field(15.0, gt=0, description="frame rate, Hz")
+    start_stamp_s: float = Field(100.0, ge=0, description="stamp of the first frame, s")
+    speed_m_s: float = Field(0.35, gt=0, le=2.0, description="walking speed along the path, m/s")
+    camera_height_m: float = Field(1.3, gt=0, description="mean camera height above the floor, m")
+    height_amplitude_m: float = Field(0.06, ge=0, description="slow up/down motion of the camera, m")
+    pitch_deg: float = Field(-10.0, ge=-45, le=45, description="mean pitch (negative looks down), deg")
+    pitch_amplitude_deg: float = Field(3.0, ge=0, description="pitch oscillation amplitude, deg")
+    roll_amplitude_deg: float = Field(2.0, ge=0, description="roll oscillation amplitude, deg")
+    path_lobe_radius_m: float = Field(0.65, gt=0, description="radius of the two touching loops walked in each room, m")
+    path_clearance_m: float = Field(0.35, ge=0, description="furniture keeps this distance from the walked loops, m")
+    look_outward_deg: float = Field(35.0, ge=0, le=90, description="largest turn of the view from the walking direction towards the walls, deg")
+    bare_wall_s: float = Field(0.0, ge=0, description="look straight at a bare wall for this long in the first loop (0 = never), s")
+    path_smoothing_m: float = Field(0.1, gt=0, description="Gaussian smoothing of the path's corners (sigma along the path), m")
+    room_width_min_m: float = Field(5.2, gt=2.0, description="room size along the row of rooms, lower bound, m")
+    room_width_max_m: float = Field(6.2, gt=2.0, description="room size along the row of rooms, upper bound, m")
+    room_depth_min_m: float = Field(6.4, gt=2.0, description="room size across the row, lower bound, m")
+    room_depth_max_m: float = Field(7.0, gt=2.0, description="room size across the row, upper bound, m")
+    room_height_m: float = Field(2.6, gt=2.1, description="ceiling height, m")
+    corridor_length_m: float = Field(2.0, gt=0, description="corridor between two rooms, m")
+    corridor_width_m: float = Field(1.1, gt=0.6, description="corridor (and door opening) width, m")
+    texture_size_px: int = Field(256, ge=32, le=2048, description="side of every procedural texture, texels")
+    ambient: float = Field(0.5, ge=0, description="ambient light, fraction of albedo")
+    key_light: float = Field(0.45, ge=0, description="Lambert weight of the moving key light, fraction of albedo")
+    fill_light: float = Field(0.15, ge=0, description="Lambert weight of the opposite fill light, fraction of albedo")
+    light_gain_amplitude: float = Field(0.15, ge=0, lt=1, description="light intensity varies by +- this over the sequence, fraction")
+    light_period_s: float = Field(12.0, gt=0, description="period of the light intensity variation, s")
+    light_azimuth_rate_deg_s: float = Field(4.0, description="the key light's direction turns at this rate, deg/s")
+    colour_noise_std: float = Field(1.0, ge=0, description="Gaussian sensor noise on colour, grey levels (0-255)")
+    depth_min_range_m: float = Field(0.4, ge=0, description="no depth closer than this, m")
+    depth_max_range_m: float = Field(4.5, gt=0, description="no depth beyond this, m")
+    depth_noise_base_m: float = Field(0.001, ge=0, description="depth noise sigma = base + quadratic * z^2: base, m")
+    depth_noise_quadratic_per_m: float = Field(0.0012, ge=0, description="depth noise sigma = base + quadratic * z^2: quadratic, 1/m")
+    depth_baseline_m: float = Field(0.075, gt=0, description="projector-camera baseline of the disparity quantisation, m")
+    depth_subpixel: int = Field(8, ge=0, description="disparity quantised to 1/N px (0 = no quantisation), 1/px")
+    depth_max_incidence_deg: float = Field(78.0, gt=0, le=90, description="no depth where the ray meets the surface more obliquely than this, deg")
+    depth_edge_jump_ratio: float = Field(0.05, gt=0, description="neighbours differing by more than this fraction of depth form an edge, ratio")
+    depth_edge_dropout_prob: float = Field(0.7, ge=0, le=1, description="probability that an edge pixel has no depth, probability")
+    depth_random_dropout_prob: float = Field(0.002, ge=0, le=1, description="probability that any pixel has no depth, probability")
+    visibility_stride_px: int = Field(4, ge=1, description="visible fraction of objects computed on every N-th pixel, px")
+    min_box_pixels: int = Field(30, ge=1, description="objects covering fewer pixels get no 2D box, px")
+    revisit_min_gap_s: float = Field(4.0, gt=0, description="revisit pairs are at least this far apart in time, s")
+    revisit_min_overlap: float = Field(0.5, gt=0, le=1, description="revisit pairs share at least this fraction of their views (both ways), fraction")
+    revisit_max_distance_m: float = Field(1.5, gt=0, description="revisit candidates: camera centres at most this far apart, m")
+    revisit_max_angle_deg: float = Field(60.0, gt=0, le=180, description="revisit candidates: viewing directions at most this far apart, deg")
+    revisit_depth_tolerance_m: float = Field(0.05, gt=0, description="a reprojected point counts as shared within this depth difference, m")
+    revisit_stride_px: int = Field(8, ge=1, description="overlap computed on every N-th pixel, px")
+
+
+class ReportConfig(_Section):
+    """The run report (slam/report_html.py: `report.html`) and `slam view` (slam/view.py)."""
+
+    dpi: int = Field(100, ge=30, le=600, description="resolution of the report's plots, dots per inch")
+    max_thumbnails: int = Field(12, ge=0, description="keyframe thumbnails shown in the report's strip, count")
+    thumbnail_width_px: int = Field(200, ge=16, description="width of a keyframe thumbnail, px")
+    max_map_points: int = Field(200000, ge=100, description="semantic map points drawn (evenly subsampled beyond this), count")
+    view_width_px: int = Field(1200, ge=100, description="width of the `slam view` image, px")
+    view_height_px: int = Field(900, ge=100, description="height of the `slam view` image, px")
+
+
+class BenchmarksConfig(_Section):
+    """The baselines of benchmarks/baselines.py: Open3D RGB-D odometry chained frame to frame and
+    KISS-ICP on the depth clouds, tuned for indoor range."""
+
+    open3d_min_depth_m: float = Field(0.3, ge=0.0, description="Open3D odometry: depth below this is ignored, m")
+    open3d_max_depth_m: float = Field(4.0, gt=0.0, description="Open3D odometry: depth beyond this is ignored (and truncated), m")
+    open3d_depth_diff_max_m: float = Field(0.03, gt=0.0, description="Open3D odometry: largest depth difference of a correspondence (Open3D default; 0.07 drifts twice as much on 7-Scenes), m")
+    kiss_min_range_m: float = Field(0.3, ge=0.0, description="KISS-ICP data.min_range, m")
+    kiss_max_range_m: float = Field(4.5, gt=0.0, description="KISS-ICP data.max_range (its default is 100 m for LiDAR), m")
+    kiss_voxel_size_m: float = Field(0.04, gt=0.0, description="KISS-ICP mapping.voxel_size, m")
+    kiss_stride_px: int = Field(4, ge=1, description="depth image subsampling for the KISS-ICP cloud, px")
+
+
+class RerunConfig(_Section):
+    """The rerun recording of `--rerun FILE.rrd` (slam/rerun_log.py)."""
+
+    timeline: str = Field("time", description="name of the one timeline, seconds since the first frame (s)")
+    image_every_n_frames: int = Field(1, ge=1, description="colour, depth and boxes logged every N-th frame, frames")
+    jpeg_quality: int = Field(85, ge=1, le=100, description="colour images are logged as JPEG of this quality, percent")
+    trajectory_every_n_frames: int = Field(10, ge=1, description="the camera path line is re-logged every N-th frame, frames")
+
+
+class SemanticStageConfig(_Section):
+    """The semantics stage the pipeline calls (slam/semantic_stage.py): when the detector runs,
+    the box tracker's image size, the landmarks' world up axis, keyframe thumbnails."""
+
+    detect_on_keyframes: bool = Field(
+        True, description="also run the detector on every frame that becomes a keyframe (besides every semantics.detect_every_n_frames), -"
+    )
+    track_image_scale: float = Field(
+        1.0, gt=0, le=1, description="box tracking runs on the grey image resized by this factor (boxes scaled back), -"
+    )
+    up_axis_from_first_keyframe: bool = Field(
+        True, description="landmarks' up axis: the first keyframe camera's -y snapped to the nearest world axis (a run's world is its first camera's frame); false: landmarks.up_axis, -"
+    )
+    thumbnail_every_n_keyframes: int = Field(
+        5, ge=1, description="keep a thumbnail with tracked boxes of every N-th keyframe for the report, keyframes"
+    )
+    max_thumbnails: int = Field(
+        48, ge=0, description="thumbnails kept at most (beyond this every other one is dropped and N doubled), count"
+    )
+
+
 class SlamConfig(_Section):
     """The whole configuration."""
 
     source: SourceConfig = SourceConfig()
     camera: CameraConfig | None = Field(None, description="fallback intrinsics")
+    features: FeaturesConfig = FeaturesConfig()
+    odometry: OdometryConfig = OdometryConfig()
+    keyframes: KeyframesConfig = KeyframesConfig()
+    loops: LoopsConfig = LoopsConfig()
+    backend: BackendConfig = BackendConfig()
+    evaluation: EvaluationConfig = EvaluationConfig()
+    semantics: SemanticsConfig = SemanticsConfig()
+    landmarks: LandmarksConfig = LandmarksConfig()
+    semantic_stage: SemanticStageConfig = SemanticStageConfig()
+    synth: SynthConfig = SynthConfig()
+    report: ReportConfig = ReportConfig()
+    benchmarks: BenchmarksConfig = BenchmarksConfig()
+    rerun: RerunConfig = RerunConfig()
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:
@@ -168,3 +669,12 @@ def reference_table(model: type[BaseModel] = SlamConfig, prefix: str = "") -> li
             value = value.get(part) if isinstance(value, dict) else None
         rows.append((key, repr(value), field.description or ""))
     return rows
+
+
+def reference_markdown() -> str:
+    """The configuration reference as a markdown table: the README embeds exactly this text
+    between its `config-reference` markers, and a test checks that it has not drifted."""
+    lines = ["| key | default | meaning, unit |", "|---|---|---|"]
+    for key, default, desc in reference_table():
+        lines.append(f"| `{key}` | `{default}` | {desc.replace('|', '/')} |")
+    return "\n".join(lines) + "\n"

@@ -1,11 +1,20 @@
 """The pipeline: wires the stages over a source and writes a run's results folder.
 
-At this stage it reads and validates every frame of the source and writes the ground truth,
-the configuration used and a report; odometry, loop closure and semantics plug in here."""
+Per frame: decode (the source) -> ORB features -> visual odometry against the current keyframe.
+Per new keyframe: its odometry edge into the GTSAM pose graph, then bag-of-words loop detection,
+geometric verification, and each verified loop offered to the graph (which may reject it).
+Every frame's pose is kept relative to its keyframe, so the written trajectory follows the
+loop-closed graph: T_world_cam(frame) = T_world_kf(optimised) @ T_kf_cam(frame).
+
+Writes into the results folder: trajectory.tum (every frame), keyframes.tum, groundtruth.tum (when
+the source has ground truth, at the frames' stamps), loops.csv (one row per geometrically verified
+loop candidate), graph.g2o, config.yaml and report.json.
+"""
 
 from __future__ import annotations
 
 import json
+import resource
 import shutil
 import time
 from pathlib import Path
@@ -18,6 +27,9 @@ from slam.errors import InputError
 from slam.sources.base import Source
 from slam.trajectory import poses_at, write_text_atomic, write_tum
 from slam.types import Trajectory
+
+LOOPS_CSV_HEADER = "query_stamp,match_stamp,score,inliers,accepted"
+STAGES = ("decode", "features", "odometry", "backend", "loops", "output")
 
 
 def prepare_out_dir(out: Path, overwrite: bool) -> Path:
@@ -33,32 +45,207 @@ def prepare_out_dir(out: Path, overwrite: bool) -> Path:
     return out
 
 
-def run_pipeline(source: Source, config: SlamConfig, out: Path, *, overwrite: bool = False, progress: bool = False) -> str:
+def _ranges(indices: list[int]) -> list[list[int]]:
+    """[3, 4, 5, 9] -> [[3, 5], [9, 9]] (inclusive frame index ranges)."""
+    out: list[list[int]] = []
+    for i in indices:
+        if out and i == out[-1][1] + 1:
+            out[-1][1] = i
+        else:
+            out.append([i, i])
+    return out
+
+
+def _peak_memory_mb() -> float:
+    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # kilobytes on Linux
+    return max(peak_kb / 1024.0, psutil.Process().memory_info().rss / 2**20)
+
+
+class _Progress:
+    """A rich progress bar on a terminal, nothing otherwise."""
+
+    def __init__(self, enabled: bool, total: int) -> None:
+        self._p = None
+        if enabled:
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self._p = Progress(
+                TextColumn("[bold]slam run"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("{task.fields[info]}"),
+                TimeRemainingColumn(),
+                transient=False,
+            )
+            self._p.start()
+            self._task = self._p.add_task("frames", total=total or None, info="")
+
+    def advance(self, info: str) -> None:
+        if self._p is not None:
+            self._p.update(self._task, advance=1, info=info)
+
+    def close(self) -> None:
+        if self._p is not None:
+            self._p.stop()
+
+
+def run_pipeline(
+    source: Source, config: SlamConfig, out: Path, *, overwrite: bool = False, progress: bool = False
+) -> str:
+    """Run SLAM over `source`, write the results folder `out`, return a one-line summary."""
+    from backend.graph import PoseGraph
+    from frontend.features import FeatureExtractor, colour_camera
+    from frontend.loops import LoopDetector
+    from frontend.odometry import VisualOdometry
+
     out = prepare_out_dir(out, overwrite)
     write_text_atomic(out / "config.yaml", dump_config(config))
-    stamps: list[float] = []
-    t0 = time.perf_counter()
-    frames = iter(source)
-    if progress:
-        from rich.progress import track
+    camera = source.camera
+    colour = colour_camera(camera, config.features)
+    extractor = FeatureExtractor(config.features, camera)
+    odometry = VisualOdometry(config.odometry, config.keyframes, colour, depth_camera=camera)
+    detector = LoopDetector(config.loops, colour)
+    graph = PoseGraph(config.backend)
 
-        frames = track(frames, total=len(source), description="frames")
-    for frame in frames:
-        stamps.append(frame.stamp_s)
-    elapsed_s = time.perf_counter() - t0
+    seconds = dict.fromkeys(STAGES, 0.0)
+    stamps: list[float] = []
+    frame_kf: list[int] = []
+    frame_T_kf_cam: list[np.ndarray] = []
+    methods: list[str] = []
+    kf_stamps: dict[int, float] = {}
+    kf_frames: dict[int, int] = {}
+    loop_rows: list[str] = []
+    loop_decisions: list[dict] = []
+    verification_failures: dict[str, int] = {}
+    bar = _Progress(progress, len(source))
+
+    t_start = time.perf_counter()
+    cpu_start = time.process_time()
+    frames = iter(source)
+    try:
+        while True:
+            t0 = time.perf_counter()
+            try:
+                frame = next(frames)
+            except StopIteration:
+                break
+            t1 = time.perf_counter()
+            feats = extractor.extract(frame.rgb, frame.depth_m)
+            t2 = time.perf_counter()
+            track = odometry.track(frame, feats)
+            t3 = time.perf_counter()
+            seconds["decode"] += t1 - t0
+            seconds["features"] += t2 - t1
+            seconds["odometry"] += t3 - t2
+            stamps.append(frame.stamp_s)
+            frame_kf.append(track.kf_id)
+            frame_T_kf_cam.append(track.T_kf_cam)
+            methods.append(track.method)
+            edges = {e.to_kf: e for e in track.edges}
+            for kf in track.new_keyframes:
+                t4 = time.perf_counter()
+                edge = edges.get(kf.kf_id)
+                guess = np.eye(4) if edge is None else graph.pose(edge.from_kf) @ edge.T_from_to
+                graph.add_keyframe(kf.kf_id, guess, edge)
+                kf_stamps[kf.kf_id] = kf.stamp_s
+                kf_frames[kf.kf_id] = kf.frame_index
+                t5 = time.perf_counter()
+                verifications = detector.process(kf)
+                t6 = time.perf_counter()
+                seconds["backend"] += t5 - t4
+                seconds["loops"] += t6 - t5
+                for v in verifications:
+                    if v.constraint is None:
+                        verification_failures[v.reason] = verification_failures.get(v.reason, 0) + 1
+                        continue
+                    t7 = time.perf_counter()
+                    decision = graph.add_loop(v.constraint)
+                    seconds["backend"] += time.perf_counter() - t7
+                    c = v.constraint
+                    loop_rows.append(
+                        f"{kf_stamps[c.query_kf]:.6f},{kf_stamps[c.match_kf]:.6f},{c.score:.6f},{c.inliers},"
+                        f"{'true' if decision.accepted else 'false'}"
+                    )
+                    loop_decisions.append(
+                        {
+                            "query_kf": c.query_kf,
+                            "match_kf": c.match_kf,
+                            "query_frame": kf_frames[c.query_kf],
+                            "match_frame": kf_frames[c.match_kf],
+                            "score": round(c.score, 4),
+                            "inliers": c.inliers,
+                            "accepted": bool(decision.accepted),
+                            "reason": decision.reason,
+                        }
+                    )
+            bar.advance(f"kf {len(kf_stamps)}  loops {graph.num_loops_accepted}  {track.method}")
+    finally:
+        bar.close()
+
+    t8 = time.perf_counter()
+    kf_poses = graph.poses()
+    T_world = np.array([kf_poses[k] @ T for k, T in zip(frame_kf, frame_T_kf_cam)]).reshape(-1, 4, 4)
+    stamps_a = np.array(stamps, dtype=np.float64)
+    write_tum(out / "trajectory.tum", Trajectory(stamps_a, T_world))
+    kf_ids = sorted(kf_poses)
+    write_tum(
+        out / "keyframes.tum",
+        Trajectory(np.array([kf_stamps[k] for k in kf_ids]), np.array([kf_poses[k] for k in kf_ids]).reshape(-1, 4, 4)),
+    )
+    write_text_atomic(out / "loops.csv", "\n".join([LOOPS_CSV_HEADER, *loop_rows]) + "\n")
+    graph.write_g2o(out / "graph.g2o")
+    gt = source.ground_truth
+    gt_frames = None
+    if gt is not None and stamps:
+        mask, poses = poses_at(gt, stamps_a, config.source.sync_tolerance_s)
+        write_tum(out / "groundtruth.tum", Trajectory(stamps_a[mask], poses))
+        gt_frames = int(mask.sum())
+    seconds["output"] += time.perf_counter() - t8
+    total_s = time.perf_counter() - t_start
+    cpu_s = time.process_time() - cpu_start
+
+    n = len(stamps)
+    counts = {m: methods.count(m) for m in ("init", "pnp", "icp", "lost")}
     report = {
         "source": str(source.path),
         "format": source.format,
-        "frames": len(stamps),
+        "frames": n,
+        "keyframes": len(kf_ids),
+        "keyframe_reasons": dict(odometry.stats.reasons),
+        "odometry": {
+            "frames_by_method": counts,
+            "icp_frames": _ranges([i for i, m in enumerate(methods) if m == "icp"]),
+            "lost_frames": _ranges([i for i, m in enumerate(methods) if m == "lost"]),
+            "keyframe_promotions": odometry.stats.promotions,
+            "icp_attempts": odometry.stats.icp_attempts,
+            "icp_failures": odometry.stats.icp_failures,
+        },
+        "loops": {
+            "queries": detector.queries,
+            "candidates_verified": detector.candidates,
+            "geometric_failures": verification_failures,
+            "verified": len(loop_rows),
+            "accepted": graph.num_loops_accepted,
+            "rejected": graph.num_loops_rejected,
+            "decisions": loop_decisions,
+        },
+        "graph_error": graph.total_error(),
+        "stage_ms": {k: round(v * 1e3, 1) for k, v in seconds.items()},
+        "stage_ms_per_frame": {k: round(v * 1e3 / max(n, 1), 2) for k, v in seconds.items()},
+        "seconds": round(total_s, 3),
+        "frames_per_second": round(n / total_s, 2) if total_s > 0 else None,
+        # CPU time of this process (all threads): on a shared machine a steadier speed figure
+        "cpu_seconds": round(cpu_s, 3),
+        "frames_per_cpu_second": round(n / cpu_s, 2) if cpu_s > 0 else None,
+        "peak_memory_mb": round(_peak_memory_mb(), 1),
         "problems": source.problems,
-        "seconds": round(elapsed_s, 3),
-        "frames_per_second": round(len(stamps) / elapsed_s, 2) if elapsed_s > 0 else None,
-        "peak_memory_mb": round(psutil.Process().memory_info().rss / 2**20, 1),
     }
-    gt = source.ground_truth
-    if gt is not None and stamps:
-        mask, poses = poses_at(gt, np.array(stamps), config.source.sync_tolerance_s)
-        write_tum(out / "groundtruth.tum", Trajectory(np.array(stamps)[mask], poses))
-        report["groundtruth_frames"] = int(mask.sum())
+    if gt_frames is not None:
+        report["groundtruth_frames"] = gt_frames
     write_text_atomic(out / "report.json", json.dumps(report, indent=2) + "\n")
-    return f"{len(stamps)} frames read from {source.path} in {elapsed_s:.1f} s; results in {out}"
+    lost = counts["lost"]
+    return (
+        f"{n} frames ({counts['pnp']} pnp, {counts['icp']} icp, {lost} lost), {len(kf_ids)} keyframes, "
+        f"loops {graph.num_loops_accepted} accepted / {graph.num_loops_rejected} rejected, "
+        f"{report['frames_per_second']} frames/s; results in {out}"
+    )

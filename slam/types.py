@@ -93,3 +93,98 @@ class SourceInfo:
     unpaired_rgb: int = 0
     unpaired_depth: int = 0
     extra: dict = field(default_factory=dict)
+
+
+# --- values passed between frontend, backend and the pipeline -------------------------------
+
+
+@dataclass(frozen=True)
+class OdometryEdge:
+    """Relative motion between two consecutive keyframes, from the frontend, for the graph.
+    `T_from_to` is the pose of keyframe `to_kf` in the camera frame of `from_kf`.
+    `sigmas` are 1-sigma uncertainties, rotation first (rad, 3), then translation (m, 3)."""
+
+    from_kf: int
+    to_kf: int
+    T_from_to: np.ndarray  # (4, 4)
+    sigmas: np.ndarray  # (6,) rad, rad, rad, m, m, m
+
+
+@dataclass(frozen=True)
+class LoopConstraint:
+    """A verified loop candidate: `T_match_query` is the pose of keyframe `query_kf` in the camera
+    frame of keyframe `match_kf`, from PnP between the two. Sigmas ordered as in OdometryEdge."""
+
+    query_kf: int
+    match_kf: int
+    T_match_query: np.ndarray  # (4, 4)
+    sigmas: np.ndarray  # (6,)
+    score: float  # place-recognition score (normalised BoW similarity)
+    inliers: int  # PnP inliers of the geometric verification
+
+
+# --- values passed from semantics to the pipeline -------------------------------------------
+
+
+@dataclass(frozen=True)
+class Detections:
+    """2D detection boxes of one frame. `boxes_xyxy[i]` = (x1, y1, x2, y2) in image pixels
+    (continuous coordinates, x right, y down; the pixel (u, v) covers [u, u+1) x [v, v+1)),
+    `class_ids[i]` indexes the detector's `class_names`, `scores[i]` is in [0, 1]."""
+
+    boxes_xyxy: np.ndarray  # (N, 4) float32, px
+    scores: np.ndarray  # (N,) float32, [0, 1]
+    class_ids: np.ndarray  # (N,) int64, index into the detector's class list
+    stamp_s: float  # seconds, the frame's stamp
+
+    def __post_init__(self) -> None:
+        n = len(self.scores)
+        if self.boxes_xyxy.shape != (n, 4) or self.class_ids.shape != (n,):
+            raise ValueError(
+                f"Detections needs (N,4) boxes, (N,) scores and (N,) class ids, got "
+                f"{self.boxes_xyxy.shape}, {self.scores.shape}, {self.class_ids.shape}"
+            )
+
+    def __len__(self) -> int:
+        return len(self.scores)
+
+    @staticmethod
+    def empty(stamp_s: float) -> "Detections":
+        return Detections(
+            np.zeros((0, 4), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int64), stamp_s
+        )
+
+
+@dataclass(frozen=True)
+class TrackedBox:
+    """One box carried from frame to frame by the box tracker (thesis §4.2)."""
+
+    box_xyxy: np.ndarray  # (4,) float32, px, as in Detections
+    class_id: int  # index into the detector's class list
+    score: float  # score after the update rule (boosted when re-detected, halved when not)
+    avg_score: float  # moving average of `score` over the last W frames
+    track_id: int  # stable id while the box is tracked
+    age: int  # frames since the track started (0 = created in this frame)
+    detected: bool  # True when a detection confirmed the box in this frame
+
+
+@dataclass(frozen=True)
+class TrackedBoxes:
+    """The tracker's boxes at one frame."""
+
+    stamp_s: float  # seconds
+    boxes: tuple[TrackedBox, ...] = ()
+
+    def __len__(self) -> int:
+        return len(self.boxes)
+
+    def as_detections(self, use_average: bool = True) -> Detections:
+        """The boxes as Detections, scored by the moving average (or the raw score)."""
+        if not self.boxes:
+            return Detections.empty(self.stamp_s)
+        return Detections(
+            np.array([b.box_xyxy for b in self.boxes], np.float32).reshape(-1, 4),
+            np.array([b.avg_score if use_average else b.score for b in self.boxes], np.float32),
+            np.array([b.class_id for b in self.boxes], np.int64),
+            self.stamp_s,
+        )

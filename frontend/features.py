@@ -1,0 +1,160 @@
+"""ORB features on the colour image, each keypoint lifted to 3D in the camera frame with the depth map.
+
+Keypoints without valid depth (none measured, out of range, or on a depth edge where colour and
+depth disagree most — 7-Scenes' two Kinect cameras are slightly misaligned) are kept: they still
+serve as 2D observations for matching and PnP, only their 3D point is NaN.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from slam.config import FeaturesConfig
+from slam.types import CameraIntrinsics
+
+
+@dataclass(frozen=True)
+class FrameFeatures:
+    """Keypoints of one frame. Pixel coordinates are in the full-resolution image."""
+
+    keypoints_px: np.ndarray  # (N, 2) float64, u, v
+    descriptors: np.ndarray  # (N, 32) uint8, ORB
+    points_cam_m: np.ndarray  # (N, 3) float64, camera frame, NaN where no depth
+    has_depth: np.ndarray  # (N,) bool
+    level_scale: np.ndarray  # (N,) float64, pyramid scale of the keypoint (1 = finest), ratio
+    response: np.ndarray  # (N,) float64, detector response (larger = stronger corner)
+
+    def __len__(self) -> int:
+        return len(self.keypoints_px)
+
+    @property
+    def num_with_depth(self) -> int:
+        return int(self.has_depth.sum())
+
+    def strongest(self, n: int) -> np.ndarray:
+        """Indices of the `n` keypoints with the largest response."""
+        if len(self.response) <= n:
+            return np.arange(len(self.response))
+        return np.sort(np.argpartition(-self.response, n)[:n])
+
+
+def colour_camera(camera: CameraIntrinsics, config: FeaturesConfig) -> CameraIntrinsics:
+    """The colour camera: the source's intrinsics with the focal lengths scaled by
+    `colour_focal_scale` (1 = colour and depth registered to the same camera)."""
+    s = config.colour_focal_scale
+    if s == 1.0:
+        return camera
+    return CameraIntrinsics(camera.fx * s, camera.fy * s, camera.cx, camera.cy, camera.width, camera.height)
+
+
+def lift_to_3d(
+    keypoints_px: np.ndarray,
+    depth_m: np.ndarray,
+    camera: CameraIntrinsics,
+    config: FeaturesConfig,
+    colour: CameraIntrinsics | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """3D points (N,3, NaN = none) and a validity mask for pixel positions, from `depth_m`.
+    A point is valid when the depth at its pixel lies in [min_depth_m, max_depth_m] and the
+    (2r+1)^2 window around it is complete and spans less than `max_depth_spread` of its depth.
+    `camera` is the depth image's; when the keypoints come from a `colour` camera with other
+    focal lengths (unregistered, zero baseline) the depth is read where the colour ray meets the
+    depth image and the point lies on the colour ray."""
+    h, w = depth_m.shape
+    n = len(keypoints_px)
+    pts = np.full((n, 3), np.nan)
+    if n == 0:
+        return pts, np.zeros(0, dtype=bool)
+    ray = camera if colour is None else colour
+    xn = (keypoints_px[:, 0] - ray.cx) / ray.fx
+    yn = (keypoints_px[:, 1] - ray.cy) / ray.fy
+    u = np.clip(np.rint(xn * camera.fx + camera.cx).astype(np.int64), 0, w - 1)
+    v = np.clip(np.rint(yn * camera.fy + camera.cy).astype(np.int64), 0, h - 1)
+    z = depth_m[v, u].astype(np.float64)
+    ok = (z >= config.min_depth_m) & (z <= config.max_depth_m)
+    r = config.depth_window_px
+    if r > 0:
+        offs = np.arange(-r, r + 1)
+        uu = np.clip(u[:, None, None] + offs[None, None, :], 0, w - 1)
+        vv = np.clip(v[:, None, None] + offs[None, :, None], 0, h - 1)
+        win = depth_m[vv, uu].reshape(n, -1)
+        complete = np.all(win > 0, axis=1)
+        spread = win.max(axis=1) - win.min(axis=1)
+        ok &= complete & (spread <= config.max_depth_spread * np.maximum(z, 1e-6))
+    zz = z[ok]
+    pts[ok, 0] = xn[ok] * zz
+    pts[ok, 1] = yn[ok] * zz
+    pts[ok, 2] = zz
+    return pts, ok
+
+
+class FeatureExtractor:
+    """ORB on the grey image (optionally downscaled), capped at `max_features`, lifted with depth.
+    `camera` is the source's (depth) camera; keypoints are in `colour_camera(camera, config)`."""
+
+    def __init__(self, config: FeaturesConfig, camera: CameraIntrinsics) -> None:
+        self.config = config
+        self.camera = camera
+        self.colour = colour_camera(camera, config)
+        if config.opencv_threads > 0:
+            cv2.setNumThreads(config.opencv_threads)
+        self._orb = cv2.ORB_create(
+            nfeatures=config.max_features,
+            scaleFactor=config.scale_factor,
+            nlevels=config.pyramid_levels,
+            fastThreshold=config.fast_threshold,
+        )
+
+    def extract(self, rgb: np.ndarray, depth_m: np.ndarray) -> FrameFeatures:
+        grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        s = self.config.image_scale
+        if s != 1.0:
+            grey = cv2.resize(grey, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+        kps, des = self._orb.detectAndCompute(grey, None)
+        if des is None or len(kps) == 0:
+            return FrameFeatures(
+                np.zeros((0, 2)), np.zeros((0, 32), np.uint8), np.zeros((0, 3)), np.zeros(0, bool), np.zeros(0), np.zeros(0)
+            )
+        uv = cv2.KeyPoint_convert(kps).astype(np.float64)
+        if s != 1.0:
+            uv = (uv + 0.5) / s - 0.5
+        level = np.array([k.octave & 0xFF for k in kps], dtype=np.float64)
+        scale = self.config.scale_factor**level / s
+        response = np.array([k.response for k in kps], dtype=np.float64)
+        pts, ok = lift_to_3d(uv, depth_m, self.camera, self.config, self.colour)
+        return FrameFeatures(uv, des, pts, ok, scale, response)
+
+
+_MATCHER = cv2.BFMatcher(cv2.NORM_HAMMING)
+
+
+def match_descriptors(
+    query: np.ndarray, train: np.ndarray, ratio: float, max_bits: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Lowe-ratio matching of binary descriptors: (query indices, train indices).
+    Each train descriptor is used at most once (the closest query wins)."""
+    if len(query) < 2 or len(train) < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    knn = _MATCHER.knnMatch(query, train, k=2)
+    qi, ti, dist = [], [], []
+    for pair in knn:
+        if len(pair) < 2:
+            continue
+        a, b = pair
+        if a.distance <= max_bits and a.distance < ratio * b.distance:
+            qi.append(a.queryIdx)
+            ti.append(a.trainIdx)
+            dist.append(a.distance)
+    if not qi:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    qi_a, ti_a, d_a = np.array(qi), np.array(ti), np.array(dist)
+    order = np.lexsort((d_a, ti_a))  # by train index, then distance
+    ti_sorted = ti_a[order]
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = ti_sorted[1:] != ti_sorted[:-1]
+    keep = order[first]
+    keep.sort()
+    return qi_a[keep], ti_a[keep]

@@ -1,0 +1,253 @@
+"""RGB-D visual odometry: every frame is tracked against the current keyframe (not the previous
+frame), seeded by a constant-velocity motion prior, by PnP RANSAC + Gauss-Newton between the
+keyframe's 3D points and the frame's keypoints. When that fails the previous (well tracked) frame
+becomes the keyframe and tracking is retried; then KISS-ICP on the depth clouds; else the frame
+is "lost" and keeps the prior. Edges between consecutive keyframes carry sigmas from the PnP
+covariance (floored), fixed ICP sigmas, or large "lost" sigmas.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slam.config import KeyframesConfig, OdometryConfig
+from slam.types import CameraIntrinsics, OdometryEdge, RGBDFrame
+
+from frontend.features import FrameFeatures, match_descriptors
+from frontend.icp import DepthICP
+from frontend.keyframes import KeyframeSelector
+from frontend.pnp import PnPResult, invert, project, refine_pose, se3_exp, se3_log, sigmas_from_covariance, solve_pnp
+
+
+@dataclass(frozen=True)
+class Keyframe:
+    """A keyframe as the loop detector sees it: its features, in its own camera frame."""
+
+    kf_id: int
+    frame_index: int
+    stamp_s: float
+    features: FrameFeatures
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """How one frame was tracked. Its pose is `T_kf_cam` relative to keyframe `kf_id`.
+    `new_keyframes` (with `edges`, from each one's predecessor) were created by this step: the
+    previous frame promoted, and/or this frame itself."""
+
+    frame_index: int
+    stamp_s: float
+    kf_id: int
+    T_kf_cam: np.ndarray
+    method: str  # "init", "pnp", "icp", "lost"
+    inliers: int
+    new_keyframes: tuple[Keyframe, ...] = ()
+    edges: tuple[OdometryEdge, ...] = ()
+    keyframe_reason: str = ""
+
+
+@dataclass
+class _Frame:
+    index: int
+    stamp_s: float
+    features: FrameFeatures
+    depth_m: np.ndarray
+    T_kf_cam: np.ndarray
+    sigmas: np.ndarray
+    method: str
+
+
+@dataclass
+class _Stats:
+    pnp_attempts: int = 0
+    promotions: int = 0
+    icp_attempts: int = 0
+    icp_failures: int = 0
+    reasons: dict = field(default_factory=dict)
+
+
+class VisualOdometry:
+    """Stateful tracker; call `track` once per frame in order."""
+
+    def __init__(
+        self,
+        config: OdometryConfig,
+        keyframes: KeyframesConfig,
+        camera: CameraIntrinsics,
+        depth_camera: CameraIntrinsics | None = None,
+    ) -> None:
+        """`camera`: the colour camera of the keypoints; `depth_camera`: the depth image's, for
+        the ICP fallback (default: the same)."""
+        self.config = config
+        self.camera = camera
+        self.K = camera.K
+        self.selector = KeyframeSelector(keyframes)
+        self.icp = DepthICP(config, depth_camera or camera) if config.icp_fallback else None
+        self.stats = _Stats()
+        self._kf: Keyframe | None = None
+        self._kf_depth: np.ndarray | None = None
+        self._kf_points_idx: np.ndarray | None = None
+        self._next_kf_id = 0
+        self._last: _Frame | None = None
+        self._T_kf_before_last: np.ndarray | None = None
+        self._frames_since_kf = 0
+        self._kf_reference_inliers = 0
+
+    # --- keyframes -------------------------------------------------------------------------
+
+    def _make_keyframe(self, f: _Frame) -> Keyframe:
+        kf = Keyframe(self._next_kf_id, f.index, f.stamp_s, f.features)
+        self._next_kf_id += 1
+        self._kf = kf
+        self._kf_depth = f.depth_m
+        self._kf_points_idx = np.flatnonzero(f.features.has_depth)
+        self._kf_reference_inliers = 0
+        self._frames_since_kf = 0
+        return kf
+
+    def _switch_keyframe(self, f: _Frame, reason: str) -> tuple[Keyframe, OdometryEdge]:
+        """Frame `f` (pose `f.T_kf_cam` in the current keyframe) becomes the keyframe."""
+        old = self._kf
+        assert old is not None
+        T_old_new = f.T_kf_cam.copy()
+        kf = self._make_keyframe(f)
+        edge = OdometryEdge(old.kf_id, kf.kf_id, T_old_new, f.sigmas.copy())
+        T_new_old = invert(T_old_new)
+        if self._last is not None:
+            self._last.T_kf_cam = T_new_old @ self._last.T_kf_cam
+        if self._T_kf_before_last is not None:
+            self._T_kf_before_last = T_new_old @ self._T_kf_before_last
+        self.stats.reasons[reason] = self.stats.reasons.get(reason, 0) + 1
+        return kf, edge
+
+    # --- tracking --------------------------------------------------------------------------
+
+    def _prior(self) -> np.ndarray:
+        assert self._last is not None
+        T_last = self._last.T_kf_cam
+        if self._T_kf_before_last is None or self._last.method == "lost":
+            return T_last.copy()
+        return T_last @ invert(self._T_kf_before_last) @ T_last
+
+    def _track_pnp(self, feats: FrameFeatures, T_kf_pred: np.ndarray) -> PnPResult | None:
+        c = self.config
+        kf = self._kf
+        assert kf is not None and self._kf_points_idx is not None
+        idx = self._kf_points_idx
+        if len(idx) < c.min_inliers or len(feats) < c.min_inliers:
+            return None
+        self.stats.pnp_attempts += 1
+        qi, ti = match_descriptors(feats.descriptors, kf.features.descriptors[idx], c.match_ratio, c.max_hamming_bits)
+        if len(qi) < c.min_inliers:
+            return None
+        pts = kf.features.points_cam_m[idx[ti]]
+        pix = feats.keypoints_px[qi]
+        scale = feats.level_scale[qi]
+        T_cam_kf_pred = invert(T_kf_pred)
+        uv, z = project(T_cam_kf_pred, pts, self.K)
+        gate = (np.linalg.norm(uv - pix, axis=1) < c.prior_gate_px) & (z > 0)
+        if gate.sum() >= max(c.min_inliers, 0.3 * len(qi)):
+            qi, ti, pts, pix, scale = qi[gate], ti[gate], pts[gate], pix[gate], scale[gate]
+        res = solve_pnp(
+            pts,
+            pix,
+            self.K,
+            level_scale=scale,
+            reprojection_px=c.ransac_reprojection_px,
+            iterations=c.ransac_iterations,
+            confidence=c.ransac_confidence,
+            refine_iterations=c.refine_iterations,
+            huber_px=c.huber_px,
+            min_inliers=c.min_inliers,
+            T_guess=T_cam_kf_pred,
+        )
+        if res is None or not c.symmetric_refinement:
+            return res
+        return self._symmetric(res, feats, qi[res.inliers], idx[ti[res.inliers]])
+
+    def _symmetric(self, res: PnPResult, feats: FrameFeatures, q_in: np.ndarray, k_in: np.ndarray) -> PnPResult:
+        """Average the forward pose (keyframe 3D -> frame pixels) with the reverse refinement
+        (frame 3D -> keyframe pixels) on the same inliers: both depth maps then contribute."""
+        c = self.config
+        kf = self._kf
+        ok = feats.has_depth[q_in]
+        if ok.sum() < c.min_inliers:
+            return res
+        T_kf_cam_f = invert(res.T_cam_ref)
+        T_kf_cam_r, cov_r, err = refine_pose(
+            T_kf_cam_f, feats.points_cam_m[q_in[ok]], kf.features.keypoints_px[k_in[ok]], self.K,
+            kf.features.level_scale[k_in[ok]], c.refine_iterations, c.huber_px,
+        )
+        if np.median(err) > c.ransac_reprojection_px:
+            return res
+        d = invert(T_kf_cam_f) @ T_kf_cam_r
+        half = se3_exp(0.5 * se3_log(d))
+        T_cam_kf = invert(T_kf_cam_f @ half)
+        return PnPResult(T_cam_kf, res.inliers, 0.5 * res.covariance, res.rms_px)
+
+    def track(self, frame: RGBDFrame, feats: FrameFeatures) -> TrackResult:
+        c = self.config
+        cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, np.eye(4), np.zeros(6), "init")
+        if self._kf is None:
+            kf = self._make_keyframe(cur)
+            self._last = cur
+            return TrackResult(frame.index, frame.stamp_s, kf.kf_id, np.eye(4), "init", 0, (kf,), (), "first")
+        new_kfs: list[Keyframe] = []
+        edges: list[OdometryEdge] = []
+        self._frames_since_kf += 1
+        T_pred = self._prior()
+        res = self._track_pnp(feats, T_pred)
+        last = self._last
+        assert last is not None
+        if (res is None or res.num_inliers < c.min_inliers) and last.index != self._kf.frame_index and last.method == "pnp":
+            # the previous frame tracked well: make it the keyframe and retry against it
+            self.stats.promotions += 1
+            T_kf_last = last.T_kf_cam.copy()
+            kf, edge = self._switch_keyframe(last, "promoted")
+            new_kfs.append(kf)
+            edges.append(edge)
+            T_pred = invert(T_kf_last) @ T_pred
+            self._frames_since_kf = 1
+            res = self._track_pnp(feats, T_pred)
+        inliers = 0
+        if res is not None and res.num_inliers >= c.min_inliers:
+            cur.T_kf_cam = invert(res.T_cam_ref)
+            cur.sigmas = sigmas_from_covariance(res.covariance, c.sigma_scale, c.min_sigma_rot_rad, c.min_sigma_trans_m)
+            cur.method = "pnp"
+            inliers = res.num_inliers
+            if self._kf_reference_inliers == 0:
+                self._kf_reference_inliers = inliers
+        else:
+            T = None
+            if self.icp is not None:
+                self.stats.icp_attempts += 1
+                T = self.icp.register(self._kf.kf_id, self._kf_depth, frame.depth_m, last.T_kf_cam, T_pred)
+                if T is None:
+                    self.stats.icp_failures += 1
+            if T is not None:
+                cur.T_kf_cam = T
+                cur.sigmas = np.array([c.icp_sigma_rot_rad] * 3 + [c.icp_sigma_trans_m] * 3)
+                cur.method = "icp"
+            else:
+                cur.T_kf_cam = T_pred
+                cur.sigmas = np.array([c.lost_sigma_rot_rad] * 3 + [c.lost_sigma_trans_m] * 3)
+                cur.method = "lost"
+        decision = self.selector.decide(
+            cur.T_kf_cam, cur.method, inliers, self._kf_reference_inliers, self._frames_since_kf
+        )
+        make = decision.new_keyframe
+        if cur.method == "lost" and feats.num_with_depth < c.min_inliers:
+            make = False  # nothing to track against either
+        reason = decision.reason if make else ""
+        self._T_kf_before_last = last.T_kf_cam
+        self._last = cur
+        if make:
+            kf, edge = self._switch_keyframe(cur, decision.reason)
+            new_kfs.append(kf)
+            edges.append(edge)
+        return TrackResult(
+            frame.index, frame.stamp_s, self._kf.kf_id, cur.T_kf_cam.copy(), cur.method, inliers,
+            tuple(new_kfs), tuple(edges), reason,
+        )

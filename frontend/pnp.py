@@ -1,0 +1,232 @@
+"""Camera pose from 3D-2D correspondences: PnP RANSAC, Gauss-Newton refinement, covariance.
+
+Pose convention: `T_cam_ref` maps points of the reference frame into the camera that observed the
+pixels. Perturbations are on the left, `T = exp(xi) T_cam_ref` with xi = (rotation rad, translation m);
+for the inverse `T_ref_cam` this is the right perturbation by -xi, which is the tangent space
+GTSAM's BetweenFactorPose3(ref, cam) uses, so the covariance carries over as it is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+def skew(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def se3_exp(xi: np.ndarray) -> np.ndarray:
+    """4x4 transform of the twist xi = (rotation vector rad, translation m)."""
+    w, v = xi[:3], xi[3:]
+    theta = float(np.linalg.norm(w))
+    W = skew(w)
+    if theta < 1e-10:
+        R = np.eye(3) + W
+        V = np.eye(3) + 0.5 * W
+    else:
+        a = np.sin(theta) / theta
+        b = (1 - np.cos(theta)) / theta**2
+        c = (1 - a) / theta**2
+        R = np.eye(3) + a * W + b * W @ W
+        V = np.eye(3) + b * W + c * W @ W
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = V @ v
+    return T
+
+
+def se3_log(T: np.ndarray) -> np.ndarray:
+    """Twist (rotation vector rad, translation m) of a 4x4 transform; inverse of `se3_exp`."""
+    R = T[:3, :3]
+    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    theta = float(np.arccos(c))
+    if theta < 1e-10:
+        w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+        V = np.eye(3) + 0.5 * skew(w)
+    else:
+        w = theta / (2 * np.sin(theta)) * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+        W = skew(w)
+        b = (1 - np.cos(theta)) / theta**2
+        cc = (1 - np.sin(theta) / theta) / theta**2
+        V = np.eye(3) + b * W + cc * W @ W
+    return np.concatenate([w, np.linalg.solve(V, T[:3, 3])])
+
+
+def invert(T: np.ndarray) -> np.ndarray:
+    Ti = np.eye(4)
+    R = T[:3, :3]
+    Ti[:3, :3] = R.T
+    Ti[:3, 3] = -R.T @ T[:3, 3]
+    return Ti
+
+
+def rotation_angle_rad(T: np.ndarray) -> float:
+    c = (np.trace(T[:3, :3]) - 1.0) / 2.0
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def project(T_cam_ref: np.ndarray, points_ref_m: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (N,2) of reference points seen by the camera, and their depth (N,) in it."""
+    P = points_ref_m @ T_cam_ref[:3, :3].T + T_cam_ref[:3, 3]
+    z = P[:, 2]
+    zs = np.where(np.abs(z) < 1e-9, 1e-9, z)
+    uv = np.empty((len(P), 2))
+    uv[:, 0] = K[0, 0] * P[:, 0] / zs + K[0, 2]
+    uv[:, 1] = K[1, 1] * P[:, 1] / zs + K[1, 2]
+    return uv, z
+
+
+@dataclass(frozen=True)
+class PnPResult:
+    T_cam_ref: np.ndarray  # (4,4)
+    inliers: np.ndarray  # (M,) indices into the correspondences given
+    covariance: np.ndarray  # (6,6) of the left perturbation (rot rad, trans m)
+    rms_px: float  # RMS reprojection error of the inliers, px
+
+    @property
+    def num_inliers(self) -> int:
+        return len(self.inliers)
+
+
+def refine_pose(
+    T_cam_ref: np.ndarray,
+    points_ref_m: np.ndarray,
+    pixels_px: np.ndarray,
+    K: np.ndarray,
+    level_scale: np.ndarray,
+    iterations: int,
+    huber_px: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gauss-Newton with Huber weights on the reprojection error (scaled by pyramid level).
+    Returns (T_cam_ref, 6x6 covariance, per-point error in px)."""
+    T = T_cam_ref.copy()
+    fx, fy = K[0, 0], K[1, 1]
+    info = 1.0 / level_scale**2
+    H = np.eye(6)
+    for it in range(iterations + 1):
+        P = points_ref_m @ T[:3, :3].T + T[:3, 3]
+        z = np.maximum(P[:, 2], 1e-6)
+        iz = 1.0 / z
+        u = fx * P[:, 0] * iz + K[0, 2]
+        v = fy * P[:, 1] * iz + K[1, 2]
+        r = np.stack([u - pixels_px[:, 0], v - pixels_px[:, 1]], axis=1)  # (N,2)
+        err = np.sqrt(np.sum(r**2, axis=1) * info)
+        w = info * np.where(err <= huber_px, 1.0, huber_px / np.maximum(err, 1e-12))
+        # d(u,v)/dP (N,2,3) and dP/dxi = [-[P]x, I] (N,3,6)
+        X, Y = P[:, 0], P[:, 1]
+        Ju = np.zeros((len(P), 2, 6))
+        # rotation part: du/dP @ -[P]x ; translation part: du/dP
+        Ju[:, 0, 0] = -fx * X * Y * iz**2
+        Ju[:, 0, 1] = fx * (1 + X**2 * iz**2)
+        Ju[:, 0, 2] = -fx * Y * iz
+        Ju[:, 0, 3] = fx * iz
+        Ju[:, 0, 5] = -fx * X * iz**2
+        Ju[:, 1, 0] = -fy * (1 + Y**2 * iz**2)
+        Ju[:, 1, 1] = fy * X * Y * iz**2
+        Ju[:, 1, 2] = fy * X * iz
+        Ju[:, 1, 4] = fy * iz
+        Ju[:, 1, 5] = -fy * Y * iz**2
+        J = Ju.reshape(-1, 6)
+        w2 = np.repeat(w, 2)
+        Jw = J * w2[:, None]
+        H = Jw.T @ J
+        g = Jw.T @ r.reshape(-1)
+        if it == iterations:
+            break
+        try:
+            dx = -np.linalg.solve(H + 1e-9 * np.eye(6), g)
+        except np.linalg.LinAlgError:
+            break
+        T = se3_exp(dx) @ T
+        if np.linalg.norm(dx) < 1e-9:
+            break
+    n = len(points_ref_m)
+    sigma2 = float(np.sum(w * np.sum(r**2, axis=1))) / max(2 * n - 6, 1)
+    try:
+        cov = sigma2 * np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        cov = np.eye(6)
+    err_px = np.sqrt(np.sum(r**2, axis=1))
+    return T, cov, err_px
+
+
+def solve_pnp(
+    points_ref_m: np.ndarray,
+    pixels_px: np.ndarray,
+    K: np.ndarray,
+    *,
+    level_scale: np.ndarray | None = None,
+    reprojection_px: float = 3.0,
+    iterations: int = 100,
+    confidence: float = 0.99,
+    refine_iterations: int = 8,
+    huber_px: float = 2.0,
+    min_inliers: int = 6,
+    T_guess: np.ndarray | None = None,
+) -> PnPResult | None:
+    """PnP RANSAC (AP3P samples) then Gauss-Newton on the inliers; None when it fails.
+    `T_guess` (a prior T_cam_ref) seeds RANSAC with the iterative solver."""
+    n = len(points_ref_m)
+    if n < max(min_inliers, 6):
+        return None
+    if level_scale is None:
+        level_scale = np.ones(n)
+    obj = np.ascontiguousarray(points_ref_m, dtype=np.float64).reshape(-1, 1, 3)
+    img = np.ascontiguousarray(pixels_px, dtype=np.float64).reshape(-1, 1, 2)
+    try:
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(
+            obj,
+            img,
+            K,
+            None,
+            iterationsCount=iterations,
+            reprojectionError=reprojection_px,
+            confidence=confidence,
+            flags=cv2.SOLVEPNP_AP3P,
+        )
+    except cv2.error:
+        ok = False
+    T0 = None
+    if ok and inl is not None and len(inl) >= 4:
+        T0 = np.eye(4)
+        T0[:3, :3] = cv2.Rodrigues(rvec)[0]
+        T0[:3, 3] = tvec.ravel()
+    candidates = [T for T in (T0, T_guess) if T is not None]
+    if not candidates:
+        return None
+    # the better of RANSAC's pose and the prior (by inlier count) seeds the refinement
+    best = None
+    for T in candidates:
+        uv, z = project(T, points_ref_m, K)
+        e = np.linalg.norm(uv - pixels_px, axis=1) / level_scale
+        m = (e < reprojection_px) & (z > 0)
+        if best is None or m.sum() > best[1].sum():
+            best = (T, m)
+    T, mask = best
+    if mask.sum() < max(min_inliers, 6):
+        return None
+    for _ in range(2):  # refine on the inliers, re-select inliers, refine again
+        T, cov, _ = refine_pose(T, points_ref_m[mask], pixels_px[mask], K, level_scale[mask], refine_iterations, huber_px)
+        uv, z = project(T, points_ref_m, K)
+        e = np.linalg.norm(uv - pixels_px, axis=1) / level_scale
+        new_mask = (e < reprojection_px) & (z > 0)
+        if new_mask.sum() < max(min_inliers, 6):
+            return None
+        if np.array_equal(new_mask, mask):
+            break
+        mask = new_mask
+    T, cov, err = refine_pose(T, points_ref_m[mask], pixels_px[mask], K, level_scale[mask], refine_iterations, huber_px)
+    inliers = np.flatnonzero(mask)
+    rms = float(np.sqrt(np.mean(err**2)))
+    return PnPResult(T, inliers, cov, rms)
+
+
+def sigmas_from_covariance(cov: np.ndarray, scale: float, min_rot_rad: float, min_trans_m: float) -> np.ndarray:
+    """(6,) 1-sigma values, rotation first, scaled and floored."""
+    s = np.sqrt(np.clip(np.diag(cov), 0.0, None)) * scale
+    s[:3] = np.maximum(s[:3], min_rot_rad)
+    s[3:] = np.maximum(s[3:], min_trans_m)
+    return s

@@ -1,0 +1,206 @@
+"""Frontend: PnP on synthetic points, depth lifting, matching, keyframe logic, and odometry (PnP
+and the KISS-ICP fallback) on real 7-Scenes frames against their ground truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from frontend.features import FeatureExtractor, FrameFeatures, lift_to_3d, match_descriptors
+from frontend.icp import DepthICP
+from frontend.keyframes import KeyframeSelector
+from frontend.odometry import VisualOdometry
+from frontend.pnp import invert, project, rotation_angle_rad, se3_exp, sigmas_from_covariance, solve_pnp
+from slam.config import FeaturesConfig, KeyframesConfig, OdometryConfig, load_config
+from slam.sources import open_dataset
+from slam.types import CameraIntrinsics
+
+CAM = CameraIntrinsics(585.0, 585.0, 320.0, 240.0, 640, 480)
+
+
+def _pose(rotvec, t) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
+    T[:3, 3] = t
+    return T
+
+
+def _scene(rng, n=300):
+    """Points in front of a reference camera and a second camera that sees them."""
+    uv = rng.uniform([20, 20], [620, 460], size=(n, 2))
+    z = rng.uniform(0.8, 4.0, size=n)
+    pts = np.stack([(uv[:, 0] - CAM.cx) / CAM.fx * z, (uv[:, 1] - CAM.cy) / CAM.fy * z, z], axis=1)
+    T_cam_ref = _pose([0.05, -0.12, 0.03], [0.10, -0.04, 0.08])
+    pix, _ = project(T_cam_ref, pts, CAM.K)
+    return pts, pix, T_cam_ref
+
+
+def test_se3_exp_and_invert():
+    xi = np.array([0.3, -0.2, 0.1, 0.5, -1.0, 2.0])
+    T = se3_exp(xi)
+    assert np.allclose(T[:3, :3], Rotation.from_rotvec(xi[:3]).as_matrix(), atol=1e-12)
+    assert np.allclose(invert(T) @ T, np.eye(4), atol=1e-12)
+    assert rotation_angle_rad(T) == pytest.approx(np.linalg.norm(xi[:3]), abs=1e-9)
+
+
+def test_pnp_recovers_known_pose_exactly_with_outliers():
+    rng = np.random.default_rng(1)
+    pts, pix, T_true = _scene(rng)
+    bad = rng.choice(len(pix), size=90, replace=False)  # 30 % gross outliers
+    pix = pix.copy()
+    pix[bad] += rng.uniform(30, 120, size=(90, 2)) * rng.choice([-1, 1], size=(90, 2))
+    res = solve_pnp(pts, pix, CAM.K, reprojection_px=2.0, iterations=200)
+    assert res is not None
+    err = invert(T_true) @ res.T_cam_ref
+    assert np.linalg.norm(err[:3, 3]) < 1e-6
+    assert rotation_angle_rad(err) < 1e-7
+    assert set(res.inliers.tolist()) == set(range(len(pix))) - set(bad.tolist())
+
+
+def test_pnp_with_pixel_noise_and_covariance():
+    rng = np.random.default_rng(2)
+    pts, pix, T_true = _scene(rng, n=400)
+    noisy = pix + rng.normal(0, 0.5, size=pix.shape)
+    guess = se3_exp(np.array([0.01, -0.01, 0.01, 0.02, 0.01, -0.02])) @ T_true
+    res = solve_pnp(pts, noisy, CAM.K, reprojection_px=3.0, T_guess=guess)
+    assert res is not None and res.num_inliers >= 395
+    err = invert(T_true) @ res.T_cam_ref
+    assert np.linalg.norm(err[:3, 3]) < 0.004  # m
+    assert np.degrees(rotation_angle_rad(err)) < 0.1
+    assert 0.3 < res.rms_px < 0.9
+    # the covariance is positive definite and its sigmas bound the actual error at ~3 sigma
+    assert np.all(np.linalg.eigvalsh(res.covariance) > 0)
+    s = sigmas_from_covariance(res.covariance, 1.0, 0.0 + 1e-12, 1e-12)
+    assert np.all(s[3:] < 0.01) and np.all(s[:3] < 0.005)
+    assert np.linalg.norm(err[:3, 3]) < 5 * np.linalg.norm(s[3:])
+    floored = sigmas_from_covariance(res.covariance, 2.0, 0.01, 0.05)
+    assert np.all(floored[:3] >= 0.01) and np.all(floored[3:] >= 0.05)
+
+
+def test_pnp_refuses_too_few_points():
+    rng = np.random.default_rng(3)
+    pts, pix, _ = _scene(rng, n=5)
+    assert solve_pnp(pts, pix, CAM.K, min_inliers=6) is None
+
+
+def test_lift_to_3d_plane_and_edges():
+    cfg = FeaturesConfig()
+    depth = np.full((480, 640), 2.0, dtype=np.float32)
+    depth[:, 400:] = 3.0  # a depth step at u = 400
+    depth[100:110, 100:110] = 0.0  # a hole
+    kps = np.array([[320.0, 240.0], [399.0, 240.0], [500.0, 50.0], [105.0, 105.0], [102.0, 111.0]])
+    pts, ok = lift_to_3d(kps, depth, CAM, cfg)
+    assert ok.tolist() == [True, False, True, False, False]  # edge, hole and next to the hole: no depth
+    assert np.allclose(pts[0], [0.0, 0.0, 2.0])
+    assert np.allclose(pts[2], [(500 - 320) / 585 * 3.0, (50 - 240) / 585 * 3.0, 3.0])
+    assert np.all(np.isnan(pts[1]))
+
+
+def test_match_descriptors_ratio_and_uniqueness():
+    rng = np.random.default_rng(4)
+    a = rng.integers(0, 256, size=(200, 32), dtype=np.uint8)
+    b = a.copy()
+    flip = rng.integers(0, 32, size=200)
+    b[np.arange(200), flip] ^= 0x01  # one bit differs
+    perm = rng.permutation(200)
+    qi, ti = match_descriptors(a, b[perm], ratio=0.8, max_bits=64)
+    assert len(qi) == 200
+    assert np.array_equal(perm[ti], qi)
+    assert len(set(ti.tolist())) == len(ti)
+    # a train descriptor wanted by two queries is given to one only
+    qi2, ti2 = match_descriptors(np.vstack([a[:1], a[:1]]), b, ratio=0.8, max_bits=64)
+    assert len(qi2) == 1
+
+
+def test_keyframe_selector_rules():
+    c = KeyframesConfig(max_translation_m=0.25, max_rotation_deg=15, min_inliers=100, min_inlier_fraction=0.3,
+                        max_frames=50, min_frames=3)
+    sel = KeyframeSelector(c)
+    I = np.eye(4)
+    assert not sel.decide(I, "pnp", 400, 800, 10).new_keyframe
+    assert sel.decide(_pose([0, 0, 0], [0.3, 0, 0]), "pnp", 400, 800, 10).reason == "translation"
+    assert not sel.decide(_pose([0, 0, 0], [0.3, 0, 0]), "pnp", 400, 800, 2).new_keyframe  # too soon
+    assert sel.decide(_pose([0, np.radians(20), 0], [0, 0, 0]), "pnp", 400, 800, 10).reason == "rotation"
+    assert sel.decide(I, "pnp", 99, 800, 1).reason == "inliers"  # degrading tracking ignores min_frames
+    assert sel.decide(I, "pnp", 200, 800, 10).reason == "overlap"  # 200 < 0.3 * 800 (first frame's inliers)
+    assert not sel.decide(I, "pnp", 200, 0, 10).new_keyframe  # no reference yet
+    assert sel.decide(I, "pnp", 400, 800, 50).reason == "age"
+    assert sel.decide(I, "icp", 0, 800, 3).reason == "tracking"
+    assert not sel.decide(I, "icp", 0, 800, 1).new_keyframe
+    assert sel.decide(I, "lost", 0, 800, 1).new_keyframe
+
+
+def _frames(path, indices):
+    cfg = load_config([], [f"source.max_frames={max(indices) + 1}"])
+    src = open_dataset(path, cfg)
+    want = set(indices)
+    frames = {f.index: f for f in src if f.index in want}
+    return src, [frames[i] for i in indices]
+
+
+def test_odometry_tracks_real_frames_against_ground_truth(redkitchen):
+    src, frames = _frames(redkitchen, list(range(0, 60)))
+    cfg = load_config()
+    fe = FeatureExtractor(cfg.features, src.camera)
+    vo = VisualOdometry(cfg.odometry, cfg.keyframes, src.camera)
+    kf_world = {}
+    est = []
+    for f in frames:
+        feats = fe.extract(f.rgb, f.depth_m)
+        assert len(feats) > 500 and feats.num_with_depth > 300
+        r = vo.track(f, feats)
+        for e in r.edges:
+            kf_world[e.to_kf] = kf_world[e.from_kf] @ e.T_from_to
+            assert e.sigmas.shape == (6,) and np.all(e.sigmas[:3] >= cfg.odometry.min_sigma_rot_rad)
+        if r.method == "init":
+            kf_world[r.kf_id] = np.eye(4)
+        else:
+            assert r.method == "pnp" and r.inliers >= cfg.odometry.min_inliers
+        est.append(kf_world[r.kf_id] @ r.T_kf_cam)
+    gt = src.ground_truth.T_world_cam[:60]
+    assert len(kf_world) >= 2  # the camera moved enough for a new keyframe
+    T_gt = invert(gt[0]) @ gt[59]
+    err = invert(T_gt) @ est[59]
+    assert np.linalg.norm(T_gt[:3, 3]) > 0.1  # it really moved
+    assert np.linalg.norm(err[:3, 3]) < 0.03  # m, after 2 s of motion (measured 1.4 cm)
+    assert np.degrees(rotation_angle_rad(err)) < 2.5  # measured 1.6 deg (7-Scenes GT is of the depth camera)
+
+
+def test_icp_fallback_on_real_depth(redkitchen):
+    src, (a, b) = _frames(redkitchen, [0, 25])
+    cfg = load_config()
+    gt = src.ground_truth.T_world_cam
+    T_gt = invert(gt[0]) @ gt[25]
+    icp = DepthICP(cfg.odometry, src.camera)
+    T = icp.register(0, a.depth_m, b.depth_m, np.eye(4), np.eye(4))
+    assert T is not None
+    err = invert(T_gt) @ T
+    assert np.linalg.norm(T_gt[:3, 3]) > 0.03
+    assert np.linalg.norm(err[:3, 3]) < 0.02
+    assert np.degrees(rotation_angle_rad(err)) < 1.5
+    # a depth image with too few points is refused
+    assert icp.register(0, a.depth_m, np.zeros_like(b.depth_m), np.eye(4), np.eye(4)) is None
+
+
+def test_odometry_falls_back_to_icp_without_features(redkitchen):
+    src, frames = _frames(redkitchen, [0, 4, 8])
+    cfg = load_config()
+    fe = FeatureExtractor(cfg.features, src.camera)
+    vo = VisualOdometry(cfg.odometry, cfg.keyframes, src.camera)
+    none = FrameFeatures(np.zeros((0, 2)), np.zeros((0, 32), np.uint8), np.zeros((0, 3)), np.zeros(0, bool), np.zeros(0), np.zeros(0))
+    assert vo.track(frames[0], fe.extract(frames[0].rgb, frames[0].depth_m)).method == "init"
+    r1 = vo.track(frames[1], none)  # a "bare wall": no keypoints at all
+    r2 = vo.track(frames[2], none)
+    assert r1.method == "icp" and r2.method == "icp"
+    gt = src.ground_truth.T_world_cam
+    T_gt = invert(gt[0]) @ gt[8]
+    assert not r1.edges  # too soon for a keyframe; the second ICP frame may become one
+    T_est = r2.edges[0].T_from_to if r2.edges else r2.T_kf_cam
+    err = invert(T_gt) @ T_est
+    assert np.linalg.norm(err[:3, 3]) < 0.03
+    assert vo.stats.icp_attempts == 2
+    # with the fallback off the same frames are lost and keep the motion prior
+    vo2 = VisualOdometry(OdometryConfig(icp_fallback=False), cfg.keyframes, src.camera)
+    vo2.track(frames[0], fe.extract(frames[0].rgb, frames[0].depth_m))
+    assert vo2.track(frames[1], none).method == "lost"
