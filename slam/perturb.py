@@ -174,6 +174,7 @@ class PerturbedSource(Source):
         self.format = base.format
         self.faults = [f for f in faults if f.kind not in BAG_ONLY]
         self.seed = seed
+        self._camera = base.camera
         self._plan = plan_frames(base.stamps_s, self.faults, np.random.default_rng([seed, 3]))
         gt = base.ground_truth
         self._gt = None
@@ -182,14 +183,6 @@ class PerturbedSource(Source):
             stamps = np.array([o.stamp_s for o in self._plan])[mask]
             order = np.argsort(stamps, kind="stable")
             self._gt = Trajectory(stamps[order], poses[order])
-
-    @property
-    def camera(self):
-        return self.base.camera
-
-    @property
-    def ground_truth(self) -> Trajectory | None:
-        return self._gt
 
     @property
     def stamps_s(self) -> np.ndarray:

@@ -105,3 +105,32 @@ def poses_at(traj: Trajectory, stamps_s: np.ndarray, tolerance_s: float) -> tupl
         mask[k] = True
         out.append(T)
     return mask, np.array(out).reshape(-1, 4, 4)
+
+
+def associate_stamps(stamps_a_s: np.ndarray, stamps_b_s: np.ndarray, max_dt_s: float) -> list[tuple[int, int]]:
+    """One-to-one stamp association as in the TUM tools' `associate.py`: every pair closer than
+    `max_dt_s` is a candidate, candidates are taken greedily by increasing time difference, each
+    stamp used once. Returns (i, j) index pairs sorted by i."""
+    a = np.asarray(stamps_a_s, dtype=np.float64)
+    b = np.asarray(stamps_b_s, dtype=np.float64)
+    order_b = np.argsort(b, kind="stable")
+    b_sorted = b[order_b]
+    lo = np.searchsorted(b_sorted, a - max_dt_s, side="left")
+    hi = np.searchsorted(b_sorted, a + max_dt_s, side="right")
+    candidates = []
+    for i, (l, h) in enumerate(zip(lo, hi)):
+        for k in range(l, h):
+            d = abs(a[i] - b_sorted[k])
+            if d <= max_dt_s:
+                candidates.append((d, i, int(order_b[k])))
+    candidates.sort()
+    used_a: set[int] = set()
+    used_b: set[int] = set()
+    pairs: list[tuple[int, int]] = []
+    for _, i, j in candidates:
+        if i not in used_a and j not in used_b:
+            used_a.add(i)
+            used_b.add(j)
+            pairs.append((i, j))
+    pairs.sort()
+    return pairs

@@ -11,7 +11,7 @@ import pytest
 from slam.config import load_config
 from slam.errors import InputError
 from slam.sources import open_dataset, open_source
-from slam.sources.base import associate
+from slam.trajectory import associate_stamps as associate
 
 
 def test_associate_is_one_to_one_within_tolerance():

@@ -13,33 +13,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from slam.trajectory import associate_stamps
 from slam.types import Trajectory
 
 
 def associate(stamps_a_s: np.ndarray, stamps_b_s: np.ndarray, max_dt_s: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
-    """One-to-one stamp association as in the TUM tools' `associate.py`: every pair closer than
-    `max_dt_s` is a candidate, candidates are taken greedily by increasing time difference, each
-    stamp used once. Returns index arrays (ia, ib), ordered by `stamps_a_s`."""
-    a = np.asarray(stamps_a_s, dtype=np.float64)
-    b = np.asarray(stamps_b_s, dtype=np.float64)
-    order_b = np.argsort(b, kind="stable")
-    b_sorted = b[order_b]
-    lo = np.searchsorted(b_sorted, a - max_dt_s, side="left")
-    hi = np.searchsorted(b_sorted, a + max_dt_s, side="right")
-    pairs = []
-    for i, (l, h) in enumerate(zip(lo, hi)):
-        for k in range(l, h):
-            d = abs(a[i] - b_sorted[k])
-            if d <= max_dt_s:
-                pairs.append((d, i, int(order_b[k])))
-    pairs.sort()
-    used_a, used_b, matches = set(), set(), []
-    for _, i, j in pairs:
-        if i not in used_a and j not in used_b:
-            used_a.add(i)
-            used_b.add(j)
-            matches.append((i, j))
-    matches.sort()
+    """One-to-one stamp association as in the TUM tools (`slam.trajectory.associate_stamps`),
+    as index arrays (ia, ib) ordered by `stamps_a_s`."""
+    matches = associate_stamps(stamps_a_s, stamps_b_s, max_dt_s)
     ia = np.array([i for i, _ in matches], dtype=int)
     ib = np.array([j for _, j in matches], dtype=int)
     return ia, ib

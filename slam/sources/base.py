@@ -19,10 +19,12 @@ class Source(abc.ABC):
 
     path: Path
     format: str
+    _camera: CameraIntrinsics  # set by each source's constructor
+    _gt: Trajectory | None = None
 
     @property
-    @abc.abstractmethod
-    def camera(self) -> CameraIntrinsics: ...
+    def camera(self) -> CameraIntrinsics:
+        return self._camera
 
     @abc.abstractmethod
     def __len__(self) -> int:
@@ -39,7 +41,7 @@ class Source(abc.ABC):
     @property
     def ground_truth(self) -> Trajectory | None:
         """Ground-truth `T_world_cam` with its own stamps (not necessarily the frames'), or None."""
-        return None
+        return self._gt
 
     @property
     def problems(self) -> list[str]:
@@ -78,34 +80,3 @@ def depth_m_to_mm(depth_m: np.ndarray) -> np.ndarray:
     """float32 metres (0 = none, NaN tolerated) to uint16 millimetres, 0 = no depth."""
     mm = np.nan_to_num(depth_m, nan=0.0, posinf=0.0, neginf=0.0) * 1000.0
     return np.clip(np.rint(mm), 0, 65534).astype(np.uint16)
-
-
-def associate(
-    a_stamps_s: np.ndarray, b_stamps_s: np.ndarray, tolerance_s: float
-) -> list[tuple[int, int]]:
-    """One-to-one association of two stamp lists: nearest pairs within `tolerance_s`, greedy by
-    smallest difference (as the TUM benchmark's associate.py). Returns (i, j) sorted by i."""
-    a = np.asarray(a_stamps_s, dtype=np.float64)
-    b = np.asarray(b_stamps_s, dtype=np.float64)
-    if len(a) == 0 or len(b) == 0:
-        return []
-    order = np.argsort(b)
-    b_sorted = b[order]
-    candidates: list[tuple[float, int, int]] = []
-    pos = np.searchsorted(b_sorted, a)
-    for i, p in enumerate(pos):
-        for q in range(max(p - 2, 0), min(p + 2, len(b_sorted))):
-            d = abs(a[i] - b_sorted[q])
-            if d <= tolerance_s:
-                candidates.append((d, i, int(order[q])))
-    candidates.sort()
-    used_a: set[int] = set()
-    used_b: set[int] = set()
-    pairs: list[tuple[int, int]] = []
-    for _, i, j in candidates:
-        if i not in used_a and j not in used_b:
-            used_a.add(i)
-            used_b.add(j)
-            pairs.append((i, j))
-    pairs.sort()
-    return pairs

@@ -18,7 +18,8 @@ import numpy as np
 
 from slam.config import SlamConfig
 from slam.errors import InputError
-from slam.sources.base import Source, associate, check_frame_shapes
+from slam.sources.base import Source, check_frame_shapes
+from slam.trajectory import associate_stamps
 from slam.sources.ros_messages import (
     MessageError,
     camera_from_info,
@@ -222,7 +223,7 @@ class BagSource(Source):
             raise InputError(self.path, f"colour topic {self.rgb_topic} holds no readable message")
         if not depth_stamps:
             raise InputError(self.path, f"depth topic {self.depth_topic} holds no readable message")
-        pairs = associate(np.array(rgb_stamps), np.array(depth_stamps), self._config.source.sync_tolerance_s)
+        pairs = associate_stamps(np.array(rgb_stamps), np.array(depth_stamps), self._config.source.sync_tolerance_s)
         self.unpaired_rgb = len(rgb_stamps) - len(pairs)
         self.unpaired_depth = len(depth_stamps) - len(pairs)
         if not pairs:
@@ -334,14 +335,6 @@ class BagSource(Source):
             self._read_problems.append("more undecodable messages follow; see skipped_frames")
 
     # --- Source interface -----------------------------------------------------------------------
-
-    @property
-    def camera(self) -> CameraIntrinsics:
-        return self._camera
-
-    @property
-    def ground_truth(self) -> Trajectory | None:
-        return self._gt
 
     @property
     def problems(self) -> list[str]:

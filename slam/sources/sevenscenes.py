@@ -76,14 +76,6 @@ class SevenScenesSource(Source):
     def _partial_gt_error(self, p: Path):
         raise InputError(p, "pose file missing while earlier frames have one")
 
-    @property
-    def camera(self) -> CameraIntrinsics:
-        return self._camera
-
-    @property
-    def ground_truth(self) -> Trajectory | None:
-        return self._gt
-
     def __len__(self) -> int:
         return len(self._colour)
 

@@ -14,7 +14,8 @@ import yaml
 
 from slam.config import CONFIG_DIR, CameraConfig, SlamConfig, load_config
 from slam.errors import InputError
-from slam.sources.base import Source, associate, check_frame_shapes
+from slam.sources.base import Source, check_frame_shapes
+from slam.trajectory import associate_stamps
 from slam.sources.images import read_depth_raw, read_rgb
 from slam.trajectory import read_tum
 from slam.types import CameraIntrinsics, RGBDFrame, SourceInfo, Trajectory
@@ -57,7 +58,7 @@ class TumSource(Source):
             raise InputError(self.path / "rgb.txt", "lists no images")
         if not depth:
             raise InputError(self.path / "depth.txt", "lists no images")
-        pairs = associate(np.array([s for s, _ in rgb]), np.array([s for s, _ in depth]), config.source.sync_tolerance_s)
+        pairs = associate_stamps(np.array([s for s, _ in rgb]), np.array([s for s, _ in depth]), config.source.sync_tolerance_s)
         self.unpaired_rgb = len(rgb) - len(pairs)
         self.unpaired_depth = len(depth) - len(pairs)
         if config.source.max_frames:
@@ -93,14 +94,6 @@ class TumSource(Source):
             self.path,
             "no intrinsics: no camera.yaml in the folder, no freiburgN in its name, no camera in the configuration",
         )
-
-    @property
-    def camera(self) -> CameraIntrinsics:
-        return self._camera
-
-    @property
-    def ground_truth(self) -> Trajectory | None:
-        return self._gt
 
     @property
     def problems(self) -> list[str]:
