@@ -104,6 +104,7 @@ class PoseGraph:
         self._lm_in_graph: set[int] = set()
         self._lm_alias: dict[int, int] = {}  # merged (dropped) landmark -> the one kept
         self._lm_observations = 0
+        self._extra_edges = 0
 
     # --- building the graph ------------------------------------------------------------------
 
@@ -149,6 +150,36 @@ class PoseGraph:
         self._estimate = self._isam.calculateEstimate()
         self._kf_ids.append(kf_id)
         self._kf_set.add(kf_id)
+
+    def add_edges(self, edges: Sequence[OdometryEdge]) -> int:
+        """Add extra (Gaussian) between factors joining keyframes already in the graph, e.g. the
+        frontend's covisibility edges, in one iSAM2 update; returns how many were added. Unlike a
+        loop they are not gated: the frontend checks them against the current estimate."""
+        factors = gtsam.NonlinearFactorGraph()
+        added = []
+        for e in edges:
+            a, b = int(e.from_kf), int(e.to_kf)
+            missing = [k for k in (a, b) if k not in self._kf_set]
+            if missing:
+                raise ValueError(f"keyframe {missing[0]} is not in the graph")
+            if a == b:
+                raise ValueError("an edge needs two different keyframes")
+            sigmas = _sigmas(e.sigmas, "edge")
+            measured = _pose3(e.T_from_to)
+            factors.add(gtsam.BetweenFactorPose3(X(a), X(b), measured, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
+            added.append((a, b, measured, sigmas))
+        if not added:
+            return 0
+        self._graph.push_back(factors)
+        self._isam.update(factors, gtsam.Values())
+        self._estimate = self._isam.calculateEstimate()
+        self._edges.extend(added)
+        self._extra_edges += len(added)
+        return len(added)
+
+    @property
+    def num_extra_edges(self) -> int:
+        return self._extra_edges
 
     def add_loop(self, loop: LoopConstraint) -> LoopDecision:
         """Gate `loop` (module docstring) and, if consistent, add it with the robust noise model

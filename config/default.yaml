@@ -89,6 +89,7 @@ loops:
   max_hamming_bits: 64       # largest descriptor distance of a verification match, bits
   ransac_reprojection_px: 4.0  # verification PnP RANSAC inlier threshold, px
   ransac_iterations: 500     # verification PnP RANSAC iterations, count
+  guide_gate_px: 80.0        # verify with only the matches within this of the graph's predicted relative pose (when enough are); 0 = unguided, px
   min_inliers: 40            # fewest PnP inliers of a verified loop, count
   min_inlier_fraction: 0.25  # fewest inliers / matches of a verified loop, ratio
   max_translation_m: 3.0     # reject a loop whose relative pose moves more than this, m
@@ -96,6 +97,25 @@ loops:
   min_sigma_rot_rad: 0.01    # floor of a loop's rotation sigma, rad
   min_sigma_trans_m: 0.02    # floor of a loop's translation sigma, m
   sigma_scale: 9.0           # factor on the loop PnP covariance sigmas, ratio
+
+# Extra pose-graph edges from each new keyframe to earlier non-consecutive keyframes it overlaps
+# (frontend/covisibility.py). Sigmas: rotation rad, translation m.
+covisibility:
+  enabled: true              # add covisibility edges at all
+  window_keyframes: 4        # earlier keyframes (before the odometry predecessor) tried per new keyframe, count
+  match_ratio: 0.85          # Lowe ratio of the matches, ratio
+  max_hamming_bits: 64       # largest descriptor distance of a match, bits
+  prior_gate_px: 30.0        # drop matches farther than this from the graph's predicted pose, px
+  ransac_reprojection_px: 3.0  # PnP RANSAC inlier threshold, px
+  ransac_iterations: 100     # PnP RANSAC iterations, count
+  refine_iterations: 8       # Gauss-Newton refinement iterations, count
+  huber_px: 2.0              # Huber threshold of the refinement, px
+  min_inliers: 60            # fewest PnP inliers of an edge, count
+  max_correction_m: 0.08     # drop an edge farther than this from the graph's pose, m
+  max_correction_deg: 4.0    # drop an edge turning more than this from the graph's pose, deg
+  sigma_scale: 9.0           # factor on the PnP covariance sigmas, ratio
+  min_sigma_rot_rad: 0.002   # floor of an edge's rotation sigma, rad
+  min_sigma_trans_m: 0.003   # floor of an edge's translation sigma, m
 
 # GTSAM pose graph over keyframes (backend/graph.py). Sigmas: rotation rad, translation m.
 backend:

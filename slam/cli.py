@@ -80,6 +80,7 @@ def convert(
     out: Path = typer.Argument(..., help="Bag to write: a .bag file (ros1), or a ROS2 bag folder (ros2)."),
     format: str = typer.Option("ros1", "--format", help="ros1 or ros2."),
     compressed: bool = typer.Option(False, "--compressed", help="JPEG colour and compressedDepth PNG depth instead of raw images."),
+    rgb_format: str = typer.Option("jpeg", help="Colour codec with --compressed: jpeg or png (lossless)."),
     storage: str = typer.Option("sqlite3", help="ROS2 storage: sqlite3 (.db3) or mcap."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
     config: Optional[List[Path]] = ConfigOpt,
@@ -91,10 +92,35 @@ def convert(
 
     if format not in ("ros1", "ros2"):
         raise typer.BadParameter("--format must be ros1 or ros2")
+    if rgb_format not in ("jpeg", "png"):
+        raise typer.BadParameter("--rgb-format must be jpeg or png")
     cfg = _config(config, set_)
     source = open_source(src, cfg)
-    n = write_bag(source, out, format=format, compressed=compressed, storage=storage, overwrite=overwrite)
+    n = write_bag(source, out, format=format, compressed=compressed, storage=storage, rgb_format=rgb_format, overwrite=overwrite)
     typer.echo(f"wrote {n} frames to {out}")
+
+
+@app.command()
+def perturb(
+    src: Path = typer.Argument(..., help="Any source (dataset folder or bag)."),
+    out: Path = typer.Argument(..., help="The damaged copy: a TUM folder, a .bag or a ROS2 bag folder."),
+    fault: List[str] = typer.Option(..., "--fault", help="KIND[:PARAM][@START-END], repeatable; kinds in `slam perturb --help`."),
+    format: str = typer.Option("tum", "--format", help="tum, ros1 or ros2."),
+    seed: int = typer.Option(0, help="Seed of the random damage."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+    config: Optional[List[Path]] = ConfigOpt,
+    set_: Optional[List[str]] = SetOpt,
+) -> None:
+    """Write a damaged copy of a source: drop, duplicate, reorder, desync, black, depth_holes,
+    zero_depth, noise, blur, kidnap, corrupt (bag messages), truncate (bag messages)."""
+    from slam.perturb import parse_fault, perturb as write_perturbed
+    from slam.sources import open_source
+
+    if format not in ("tum", "ros1", "ros2"):
+        raise typer.BadParameter("--format must be tum, ros1 or ros2")
+    faults = [parse_fault(f) for f in fault]
+    n = write_perturbed(open_source(src, _config(config, set_)), out, faults, fmt=format, seed=seed, overwrite=overwrite)
+    typer.echo(f"wrote {n} frames with {', '.join(str(f) for f in faults)} to {out}")
 
 
 @app.command()
@@ -108,7 +134,7 @@ def run(
     rgb_topic: Optional[str] = typer.Option(None, help="Colour topic (bags)."),
     depth_topic: Optional[str] = typer.Option(None, help="Depth topic (bags)."),
     info_topic: Optional[str] = typer.Option(None, help="CameraInfo topic (bags)."),
-    detector: str = typer.Option("none", help="Object detector: none (more in later versions)."),
+    detector: Optional[str] = typer.Option(None, help="Object detector: none, onnx:MODEL.onnx, file:DETECTIONS.json or ssd:WEIGHTS (default: semantics.detector of the configuration)."),
 ) -> None:
     """Run the pipeline on a sequence and write trajectory, report and configuration into OUT."""
     from slam.pipeline import run_pipeline
@@ -116,10 +142,49 @@ def run(
 
     if (bag is None) == (dataset is None):
         raise typer.BadParameter("give exactly one of --bag and --dataset")
+    if detector is not None:
+        set_ = [*(set_ or []), f"semantics.detector={detector}"]
     cfg = _config(config, set_, rgb_topic=rgb_topic, depth_topic=depth_topic, info_topic=info_topic)
     source = open_bag(bag, cfg) if bag is not None else open_dataset(dataset, cfg)
     summary = run_pipeline(source, cfg, out, overwrite=overwrite, progress=sys.stderr.isatty())
     typer.echo(summary)
+
+
+@app.command()
+def synth(
+    out: Path = typer.Option(..., "--out", help="Sequence folder to write (TUM layout plus ground truth, see docs/synthetic.md)."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Random seed (default synth.seed)."),
+    frames: Optional[int] = typer.Option(None, "--frames", help="Frames to render (default synth.frames)."),
+    rooms: Optional[int] = typer.Option(None, "--rooms", help="Rooms in the house (default synth.rooms)."),
+    bag: Optional[Path] = typer.Option(None, "--bag", help="Also write the frames as a bag: FILE.bag (ROS1), else a ROS2 bag."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT (and the bag) if they exist."),
+    config: Optional[List[Path]] = ConfigOpt,
+    set_: Optional[List[str]] = SetOpt,
+) -> None:
+    """Generate a synthetic house and a walk through it: colour, depth, poses, masks, boxes, objects, mesh, revisits."""
+    from slam.synth import write_sequence
+
+    sets = list(set_ or [])
+    for key, value in (("seed", seed), ("frames", frames), ("rooms", rooms)):
+        if value is not None:
+            sets.append(f"synth.{key}={value}")
+    cfg = _config(config, sets)
+    if sys.stderr.isatty():
+        from rich.progress import Progress
+
+        with Progress(transient=True) as bar:
+            task = bar.add_task("rendering", total=cfg.synth.frames)
+            summary = write_sequence(out, cfg.synth, overwrite=overwrite, progress=lambda k, n: bar.update(task, completed=k))
+    else:
+        summary = write_sequence(out, cfg.synth, overwrite=overwrite)
+    typer.echo(summary.text())
+    if bag is not None:
+        from slam.sources import open_dataset
+        from slam.sources.bag_writer import write_bag
+
+        fmt = "ros1" if bag.suffix == ".bag" else "ros2"
+        n = write_bag(open_dataset(out, cfg), bag, format=fmt, overwrite=overwrite)
+        typer.echo(f"wrote {n} frames to {bag} ({fmt})")
 
 
 @app.command()
@@ -132,11 +197,140 @@ def demo(
     typer.echo(run_demo(out))
 
 
-@app.command("config-reference")
-def config_reference() -> None:
-    """Every configuration key with its default and description (unit in the description)."""
-    from slam.config import reference_table
+@app.command("train-detector")
+def train_detector(
+    data: List[Path] = typer.Option(..., "--data", help="Labelled RGB-D folder: TUM layout + boxes.json, as `slam synth` writes (repeatable)."),
+    out: Path = typer.Option(..., "--out", help="Weights file to write (.pt; saved after every epoch)."),
+    encoding: str = typer.Option("rgb", "--encoding", help="Input: rgb (SSD-RGB), depth_jet (SSD-D), depth_overlay (SSD-D+), rgbd_input_fusion (R[GB]-D)."),
+    epochs: Optional[int] = typer.Option(None, "--epochs", help="Passes over the frames (default semantics.ssd_train_epochs)."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Seed of initialisation, order and augmentation (default semantics.ssd_train_seed)."),
+    threads: Optional[int] = typer.Option(None, "--threads", help="torch threads (default semantics.ssd_train_threads)."),
+    max_minutes: Optional[float] = typer.Option(None, "--max-minutes", help="Stop and save after this wall time, min (default: no limit)."),
+    init: Optional[Path] = typer.Option(None, "--init", help="Start from these weights (the layers whose shapes fit), e.g. SSD-RGB for SSD-D."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+    config: Optional[List[Path]] = ConfigOpt,
+    set_: Optional[List[str]] = SetOpt,
+) -> None:
+    """Train one SSD network of the thesis' family (§4.1.2) on labelled folders and write its weights."""
+    from slam.train_detector import run_train_detector
 
+    cfg = _config(config, set_)
+    typer.echo(run_train_detector(data, out, encoding, cfg, epochs=epochs, seed=seed, threads=threads,
+                                  max_minutes=max_minutes, init=init, overwrite=overwrite))
+
+
+@app.command()
+def report(
+    run_dir: Path = typer.Argument(..., help="A run folder written by `slam run --out`."),
+    config: Optional[List[Path]] = ConfigOpt,
+    set_: Optional[List[str]] = SetOpt,
+) -> None:
+    """(Re)write RUN_DIR/report.html: summary, trajectory vs ground truth, error over time, loops, PR curve, stage times, semantic map, keyframes."""
+    from slam.report import write_report
+
+    cfg = _config(config, set_) if (config or set_) else None
+    typer.echo(f"report written to {write_report(run_dir, cfg)}")
+
+
+@app.command()
+def view(
+    run_dir: Path = typer.Argument(..., help="A run folder written by `slam run --out`."),
+    png: Path = typer.Option(..., "--png", help="PNG image to write (no display needed)."),
+    config: Optional[List[Path]] = ConfigOpt,
+    set_: Optional[List[str]] = SetOpt,
+) -> None:
+    """Render the semantic map and landmarks from above (without semantics: the trajectory and loops) to a PNG."""
+    from slam.view import render_view
+
+    cfg = _config(config, set_) if (config or set_) else None
+    what = render_view(run_dir, png, cfg)
+    typer.echo(f"{what}; written to {png}")
+
+
+eval_app = typer.Typer(help="Evaluate results: trajectory error (ATE, RPE), loop closures, landmarks and semantic maps, detections.", no_args_is_help=True)
+app.add_typer(eval_app, name="eval")
+
+
+@eval_app.command("traj")
+def eval_traj(
+    est: Path = typer.Argument(..., help="Estimated trajectory, TUM format."),
+    gt: Path = typer.Argument(..., help="Ground-truth trajectory, TUM format."),
+    sim3: bool = typer.Option(False, "--sim3", help="Align with scale (Sim(3)) instead of SE(3)."),
+    config: Optional[List[Path]] = ConfigOpt,
+    set_: Optional[List[str]] = SetOpt,
+) -> None:
+    """ATE RMSE after Umeyama alignment (as `evo_ape tum GT EST -a`) and RPE; stamps associated like the TUM tools."""
+    from slam.evaluation.report import evaluate_trajectory_files, format_trajectory_metrics
+
+    cfg = _config(config, set_)
+    typer.echo(format_trajectory_metrics(evaluate_trajectory_files(est, gt, cfg.evaluation, with_scale=sim3)))
+
+
+@eval_app.command("loops")
+def eval_loops(
+    run_dir: Path = typer.Argument(..., help="A run folder with loops.csv and keyframes.tum."),
+    gt: Optional[Path] = typer.Option(None, "--gt", help="Ground truth, TUM format (default RUN_DIR/groundtruth.tum)."),
+    png: Optional[Path] = typer.Option(None, "--png", help="PR curve PNG (default RUN_DIR/loops_pr.png)."),
+    config: Optional[List[Path]] = ConfigOpt,
+    set_: Optional[List[str]] = SetOpt,
+) -> None:
+    """Precision/recall of the verified loop candidates as the score threshold sweeps, recall at 100 % precision, PR curve PNG."""
+    from slam.evaluation.report import evaluate_run_loops, format_loop_evaluation, write_pr_curve_png
+
+    cfg = _config(config, set_)
+    ev = evaluate_run_loops(run_dir, cfg.evaluation, gt)
+    typer.echo(format_loop_evaluation(ev))
+    png = png if png is not None else run_dir / "loops_pr.png"
+    write_pr_curve_png(ev, png)
+    typer.echo(f"PR curve written to {png}")
+
+
+@eval_app.command("semantics")
+def eval_semantics(
+    run_dir: Path = typer.Argument(..., help="A run folder with trajectory.tum, landmarks.json (and semantic_map.ply)."),
+    gt: Path = typer.Option(..., "--gt", help="The synthetic sequence folder (groundtruth.tum, objects.json)."),
+    config: Optional[List[Path]] = ConfigOpt,
+    set_: Optional[List[str]] = SetOpt,
+) -> None:
+    """Landmark precision, recall, median centroid error and duplicates against objects.json, and the semantic map's per-point class accuracy and IoU."""
+    from slam.evaluation.semantics import evaluate_semantics_run, format_semantics_evaluation
+
+    cfg = _config(config, set_)
+    typer.echo(format_semantics_evaluation(evaluate_semantics_run(run_dir, gt, cfg.evaluation, cfg.semantics.classes)))
+
+
+@eval_app.command("detections")
+def eval_detections(
+    pred: Path = typer.Argument(..., help="Predicted boxes, detections JSON (schema in semantics/file_detector.py)."),
+    gt: Path = typer.Argument(..., help="Ground-truth boxes, same schema (scores ignored)."),
+    config: Optional[List[Path]] = ConfigOpt,
+    set_: Optional[List[str]] = SetOpt,
+) -> None:
+    """VOC-style AP per class at semantics.eval_iou_threshold and mAP (thesis §3.1.4)."""
+    from semantics.classmap import load_class_map
+    from slam.evaluation.detections import evaluate_detection_files
+
+    cfg = _config(config, set_)
+    sc = cfg.semantics
+    ev = evaluate_detection_files(pred, gt, sc.classes, load_class_map(sc.class_map, sc.classes),
+                                  sc.eval_iou_threshold, sc.eval_ap_method, sc.file_stamp_tolerance_s)
+    typer.echo(f"{'class':<16} {'AP':>8} {'GT boxes':>9} {'detections':>11}")
+    for name, ap, n_gt, n_det in ev.table():
+        typer.echo(f"{name:<16} {'n/a' if ap != ap else f'{100 * ap:.2f} %':>8} {n_gt:>9} {n_det:>11}")
+    typer.echo(f"mAP ({ev.method}, IoU {ev.iou_threshold:g}, {ev.frames} frames): "
+               + ("n/a" if ev.mAP != ev.mAP else f"{100 * ev.mAP:.2f} %"))
+
+
+@app.command("config-reference")
+def config_reference(
+    markdown: bool = typer.Option(False, "--markdown", help="A markdown table (as in the README)."),
+) -> None:
+    """Every configuration key with its default and description (unit in the description)."""
+    from slam.config import reference_markdown, reference_table
+
+    if markdown:
+        typer.echo(reference_markdown(), nl=False)
+        return
     for key, default, desc in reference_table():
         typer.echo(f"{key:<40} {default:<12} {desc}")
 

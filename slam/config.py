@@ -420,6 +420,7 @@ class LoopsConfig(_Section):
     max_hamming_bits: int = Field(64, ge=1, le=256, description="largest descriptor distance of a verification match, bits")
     ransac_reprojection_px: float = Field(4.0, gt=0.0, description="verification PnP RANSAC inlier threshold, px")
     ransac_iterations: int = Field(500, ge=1, description="verification PnP RANSAC iterations, count")
+    guide_gate_px: float = Field(80.0, ge=0.0, description="verify with only the matches within this of the graph's predicted relative pose (when enough are); 0 = unguided, px")
     min_inliers: int = Field(40, ge=6, description="fewest PnP inliers of a verified loop, count")
     min_inlier_fraction: float = Field(0.25, ge=0.0, le=1.0, description="fewest inliers / matches of a verified loop, ratio")
     max_translation_m: float = Field(3.0, gt=0.0, description="reject a loop whose relative pose moves more than this, m")
@@ -427,6 +428,26 @@ class LoopsConfig(_Section):
     min_sigma_rot_rad: float = Field(0.01, gt=0.0, description="floor of a loop's rotation sigma, rad")
     min_sigma_trans_m: float = Field(0.02, gt=0.0, description="floor of a loop's translation sigma, m")
     sigma_scale: float = Field(9.0, gt=0.0, description="factor on the loop PnP covariance sigmas, ratio")
+
+
+class CovisibilityConfig(_Section):
+    """Extra pose-graph edges from each new keyframe to earlier non-consecutive keyframes it overlaps (frontend.covisibility)."""
+
+    enabled: bool = Field(True, description="add covisibility edges at all")
+    window_keyframes: int = Field(4, ge=1, description="earlier keyframes (before the odometry predecessor) tried for each new keyframe, count")
+    match_ratio: float = Field(0.85, gt=0.0, le=1.0, description="Lowe ratio of the matches, ratio")
+    max_hamming_bits: int = Field(64, ge=1, le=256, description="largest descriptor distance of a match, bits")
+    prior_gate_px: float = Field(30.0, gt=0.0, description="drop matches farther than this from the graph's predicted pose, px")
+    ransac_reprojection_px: float = Field(3.0, gt=0.0, description="PnP RANSAC inlier threshold, px")
+    ransac_iterations: int = Field(100, ge=1, description="PnP RANSAC iterations, count")
+    refine_iterations: int = Field(8, ge=0, description="Gauss-Newton refinement iterations, count")
+    huber_px: float = Field(2.0, gt=0.0, description="Huber threshold of the refinement, px")
+    min_inliers: int = Field(60, ge=6, description="fewest PnP inliers of an edge, count")
+    max_correction_m: float = Field(0.08, gt=0.0, description="drop an edge whose pose is farther than this from the graph's, m")
+    max_correction_deg: float = Field(4.0, gt=0.0, description="drop an edge whose pose turns more than this from the graph's, deg")
+    sigma_scale: float = Field(9.0, gt=0.0, description="factor on the PnP covariance sigmas, ratio")
+    min_sigma_rot_rad: float = Field(0.002, gt=0.0, description="floor of an edge's rotation sigma, rad")
+    min_sigma_trans_m: float = Field(0.003, gt=0.0, description="floor of an edge's translation sigma, m")
 
 
 class SynthConfig(_Section):
@@ -551,6 +572,7 @@ class SlamConfig(_Section):
     odometry: OdometryConfig = OdometryConfig()
     keyframes: KeyframesConfig = KeyframesConfig()
     loops: LoopsConfig = LoopsConfig()
+    covisibility: CovisibilityConfig = CovisibilityConfig()
     backend: BackendConfig = BackendConfig()
     evaluation: EvaluationConfig = EvaluationConfig()
     semantics: SemanticsConfig = SemanticsConfig()

@@ -29,7 +29,7 @@ from slam.trajectory import poses_at, write_text_atomic, write_tum
 from slam.types import Trajectory
 
 LOOPS_CSV_HEADER = "query_stamp,match_stamp,score,inliers,accepted"
-STAGES = ("decode", "features", "odometry", "backend", "loops", "output")
+STAGES = ("decode", "features", "odometry", "semantics", "backend", "loops", "output")
 
 
 def prepare_out_dir(out: Path, overwrite: bool) -> Path:
@@ -94,10 +94,14 @@ def run_pipeline(
 ) -> str:
     """Run SLAM over `source`, write the results folder `out`, return a one-line summary."""
     from backend.graph import PoseGraph
+    from slam.semantic_stage import SemanticStage
     from frontend.features import FeatureExtractor, colour_camera
+    from frontend.covisibility import CovisibilityEdges
     from frontend.loops import LoopDetector
     from frontend.odometry import VisualOdometry
 
+    # detector from semantics.detector (`--detector`); a bad spec fails before anything is written
+    semantics = SemanticStage(config, source.camera, None)
     out = prepare_out_dir(out, overwrite)
     write_text_atomic(out / "config.yaml", dump_config(config))
     camera = source.camera
@@ -105,6 +109,7 @@ def run_pipeline(
     extractor = FeatureExtractor(config.features, camera)
     odometry = VisualOdometry(config.odometry, config.keyframes, colour, depth_camera=camera)
     detector = LoopDetector(config.loops, colour)
+    covisibility = CovisibilityEdges(config.covisibility, colour)
     graph = PoseGraph(config.backend)
 
     seconds = dict.fromkeys(STAGES, 0.0)
@@ -137,6 +142,8 @@ def run_pipeline(
             seconds["decode"] += t1 - t0
             seconds["features"] += t2 - t1
             seconds["odometry"] += t3 - t2
+            semantics.on_frame(frame, [kf.frame_index for kf in track.new_keyframes])
+            seconds["semantics"] += time.perf_counter() - t3
             stamps.append(frame.stamp_s)
             frame_kf.append(track.kf_id)
             frame_T_kf_cam.append(track.T_kf_cam)
@@ -149,6 +156,10 @@ def run_pipeline(
                 graph.add_keyframe(kf.kf_id, guess, edge)
                 kf_stamps[kf.kf_id] = kf.stamp_s
                 kf_frames[kf.kf_id] = kf.frame_index
+                graph.add_edges(covisibility.process(kf, graph.poses()))
+                t_sem = time.perf_counter()
+                semantics.on_keyframe(kf.kf_id, kf.frame_index, graph)
+                seconds["semantics"] += time.perf_counter() - t_sem
                 t5 = time.perf_counter()
                 verifications = detector.process(kf)
                 t6 = time.perf_counter()
@@ -161,6 +172,10 @@ def run_pipeline(
                     t7 = time.perf_counter()
                     decision = graph.add_loop(v.constraint)
                     seconds["backend"] += time.perf_counter() - t7
+                    if decision.accepted:
+                        t_sem = time.perf_counter()
+                        semantics.on_optimised(graph)
+                        seconds["semantics"] += time.perf_counter() - t_sem
                     c = v.constraint
                     loop_rows.append(
                         f"{kf_stamps[c.query_kf]:.6f},{kf_stamps[c.match_kf]:.6f},{c.score:.6f},{c.inliers},"
@@ -182,6 +197,9 @@ def run_pipeline(
     finally:
         bar.close()
 
+    t_sem = time.perf_counter()
+    semantics_report = semantics.finish(out, graph, kf_stamps)
+    seconds["semantics"] += time.perf_counter() - t_sem
     t8 = time.perf_counter()
     kf_poses = graph.poses()
     T_world = np.array([kf_poses[k] @ T for k, T in zip(frame_kf, frame_T_kf_cam)]).reshape(-1, 4, 4)
@@ -220,6 +238,11 @@ def run_pipeline(
             "icp_attempts": odometry.stats.icp_attempts,
             "icp_failures": odometry.stats.icp_failures,
         },
+        "covisibility": {
+            "attempts": covisibility.attempts,
+            "edges": graph.num_extra_edges,
+            "failures": dict(covisibility.failures),
+        },
         "loops": {
             "queries": detector.queries,
             "candidates_verified": detector.candidates,
@@ -230,6 +253,7 @@ def run_pipeline(
             "decisions": loop_decisions,
         },
         "graph_error": graph.total_error(),
+        "semantics": semantics_report,
         "stage_ms": {k: round(v * 1e3, 1) for k, v in seconds.items()},
         "stage_ms_per_frame": {k: round(v * 1e3 / max(n, 1), 2) for k, v in seconds.items()},
         "seconds": round(total_s, 3),

@@ -156,3 +156,18 @@ def test_g2o_file_is_readable_by_gtsam(tmp_path) -> None:
     assert factors.size() == len(gt) - 1 + 1  # odometry edges + the loop
     assert np.allclose(values.atPose3(16).matrix(), graph.pose(16), atol=1e-6)
     assert [p.name for p in tmp_path.iterdir()] == ["graph.g2o"]  # no temporary file left
+
+
+def test_extra_edges_reduce_drift_and_are_written(tmp_path) -> None:
+    gt = _square()
+    plain = _drifting_graph(gt)
+    graph = _drifting_graph(gt)
+    # exact edges i-2 -> i (as covisibility edges would be) halve the chain's bias
+    extra = [OdometryEdge(i - 2, i, np.linalg.inv(gt[i - 2]) @ gt[i], ODOM_SIGMAS) for i in range(2, len(gt))]
+    assert graph.add_edges(extra) == len(extra) and graph.num_extra_edges == len(extra)
+    assert _position_errors_m(graph, gt).max() < 0.75 * _position_errors_m(plain, gt).max()
+    graph.write_g2o(tmp_path / "g.g2o")
+    assert (tmp_path / "g.g2o").read_text().count("EDGE_SE3:QUAT") == (len(gt) - 1) + len(extra)
+    assert graph.add_edges([]) == 0
+    with pytest.raises(ValueError, match="not in the graph"):
+        graph.add_edges([OdometryEdge(0, 99, np.eye(4), ODOM_SIGMAS)])

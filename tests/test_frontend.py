@@ -204,3 +204,42 @@ def test_odometry_falls_back_to_icp_without_features(redkitchen):
     vo2 = VisualOdometry(OdometryConfig(icp_fallback=False), cfg.keyframes, src.camera)
     vo2.track(frames[0], fe.extract(frames[0].rgb, frames[0].depth_m))
     assert vo2.track(frames[1], none).method == "lost"
+
+
+def _keyframe(kf_id, pix, pts_cam, descriptors):
+    from frontend.odometry import Keyframe
+
+    n = len(pix)
+    feats = FrameFeatures(pix, descriptors, pts_cam, np.ones(n, bool), np.ones(n), np.ones(n))
+    return Keyframe(kf_id, kf_id, float(kf_id), feats)
+
+
+def test_covisibility_edge_recovers_relative_pose_and_checks_the_guess():
+    from frontend.covisibility import CovisibilityEdges, keyframe_edge
+
+    rng = np.random.default_rng(7)
+    pts, pix_cam, T_cam_ref = _scene(rng)
+    pix_ref, _ = project(np.eye(4), pts, CAM.K)
+    des = rng.integers(0, 256, size=(len(pts), 32), dtype=np.uint8)
+    pts_cam = pts @ T_cam_ref[:3, :3].T + T_cam_ref[:3, 3]
+    ref = _keyframe(0, pix_ref, pts, des)
+    cam = _keyframe(2, pix_cam + rng.normal(0, 0.3, pix_cam.shape), pts_cam, des)
+    cfg = load_config().covisibility
+    T_ref_cam = invert(T_cam_ref)
+    guess = T_ref_cam @ _pose([0.0, 0.02, 0.0], [0.02, 0.0, -0.01])  # the graph's pose, 2 cm / 1 deg off
+    edge, reason = keyframe_edge(ref, cam, guess, cfg, CAM.K)
+    assert reason == "ok" and (edge.from_kf, edge.to_kf) == (0, 2)
+    err = invert(T_ref_cam) @ edge.T_from_to
+    assert np.linalg.norm(err[:3, 3]) < 2e-3 and np.degrees(rotation_angle_rad(err)) < 0.1
+    assert np.all(edge.sigmas[:3] >= cfg.min_sigma_rot_rad) and np.all(edge.sigmas[3:] >= cfg.min_sigma_trans_m)
+    # a guess 20 cm away: the matches fall outside the prior gate, or the pose is too far from it
+    far = T_ref_cam @ _pose([0.0, 0.0, 0.0], [0.2, 0.0, 0.0])
+    edge, reason = keyframe_edge(ref, cam, far, cfg, CAM.K)
+    assert edge is None and reason in ("matches", "correction")
+    # the tracker skips the odometry predecessor: keyframes 0, 1 (predecessor of 2), then 2
+    covis = CovisibilityEdges(cfg, CAM)
+    mid = _keyframe(1, pix_ref, pts, rng.integers(0, 256, size=(len(pts), 32), dtype=np.uint8))
+    poses = {0: np.eye(4), 1: np.eye(4), 2: T_ref_cam}
+    assert covis.process(ref, poses) == [] and covis.process(mid, poses) == []
+    edges = covis.process(cam, poses)
+    assert [(e.from_kf, e.to_kf) for e in edges] == [(0, 2)] and covis.attempts == 1

@@ -87,3 +87,22 @@ def test_bag_gives_the_same_trajectory_as_the_folder(redkitchen, tmp_path):
     assert len(a) == len(b) == 40
     assert np.allclose(a.stamps_s, b.stamps_s, atol=1e-6)
     assert np.allclose(a.T_world_cam, b.T_world_cam, atol=1e-9)
+
+
+def test_same_input_gives_the_same_trajectory(redkitchen, tmp_path):
+    """Determinism: two runs in one process on the same frames give bit-identical trajectories,
+    keyframes and loops, even with OpenCV's global RNG advanced and its thread count changed in
+    between (RANSAC, matching and KISS-ICP must not depend on either)."""
+    import cv2
+
+    cfg = load_config([], ["source.max_frames=60"])
+    run_pipeline(open_dataset(redkitchen, cfg), cfg, tmp_path / "a")
+    cv2.randu(np.zeros((1000, 1), np.float32), 0.0, 1.0)  # advance cv2.theRNG()
+    threads = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(2)
+        run_pipeline(open_dataset(redkitchen, cfg), cfg, tmp_path / "b")
+    finally:
+        cv2.setNumThreads(threads)
+    for name in ("trajectory.tum", "keyframes.tum", "loops.csv", "graph.g2o"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
