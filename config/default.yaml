@@ -42,6 +42,9 @@ odometry:
   huber_px: 2.0              # Huber threshold of the refinement, px
   min_inliers: 20            # fewest PnP inliers for a tracked frame, count
   symmetric_refinement: true # average the PnP pose with the reverse refinement (frame depth -> keyframe pixels)
+  depth_residual: false      # add 3D point-to-point residuals (both frames' depth) to the PnP refinement
+  depth_sigma_base_m: 0.002  # 3D residual sigma = base + quadratic * z^2: base, m
+  depth_sigma_quadratic_per_m: 0.0025  # 3D residual sigma: quadratic, 1/m
   min_sigma_rot_rad: 0.002   # floor of an odometry edge's rotation sigma, rad
   min_sigma_trans_m: 0.003   # floor of an odometry edge's translation sigma, m
   sigma_scale: 9.0           # factor on the PnP covariance sigmas (correlated errors, depth/colour misalignment), ratio
@@ -80,7 +83,7 @@ loops:
   normalization_keyframes: 3 # normalise by the best score against this many most recent keyframes, count
   min_reference_score: 0.01  # skip the query when its score against recent keyframes is below this, score
   min_normalized_score: 0.15 # least BoW score / recent-keyframe score of a candidate, ratio
-  min_common_words: 0.05     # least shared words of a candidate, fraction of the query's words
+  min_common_words: 0.03     # least shared words of a candidate, fraction of the query's words
   island_keyframes: 3        # candidates within this many keyframe ids form one island, count
   temporal_consistency: 2    # consecutive queries whose islands agree before verification, count
   max_islands: 3             # best islands followed and verified per query, count
@@ -89,10 +92,12 @@ loops:
   max_hamming_bits: 64       # largest descriptor distance of a verification match, bits
   ransac_reprojection_px: 4.0  # verification PnP RANSAC inlier threshold, px
   ransac_iterations: 500     # verification PnP RANSAC iterations, count
-  guide_gate_px: 80.0        # verify with only the matches within this of the graph's predicted relative pose (when enough are); 0 = unguided, px
+  rigid_ransac_iterations: 200  # 3D-3D RANSAC iterations that seed the verification PnP, count
+  depth_agreement_ratio: 0.05  # matched 3D points of two keyframes agree when this close, fraction of their depth, ratio
+  min_depth_agreement: 0.6   # least fraction of a loop's inliers (depth in both) whose 3D points agree, ratio
   min_inliers: 40            # fewest PnP inliers of a verified loop, count
   min_inlier_fraction: 0.25  # fewest inliers / matches of a verified loop, ratio
-  max_translation_m: 3.0     # reject a loop whose relative pose moves more than this, m
+  max_translation_m: 0.75    # reject a loop whose relative pose moves more than this (a revisit is within 0.75 m, as the loop evaluation counts it), m
   max_rotation_deg: 35.0     # reject a loop turning more than this (ORB is not affine invariant; wide-angle poses err 3-6 deg), deg
   min_sigma_rot_rad: 0.01    # floor of a loop's rotation sigma, rad
   min_sigma_trans_m: 0.02    # floor of a loop's translation sigma, m

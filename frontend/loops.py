@@ -1,6 +1,8 @@
 """Loop detection: bag-of-words candidates for each new keyframe, each verified geometrically by
-3D-2D PnP RANSAC between the two keyframes (the match's 3D points, the query's keypoints), checked
-by the reverse PnP (the query's 3D points, the match's keypoints), giving a `LoopConstraint`."""
+3D-2D PnP RANSAC between the two keyframes (the match's 3D points, the query's keypoints; seeded
+by a 3D-3D RANSAC where both have depth), checked on depth (the inliers' 3D points of both
+keyframes must agree) and in reverse (the pose must explain the matches the other way: the
+query's 3D points, the match's keypoints), giving a `LoopConstraint`."""
 
 from __future__ import annotations
 
@@ -14,13 +16,9 @@ from slam.types import CameraIntrinsics, LoopConstraint
 from frontend.bow import BowDatabase, Candidate, TemporalConsistency
 from frontend.features import FrameFeatures, match_descriptors
 from frontend.odometry import Keyframe
-from frontend.pnp import PnPResult, invert, rotation_angle_rad, sigmas_from_covariance, solve_pnp
+from frontend.pnp import PnPResult, depth_agreement, invert, project, rigid_ransac, rotation_angle_rad, sigmas_from_covariance, solve_pnp
 from frontend.vocabulary import OnlineVocabulary
 
-# the forward and reverse PnP must agree this well (not tunable: a consistency check of the
-# solver itself, loose enough for 4 px RANSAC noise at room scale)
-_DIRECTION_AGREEMENT_M = 0.05
-_DIRECTION_AGREEMENT_DEG = 3.0
 
 
 @dataclass(frozen=True)
@@ -30,17 +28,26 @@ class Verification:
     candidate: Candidate
     inliers: int
     constraint: LoopConstraint | None
-    reason: str  # "ok", "matches", "pnp", "inliers", "fraction", "translation", "rotation", "reverse"
+    reason: str  # "ok", "matches", "pnp", "inliers", "fraction", "depth", "translation", "rotation", "reverse"
 
 
 def _pnp_between(
     ref: FrameFeatures, cam: FrameFeatures, config: LoopsConfig, K: np.ndarray
-) -> tuple[PnPResult | None, int]:
-    """PnP of `cam`'s keypoints against `ref`'s 3D points: (result T_cam_ref, matches)."""
+) -> tuple[PnPResult | None, np.ndarray, np.ndarray]:
+    """PnP of `cam`'s keypoints against `ref`'s 3D points: (result T_cam_ref, the matches as
+    cam keypoint indices and ref keypoint indices, which `result.inliers` index). RANSAC is
+    also offered the pose of a 3D-3D RANSAC over the matches with depth on both sides (the better
+    by reprojection inliers seeds the refinement): on a distant wall PnP alone can settle on the
+    wrong one of two poses that explain the pixels equally well."""
     idx = np.flatnonzero(ref.has_depth)
     qi, ti = match_descriptors(cam.descriptors, ref.descriptors[idx], config.match_ratio, config.max_hamming_bits)
     if len(qi) < config.min_inliers:
-        return None, len(qi)
+        return None, qi, idx[ti]
+    both = cam.has_depth[qi]
+    T_seed = rigid_ransac(
+        ref.points_cam_m[idx[ti[both]]], cam.points_cam_m[qi[both]],
+        config.depth_agreement_ratio, config.rigid_ransac_iterations, config.min_inliers,
+    )
     res = solve_pnp(
         ref.points_cam_m[idx[ti]],
         cam.keypoints_px[qi],
@@ -52,13 +59,32 @@ def _pnp_between(
         refine_iterations=10,
         huber_px=config.ransac_reprojection_px / 2,
         min_inliers=config.min_inliers,
+        T_guess=T_seed,
     )
-    return res, len(qi)
+    return res, qi, idx[ti]
+
+
+def _reverse_supports(
+    query: FrameFeatures, match: FrameFeatures, T_match_query: np.ndarray, config: LoopsConfig, K: np.ndarray
+) -> bool:
+    """Reverse check: matched the other way (the match's keypoints against the query's 3D
+    points), the pose must reproject at least `min_inliers` and `min_inlier_fraction` of those
+    matches within the RANSAC threshold. (An independent reverse PnP is a weaker test: from the
+    sparser side it is often a few cm off a correct forward pose.)"""
+    idx = np.flatnonzero(query.has_depth)
+    mi, ti = match_descriptors(match.descriptors, query.descriptors[idx], config.match_ratio, config.max_hamming_bits)
+    if len(mi) < config.min_inliers:
+        return False
+    uv, z = project(T_match_query, query.points_cam_m[idx[ti]], K)
+    e = np.linalg.norm(uv - match.keypoints_px[mi], axis=1) / match.level_scale[mi]
+    k = int(np.sum((e < config.ransac_reprojection_px) & (z > 0)))
+    return k >= config.min_inliers and k >= config.min_inlier_fraction * len(mi)
 
 
 def verify_loop(query: Keyframe, match: Keyframe, candidate: Candidate, config: LoopsConfig, K: np.ndarray) -> Verification:
     """Geometric verification; `T_match_query` is the query keyframe's pose in the match's frame."""
-    res, n_matches = _pnp_between(match.features, query.features, config, K)
+    res, q_match, m_match = _pnp_between(match.features, query.features, config, K)
+    n_matches = len(q_match)
     if res is None:
         return Verification(candidate, 0, None, "matches" if n_matches < config.min_inliers else "pnp")
     n = res.num_inliers
@@ -66,16 +92,22 @@ def verify_loop(query: Keyframe, match: Keyframe, candidate: Candidate, config: 
         return Verification(candidate, n, None, "inliers")
     if n < config.min_inlier_fraction * n_matches:
         return Verification(candidate, n, None, "fraction")
+    # depth check: the inliers with depth in the query must land on the query's own 3D points
+    q_in, m_in = q_match[res.inliers], m_match[res.inliers]
+    with_depth = query.features.has_depth[q_in]
+    if with_depth.sum() >= config.min_inliers:
+        agree = depth_agreement(
+            res.T_cam_ref, match.features.points_cam_m[m_in[with_depth]], query.features.points_cam_m[q_in[with_depth]],
+            config.depth_agreement_ratio,
+        )
+        if agree.mean() < config.min_depth_agreement:
+            return Verification(candidate, n, None, "depth")
     T_match_query = invert(res.T_cam_ref)
     if np.linalg.norm(T_match_query[:3, 3]) > config.max_translation_m:
         return Verification(candidate, n, None, "translation")
     if np.degrees(rotation_angle_rad(T_match_query)) > config.max_rotation_deg:
         return Verification(candidate, n, None, "rotation")
-    rev, _ = _pnp_between(query.features, match.features, config, K)
-    if rev is None:
-        return Verification(candidate, n, None, "reverse")
-    diff = invert(rev.T_cam_ref) @ T_match_query  # reverse PnP gives T_match_query directly
-    if np.linalg.norm(diff[:3, 3]) > _DIRECTION_AGREEMENT_M or np.degrees(rotation_angle_rad(diff)) > _DIRECTION_AGREEMENT_DEG:
+    if not _reverse_supports(query.features, match.features, T_match_query, config, K):
         return Verification(candidate, n, None, "reverse")
     sigmas = sigmas_from_covariance(res.covariance, config.sigma_scale, config.min_sigma_rot_rad, config.min_sigma_trans_m)
     constraint = LoopConstraint(query.kf_id, match.kf_id, T_match_query, sigmas, candidate.score, n)

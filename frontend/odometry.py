@@ -162,6 +162,8 @@ class VisualOdometry:
             huber_px=c.huber_px,
             min_inliers=c.min_inliers,
             T_guess=T_cam_kf_pred,
+            points_cam_m=feats.points_cam_m[qi] if c.depth_residual else None,
+            depth_sigma=(c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if c.depth_residual else None,
         )
         if res is None or not c.symmetric_refinement:
             return res
@@ -179,6 +181,8 @@ class VisualOdometry:
         T_kf_cam_r, cov_r, err = refine_pose(
             T_kf_cam_f, feats.points_cam_m[q_in[ok]], kf.features.keypoints_px[k_in[ok]], self.K,
             kf.features.level_scale[k_in[ok]], c.refine_iterations, c.huber_px,
+            kf.features.points_cam_m[k_in[ok]] if c.depth_residual else None,
+            (c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if c.depth_residual else None,
         )
         if np.median(err) > c.ransac_reprojection_px:
             return res

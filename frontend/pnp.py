@@ -99,13 +99,27 @@ def refine_pose(
     level_scale: np.ndarray,
     iterations: int,
     huber_px: float,
+    points_cam_m: np.ndarray | None = None,
+    depth_sigma: tuple[float, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Gauss-Newton with Huber weights on the reprojection error (scaled by pyramid level).
-    Returns (T_cam_ref, 6x6 covariance, per-point error in px)."""
+    """Gauss-Newton with Huber weights on the reprojection error (scaled by pyramid level; pixel
+    residuals count as whitened with a 1 px sigma). With `points_cam_m` (the same points measured
+    in the camera by its own depth, NaN where none) and `depth_sigma` = (base m, quadratic 1/m),
+    each such point also adds the 3D residual T p_ref - p_cam, whitened by sigma = base +
+    quadratic * z^2 and Huber-weighted at 2 sigma: depth on both sides then fixes translation,
+    which pixels alone tie to rotation. Returns (T_cam_ref, 6x6 covariance, per-point error px)."""
     T = T_cam_ref.copy()
     fx, fy = K[0, 0], K[1, 1]
     info = 1.0 / level_scale**2
     H = np.eye(6)
+    use3 = None
+    if points_cam_m is not None and depth_sigma is not None:
+        use3 = np.all(np.isfinite(points_cam_m), axis=1)
+        if use3.sum() < 3:
+            use3 = None
+        else:
+            Q = points_cam_m[use3]
+            info3 = 1.0 / (depth_sigma[0] + depth_sigma[1] * Q[:, 2] ** 2) ** 2
     for it in range(iterations + 1):
         P = points_ref_m @ T[:3, :3].T + T[:3, 3]
         z = np.maximum(P[:, 2], 1e-6)
@@ -134,6 +148,21 @@ def refine_pose(
         Jw = J * w2[:, None]
         H = Jw.T @ J
         g = Jw.T @ r.reshape(-1)
+        if use3 is not None:
+            P3 = P[use3]
+            r3 = P3 - Q  # (M,3)
+            e3 = np.sqrt(np.sum(r3**2, axis=1) * info3)
+            w3 = info3 * np.where(e3 <= 2.0, 1.0, 2.0 / np.maximum(e3, 1e-12))
+            J3 = np.zeros((len(P3), 3, 6))
+            # -[P]x, rows x, y, z
+            J3[:, 0, 1], J3[:, 0, 2] = P3[:, 2], -P3[:, 1]
+            J3[:, 1, 0], J3[:, 1, 2] = -P3[:, 2], P3[:, 0]
+            J3[:, 2, 0], J3[:, 2, 1] = P3[:, 1], -P3[:, 0]
+            J3[:, :, 3:] = np.eye(3)
+            J3 = J3.reshape(-1, 6)
+            J3w = J3 * np.repeat(w3, 3)[:, None]
+            H = H + J3w.T @ J3
+            g = g + J3w.T @ r3.reshape(-1)
         if it == iterations:
             break
         try:
@@ -166,9 +195,12 @@ def solve_pnp(
     huber_px: float = 2.0,
     min_inliers: int = 6,
     T_guess: np.ndarray | None = None,
+    points_cam_m: np.ndarray | None = None,
+    depth_sigma: tuple[float, float] | None = None,
 ) -> PnPResult | None:
     """PnP RANSAC (AP3P samples) then Gauss-Newton on the inliers; None when it fails.
-    `T_guess` (a prior T_cam_ref) seeds RANSAC with the iterative solver."""
+    `T_guess` (a prior T_cam_ref) seeds RANSAC with the iterative solver. `points_cam_m` and
+    `depth_sigma` add the camera's own depth to the refinement (see `refine_pose`)."""
     n = len(points_ref_m)
     if n < max(min_inliers, 6):
         return None
@@ -209,7 +241,10 @@ def solve_pnp(
     if mask.sum() < max(min_inliers, 6):
         return None
     for _ in range(2):  # refine on the inliers, re-select inliers, refine again
-        T, cov, _ = refine_pose(T, points_ref_m[mask], pixels_px[mask], K, level_scale[mask], refine_iterations, huber_px)
+        T, cov, _ = refine_pose(
+            T, points_ref_m[mask], pixels_px[mask], K, level_scale[mask], refine_iterations, huber_px,
+            None if points_cam_m is None else points_cam_m[mask], depth_sigma,
+        )
         uv, z = project(T, points_ref_m, K)
         e = np.linalg.norm(uv - pixels_px, axis=1) / level_scale
         new_mask = (e < reprojection_px) & (z > 0)
@@ -218,7 +253,10 @@ def solve_pnp(
         if np.array_equal(new_mask, mask):
             break
         mask = new_mask
-    T, cov, err = refine_pose(T, points_ref_m[mask], pixels_px[mask], K, level_scale[mask], refine_iterations, huber_px)
+    T, cov, err = refine_pose(
+        T, points_ref_m[mask], pixels_px[mask], K, level_scale[mask], refine_iterations, huber_px,
+        None if points_cam_m is None else points_cam_m[mask], depth_sigma,
+    )
     inliers = np.flatnonzero(mask)
     rms = float(np.sqrt(np.mean(err**2)))
     return PnPResult(T, inliers, cov, rms)
@@ -230,3 +268,49 @@ def sigmas_from_covariance(cov: np.ndarray, scale: float, min_rot_rad: float, mi
     s[:3] = np.maximum(s[:3], min_rot_rad)
     s[3:] = np.maximum(s[3:], min_trans_m)
     return s
+
+
+def rigid_transform(P_ref: np.ndarray, P_cam: np.ndarray) -> np.ndarray:
+    """Least-squares rigid T_cam_ref (Kabsch/Umeyama without scale) with P_cam ~ T_cam_ref P_ref."""
+    mr, mc = P_ref.mean(axis=0), P_cam.mean(axis=0)
+    U, _, Vt = np.linalg.svd((P_cam - mc).T @ (P_ref - mr))
+    D = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        D[2, 2] = -1.0
+    T = np.eye(4)
+    T[:3, :3] = U @ D @ Vt
+    T[:3, 3] = mc - T[:3, :3] @ mr
+    return T
+
+
+def depth_agreement(T_cam_ref: np.ndarray, P_ref: np.ndarray, P_cam: np.ndarray, ratio: float) -> np.ndarray:
+    """Mask of 3D correspondences whose points agree under T_cam_ref within `ratio` of the depth."""
+    d = np.linalg.norm(P_ref @ T_cam_ref[:3, :3].T + T_cam_ref[:3, 3] - P_cam, axis=1)
+    return d <= ratio * np.maximum(P_cam[:, 2], 1e-6)
+
+
+def rigid_ransac(
+    P_ref: np.ndarray, P_cam: np.ndarray, ratio: float, iterations: int, min_inliers: int
+) -> np.ndarray | None:
+    """3D-3D RANSAC (3-point Kabsch samples, a fixed seed so runs repeat exactly), refit on the
+    inliers: T_cam_ref, or None with fewer than `min_inliers` agreeing within `ratio` of depth.
+    Unlike PnP on a distant plane it has no two-fold ambiguity: depth fixes the plane's pose."""
+    n = len(P_ref)
+    if n < max(min_inliers, 3):
+        return None
+    rng = np.random.default_rng(0)
+    best, best_n = None, 0
+    for _ in range(iterations):
+        s = rng.choice(n, 3, replace=False)
+        a, b, c = P_ref[s]
+        if np.linalg.norm(np.cross(b - a, c - a)) < 1e-4:
+            continue
+        m = depth_agreement(rigid_transform(P_ref[s], P_cam[s]), P_ref, P_cam, ratio)
+        k = int(m.sum())
+        if k > best_n:
+            best, best_n = m, k
+    if best is None or best_n < min_inliers:
+        return None
+    T = rigid_transform(P_ref[best], P_cam[best])
+    m = depth_agreement(T, P_ref, P_cam, ratio)
+    return rigid_transform(P_ref[m], P_cam[m]) if m.sum() >= 3 else T

@@ -135,6 +135,8 @@ def run(
     depth_topic: Optional[str] = typer.Option(None, help="Depth topic (bags)."),
     info_topic: Optional[str] = typer.Option(None, help="CameraInfo topic (bags)."),
     detector: Optional[str] = typer.Option(None, help="Object detector: none, onnx:MODEL.onnx, file:DETECTIONS.json or ssd:WEIGHTS (default: semantics.detector of the configuration)."),
+    rerun: Optional[Path] = typer.Option(None, "--rerun", help="Record the run (images, boxes, trajectory, loops, map, landmarks) to FILE.rrd for the rerun viewer."),
+    rerun_spawn: bool = typer.Option(False, "--rerun-spawn", help="Stream the run to a rerun viewer started on this machine."),
 ) -> None:
     """Run the pipeline on a sequence and write trajectory, report and configuration into OUT."""
     from slam.pipeline import run_pipeline
@@ -146,7 +148,7 @@ def run(
         set_ = [*(set_ or []), f"semantics.detector={detector}"]
     cfg = _config(config, set_, rgb_topic=rgb_topic, depth_topic=depth_topic, info_topic=info_topic)
     source = open_bag(bag, cfg) if bag is not None else open_dataset(dataset, cfg)
-    summary = run_pipeline(source, cfg, out, overwrite=overwrite, progress=sys.stderr.isatty())
+    summary = run_pipeline(source, cfg, out, overwrite=overwrite, progress=sys.stderr.isatty(), rerun=rerun, rerun_spawn=rerun_spawn)
     typer.echo(summary)
 
 

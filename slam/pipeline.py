@@ -89,10 +89,55 @@ class _Progress:
             self._p.stop()
 
 
+def _open_recording(config: SlamConfig, path: Path | None, spawn: bool):
+    """A RerunLogger for `--rerun FILE.rrd` / `--rerun-spawn`, or None."""
+    if path is None and not spawn:
+        return None
+    from slam.rerun_log import RerunLogger
+
+    logger = RerunLogger(config.rerun, config.semantics.classes)
+    return logger.spawn() if spawn else logger.open(path)
+
+
+def _record_frame(rec, frame, tracked, T_world_cam: np.ndarray) -> None:
+    boxes = ids = None
+    if tracked is not None and len(tracked):
+        boxes = np.array([b.box_xyxy for b in tracked.boxes], dtype=np.float64)
+        ids = [b.class_id for b in tracked.boxes]
+    rec.log_frame(frame.rgb, frame.depth_m, boxes, T_world_cam, frame.stamp_s, camera=frame.camera, box_class_ids=ids)
+
+
+def _record_map(rec, out: Path, stamp_s: float, config: SlamConfig) -> None:
+    """The exported semantic map and landmarks, at the end of the recording."""
+    from slam.report.files import read_landmarks, read_semantic_map
+
+    smap = read_semantic_map(out)
+    if smap is not None and len(smap):
+        rec.log_map(stamp_s, smap.points_m, colours=smap.colours, class_ids=smap.class_ids)
+    landmarks = read_landmarks(out, config.semantics.classes) or []
+    if landmarks:
+        rec.log_landmarks(
+            stamp_s,
+            np.array([lm.box_centre_m if lm.box_centre_m is not None else lm.centroid_m for lm in landmarks]),
+            np.array([lm.extent_m if lm.extent_m is not None else np.full(3, 0.1) for lm in landmarks]),
+            [lm.label for lm in landmarks],
+            [lm.class_id if lm.class_id is not None else 0 for lm in landmarks],
+        )
+
+
 def run_pipeline(
-    source: Source, config: SlamConfig, out: Path, *, overwrite: bool = False, progress: bool = False
+    source: Source,
+    config: SlamConfig,
+    out: Path,
+    *,
+    overwrite: bool = False,
+    progress: bool = False,
+    rerun: Path | None = None,
+    rerun_spawn: bool = False,
 ) -> str:
-    """Run SLAM over `source`, write the results folder `out`, return a one-line summary."""
+    """Run SLAM over `source`, write the results folder `out` (with report.html), return a
+    one-line summary. `rerun` records the run to an .rrd file; `rerun_spawn` streams it to a
+    rerun viewer."""
     from backend.graph import PoseGraph
     from slam.semantic_stage import SemanticStage
     from frontend.features import FeatureExtractor, colour_camera
@@ -111,6 +156,7 @@ def run_pipeline(
     detector = LoopDetector(config.loops, colour)
     covisibility = CovisibilityEdges(config.covisibility, colour)
     graph = PoseGraph(config.backend)
+    rec = _open_recording(config, rerun, rerun_spawn)
 
     seconds = dict.fromkeys(STAGES, 0.0)
     stamps: list[float] = []
@@ -142,7 +188,7 @@ def run_pipeline(
             seconds["decode"] += t1 - t0
             seconds["features"] += t2 - t1
             seconds["odometry"] += t3 - t2
-            semantics.on_frame(frame, [kf.frame_index for kf in track.new_keyframes])
+            tracked = semantics.on_frame(frame, [kf.frame_index for kf in track.new_keyframes])
             seconds["semantics"] += time.perf_counter() - t3
             stamps.append(frame.stamp_s)
             frame_kf.append(track.kf_id)
@@ -160,6 +206,8 @@ def run_pipeline(
                 t_sem = time.perf_counter()
                 semantics.on_keyframe(kf.kf_id, kf.frame_index, graph)
                 seconds["semantics"] += time.perf_counter() - t_sem
+                if rec is not None:
+                    rec.log_keyframe(kf.kf_id, kf.stamp_s, graph.pose(kf.kf_id))
                 t5 = time.perf_counter()
                 verifications = detector.process(kf)
                 t6 = time.perf_counter()
@@ -177,6 +225,10 @@ def run_pipeline(
                         semantics.on_optimised(graph)
                         seconds["semantics"] += time.perf_counter() - t_sem
                     c = v.constraint
+                    if rec is not None:
+                        if decision.accepted:
+                            rec.update_keyframes(frame.stamp_s, graph.poses())
+                        rec.log_loop(frame.stamp_s, c.query_kf, c.match_kf, decision.accepted)
                     loop_rows.append(
                         f"{kf_stamps[c.query_kf]:.6f},{kf_stamps[c.match_kf]:.6f},{c.score:.6f},{c.inliers},"
                         f"{'true' if decision.accepted else 'false'}"
@@ -193,6 +245,8 @@ def run_pipeline(
                             "reason": decision.reason,
                         }
                     )
+            if rec is not None:
+                _record_frame(rec, frame, tracked, graph.pose(track.kf_id) @ track.T_kf_cam)
             bar.advance(f"kf {len(kf_stamps)}  loops {graph.num_loops_accepted}  {track.method}")
     finally:
         bar.close()
@@ -267,6 +321,12 @@ def run_pipeline(
     if gt_frames is not None:
         report["groundtruth_frames"] = gt_frames
     write_text_atomic(out / "report.json", json.dumps(report, indent=2) + "\n")
+    if rec is not None:
+        _record_map(rec, out, stamps[-1] if stamps else 0.0, config)
+        rec.close()
+    from slam.report import write_report
+
+    write_report(out, config)
     lost = counts["lost"]
     return (
         f"{n} frames ({counts['pnp']} pnp, {counts['icp']} icp, {lost} lost), {len(kf_ids)} keyframes, "

@@ -230,6 +230,16 @@ def test_loops_with_nothing_accepted() -> None:
     assert len(ev.curve_thresholds) == 0
 
 
+def test_accepted_loops_without_any_true_partner(kitchen_gt: Trajectory, tmp_path: Path) -> None:
+    # keyframes from the first 100 frames only: no pair is 10 s apart, so no keyframe has a
+    # true loop partner; an accepted candidate is then precision 1 (it is true) with recall NaN
+    kf = Trajectory(kitchen_gt.stamps_s[:100:10].copy(), kitchen_gt.T_world_cam[:100:10].copy())
+    cands = LoopCandidates(kf.stamps_s[[9]], kf.stamps_s[[0]], np.array([0.9]), np.array([120]), np.array([True]))
+    ev = evaluate_loops(cands, kf, kitchen_gt, EVAL)
+    assert ev.loop_queries == 0 and ev.accepted == 1 and ev.true_positives == 1
+    assert ev.recall_at_100_precision == 0.0 and np.isnan(ev.recall)
+
+
 def test_loops_csv_errors(tmp_path: Path) -> None:
     bad = tmp_path / "loops.csv"
     bad.write_text("query,match,score\n1,2,3\n")

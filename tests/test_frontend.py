@@ -243,3 +243,63 @@ def test_covisibility_edge_recovers_relative_pose_and_checks_the_guess():
     assert covis.process(ref, poses) == [] and covis.process(mid, poses) == []
     edges = covis.process(cam, poses)
     assert [(e.from_kf, e.to_kf) for e in edges] == [(0, 2)] and covis.attempts == 1
+
+
+def test_rigid_ransac_recovers_pose_with_outliers():
+    from frontend.pnp import depth_agreement, rigid_ransac
+
+    rng = np.random.default_rng(3)
+    pts, _, T_cam_ref = _scene(rng, 200)
+    pts_cam = pts @ T_cam_ref[:3, :3].T + T_cam_ref[:3, 3]
+    bad = rng.choice(200, size=60, replace=False)
+    pts_cam[bad] += rng.uniform(0.3, 1.0, size=(60, 3))
+    T = rigid_ransac(pts, pts_cam, 0.02, 100, 40)
+    assert T is not None
+    err = invert(T_cam_ref) @ T
+    assert np.linalg.norm(err[:3, 3]) < 1e-9 and rotation_angle_rad(err) < 1e-9
+    assert depth_agreement(T, pts, pts_cam, 0.02).sum() == 140
+    assert rigid_ransac(pts[:30], pts_cam[:30], 0.02, 100, 40) is None  # too few points
+
+
+def test_loop_verification_checks_depth_on_both_sides():
+    """A candidate whose pixels fit a pose but whose query depth does not (as for an aliased
+    texture on another wall) fails with "depth"; the same pair with consistent depth passes."""
+    from frontend.bow import Candidate
+    from frontend.loops import verify_loop
+
+    rng = np.random.default_rng(11)
+    pts, pix_q, T_q_m = _scene(rng, 300)  # match keyframe = reference, query = camera
+    pix_m, _ = project(np.eye(4), pts, CAM.K)
+    des = rng.integers(0, 256, size=(len(pts), 32), dtype=np.uint8)
+    pts_q = pts @ T_q_m[:3, :3].T + T_q_m[:3, 3]
+    cfg = load_config().loops
+    match = _keyframe(0, pix_m, pts, des)
+    cand = Candidate(5, 0, 1.0, 0.2, (0, 0))
+    query = _keyframe(5, pix_q + rng.normal(0, 0.3, pix_q.shape), pts_q, des)
+    v = verify_loop(query, match, cand, cfg, CAM.K)
+    assert v.reason == "ok" and v.constraint is not None
+    err = T_q_m @ v.constraint.T_match_query
+    assert np.linalg.norm(err[:3, 3]) < 5e-3 and np.degrees(rotation_angle_rad(err)) < 0.2
+    wrong = _keyframe(5, pix_q + rng.normal(0, 0.3, pix_q.shape), pts_q * 1.3, des)  # 30 % deeper
+    v = verify_loop(wrong, match, cand, cfg, CAM.K)
+    assert v.constraint is None and v.reason == "depth"
+
+
+def test_depth_residual_sharpens_translation_under_pixel_noise():
+    """With 2 px keypoint noise and exact depth in both frames, adding the 3D residual to the
+    refinement brings the translation closer to the truth than pixels alone."""
+    rng = np.random.default_rng(5)
+    errs = {False: [], True: []}
+    for _ in range(5):
+        pts, pix, T_true = _scene(rng, 150)
+        noisy = pix + rng.normal(0, 2.0, pix.shape)
+        pts_cam = pts @ T_true[:3, :3].T + T_true[:3, 3]
+        pts_cam[::4] = np.nan  # a quarter without depth in the camera
+        for use in (False, True):
+            res = solve_pnp(
+                pts, noisy, CAM.K, reprojection_px=4.0, iterations=200,
+                points_cam_m=pts_cam if use else None, depth_sigma=(0.002, 0.0025) if use else None,
+            )
+            errs[use].append(np.linalg.norm((invert(T_true) @ res.T_cam_ref)[:3, 3]))
+    assert np.mean(errs[True]) < 0.8 * np.mean(errs[False])
+    assert np.mean(errs[True]) < 3e-3  # measured 1.9 mm (pixels alone 2.9 mm)

@@ -106,3 +106,24 @@ def test_same_input_gives_the_same_trajectory(redkitchen, tmp_path):
         cv2.setNumThreads(threads)
     for name in ("trajectory.tum", "keyframes.tum", "loops.csv", "graph.g2o"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+
+
+def test_run_with_detector_records_rerun_and_writes_semantics(redkitchen, tmp_path):
+    from tests.conftest import YOLOX
+
+    if not YOLOX.exists():
+        pytest.skip(f"{YOLOX} is absent")
+    out, rrd = tmp_path / "run", tmp_path / "run.rrd"
+    res = run_slam("run", "--dataset", redkitchen, "--out", out, "--set", "source.max_frames=60",
+                   "--detector", f"onnx:{YOLOX}", "--rerun", rrd)
+    assert res.returncode == 0, res.stderr
+    for name in ("landmarks.json", "semantic_map.ply", "report.html", "report.json"):
+        assert (out / name).exists(), name
+    report = json.loads((out / "report.json").read_text())
+    assert report["semantics"]["enabled"] and report["semantics"]["frames_detected"] > 0
+    from slam.rerun_log import read_recording_counts
+
+    counts = read_recording_counts(rrd)
+    assert counts["/world/camera"] == 60
+    assert counts["/world/keyframes"] == report["keyframes"]
+    assert counts.get("/world/landmarks", 0) == 1 and counts.get("/world/map", 0) == 1

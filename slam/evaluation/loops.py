@@ -160,10 +160,11 @@ def evaluate_loops(
     curve_r = np.array([c[1] for c in curve])
     perfect = np.nonzero(curve_p == 1.0)[0]
     if len(perfect):
-        best = perfect[np.argmax(curve_r[perfect])]
-        r100 = float(np.nan_to_num(curve_r[best]))
+        recall_p = np.nan_to_num(curve_r[perfect])  # NaN when no keyframe has a true partner
+        best = perfect[np.argmax(recall_p)]
+        r100 = float(recall_p.max())
         # the lowest threshold reaching that recall at precision 1
-        same = perfect[curve_r[perfect] == curve_r[best]]
+        same = perfect[recall_p == r100]
         tau100 = float(thresholds[same].min())
     else:
         r100, tau100 = 0.0, float("nan")
