@@ -7,12 +7,12 @@ BIN    := $(VENV)/bin
 SUDO   := $(shell [ "$$(id -u)" = "0" ] || echo sudo)
 TORCH  := torch==2.13.0
 
-.PHONY: demo test install system-deps bench clean
+.PHONY: demo test install system-deps test-deps bench docs clean
 
 demo: install
 	$(BIN)/slam demo
 
-test: install
+test: install test-deps
 	$(BIN)/python -m pytest -q tests
 
 install: system-deps $(VENV)/.installed
@@ -22,6 +22,14 @@ system-deps:
 	@ldconfig -p | grep -q 'libusb-1.0.so.0' || { \
 	  echo "installing libusb-1.0-0 (needed by open3d)"; \
 	  $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq libusb-1.0-0; }
+
+# Headless Chromium for the test that opens report.html in a real browser (skipped, with the
+# reason, only where it cannot be installed).
+test-deps:
+	@command -v chromium >/dev/null || { \
+	  echo "installing chromium (report test)"; \
+	  $(SUDO) apt-get update -qq && $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium \
+	  || echo "chromium could not be installed: the report browser test will be skipped"; }
 
 $(VENV)/.installed: pyproject.toml
 	@[ -x $(BIN)/python ] || $(PYTHON) -m venv $(VENV)
@@ -34,6 +42,13 @@ $(VENV)/.installed: pyproject.toml
 bench: install
 	$(BIN)/python benchmarks/decode_throughput.py
 	$(BIN)/python benchmarks/render_speed.py
+
+# Regenerate the README's configuration reference from the config models (tests/test_docs.py checks it).
+docs: install
+	$(BIN)/python -c "import re, pathlib; from slam.config import reference_markdown as ref; \
+	p = pathlib.Path('README.md'); \
+	p.write_text(re.sub(r'(<!-- config-reference:start -->\n).*?(<!-- config-reference:end -->)', \
+	lambda m: m.group(1) + ref() + m.group(2), p.read_text(), flags=re.S))"
 
 clean:
 	rm -rf $(VENV) .pytest_cache

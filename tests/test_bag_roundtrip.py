@@ -64,7 +64,10 @@ def test_convert_full_sequence_and_read_back(tmp_path, redkitchen, fmt, compress
     assert _assert_same_frames(redkitchen, out, exact_colour=not compressed) == 1000
     src = open_source(out, load_config())
     gt_bag, gt_folder = src.ground_truth, open_source(redkitchen, load_config()).ground_truth
-    np.testing.assert_allclose(gt_bag.T_world_cam, gt_folder.T_world_cam, atol=1e-8)
+    # positions exactly; rotations as the unit quaternion of PoseStamped stores them (the
+    # dataset's matrices are orthonormal only to ~2e-4)
+    np.testing.assert_allclose(gt_bag.T_world_cam[:, :3, 3], gt_folder.T_world_cam[:, :3, 3], atol=1e-8)
+    np.testing.assert_allclose(gt_bag.T_world_cam[:, :3, :3], gt_folder.T_world_cam[:, :3, :3], atol=5e-4)
     shutil.rmtree(out) if out.is_dir() else out.unlink()
 
 
