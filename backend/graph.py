@@ -398,6 +398,7 @@ class PoseGraph:
             raise ValueError(f"a landmark observation needs a finite non-zero camera-frame point (m), got {p_cam_m!r}")
         if s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
             raise ValueError(f"landmark sigmas must be 3 positive finite numbers (m), got {sigmas_m!r}")
+        s = np.maximum(s, self.config.landmark_min_sigma_m)
         b = p / r
         var_range = float(b @ (s**2 * b))
         var_across = max((float(np.sum(s**2)) - var_range) / 2.0, 1e-12)

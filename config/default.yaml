@@ -133,8 +133,9 @@ backend:
   loop_update_iterations: 2          # iSAM2 update iterations after an accepted loop
   relinearize_threshold: 0.01        # iSAM2 relinearisation threshold, rad or m (tangent delta)
   relinearize_skip: 1                # iSAM2 relinearises every N updates
-  landmark_robust_kernel: huber      # robust M-estimator on landmark observation factors: cauchy, huber, dcs, none
+  landmark_robust_kernel: cauchy     # robust M-estimator on landmark observation factors: cauchy, huber, dcs, none
   landmark_robust_width: 1.345       # landmark robust kernel parameter, whitened units (sigmas)
+  landmark_min_sigma_m: 0.3          # floor on each axis of a landmark observation's sigma in the graph, m
   landmark_merge_sigma_m: 1.0e-3     # merged landmarks tied by a zero Point3 difference with this sigma, m
 
 # Evaluation (`slam eval traj`, `slam eval loops`).

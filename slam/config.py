@@ -87,10 +87,13 @@ class BackendConfig(_Section):
     )
     relinearize_skip: int = Field(1, ge=1, description="iSAM2 relinearises every N updates, -")
     landmark_robust_kernel: Literal["cauchy", "huber", "dcs", "none"] = Field(
-        "huber", description="robust M-estimator on landmark observation factors (none = Gaussian), -"
+        "cauchy", description="robust M-estimator on landmark observation factors (none = Gaussian), -"
     )
     landmark_robust_width: float = Field(
         1.345, gt=0, description="landmark robust kernel parameter, in whitened units (sigmas), -"
+    )
+    landmark_min_sigma_m: float = Field(
+        0.3, ge=0, description="floor on each axis of a landmark observation's 1-sigma in the graph (the centroid of the visible surface moves with the view), m"
     )
     landmark_merge_sigma_m: float = Field(
         1e-3, gt=0, description="two merged landmarks are tied by a zero Point3 difference with this 1-sigma, m"

@@ -167,7 +167,8 @@ def _graph_with_landmarks(use_landmarks: bool, merge_pairs: bool = False) -> tup
     rng = np.random.default_rng(4)
     ang = np.linspace(0, 2 * np.pi, 12, endpoint=False)
     lms = np.stack([1.0 + 2.2 * np.cos(ang), -0.3 + 0.2 * np.sin(3 * ang), 1.0 + 2.2 * np.sin(ang)], axis=1)
-    graph = PoseGraph(load_config().backend)
+    # observations here are precise (1 cm noise, 2 cm sigmas): no floor on their sigmas
+    graph = PoseGraph(load_config(overrides=["backend.landmark_min_sigma_m=0"]).backend)
     bias = _T(np.deg2rad(0.7), (0.01, 0.0, 0.0))
     added: set[int] = set()
     for i, T in enumerate(gt):
