@@ -10,7 +10,8 @@ class InputError(Exception):
     and exits with status 2, without a traceback."""
 
     def __init__(self, path: str | Path | None, problem: str) -> None:
-        self.path = str(path) if path is not None else None
+        # one line whatever the path holds (a `--set` value may carry a newline)
+        self.path = str(path).replace("\r", "\\r").replace("\n", "\\n") if path is not None else None
         self.problem = " ".join(str(problem).split())  # always one line
         super().__init__(str(self))
 
