@@ -10,7 +10,7 @@ from slam.config import SemanticsConfig
 from slam.errors import InputError
 from slam.types import Detections
 
-DETECTOR_FORMS = "none, onnx:MODEL.onnx, file:DETECTIONS.json"
+DETECTOR_FORMS = "none, onnx:MODEL.onnx, file:DETECTIONS.json, ssd:WEIGHTS, ssd:WEIGHTS_A,WEIGHTS_B"
 
 
 @runtime_checkable
@@ -26,7 +26,8 @@ class Detector(Protocol):
 
 def make_detector(spec: str | None, config: SemanticsConfig) -> Detector | None:
     """`none` (or empty) -> None (semantics off); `onnx:MODEL` -> OnnxYoloxDetector;
-    `file:DETECTIONS` -> FileDetector. Anything else is InputError("unknown detector")."""
+    `file:DETECTIONS` -> FileDetector; `ssd:WEIGHTS` -> SsdDetector, `ssd:A,B` -> FusedSsdDetector
+    (weights paths or shipped names such as `rgb`, `depth_overlay`). Anything else is InputError("unknown detector")."""
     spec = (spec if spec is not None else config.detector).strip()
     if spec in ("", "none"):
         return None
@@ -39,4 +40,8 @@ def make_detector(spec: str | None, config: SemanticsConfig) -> Detector | None:
         from semantics.file_detector import FileDetector
 
         return FileDetector(arg, config)
+    if sep and arg and kind == "ssd":  # one SSD network, or two fused (semantics.ssd_fusion)
+        from semantics.ssd import make_ssd_detector
+
+        return make_ssd_detector(arg, config)
     raise InputError("--detector", f"unknown detector '{spec}' (expected {DETECTOR_FORMS})")

@@ -124,7 +124,7 @@ def test_factory_forms(tmp_path):
     cfg = SemanticsConfig()
     assert make_detector("none", cfg) is None
     assert make_detector(None, cfg) is None  # config default is none
-    for bad in ("ssd:weights.pt", "yolo", "onnx:", "file"):
+    for bad in ("yolox:weights.pt", "yolo", "onnx:", "file"):
         with pytest.raises(InputError, match="unknown detector"):
             make_detector(bad, cfg)
     with pytest.raises(InputError, match="does not exist"):
