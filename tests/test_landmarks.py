@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from backend.graph import LandmarkMeasurement, PoseGraph
 from slam.config import load_config
 from slam.types import CameraIntrinsics, Detections, OdometryEdge
 from semantics.labels import label_keyframe
 from semantics.landmarks import LandmarkMap, ObjectObservation, segment_objects
+from tests.test_backend import _T, _square  # the square walk with biased odometry
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 KITCHEN = SHARED / "data" / "7scenes-redkitchen"
@@ -24,13 +24,6 @@ CAM = CameraIntrinsics(100.0, 100.0, 49.5, 39.5, 100, 80)
 
 def _cfg(**landmarks):
     return load_config(overrides=[f"landmarks.{k}={v}" for k, v in landmarks.items()])
-
-
-def _T(yaw_rad: float = 0.0, t=(0.0, 0.0, 0.0)) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_euler("y", yaw_rad).as_matrix()
-    T[:3, 3] = t
-    return T
 
 
 def _dets(boxes, scores, classes):
@@ -147,15 +140,6 @@ def test_reanchor_moves_landmarks_rigidly_and_keeps_two_objects_seen_together():
 # --- landmarks in the pose graph --------------------------------------------------------------------
 
 
-def _square() -> list[np.ndarray]:
-    poses, cur = [], np.eye(4)
-    for _side in range(4):
-        for _ in range(4):
-            poses.append(cur.copy())
-            cur = cur @ _T(t=(0.0, 0.0, 0.5))
-        cur = cur @ _T(np.pi / 2)
-    poses.append(cur.copy())
-    return poses
 
 
 def _graph_with_landmarks(use_landmarks: bool, merge_pairs: bool = False) -> tuple[PoseGraph, list[np.ndarray], np.ndarray]:

@@ -258,6 +258,17 @@ class BagSource(Source):
     def _decode_depth(self, msg, msgtype: str) -> np.ndarray:
         return decode_compressed_depth(msg) if msgtype == COMPRESSED else decode_depth_image(msg)
 
+    def _decode(self, reader, raw: bytes, msgtype: str, topic: str, ordinal: int, decode, record_damage: bool):
+        """One message to an image; a message that does not decode is an InputError while
+        validating, else a skipped frame (None)."""
+        try:
+            return decode(reader.deserialize(raw, msgtype), msgtype)
+        except Exception as exc:
+            if not record_damage:
+                raise InputError(self.path, f"{topic}: {_short(exc)}") from None
+            self._skip(f"{topic} message {ordinal}", exc)
+            return None
+
     def _frames(self, limit: int | None = None, record_damage: bool = True) -> Iterator[RGBDFrame]:
         pairs = self._pairs[:limit] if limit else self._pairs
         want_rgb = {i: k for k, (i, _) in enumerate(pairs)}  # colour ordinal -> frame index
@@ -301,20 +312,11 @@ class BagSource(Source):
                     raw_rgb, t_rgb = pending_rgb.pop(next_out)
                     raw_depth, t_depth = pending_depth.pop(next_out)
                     i, j = pairs[next_out]
-                    try:
-                        rgb = self._decode_rgb(reader.deserialize(raw_rgb, t_rgb), t_rgb)
-                    except Exception as exc:
-                        if not record_damage:
-                            raise InputError(self.path, f"{self.rgb_topic}: {_short(exc)}") from None
-                        self._skip(f"{self.rgb_topic} message {i}", exc)
-                        next_out += 1
-                        continue
-                    try:
-                        depth = self._decode_depth(reader.deserialize(raw_depth, t_depth), t_depth)
-                    except Exception as exc:
-                        if not record_damage:
-                            raise InputError(self.path, f"{self.depth_topic}: {_short(exc)}") from None
-                        self._skip(f"{self.depth_topic} message {j}", exc)
+                    rgb = self._decode(reader, raw_rgb, t_rgb, self.rgb_topic, i, self._decode_rgb, record_damage)
+                    depth = None
+                    if rgb is not None:
+                        depth = self._decode(reader, raw_depth, t_depth, self.depth_topic, j, self._decode_depth, record_damage)
+                    if rgb is None or depth is None:  # skipped and counted: the run goes on
                         next_out += 1
                         continue
                     if rgb.shape[:2] != depth.shape or rgb.shape[:2] != (self._camera.height, self._camera.width):
