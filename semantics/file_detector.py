@@ -29,6 +29,7 @@ import numpy as np
 
 from slam.config import SemanticsConfig
 from slam.errors import InputError
+from slam.jsonio import read_json
 from slam.trajectory import write_text_atomic
 from slam.types import Detections
 from semantics.classmap import load_class_map
@@ -39,12 +40,7 @@ def read_detections_json(
 ) -> list[Detections]:
     """Every frame of a detections file, sorted by stamp, class ids indexing `classes`."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "detections file does not exist")
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(path, f"not a readable JSON file ({exc.__class__.__name__})") from None
+    data = read_json(path, "detections file")
     if not isinstance(data, dict) or not isinstance(data.get("frames"), list):
         raise InputError(path, "expected an object with a list 'frames'")
     file_classes = data.get("classes")

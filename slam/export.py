@@ -53,6 +53,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from slam.errors import InputError
+from slam.jsonio import read_json
 from slam.trajectory import write_text_atomic
 
 FORMAT = "semantic-slam landmarks"
@@ -155,12 +156,7 @@ def write_landmarks_json(
 def read_landmarks_json(path: str | Path) -> list[LandmarkRecord]:
     """The landmarks of a landmarks.json file (InputError naming the file when it is not one)."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "landmarks file does not exist")
-    try:
-        doc = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(path, f"not a readable JSON file ({exc.__class__.__name__})") from None
+    doc = read_json(path, "landmarks file")
     if not isinstance(doc, dict) or doc.get("format") != FORMAT or not isinstance(doc.get("landmarks"), list):
         raise InputError(path, f"not a landmarks file (expected format '{FORMAT}' and a list 'landmarks')")
     out = []

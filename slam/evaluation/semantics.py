@@ -26,7 +26,6 @@ Class accuracy is the fraction of points whose argmax class is that label; per-c
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -35,6 +34,7 @@ import numpy as np
 
 from slam.config import EvaluationConfig
 from slam.errors import InputError
+from slam.jsonio import read_json
 
 BACKGROUND = "background"
 
@@ -185,10 +185,8 @@ def point_metrics(pred: np.ndarray, gt: np.ndarray, labels: Sequence[str]) -> Po
 def read_objects_json(path: str | Path, aliases: Mapping[str, str]) -> list[GroundTruthObject]:
     """The objects of a synthetic world's objects.json (slam/synth/writer.py), classes mapped."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "objects file does not exist")
+    doc = read_json(path, "objects file")
     try:
-        doc = json.loads(path.read_text())
         out = []
         for o in doc["objects"]:
             b = o["box"]
@@ -198,8 +196,6 @@ def read_objects_json(path: str | Path, aliases: Mapping[str, str]) -> list[Grou
                 np.array(b["size_m"], np.float64).reshape(3), np.array(b["rotation"], np.float64).reshape(3, 3),
                 int(o.get("frames_with_box", 0)),
             ))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(path, f"not a readable JSON file ({exc.__class__.__name__})") from None
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(path, f"not an objects file: missing or malformed field ({exc.__class__.__name__}: {exc})") from None
     return out

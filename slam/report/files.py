@@ -6,7 +6,6 @@ Every reader tolerates a missing file (returns None) and turns a malformed one i
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,6 +14,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from slam.errors import InputError
+from slam.jsonio import read_json
 
 THUMBNAIL_DIR = "thumbnails"  # RUN_DIR/thumbnails/<stamp>.jpg, boxes already drawn
 
@@ -69,10 +69,7 @@ def read_report_json(run_dir: Path) -> dict[str, Any]:
     path = Path(run_dir) / "report.json"
     if not path.exists():
         return {}
-    try:
-        data = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"not valid JSON ({exc.__class__.__name__})") from None
+    data = read_json(path, "report")
     if not isinstance(data, dict):
         raise InputError(path, "must hold a JSON object")
     return data
@@ -195,10 +192,7 @@ def read_landmarks(run_dir: Path, class_names: Sequence[str] = ()) -> list[Landm
     path = Path(run_dir) / "landmarks.json"
     if not path.exists():
         return None
-    try:
-        data = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"not valid JSON ({exc.__class__.__name__})") from None
+    data = read_json(path, "landmarks file")
     items = data.get("landmarks") if isinstance(data, dict) else data
     if isinstance(data, dict) and isinstance(data.get("classes"), list) and data["classes"]:
         class_names = [str(c) for c in data["classes"]]
