@@ -19,6 +19,17 @@ Only then is the factor committed: iSAM2 is re-seeded from the trial optimum (a 
 per accepted loop) and iterated. A rejected loop never enters the graph, so the poses stay exactly
 as they were.
 
+Map segments: when tracking is lost and relocalisation fails, the pipeline starts a new segment
+(`add_keyframe(..., new_segment=True)`): a keyframe with its own prior and no edge to the rest, a
+new connected part of the graph. A loop between two segments cannot be gated against odometry
+(nothing links them yet, any single loop fits), so it is held as a merge proposal: the alignment
+it implies (the transform that carries the newer segment into the older one's frame) must be
+confirmed by a second loop between the same two segments, from another query keyframe, within
+`merge_agreement_m` / `merge_agreement_deg`. Then the newer segment's poses and landmarks are
+moved by that alignment, its prior is removed, both loops enter as robust factors, and the graph
+is optimised as one (each loop's residual afterwards must still pass the gate). A proposal that
+disagrees with the held one replaces it.
+
 Object landmarks: each keyframe observation of landmark k is a `BearingRangeFactor3D` between
 X(kf) and L(k): the bearing (Unit3) and range of the object's centroid in the keyframe's camera
 frame. Its noise comes from the observation's camera-frame sigmas (x, y, z; depth noise grows
@@ -59,6 +70,10 @@ class LoopDecision:
     residual_chi2: float = float("nan")  # loop's own residual after the trial optimisation
     error_increase: float = float("nan")  # graph error after - before (GTSAM units: chi2 / 2)
     gate_chi2: float = float("nan")  # the bound all three were held to (error: 2x increase)
+    # a loop between two map segments: held ("merge pending") until a second one confirms it;
+    # when this loop confirmed a held one, that loop (query_kf, match_kf) was accepted too
+    merge_pending: bool = False
+    confirms: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -105,35 +120,49 @@ class PoseGraph:
         self._lm_alias: dict[int, int] = {}  # merged (dropped) landmark -> the one kept
         self._lm_observations = 0
         self._extra_edges = 0
+        # map segments: root keyframe id of each keyframe's segment; the prior factor of each
+        # segment (its index in self._graph); held merge proposals by segment pair
+        self._segment: dict[int, int] = {}
+        self._segment_prior: dict[int, int] = {}
+        self._merge_pending: dict[frozenset, tuple[LoopConstraint, np.ndarray]] = {}
+        self._merges: list[dict] = []
+        self._lm_segment: dict[int, int] = {}  # landmark -> segment of its first observation
+        self._lm_cross_segment_skipped = 0
 
     # --- building the graph ------------------------------------------------------------------
 
-    def add_keyframe(self, kf_id: int, T_world_cam_guess: np.ndarray, edge: OdometryEdge | None) -> None:
-        """Add keyframe `kf_id`. The first one needs no edge: it is anchored at `T_world_cam_guess`
-        by the prior. Every later one needs the `OdometryEdge` from the previous keyframe; its
-        initial value is the previous keyframe's current (possibly loop-corrected) estimate composed
-        with the edge, so `T_world_cam_guess` (an odometry-frame pose) only anchors the first."""
+    def add_keyframe(
+        self, kf_id: int, T_world_cam_guess: np.ndarray, edge: OdometryEdge | None, *, new_segment: bool = False
+    ) -> None:
+        """Add keyframe `kf_id`. The first one, and the first of a new map segment
+        (`new_segment`), take no edge: each is anchored at `T_world_cam_guess` by a prior. Every
+        other one needs the `OdometryEdge` from a keyframe already in the graph (the previous one,
+        or the one it was relocalised against); its initial value is that keyframe's current
+        (possibly loop-corrected) estimate composed with the edge, so `T_world_cam_guess` (an
+        odometry-frame pose) only anchors priors."""
         kf_id = int(kf_id)
         if kf_id in self._kf_set:
             raise ValueError(f"keyframe {kf_id} is already in the graph")
         factors = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
-        if not self._kf_ids:
+        if not self._kf_ids or new_segment:
             if edge is not None:
-                raise ValueError("the first keyframe takes no odometry edge")
+                raise ValueError("the first keyframe of a segment takes no odometry edge")
             c = self.config
             prior_sigmas = np.array([c.prior_rotation_sigma_rad] * 3 + [c.prior_translation_sigma_m] * 3)
             pose = _pose3(T_world_cam_guess)
             factors.add(
                 gtsam.PriorFactorPose3(X(kf_id), pose, gtsam.noiseModel.Diagonal.Sigmas(prior_sigmas))
             )
+            self._segment_prior[kf_id] = self._graph.size()
+            self._segment[kf_id] = kf_id
         else:
-            prev = self._kf_ids[-1]
             if edge is None:
-                raise ValueError(f"keyframe {kf_id} needs an odometry edge from keyframe {prev}")
-            if edge.from_kf != prev or edge.to_kf != kf_id:
+                raise ValueError(f"keyframe {kf_id} needs an odometry edge from a keyframe in the graph")
+            prev = int(edge.from_kf)
+            if prev not in self._kf_set or edge.to_kf != kf_id:
                 raise ValueError(
-                    f"odometry edge {edge.from_kf}->{edge.to_kf} does not join keyframe {prev} to {kf_id}"
+                    f"odometry edge {edge.from_kf}->{edge.to_kf} does not join a keyframe in the graph to {kf_id}"
                 )
             sigmas = _sigmas(edge.sigmas, "odometry")
             measured = _pose3(edge.T_from_to)
@@ -144,6 +173,7 @@ class PoseGraph:
             )
             pose = self._estimate.atPose3(X(prev)).compose(measured)
             self._edges.append((prev, kf_id, measured, sigmas))
+            self._segment[kf_id] = self._segment[prev]
         values.insert(X(kf_id), pose)
         self._graph.push_back(factors)
         self._isam.update(factors, values)
@@ -164,6 +194,8 @@ class PoseGraph:
                 raise ValueError(f"keyframe {missing[0]} is not in the graph")
             if a == b:
                 raise ValueError("an edge needs two different keyframes")
+            if self._segment[a] != self._segment[b]:
+                continue  # segments are joined only by confirmed loops (add_loop), never by an edge
             sigmas = _sigmas(e.sigmas, "edge")
             measured = _pose3(e.T_from_to)
             factors.add(gtsam.BetweenFactorPose3(X(a), X(b), measured, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
@@ -196,6 +228,8 @@ class PoseGraph:
         if q == m:
             return reject("a loop needs two different keyframes")
         sigmas = _sigmas(loop.sigmas, "loop")
+        if self._segment[q] != self._segment[m]:
+            return self._merge_segments(loop, sigmas)
         measured = _pose3(loop.T_match_query)
         gaussian = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
         gate = self._gate_chi2
@@ -244,6 +278,108 @@ class PoseGraph:
         self._loops_accepted += 1
         return LoopDecision(True, "consistent", q, m, gate_chi2=gate, **numbers)
 
+    def _merge_segments(self, loop: LoopConstraint, sigmas: np.ndarray) -> LoopDecision:
+        """A loop between two map segments (module docstring): hold it, or confirm a held one
+        and optimise the two segments as one."""
+        q, m = int(loop.query_kf), int(loop.match_kf)
+        c = self.config
+        seg_q, seg_m = self._segment[q], self._segment[m]
+        keep, move = min(seg_q, seg_m), max(seg_q, seg_m)  # the older segment keeps its frame
+        # T_keep_move: the pose of a `move`-segment keyframe in the `keep` segment's frame is T_keep_move @ T
+        T_mq = np.asarray(loop.T_match_query, np.float64)
+        T_q, T_m = self.pose(q), self.pose(m)
+        if seg_q == move:
+            T_keep_move = T_m @ T_mq @ np.linalg.inv(T_q)
+        else:
+            T_keep_move = T_q @ np.linalg.inv(T_mq) @ np.linalg.inv(T_m)
+        pair = frozenset((keep, move))
+        held = self._merge_pending.get(pair)
+
+        def pending(reason: str) -> LoopDecision:
+            self._merge_pending[pair] = (loop, T_keep_move)
+            self._loops_rejected += 1
+            return LoopDecision(False, reason, q, m, gate_chi2=self._gate_chi2, merge_pending=True)
+
+        if held is None or int(held[0].query_kf) == q:
+            return pending(f"merge of segments {keep} and {move} pending: awaiting a second loop to confirm it")
+        # agreement of the two alignments, measured where it matters: at this loop's keyframe of the moved segment
+        anchor = T_q if seg_q == move else T_m
+        diff = np.linalg.inv(held[1] @ anchor) @ (T_keep_move @ anchor)
+        dist_m = float(np.linalg.norm(diff[:3, 3]))
+        angle_deg = float(np.degrees(np.arccos(np.clip((np.trace(diff[:3, :3]) - 1) / 2, -1, 1))))
+        if dist_m > c.merge_agreement_m or angle_deg > c.merge_agreement_deg:
+            return pending(
+                f"merge of segments {keep} and {move}: disagrees with the held loop by {dist_m:.2f} m, "
+                f"{angle_deg:.1f} deg; holding this one instead"
+            )
+        # confirmed: move the segment, drop its prior, add both loops, optimise as one
+        first = held[0]
+        values = gtsam.Values()
+        moved = [k for k in self._kf_ids if self._segment[k] == move]
+        for k in self._kf_ids:
+            T = self.pose(k)
+            values.insert(X(k), _pose3(T_keep_move @ T if k in moved else T))
+        moved_set = set(moved)
+        for lm in self._lm_in_graph:
+            p = np.asarray(self._estimate.atPoint3(L(lm)), np.float64)
+            if self._lm_segment.get(lm) == move:
+                p = T_keep_move[:3, :3] @ p + T_keep_move[:3, 3]
+            values.insert(L(lm), p)
+        graph = gtsam.NonlinearFactorGraph()
+        drop = self._segment_prior[move]
+        index_map: dict[int, int] = {}
+        for i in range(self._graph.size()):
+            if i == drop:
+                continue
+            index_map[i] = graph.size()
+            graph.push_back(self._graph.at(i))
+        loop_factors = []
+        for lp in (first, loop):
+            s_lp = _sigmas(lp.sigmas, "loop")
+            meas = _pose3(lp.T_match_query)
+            gaussian = gtsam.noiseModel.Diagonal.Sigmas(s_lp)
+            loop_factors.append(
+                (lp, meas, s_lp, gtsam.BetweenFactorPose3(X(lp.match_kf), X(lp.query_kf), meas, gaussian),
+                 gtsam.BetweenFactorPose3(X(lp.match_kf), X(lp.query_kf), meas, self._loop_noise(gaussian)))
+            )
+        for *_, robust in loop_factors:
+            graph.add(robust)
+        lm_params = gtsam.LevenbergMarquardtParams()
+        lm_params.setMaxIterations(c.loop_check_max_iterations)
+        result = gtsam.LevenbergMarquardtOptimizer(graph, values, lm_params).optimize()
+        worst = max(2.0 * check.error(result) for *_, check, _r in loop_factors)
+        if not worst <= self._gate_chi2:
+            self._merge_pending.pop(pair, None)
+            self._loops_rejected += 1
+            return LoopDecision(
+                False, f"merge of segments {keep} and {move}: loop residual chi2 {worst:.1f} over gate "
+                f"{self._gate_chi2:.1f} after optimisation", q, m, residual_chi2=worst, gate_chi2=self._gate_chi2,
+            )
+        self._graph = graph
+        self._segment_prior = {s: index_map[i] for s, i in self._segment_prior.items() if s != move}
+        for k in moved_set:
+            self._segment[k] = keep
+        for lm, s in list(self._lm_segment.items()):
+            if s == move:
+                self._lm_segment[lm] = keep
+        self._isam = gtsam.ISAM2(self._isam_params())
+        self._isam.update(self._graph, result)
+        for _ in range(c.loop_update_iterations - 1):
+            self._isam.update()
+        self._estimate = self._isam.calculateEstimate()
+        for lp, meas, s_lp, *_ in loop_factors:
+            self._edges.append((int(lp.match_kf), int(lp.query_kf), meas, s_lp))
+        self._merge_pending = {p: v for p, v in self._merge_pending.items() if move not in p}
+        self._loops_rejected -= 1  # the held loop, counted as rejected while pending, is accepted now
+        self._loops_accepted += 2
+        self._merges.append({"kept_segment": keep, "merged_segment": move, "keyframes_moved": len(moved),
+                             "loops": [[int(first.query_kf), int(first.match_kf)], [q, m]],
+                             "alignment_disagreement_m": round(dist_m, 4), "alignment_disagreement_deg": round(angle_deg, 3)})
+        return LoopDecision(
+            True, f"segments {keep} and {move} merged", q, m, residual_chi2=worst, gate_chi2=self._gate_chi2,
+            confirms=(int(first.query_kf), int(first.match_kf)),
+        )
+
     def add_landmark(self, lm_id: int, p_world_guess_m: np.ndarray) -> None:
         """Declare landmark `lm_id` with an initial world position (m); it enters the graph with
         its first observation."""
@@ -267,10 +403,17 @@ class PoseGraph:
             raise ValueError(f"keyframe {kf_id} is not in the graph")
         factors = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
+        kept = []
         for m in measurements:
             lm = self._resolve_landmark(int(m.lm_id))
             if lm not in self._lm_in_graph and lm not in self._lm_pending:
                 raise ValueError(f"landmark {m.lm_id} was never added (add_landmark)")
+            if self._lm_segment.get(lm, self._segment[kf_id]) != self._segment[kf_id]:
+                # segments are joined only by confirmed loops: an object association across
+                # unjoined segments (their frames are unrelated) must not link them
+                self._lm_cross_segment_skipped += 1
+                continue
+            kept.append(m)
             factors.add(self._landmark_factor(kf_id, lm, m.p_cam_m, m.sigmas_m))
             if lm in self._lm_pending and not values.exists(L(lm)):
                 values.insert(L(lm), self._lm_pending[lm])
@@ -279,10 +422,12 @@ class PoseGraph:
         self._graph.push_back(factors)
         self._isam.update(factors, values)
         self._estimate = self._isam.calculateEstimate()
+        measurements = kept
         for m in measurements:
             lm = self._resolve_landmark(int(m.lm_id))
             self._lm_pending.pop(lm, None)
             self._lm_in_graph.add(lm)
+            self._lm_segment.setdefault(lm, self._segment[kf_id])
         self._lm_observations += len(measurements)
 
     def merge_landmarks(self, keep: int, drop: int) -> None:
@@ -294,6 +439,9 @@ class PoseGraph:
         for k in (keep, drop):
             if k not in self._lm_in_graph and k not in self._lm_pending:
                 raise ValueError(f"landmark {k} is not in the graph")
+        if keep in self._lm_in_graph and drop in self._lm_in_graph and self._lm_segment[keep] != self._lm_segment[drop]:
+            self._lm_cross_segment_skipped += 1  # not tied across unjoined segments (see observations)
+            return
         self._lm_alias[drop] = keep
         if drop in self._lm_pending:  # never observed: nothing to tie
             del self._lm_pending[drop]
@@ -308,6 +456,7 @@ class PoseGraph:
         if keep in self._lm_pending:  # `keep` never observed: it enters tied to `drop`
             values.insert(L(keep), self._estimate.atPoint3(L(drop)))
             del self._lm_pending[keep]
+            self._lm_segment[keep] = self._lm_segment[drop]
         self._graph.push_back(factors)
         self._isam.update(factors, values)
         self._estimate = self._isam.calculateEstimate()
@@ -331,6 +480,11 @@ class PoseGraph:
     def num_landmark_observations(self) -> int:
         return self._lm_observations
 
+    @property
+    def num_cross_segment_landmark_links_skipped(self) -> int:
+        """Landmark observations and merges refused because they would join unjoined segments."""
+        return self._lm_cross_segment_skipped
+
     def poses(self) -> dict[int, np.ndarray]:
         """Current optimised `T_world_cam` (4x4, m) of every keyframe, by keyframe id."""
         return {k: self._estimate.atPose3(X(k)).matrix() for k in self._kf_ids}
@@ -344,6 +498,22 @@ class PoseGraph:
     @property
     def keyframe_ids(self) -> list[int]:
         return list(self._kf_ids)
+
+    def segment_of(self, kf_id: int) -> int:
+        """The map segment of keyframe `kf_id`, named by its first keyframe's id."""
+        return self._segment[int(kf_id)]
+
+    def segments(self) -> dict[int, list[int]]:
+        """Keyframe ids of every map segment (a connected part of the graph), by segment id."""
+        out: dict[int, list[int]] = {}
+        for k in self._kf_ids:
+            out.setdefault(self._segment[k], []).append(k)
+        return out
+
+    @property
+    def merges(self) -> list[dict]:
+        """Segment merges so far: kept and merged segment, keyframes moved, the two loops."""
+        return [dict(m) for m in self._merges]
 
     def total_error(self) -> float:
         """GTSAM error of the whole graph at the current estimate (half the weighted chi-square,

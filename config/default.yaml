@@ -62,8 +62,8 @@ odometry:
   icp_max_correction_deg: 10.0  # reject an ICP pose rotated more than this from the prior, deg
   icp_sigma_rot_rad: 0.02    # rotation sigma of an ICP odometry edge, rad
   icp_sigma_trans_m: 0.03    # translation sigma of an ICP odometry edge, m
-  lost_sigma_rot_rad: 0.5    # rotation sigma of an edge across lost frames, rad
-  lost_sigma_trans_m: 0.5    # translation sigma of an edge across lost frames, m
+  max_jump_m: 0.3            # a tracked pose farther than this from the motion prior is a jump (lost), m
+  max_jump_deg: 30.0         # a tracked pose turned more than this from the motion prior is a jump (lost), deg
 
 # When the tracked frame becomes a keyframe (frontend/keyframes.py).
 keyframes:
@@ -103,6 +103,16 @@ loops:
   min_sigma_trans_m: 0.02    # floor of a loop's translation sigma, m
   sigma_scale: 9.0           # factor on the loop PnP covariance sigmas, ratio
 
+# Tracking loss: while lost, every frame is tried against the keyframe database (bag of words +
+# the loop verification); after timeout_s a new map segment starts, joined later by two agreeing loops.
+relocalisation:
+  enabled: true              # try lost frames against the keyframe database
+  timeout_s: 2.0             # lost this long without relocalising: a new map segment starts, s
+  min_features: 40           # fewest keypoints with depth of a lost frame that is tried or starts a segment, count
+  max_candidates: 3          # best bag-of-words candidates verified per lost frame, count
+  min_common_words: 0.05     # least shared words of a candidate, fraction of the frame's words
+  merge_neighbours: 2        # a loop between segments is confirmed by verifying its keyframes' neighbours (this many each side), count
+
 # Extra pose-graph edges from each new keyframe to earlier non-consecutive keyframes it overlaps
 # (frontend/covisibility.py). Sigmas: rotation rad, translation m.
 covisibility:
@@ -137,6 +147,8 @@ backend:
   landmark_robust_width: 1.345       # landmark robust kernel parameter, whitened units (sigmas)
   landmark_min_sigma_m: 0.3          # floor on each axis of a landmark observation's sigma in the graph, m
   landmark_merge_sigma_m: 1.0e-3     # merged landmarks tied by a zero Point3 difference with this sigma, m
+  merge_agreement_m: 0.1             # two loops between map segments confirm a merge when they agree this well, m
+  merge_agreement_deg: 5.0           # the same in rotation, deg
 
 # Evaluation (`slam eval traj`, `slam eval loops`).
 evaluation:
@@ -270,6 +282,7 @@ synth:                           # the synthetic world generator (slam synth, sl
   path_clearance_m: 0.35         # furniture keeps this distance from the loops, m
   look_outward_deg: 35.0         # largest turn of the view towards the walls, deg
   bare_wall_s: 0.0               # look straight at a bare wall this long in the first loop (0 = never), s
+  identical_rooms: false         # furnish every room like the first: same size, furniture, layout, textures, posters
   path_smoothing_m: 0.1          # Gaussian smoothing of path corners (sigma along the path), m
   room_width_min_m: 5.2          # room size along the row, lower bound, m
   room_width_max_m: 6.2          # ... upper bound, m
@@ -330,3 +343,22 @@ rerun:
   image_every_n_frames: 1    # colour, depth and boxes logged every N-th frame, frames
   jpeg_quality: 85           # colour images logged as JPEG of this quality, percent
   trajectory_every_n_frames: 10  # the camera path line is re-logged every N-th frame, frames
+
+# Per-frame input checks (slam/input_checks.py): report.json "input_checks"; duplicate and
+# out-of-order stamps are skipped. Measured on every stride_px-th pixel.
+input_checks:
+  enabled: true              # check every frame (false: no frame is skipped or reported), -
+  stride_px: 4               # measure every N-th pixel of every N-th row and column, px
+  history_frames: 15         # running medians over this many recent healthy frames, frames
+  min_history_frames: 5      # relative checks (stamp_gap, depth_holes, relative blur) wait for this many healthy frames, frames
+  stamp_tolerance_s: 0.0001  # stamps this close to the previous frame's are duplicates (frame skipped), s
+  gap_factor: 1.8            # stamp_gap: time since the previous frame over this x the median frame interval, ratio
+  black_max_grey: 8.0        # black: colour mean grey below this, grey levels
+  saturated_min_grey: 250.0  # saturated: a pixel's grey at or above this is saturated, grey levels
+  saturated_fraction: 0.8    # saturated: more than this fraction of pixels saturated, fraction
+  no_depth_max_fraction: 0.01  # no_depth: valid depth on fewer than this fraction of pixels, fraction
+  depth_holes_ratio: 0.8     # depth_holes: valid depth fraction under this x the running median, ratio
+  noise_max_fraction: 0.005  # noise: more than this fraction of pixels isolated pure black or white, fraction
+  noise_neighbour_grey: 60.0  # noise: an isolated pixel differs from its right and lower neighbours by more than this, grey levels
+  blur_ratio: 0.45           # blur: mean 1-px grey difference along rows or along columns under this x its running median, ratio
+  relearn_after_frames: 150  # a running median that has flagged this many frames in a row starts again from the current frames (a lasting scene change; 0 = never), frames

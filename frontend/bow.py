@@ -102,9 +102,33 @@ class BowDatabase:
                 out[k] = float(np.minimum(qv[iq], v[ic]).sum())
         return out
 
-    def query(self, kf_id: int, stamp_s: float, word_ids: np.ndarray) -> list[Island]:
+    def rank(self, word_ids: np.ndarray, min_common_words: float, top: int) -> list[Candidate]:
+        """The `top` keyframes with the best raw L1 score against a frame, best first, among
+        those sharing at least `min_common_words` of its words: relocalisation, where there is
+        no recent keyframe to normalise by and every keyframe (recent ones too) may match."""
+        qw, _ = self.histogram(np.asarray(word_ids))
+        if not self._kf_ids or len(qw) == 0:
+            return []
+        known = qw[qw < len(self._postings)]
+        lists = [self._postings[w] for w in known if self._postings[w]]
+        if not lists:
+            return []
+        common = np.bincount(np.concatenate([np.asarray(p, dtype=np.int64) for p in lists]), minlength=len(self._kf_ids))
+        rows = np.flatnonzero(common >= max(min_common_words * len(qw), 1))
+        if len(rows) == 0:
+            return []
+        raw = self.scores(word_ids, rows)
+        best = np.argsort(-raw, kind="stable")[:top]
+        return [
+            Candidate(-1, int(self._kf_ids[rows[b]]), float(raw[b]), float(raw[b]), (int(self._kf_ids[rows[b]]),) * 2)
+            for b in best
+        ]
+
+    def query(self, kf_id: int, stamp_s: float, word_ids: np.ndarray, exempt_kfs: frozenset[int] = frozenset()) -> list[Island]:
         """Islands of candidates for a new keyframe (not yet added), best island first, each
-        island's candidates best first; empty when none qualifies."""
+        island's candidates best first; empty when none qualifies. `exempt_kfs` may be
+        candidates even when recent (keyframes of another map segment: no odometry joins them
+        to the query, so a recent one is no trivial match)."""
         c = self.config
         if not self._kf_ids:
             return []
@@ -124,7 +148,10 @@ class BowDatabase:
         rows_all = np.concatenate([np.asarray(p, dtype=np.int64) for p in lists])
         common = np.bincount(rows_all, minlength=len(self._kf_ids))
         stamps = np.asarray(self._stamps_s)
-        eligible = (common >= c.min_common_words * len(qw)) & (stamps < stamp_s - c.exclude_recent_s)
+        old = stamps < stamp_s - c.exclude_recent_s
+        if exempt_kfs:
+            old |= np.isin(np.asarray(self._kf_ids), np.fromiter(exempt_kfs, dtype=np.int64))
+        eligible = (common >= c.min_common_words * len(qw)) & old
         rows = np.flatnonzero(eligible)
         if len(rows) == 0:
             return []

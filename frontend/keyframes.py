@@ -15,7 +15,7 @@ from slam.config import KeyframesConfig
 @dataclass(frozen=True)
 class KeyframeDecision:
     new_keyframe: bool
-    reason: str  # "translation", "rotation", "inliers", "overlap", "age", "tracking", "lost", or "" when none
+    reason: str  # "translation", "rotation", "inliers", "overlap", "age", "tracking", or "" when none
 
 
 class KeyframeSelector:
@@ -32,13 +32,10 @@ class KeyframeSelector:
         reference_inliers: int,
         frames_since_keyframe: int,
     ) -> KeyframeDecision:
-        """`method` is how the frame was tracked ("pnp", "icp", "lost"); `inliers` its PnP inliers
+        """`method` is how the frame was tracked ("pnp", "icp"; lost frames are not offered); `inliers` its PnP inliers
         against the keyframe; `reference_inliers` those of the first frame tracked against the
         keyframe (0 = none yet)."""
         c = self.config
-        if method == "lost":
-            # tracking is lost: a fresh keyframe (weakly tied to the last) restarts it
-            return KeyframeDecision(True, "lost")
         if method == "icp":
             # features failed against this keyframe: a new keyframe gives them a fresh start
             return KeyframeDecision(frames_since_keyframe >= c.min_frames, "tracking")

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slam.config import LoopsConfig
+from slam.config import LoopsConfig, RelocalisationConfig
 from slam.types import CameraIntrinsics, LoopConstraint
 
 from frontend.bow import BowDatabase, Candidate, TemporalConsistency
@@ -126,14 +126,19 @@ class LoopDetector:
         self._keyframes: dict[int, Keyframe] = {}
         self.queries = 0
         self.candidates = 0
+        self.relocalisation_queries = 0
+        self.relocalisation_candidates = 0
 
-    def process(self, kf: Keyframe) -> list[Verification]:
+    def process(self, kf: Keyframe, exempt_kfs: frozenset[int] = frozenset()) -> list[Verification]:
+        """Query the database with a new keyframe, verify the temporally consistent candidates,
+        then add the keyframe. `exempt_kfs`: keyframes that may be candidates although recent
+        (another map segment's, see `BowDatabase.query`)."""
         strongest = kf.features.strongest(self.config.bow_features)
         words = self.vocabulary.quantize(kf.features.descriptors[strongest], grow=True)
         out: list[Verification] = []
         if self.config.enabled:
             self.queries += 1
-            islands = self.database.query(kf.kf_id, kf.stamp_s, words)[: self.config.max_islands]
+            islands = self.database.query(kf.kf_id, kf.stamp_s, words, exempt_kfs)[: self.config.max_islands]
             for island in self.consistency.update(islands):
                 for cand in island.candidates[: self.config.max_verifications]:
                     self.candidates += 1
@@ -144,6 +149,33 @@ class LoopDetector:
         self.database.add(kf.kf_id, kf.stamp_s, words)
         self._keyframes[kf.kf_id] = kf
         return out
+
+    def relocalise(self, frame_index: int, stamp_s: float, features: FrameFeatures, config: RelocalisationConfig) -> Verification | None:
+        """Try a lost frame against every keyframe in the database (recent ones included, no
+        temporal consistency: the frame is on its own): the best `config.max_candidates` by
+        bag-of-words score, each through the loop's geometric verification. Returns the first
+        that passes (its constraint's `query_kf` is -1 and `T_match_query` the frame's pose in
+        the matched keyframe), else None. The frame does not enter the database."""
+        if len(features) < config.min_features or int(features.has_depth.sum()) < config.min_features:
+            return None
+        self.relocalisation_queries += 1
+        strongest = features.strongest(self.config.bow_features)
+        words = self.vocabulary.quantize(features.descriptors[strongest], grow=False)
+        query = Keyframe(-1, frame_index, stamp_s, features)
+        for cand in self.database.rank(words, config.min_common_words, config.max_candidates):
+            self.relocalisation_candidates += 1
+            v = verify_loop(query, self._keyframes[cand.match_kf], cand, self.config, self.K)
+            if v.constraint is not None:
+                return v
+        return None
+
+    def verify_pair(self, query_kf: int, match_kf: int) -> Verification:
+        """Geometric verification of two keyframes in the database, with no bag-of-words
+        candidate behind it (score 0): the neighbours of a loop between two map segments are
+        checked this way for a second loop that confirms the merge."""
+        self.candidates += 1
+        cand = Candidate(query_kf, match_kf, 0.0, 0.0, (match_kf, match_kf))
+        return verify_loop(self._keyframes[query_kf], self._keyframes[match_kf], cand, self.config, self.K)
 
     def keyframe(self, kf_id: int) -> Keyframe:
         return self._keyframes[kf_id]

@@ -1,9 +1,12 @@
 """RGB-D visual odometry: every frame is tracked against the current keyframe (not the previous
 frame), seeded by a constant-velocity motion prior, by PnP RANSAC + Gauss-Newton between the
 keyframe's 3D points and the frame's keypoints. When that fails the previous (well tracked) frame
-becomes the keyframe and tracking is retried; then KISS-ICP on the depth clouds; else the frame
-is "lost" and keeps the prior. Edges between consecutive keyframes carry sigmas from the PnP
-covariance (floored), fixed ICP sigmas, or large "lost" sigmas.
+becomes the keyframe and tracking is retried; then KISS-ICP on the depth clouds. A pose that
+lands farther from the motion prior than `max_jump_m` / `max_jump_deg` is not believed either.
+When all of that fails the frame is "lost": it gets no pose (`T_kf_cam` is None), and so does
+every following frame until the pipeline restarts tracking with `restart` (relocalised against a
+keyframe of the database, or the first keyframe of a new map segment). Edges between consecutive keyframes carry sigmas from
+the PnP covariance (floored) or fixed ICP sigmas.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from slam.types import CameraIntrinsics, OdometryEdge, RGBDFrame
 from frontend.features import FrameFeatures, match_descriptors
 from frontend.icp import DepthICP
 from frontend.keyframes import KeyframeSelector
-from frontend.pnp import PnPResult, invert, project, refine_pose, se3_exp, se3_log, sigmas_from_covariance, solve_pnp
+from frontend.pnp import PnPResult, invert, project, refine_pose, rotation_angle_rad, se3_exp, se3_log, sigmas_from_covariance, solve_pnp
 
 
 @dataclass(frozen=True)
@@ -39,9 +42,9 @@ class TrackResult:
 
     frame_index: int
     stamp_s: float
-    kf_id: int
-    T_kf_cam: np.ndarray
-    method: str  # "init", "pnp", "icp", "lost"
+    kf_id: int  # -1 while no keyframe exists yet
+    T_kf_cam: np.ndarray | None  # None when lost
+    method: str  # "init", "pnp", "icp", "lost", "reloc" (restarted against an old keyframe), "segment"
     inliers: int
     new_keyframes: tuple[Keyframe, ...] = ()
     edges: tuple[OdometryEdge, ...] = ()
@@ -94,6 +97,41 @@ class VisualOdometry:
         self._T_kf_before_last: np.ndarray | None = None
         self._frames_since_kf = 0
         self._kf_reference_inliers = 0
+        self._lost = False
+
+    @property
+    def lost(self) -> bool:
+        """Whether tracking is lost (the last frame got no pose)."""
+        return self._lost
+
+    def restart(self, frame: RGBDFrame, feats: FrameFeatures, edge_from: OdometryEdge | None = None) -> TrackResult:
+        """Restart tracking at a lost frame, which becomes a new keyframe. `edge_from` is its pose
+        in an older keyframe found by relocalisation (`from_kf` that keyframe; `to_kf` is
+        ignored and set to the new keyframe's id): the result's method is "reloc" and carries
+        that edge. Without it the keyframe starts a new map segment ("segment", no edge)."""
+        cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, np.eye(4), np.zeros(6), "init")
+        kf = self._make_keyframe(cur)
+        self._last = cur
+        self._T_kf_before_last = None
+        self._lost = False
+        method = "segment" if edge_from is None else "reloc"
+        self.stats.reasons[method] = self.stats.reasons.get(method, 0) + 1
+        edges: tuple[OdometryEdge, ...] = ()
+        if edge_from is not None:
+            edges = (OdometryEdge(edge_from.from_kf, kf.kf_id, edge_from.T_from_to, edge_from.sigmas),)
+        return TrackResult(frame.index, frame.stamp_s, kf.kf_id, np.eye(4), method, 0, (kf,), edges, method)
+
+    def _lost_result(self, frame: RGBDFrame) -> TrackResult:
+        self._lost = True
+        kf_id = self._kf.kf_id if self._kf is not None else -1
+        return TrackResult(frame.index, frame.stamp_s, kf_id, None, "lost", 0)
+
+    def _jumped(self, T_kf_cam: np.ndarray, T_kf_pred: np.ndarray) -> bool:
+        d = invert(T_kf_pred) @ T_kf_cam
+        return (
+            float(np.linalg.norm(d[:3, 3])) > self.config.max_jump_m
+            or float(np.degrees(rotation_angle_rad(d))) > self.config.max_jump_deg
+        )
 
     # --- keyframes -------------------------------------------------------------------------
 
@@ -127,7 +165,7 @@ class VisualOdometry:
     def _prior(self) -> np.ndarray:
         assert self._last is not None
         T_last = self._last.T_kf_cam
-        if self._T_kf_before_last is None or self._last.method == "lost":
+        if self._T_kf_before_last is None:
             return T_last.copy()
         return T_last @ invert(self._T_kf_before_last) @ T_last
 
@@ -195,17 +233,29 @@ class VisualOdometry:
         c = self.config
         cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, np.eye(4), np.zeros(6), "init")
         if self._kf is None:
+            if feats.num_with_depth < c.min_inliers:
+                return self._lost_result(frame)  # nothing to start a map from
             kf = self._make_keyframe(cur)
             self._last = cur
+            self._lost = False
             return TrackResult(frame.index, frame.stamp_s, kf.kf_id, np.eye(4), "init", 0, (kf,), (), "first")
+        last = self._last
+        assert last is not None
+        if self._lost:
+            # lost frames stay lost until `restart`: the pipeline relocalises them with the loop
+            # verification (the current keyframe is in its database too), which is much stricter
+            # than frame-to-keyframe tracking from a stale pose (that settles on wrong poses)
+            return self._lost_result(frame)
         new_kfs: list[Keyframe] = []
         edges: list[OdometryEdge] = []
         self._frames_since_kf += 1
         T_pred = self._prior()
+
+        def tracked(r: PnPResult | None, T_prior: np.ndarray) -> bool:
+            return r is not None and r.num_inliers >= c.min_inliers and not self._jumped(invert(r.T_cam_ref), T_prior)
+
         res = self._track_pnp(feats, T_pred)
-        last = self._last
-        assert last is not None
-        if (res is None or res.num_inliers < c.min_inliers) and last.index != self._kf.frame_index and last.method == "pnp":
+        if not tracked(res, T_pred) and last.index != self._kf.frame_index and last.method == "pnp":
             # the previous frame tracked well: make it the keyframe and retry against it
             self.stats.promotions += 1
             T_kf_last = last.T_kf_cam.copy()
@@ -215,37 +265,42 @@ class VisualOdometry:
             T_pred = invert(T_kf_last) @ T_pred
             self._frames_since_kf = 1
             res = self._track_pnp(feats, T_pred)
-        inliers = 0
-        if res is not None and res.num_inliers >= c.min_inliers:
-            cur.T_kf_cam = invert(res.T_cam_ref)
-            cur.sigmas = sigmas_from_covariance(res.covariance, c.sigma_scale, c.min_sigma_rot_rad, c.min_sigma_trans_m)
-            cur.method = "pnp"
-            inliers = res.num_inliers
-            if self._kf_reference_inliers == 0:
-                self._kf_reference_inliers = inliers
-        else:
-            T = None
-            if self.icp is not None:
-                self.stats.icp_attempts += 1
-                T = self.icp.register(self._kf.kf_id, self._kf_depth, frame.depth_m, last.T_kf_cam, T_pred)
-                if T is None:
-                    self.stats.icp_failures += 1
-            if T is not None:
-                cur.T_kf_cam = T
-                cur.sigmas = np.array([c.icp_sigma_rot_rad] * 3 + [c.icp_sigma_trans_m] * 3)
-                cur.method = "icp"
-            else:
-                cur.T_kf_cam = T_pred
-                cur.sigmas = np.array([c.lost_sigma_rot_rad] * 3 + [c.lost_sigma_trans_m] * 3)
-                cur.method = "lost"
+        if tracked(res, T_pred):
+            return self._accept(cur, res, frame, new_kfs, edges)
+        T = None
+        if self.icp is not None:
+            self.stats.icp_attempts += 1
+            T = self.icp.register(self._kf.kf_id, self._kf_depth, frame.depth_m, last.T_kf_cam, T_pred)
+            if T is None:
+                self.stats.icp_failures += 1
+        if T is None:
+            # lost; a keyframe promoted above stays (its pose and edge are sound)
+            lost = self._lost_result(frame)
+            return TrackResult(frame.index, frame.stamp_s, lost.kf_id, None, "lost", 0, tuple(new_kfs), tuple(edges), "")
+        cur.T_kf_cam = T
+        cur.sigmas = np.array([c.icp_sigma_rot_rad] * 3 + [c.icp_sigma_trans_m] * 3)
+        cur.method = "icp"
+        return self._finish(cur, frame, 0, new_kfs, edges)
+
+    def _accept(self, cur: _Frame, res: PnPResult, frame: RGBDFrame, new_kfs: list, edges: list) -> TrackResult:
+        c = self.config
+        cur.T_kf_cam = invert(res.T_cam_ref)
+        cur.sigmas = sigmas_from_covariance(res.covariance, c.sigma_scale, c.min_sigma_rot_rad, c.min_sigma_trans_m)
+        cur.method = "pnp"
+        if self._kf_reference_inliers == 0:
+            self._kf_reference_inliers = res.num_inliers
+        return self._finish(cur, frame, res.num_inliers, new_kfs, edges)
+
+    def _finish(self, cur: _Frame, frame: RGBDFrame, inliers: int, new_kfs: list, edges: list) -> TrackResult:
+        """Keyframe decision for a tracked frame; it becomes the last frame."""
+        last = self._last
+        assert last is not None and self._kf is not None
         decision = self.selector.decide(
             cur.T_kf_cam, cur.method, inliers, self._kf_reference_inliers, self._frames_since_kf
         )
         make = decision.new_keyframe
-        if cur.method == "lost" and feats.num_with_depth < c.min_inliers:
-            make = False  # nothing to track against either
         reason = decision.reason if make else ""
-        self._T_kf_before_last = last.T_kf_cam
+        self._T_kf_before_last = last.T_kf_cam  # the motion prior: velocity of the last two frames
         self._last = cur
         if make:
             kf, edge = self._switch_keyframe(cur, decision.reason)

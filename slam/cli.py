@@ -345,6 +345,16 @@ def main() -> None:
     except InputError as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(2)
+    except Exception as exc:  # a run stopped early, its outputs written: say where, exit 130/143/1 (2: bad input)
+        pipeline = sys.modules.get("slam.pipeline")  # loaded by whatever raised it (not imported here: --help stays fast)
+        if pipeline is None or not isinstance(exc, pipeline.RunStopped):
+            raise
+        typer.echo(exc.summary)
+        typer.echo(exc.line())
+        if exc.reason == "exception":
+            cause = exc.__cause__
+            typer.echo(f"error: {cause}" if isinstance(cause, InputError) else f"error: {exc.stopped['message']}", err=True)
+        sys.exit(exc.exit_status)
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         sys.exit(130)

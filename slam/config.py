@@ -98,6 +98,12 @@ class BackendConfig(_Section):
     landmark_merge_sigma_m: float = Field(
         1e-3, gt=0, description="two merged landmarks are tied by a zero Point3 difference with this 1-sigma, m"
     )
+    merge_agreement_m: float = Field(
+        0.1, gt=0, description="two loops between map segments confirm a merge when their alignments agree this well at the keyframe, m"
+    )
+    merge_agreement_deg: float = Field(
+        5.0, gt=0, description="two loops between map segments confirm a merge when their alignments agree this well in rotation, deg"
+    )
 
 
 class EvaluationConfig(_Section):
@@ -392,8 +398,20 @@ class OdometryConfig(_Section):
     icp_max_correction_deg: float = Field(10.0, gt=0.0, description="reject an ICP pose rotated more than this from the prior, deg")
     icp_sigma_rot_rad: float = Field(0.02, gt=0.0, description="rotation sigma of an ICP odometry edge, rad")
     icp_sigma_trans_m: float = Field(0.03, gt=0.0, description="translation sigma of an ICP odometry edge, m")
-    lost_sigma_rot_rad: float = Field(0.5, gt=0.0, description="rotation sigma of an edge across lost frames, rad")
-    lost_sigma_trans_m: float = Field(0.5, gt=0.0, description="translation sigma of an edge across lost frames, m")
+    max_jump_m: float = Field(0.3, gt=0.0, description="a tracked pose farther than this from the motion prior is a jump: the frame is lost, m")
+    max_jump_deg: float = Field(30.0, gt=0.0, description="a tracked pose turned more than this from the motion prior is a jump: the frame is lost, deg")
+
+
+class RelocalisationConfig(_Section):
+    """Tracking loss (frontend.odometry, frontend.loops.relocalise, slam.pipeline): while lost every
+    frame is tried against the keyframe database; after `timeout_s` a new map segment starts."""
+
+    enabled: bool = Field(True, description="try lost frames against the keyframe database (else a lost run of frames always ends in a new map segment)")
+    timeout_s: float = Field(2.0, ge=0.0, description="lost for this long without relocalising: a new map segment starts at the next frame with enough features, s")
+    min_features: int = Field(40, ge=6, description="fewest keypoints with depth of a lost frame that is tried or starts a segment, count")
+    max_candidates: int = Field(3, ge=1, description="best bag-of-words candidates verified per lost frame, count")
+    min_common_words: float = Field(0.05, ge=0.0, le=1.0, description="least shared words of a relocalisation candidate, fraction of the frame's words")
+    merge_neighbours: int = Field(2, ge=0, description="a loop between two map segments is confirmed by verifying its keyframes' neighbours (this many on each side) against each other, count")
 
 
 class KeyframesConfig(_Section):
@@ -481,6 +499,7 @@ class SynthConfig(_Section):
     path_clearance_m: float = Field(0.35, ge=0, description="furniture keeps this distance from the walked loops, m")
     look_outward_deg: float = Field(35.0, ge=0, le=90, description="largest turn of the view from the walking direction towards the walls, deg")
     bare_wall_s: float = Field(0.0, ge=0, description="look straight at a bare wall for this long in the first loop (0 = never), s")
+    identical_rooms: bool = Field(False, description="furnish every room like the first: same size, furniture, layout, textures and posters (perceptual aliasing)")
     path_smoothing_m: float = Field(0.1, gt=0, description="Gaussian smoothing of the path's corners (sigma along the path), m")
     room_width_min_m: float = Field(5.2, gt=2.0, description="room size along the row of rooms, lower bound, m")
     room_width_max_m: float = Field(6.2, gt=2.0, description="room size along the row of rooms, upper bound, m")
@@ -571,6 +590,27 @@ class SemanticStageConfig(_Section):
     )
 
 
+class InputChecksConfig(_Section):
+    """Per-frame input checks (slam/input_checks.py): stamps, black/saturated/noisy/blurred colour,
+    missing depth; measured on a subsample, compared with fixed thresholds and running medians."""
+
+    enabled: bool = Field(True, description="check every frame (false: no frame is skipped or reported), -")
+    stride_px: int = Field(4, ge=1, le=32, description="measure every N-th pixel of every N-th row and column, px")
+    history_frames: int = Field(15, ge=3, description="running medians over this many recent healthy frames, frames")
+    min_history_frames: int = Field(5, ge=1, description="relative checks (stamp_gap, depth_holes, relative blur) wait for this many healthy frames, frames")
+    stamp_tolerance_s: float = Field(1e-4, ge=0, description="stamps this close to the previous frame's are duplicates (frame skipped), s")
+    gap_factor: float = Field(1.8, gt=1, description="stamp_gap: time since the previous frame over this x the median frame interval, ratio")
+    black_max_grey: float = Field(8.0, ge=0, le=255, description="black: colour mean grey below this, grey levels")
+    saturated_min_grey: float = Field(250.0, ge=0, le=255, description="saturated: a pixel's grey at or above this is saturated, grey levels")
+    saturated_fraction: float = Field(0.8, gt=0, le=1, description="saturated: more than this fraction of pixels saturated, fraction")
+    no_depth_max_fraction: float = Field(0.01, ge=0, le=1, description="no_depth: valid depth on fewer than this fraction of pixels, fraction")
+    depth_holes_ratio: float = Field(0.8, gt=0, lt=1, description="depth_holes: valid depth fraction under this x the running median, ratio")
+    noise_max_fraction: float = Field(0.005, gt=0, le=1, description="noise: more than this fraction of pixels isolated pure black or white, fraction")
+    noise_neighbour_grey: float = Field(60.0, ge=0, le=255, description="noise: an isolated pixel differs from its right and lower neighbours by more than this, grey levels")
+    blur_ratio: float = Field(0.45, gt=0, lt=1, description="blur: mean 1-px grey difference along rows or along columns under this x its running median, ratio")
+    relearn_after_frames: int = Field(150, ge=0, description="a running median that has flagged this many frames in a row starts again from the current frames (a lasting scene change; 0 = never), frames")
+
+
 class SlamConfig(_Section):
     """The whole configuration."""
 
@@ -580,6 +620,7 @@ class SlamConfig(_Section):
     odometry: OdometryConfig = OdometryConfig()
     keyframes: KeyframesConfig = KeyframesConfig()
     loops: LoopsConfig = LoopsConfig()
+    relocalisation: RelocalisationConfig = RelocalisationConfig()
     covisibility: CovisibilityConfig = CovisibilityConfig()
     backend: BackendConfig = BackendConfig()
     evaluation: EvaluationConfig = EvaluationConfig()
@@ -590,6 +631,7 @@ class SlamConfig(_Section):
     report: ReportConfig = ReportConfig()
     benchmarks: BenchmarksConfig = BenchmarksConfig()
     rerun: RerunConfig = RerunConfig()
+    input_checks: InputChecksConfig = InputChecksConfig()
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:

@@ -6,9 +6,19 @@ geometric verification, and each verified loop offered to the graph (which may r
 Every frame's pose is kept relative to its keyframe, so the written trajectory follows the
 loop-closed graph: T_world_cam(frame) = T_world_kf(optimised) @ T_kf_cam(frame).
 
-Writes into the results folder: trajectory.tum (every frame), keyframes.tum, groundtruth.tum (when
-the source has ground truth, at the frames' stamps), loops.csv (one row per geometrically verified
+Tracking loss: a frame the odometry cannot track gets no pose. While lost, each frame with enough
+features is tried against the keyframe database (`LoopDetector.relocalise`); a match restarts
+tracking at that frame, tied to the matched keyframe. After `relocalisation.timeout_s` without
+one, the next such frame starts a new map segment (a new connected part of the graph, see
+backend/graph.py), which a later pair of agreeing loops merges into the older one.
+
+Writes into the results folder: trajectory.tum (every frame with a pose), keyframes.tum,
+groundtruth.tum (when the source has ground truth, at the stamps of trajectory.tum), loops.csv (one row per geometrically verified
 loop candidate), graph.g2o, config.yaml and report.json.
+
+A run stopped early (Ctrl-C, SIGTERM, an exception in a stage or the source) still writes all of
+that for the frames fully processed so far; report.json's "stopped" says where and why, and
+`run_pipeline` then raises `RunStopped` (the CLI turns it into exit status 130, 143 or 1).
 """
 
 from __future__ import annotations
@@ -16,6 +26,9 @@ from __future__ import annotations
 import json
 import resource
 import shutil
+import signal
+import sys
+import threading
 import time
 from pathlib import Path
 
@@ -30,6 +43,86 @@ from slam.types import Trajectory
 
 LOOPS_CSV_HEADER = "query_stamp,match_stamp,score,inliers,accepted"
 STAGES = ("decode", "features", "odometry", "semantics", "backend", "loops", "output")
+STOP_EXIT_STATUS = {"SIGINT": 130, "SIGTERM": 143, "exception": 1}  # exit status of `slam run` per stop reason
+
+
+class Terminated(BaseException):
+    """A second SIGTERM during a run: stop at once (the first one stops at the next frame boundary)."""
+
+
+class RunStopped(Exception):
+    """The run stopped before the end of its input; raised by `run_pipeline` after everything
+    estimated so far was written. `stopped` is report.json's "stopped" section (reason "SIGINT",
+    "SIGTERM" or "exception", frame_index, stamp_s, stage, message); an exception's cause is
+    chained as `__cause__`."""
+
+    def __init__(self, summary: str, stopped: dict, out: Path) -> None:
+        self.summary = summary
+        self.stopped = stopped
+        self.out = Path(out)
+        self.reason: str = stopped["reason"]
+        self.frame_index: int | None = stopped["frame_index"]
+        super().__init__(self.line())
+
+    def line(self) -> str:
+        where = "before the first frame" if self.frame_index is None else f"at frame {self.frame_index}"
+        return f"stopped {where} ({self.reason}): outputs written to {self.out}"
+
+    @property
+    def exit_status(self) -> int:
+        """130 (SIGINT), 143 (SIGTERM), 2 (bad input met mid-run), 1 (any other exception)."""
+        if self.reason == "exception" and isinstance(self.__cause__, InputError):
+            return 2
+        return STOP_EXIT_STATUS[self.reason]
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+class _StopOnSignal:
+    """SIGINT/SIGTERM during a run ask it to stop at the next frame boundary, so no frame is left
+    half processed; a second signal stops at once (KeyboardInterrupt / Terminated). While the
+    results are written (stage "output") the first signal is only noted, the next aborts. Installed
+    only in the main thread (signals reach no other); `restore` puts the previous handlers back."""
+
+    def __init__(self) -> None:
+        self.signal_name: str | None = None  # "SIGINT" or "SIGTERM" once one arrived
+        self.stage_at_signal: str | None = None
+        self.stage = "decode"  # the stage running now (the loop keeps it up to date)
+        self._previous: dict[int, object] = {}
+        self._noted_while_writing = False
+
+    def install(self) -> "_StopOnSignal":
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                try:
+                    previous = signal.signal(sig, self._handle)
+                except (ValueError, OSError):
+                    continue
+                self._previous[sig] = signal.SIG_DFL if previous is None else previous
+        return self
+
+    def restore(self) -> None:
+        for sig, previous in self._previous.items():
+            signal.signal(sig, previous)
+        self._previous.clear()
+
+    def _handle(self, signum: int, _frame) -> None:
+        name = "SIGINT" if signum == signal.SIGINT else "SIGTERM"
+        if self.stage == "output":
+            if not self._noted_while_writing:
+                self._noted_while_writing = True
+                print(f"{name}: writing the results, please wait (again to abort)", file=sys.stderr)
+                return
+        elif self.signal_name is None:
+            self.signal_name, self.stage_at_signal = name, self.stage
+            print(f"{name}: stopping after this frame and writing the results (again to stop at once)", file=sys.stderr)
+            return
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise Terminated
 
 
 def prepare_out_dir(out: Path, overwrite: bool) -> Path:
@@ -143,7 +236,8 @@ def run_pipeline(
     from frontend.features import FeatureExtractor, colour_camera
     from frontend.covisibility import CovisibilityEdges
     from frontend.loops import LoopDetector
-    from frontend.odometry import VisualOdometry
+    from frontend.odometry import TrackResult, VisualOdometry
+    from slam.types import OdometryEdge
 
     # detector from semantics.detector (`--detector`); a bad spec fails before anything is written
     semantics = SemanticStage(config, source.camera, None)
@@ -165,29 +259,155 @@ def run_pipeline(
     methods: list[str] = []
     kf_stamps: dict[int, float] = {}
     kf_frames: dict[int, int] = {}
-    loop_rows: list[str] = []
+    loop_records: list[tuple[float, float, float, int, dict]] = []  # stamps, score, inliers, decision
     loop_decisions: list[dict] = []
+    loop_candidates: list[dict] = []  # every geometrically verified candidate, passed or not
     verification_failures: dict[str, int] = {}
+    reloc = config.relocalisation
+    episodes: list[dict] = []  # tracking-loss episodes (report.json "tracking")
+    episode: dict | None = None  # the one under way
+    last_posed: tuple[int, np.ndarray] | None = None  # (kf_id, T_kf_cam) of the last frame with a pose
     bar = _Progress(progress, len(source))
+
+    def offer(v, stamp_s: float):
+        """Record a verified candidate and offer its constraint to the graph; returns the
+        graph's decision (None when geometry failed)."""
+        loop_candidates.append(
+            {
+                "query_kf": v.candidate.query_kf,
+                "match_kf": v.candidate.match_kf,
+                "query_frame": kf_frames.get(v.candidate.query_kf),
+                "match_frame": kf_frames.get(v.candidate.match_kf),
+                "score": round(float(v.candidate.score), 4),
+                "inliers": int(v.inliers),
+                "result": v.reason,
+            }
+        )
+        if v.constraint is None:
+            verification_failures[v.reason] = verification_failures.get(v.reason, 0) + 1
+            return None
+        stopper.stage = "backend"
+        t7 = time.perf_counter()
+        decision = graph.add_loop(v.constraint)
+        seconds["backend"] += time.perf_counter() - t7
+        if decision.accepted:
+            stopper.stage = "semantics"
+            t_sem = time.perf_counter()
+            semantics.on_optimised(graph)
+            seconds["semantics"] += time.perf_counter() - t_sem
+        c = v.constraint
+        if rec is not None:
+            if decision.accepted:
+                rec.update_keyframes(stamp_s, graph.poses())
+            rec.log_loop(stamp_s, c.query_kf, c.match_kf, decision.accepted)
+        entry = {
+            "query_kf": c.query_kf,
+            "match_kf": c.match_kf,
+            "query_frame": kf_frames[c.query_kf],
+            "match_frame": kf_frames[c.match_kf],
+            "score": round(c.score, 4),
+            "inliers": c.inliers,
+            "accepted": bool(decision.accepted),
+            "reason": decision.reason,
+        }
+        if decision.merge_pending:
+            entry["merge_pending"] = True
+        if decision.confirms is not None:
+            # the held loop between the two segments is accepted with this one
+            for held in loop_decisions:
+                if (held["query_kf"], held["match_kf"]) == decision.confirms and held.get("merge_pending"):
+                    held.update(accepted=True, merge_pending=False,
+                                reason=f"{decision.reason} (confirmed by the loop {c.query_kf}->{c.match_kf})")
+        loop_decisions.append(entry)
+        loop_records.append((kf_stamps[c.query_kf], kf_stamps[c.match_kf], float(c.score), int(c.inliers), entry))
+        return decision
+
+    def confirm_merge(held, stamp_s: float) -> None:
+        """A loop between two map segments waits for a second one: verify the neighbours of
+        its two keyframes against each other (`relocalisation.merge_neighbours` on each side,
+        within each one's segment) and offer those that pass, until the merge is accepted."""
+        n = reloc.merge_neighbours
+        q, m = held.query_kf, held.match_kf
+        ids = graph.keyframe_ids
+        near_q = [k for k in ids if 0 < abs(k - q) <= n and graph.segment_of(k) == graph.segment_of(q)]
+        near_m = [k for k in ids if abs(k - m) <= n and graph.segment_of(k) == graph.segment_of(m)]
+        for q2 in sorted(near_q, key=lambda k: abs(k - q)):
+            for m2 in sorted(near_m, key=lambda k: abs(k - m)):
+                if graph.segment_of(q2) == graph.segment_of(m2):
+                    return  # merged meanwhile
+                stopper.stage = "loops"
+                t = time.perf_counter()
+                v = detector.verify_pair(q2, m2)
+                seconds["loops"] += time.perf_counter() - t
+                d = offer(v, stamp_s)
+                if d is not None and d.accepted:
+                    return
 
     t_start = time.perf_counter()
     cpu_start = time.process_time()
     frames = iter(source)
+    # per-frame results are kept for the frames fully processed: `frames_done` of them, the last
+    # one `last_frame` (index, stamp); a stop mid-frame drops that frame's partial results
+    frames_done, last_frame, end_of_input = 0, None, False
+    stop: tuple[str, BaseException | None] | None = None  # (reason, exception) of an early stop
+    stopper = _StopOnSignal().install()
     try:
         while True:
+            if stopper.signal_name is not None:
+                stop = (stopper.signal_name, None)
+                break
+            stopper.stage = "decode"
             t0 = time.perf_counter()
             try:
                 frame = next(frames)
             except StopIteration:
+                end_of_input = True
                 break
             t1 = time.perf_counter()
+            stopper.stage = "features"
             feats = extractor.extract(frame.rgb, frame.depth_m)
             t2 = time.perf_counter()
+            stopper.stage = "odometry"
             track = odometry.track(frame, feats)
+            if track.method == "lost" and graph.keyframe_ids:
+                # lost with a map: relocalise against the keyframe database, or after
+                # `relocalisation.timeout_s` start a new map segment (report.json "tracking")
+                if episode is None:
+                    episode = {"first_frame": int(frame.index), "first_stamp_s": float(frame.stamp_s),
+                               "relocalisation_tries": 0}
+                restart = None
+                enough = feats.num_with_depth >= reloc.min_features
+                if reloc.enabled and enough:
+                    episode["relocalisation_tries"] += 1
+                    v = detector.relocalise(frame.index, frame.stamp_s, feats, reloc)
+                    if v is not None:
+                        c = v.constraint
+                        restart = odometry.restart(frame, feats, OdometryEdge(c.match_kf, -1, c.T_match_query, c.sigmas))
+                        episode.update(outcome="relocalised", match_kf=int(c.match_kf),
+                                       match_frame=kf_frames[c.match_kf], inliers=int(c.inliers))
+                if restart is None and enough and frame.stamp_s - episode["first_stamp_s"] >= reloc.timeout_s:
+                    restart = odometry.restart(frame, feats)
+                    episode["outcome"] = "new segment"
+                if restart is not None:
+                    episode.update(last_frame=int(frame.index) - 1, restart_frame=int(frame.index),
+                                   duration_s=round(float(frame.stamp_s) - episode["first_stamp_s"], 3))
+                    episodes.append(episode)
+                    episode = None
+                    track = TrackResult(
+                        frame.index, frame.stamp_s, restart.kf_id, restart.T_kf_cam, restart.method, 0,
+                        track.new_keyframes + restart.new_keyframes, track.edges + restart.edges, restart.keyframe_reason,
+                    )
+            elif track.method != "lost" and episode is not None:
+                # tracked again against the current keyframe (from the last good pose)
+                episode.update(outcome="recovered", last_frame=int(frame.index) - 1, restart_frame=int(frame.index),
+                               duration_s=round(float(frame.stamp_s) - episode["first_stamp_s"], 3))
+                episodes.append(episode)
+                episode = None
             t3 = time.perf_counter()
             seconds["decode"] += t1 - t0
             seconds["features"] += t2 - t1
             seconds["odometry"] += t3 - t2
+            stopper.stage = "semantics"
             tracked = semantics.on_frame(frame, [kf.frame_index for kf in track.new_keyframes])
             seconds["semantics"] += time.perf_counter() - t3
             stamps.append(frame.stamp_s)
@@ -196,140 +416,219 @@ def run_pipeline(
             methods.append(track.method)
             edges = {e.to_kf: e for e in track.edges}
             for kf in track.new_keyframes:
+                stopper.stage = "backend"
                 t4 = time.perf_counter()
                 edge = edges.get(kf.kf_id)
-                guess = np.eye(4) if edge is None else graph.pose(edge.from_kf) @ edge.T_from_to
-                graph.add_keyframe(kf.kf_id, guess, edge)
+                new_segment = track.method == "segment" and kf.kf_id == track.kf_id
+                if edge is not None:
+                    guess = graph.pose(edge.from_kf) @ edge.T_from_to
+                elif new_segment and last_posed is not None:
+                    guess = graph.pose(last_posed[0]) @ last_posed[1]  # where tracking was lost
+                else:
+                    guess = np.eye(4)
+                graph.add_keyframe(kf.kf_id, guess, edge, new_segment=new_segment)
                 kf_stamps[kf.kf_id] = kf.stamp_s
                 kf_frames[kf.kf_id] = kf.frame_index
                 graph.add_edges(covisibility.process(kf, graph.poses()))
+                stopper.stage = "semantics"
                 t_sem = time.perf_counter()
                 semantics.on_keyframe(kf.kf_id, kf.frame_index, graph)
                 seconds["semantics"] += time.perf_counter() - t_sem
                 if rec is not None:
                     rec.log_keyframe(kf.kf_id, kf.stamp_s, graph.pose(kf.kf_id))
+                stopper.stage = "loops"
                 t5 = time.perf_counter()
-                verifications = detector.process(kf)
+                segment = graph.segment_of(kf.kf_id)
+                other_segments = frozenset(k for k in graph.keyframe_ids if graph.segment_of(k) != segment)
+                verifications = detector.process(kf, other_segments)
                 t6 = time.perf_counter()
                 seconds["backend"] += t5 - t4
                 seconds["loops"] += t6 - t5
                 for v in verifications:
-                    if v.constraint is None:
-                        verification_failures[v.reason] = verification_failures.get(v.reason, 0) + 1
-                        continue
-                    t7 = time.perf_counter()
-                    decision = graph.add_loop(v.constraint)
-                    seconds["backend"] += time.perf_counter() - t7
-                    if decision.accepted:
-                        t_sem = time.perf_counter()
-                        semantics.on_optimised(graph)
-                        seconds["semantics"] += time.perf_counter() - t_sem
-                    c = v.constraint
-                    if rec is not None:
-                        if decision.accepted:
-                            rec.update_keyframes(frame.stamp_s, graph.poses())
-                        rec.log_loop(frame.stamp_s, c.query_kf, c.match_kf, decision.accepted)
-                    loop_rows.append(
-                        f"{kf_stamps[c.query_kf]:.6f},{kf_stamps[c.match_kf]:.6f},{c.score:.6f},{c.inliers},"
-                        f"{'true' if decision.accepted else 'false'}"
-                    )
-                    loop_decisions.append(
-                        {
-                            "query_kf": c.query_kf,
-                            "match_kf": c.match_kf,
-                            "query_frame": kf_frames[c.query_kf],
-                            "match_frame": kf_frames[c.match_kf],
-                            "score": round(c.score, 4),
-                            "inliers": c.inliers,
-                            "accepted": bool(decision.accepted),
-                            "reason": decision.reason,
-                        }
-                    )
-            if rec is not None:
+                    decision = offer(v, frame.stamp_s)
+                    if decision is not None and decision.merge_pending:
+                        confirm_merge(decision, frame.stamp_s)
+            if track.T_kf_cam is not None:
+                last_posed = (track.kf_id, track.T_kf_cam)
+            if rec is not None and track.T_kf_cam is not None:
                 _record_frame(rec, frame, tracked, graph.pose(track.kf_id) @ track.T_kf_cam)
             bar.advance(f"kf {len(kf_stamps)}  loops {graph.num_loops_accepted}  {track.method}")
+            frames_done, last_frame = frames_done + 1, (int(frame.index), float(frame.stamp_s))
+    except KeyboardInterrupt as exc:  # a second Ctrl-C, or SIGINT with another handler in charge
+        stop = ("SIGINT", exc)
+    except Terminated as exc:
+        stop = ("SIGTERM", exc)
+    except Exception as exc:  # a stage or the source failed: write what there is, then say why
+        stop = ("exception", exc)
     finally:
         bar.close()
-
-    t_sem = time.perf_counter()
-    semantics_report = semantics.finish(out, graph, kf_stamps)
-    seconds["semantics"] += time.perf_counter() - t_sem
-    t8 = time.perf_counter()
-    kf_poses = graph.poses()
-    T_world = np.array([kf_poses[k] @ T for k, T in zip(frame_kf, frame_T_kf_cam)]).reshape(-1, 4, 4)
-    stamps_a = np.array(stamps, dtype=np.float64)
-    write_tum(out / "trajectory.tum", Trajectory(stamps_a, T_world))
-    kf_ids = sorted(kf_poses)
-    write_tum(
-        out / "keyframes.tum",
-        Trajectory(np.array([kf_stamps[k] for k in kf_ids]), np.array([kf_poses[k] for k in kf_ids]).reshape(-1, 4, 4)),
-    )
-    write_text_atomic(out / "loops.csv", "\n".join([LOOPS_CSV_HEADER, *loop_rows]) + "\n")
-    graph.write_g2o(out / "graph.g2o")
-    gt = source.ground_truth
-    gt_frames = None
-    if gt is not None and stamps:
-        mask, poses = poses_at(gt, stamps_a, config.source.sync_tolerance_s)
-        write_tum(out / "groundtruth.tum", Trajectory(stamps_a[mask], poses))
-        gt_frames = int(mask.sum())
-    seconds["output"] += time.perf_counter() - t8
-    total_s = time.perf_counter() - t_start
-    cpu_s = time.process_time() - cpu_start
-
-    n = len(stamps)
-    counts = {m: methods.count(m) for m in ("init", "pnp", "icp", "lost")}
-    report = {
-        "source": str(source.path),
-        "format": source.format,
-        "frames": n,
-        "keyframes": len(kf_ids),
-        "keyframe_reasons": dict(odometry.stats.reasons),
-        "odometry": {
-            "frames_by_method": counts,
-            "icp_frames": _ranges([i for i, m in enumerate(methods) if m == "icp"]),
-            "lost_frames": _ranges([i for i, m in enumerate(methods) if m == "lost"]),
-            "keyframe_promotions": odometry.stats.promotions,
-            "icp_attempts": odometry.stats.icp_attempts,
-            "icp_failures": odometry.stats.icp_failures,
-        },
-        "covisibility": {
-            "attempts": covisibility.attempts,
-            "edges": graph.num_extra_edges,
-            "failures": dict(covisibility.failures),
-        },
-        "loops": {
-            "queries": detector.queries,
-            "candidates_verified": detector.candidates,
-            "geometric_failures": verification_failures,
-            "verified": len(loop_rows),
-            "accepted": graph.num_loops_accepted,
-            "rejected": graph.num_loops_rejected,
-            "decisions": loop_decisions,
-        },
-        "graph_error": graph.total_error(),
-        "semantics": semantics_report,
-        "stage_ms": {k: round(v * 1e3, 1) for k, v in seconds.items()},
-        "stage_ms_per_frame": {k: round(v * 1e3 / max(n, 1), 2) for k, v in seconds.items()},
-        "seconds": round(total_s, 3),
-        "frames_per_second": round(n / total_s, 2) if total_s > 0 else None,
-        # CPU time of this process (all threads): on a shared machine a steadier speed figure
-        "cpu_seconds": round(cpu_s, 3),
-        "frames_per_cpu_second": round(n / cpu_s, 2) if cpu_s > 0 else None,
-        "peak_memory_mb": round(_peak_memory_mb(), 1),
-        "problems": source.problems,
+    # a frame stopped half way leaves nothing behind in the per-frame lists
+    for per_frame in (stamps, frame_kf, frame_T_kf_cam, methods):
+        del per_frame[frames_done:]
+    stopped = {
+        "completed": stop is None,
+        "reason": "end of input" if stop is None else stop[0],
+        "message": (
+            "" if stop is None or stop[1] is None
+            else f"a second {stop[0]}: stopped at once, the frame under way dropped"
+            if stopper.signal_name is not None and isinstance(stop[1], (KeyboardInterrupt, Terminated))
+            else _one_line(stop[1])
+        ),
+        "frame_index": None if last_frame is None else last_frame[0],
+        "stamp_s": None if last_frame is None else last_frame[1],
+        "stage": None if stop is None else (stopper.stage_at_signal if stop[1] is None else stopper.stage),
     }
-    if gt_frames is not None:
-        report["groundtruth_frames"] = gt_frames
-    write_text_atomic(out / "report.json", json.dumps(report, indent=2) + "\n")
-    if rec is not None:
-        _record_map(rec, out, stamps[-1] if stamps else 0.0, config)
-        rec.close()
-    from slam.report import write_report
 
-    write_report(out, config)
-    lost = counts["lost"]
-    return (
-        f"{n} frames ({counts['pnp']} pnp, {counts['icp']} icp, {lost} lost), {len(kf_ids)} keyframes, "
-        f"loops {graph.num_loops_accepted} accepted / {graph.num_loops_rejected} rejected, "
-        f"{report['frames_per_second']} frames/s; results in {out}"
-    )
+    def write_outputs() -> str:
+        """Every end-of-run output, at the normal end and after an early stop alike. Each output
+        is written on its own: one that fails is listed in report.json's stopped.write_errors and
+        the others are still written (the first failure is raised after a complete run)."""
+        failures: list[Exception] = []
+
+        def step(name: str, write, default=None):
+            try:
+                return write()
+            except Exception as exc:  # must neither stop the other outputs nor mask why the run stopped
+                failures.append(exc)
+                stopped.setdefault("write_errors", []).append(f"{name}: {_one_line(exc)}")
+                return default
+
+        stopper.stage = "output"
+        t_sem = time.perf_counter()
+        semantics_report = step("semantics", lambda: semantics.finish(out, graph, kf_stamps))
+        if semantics_report is None:
+            semantics_report = {"enabled": False, "detector": semantics.detector_spec, "files": [],
+                                "note": "writing the semantic outputs failed (see stopped.write_errors)"}
+        seconds["semantics"] += time.perf_counter() - t_sem
+        t8 = time.perf_counter()
+        kf_poses = step("graph poses", graph.poses, {})
+        with_pose = np.array([k in kf_poses and T is not None for k, T in zip(frame_kf, frame_T_kf_cam)], dtype=bool)
+        T_world = np.array(
+            [kf_poses[k] @ T for k, T, ok in zip(frame_kf, frame_T_kf_cam, with_pose) if ok]
+        ).reshape(-1, 4, 4)
+        stamps_a = np.array(stamps, dtype=np.float64)
+        step("trajectory.tum", lambda: write_tum(out / "trajectory.tum", Trajectory(stamps_a[with_pose], T_world)))
+        kf_ids = sorted(k for k in kf_poses if k in kf_stamps)
+        step("keyframes.tum", lambda: write_tum(
+            out / "keyframes.tum",
+            Trajectory(np.array([kf_stamps[k] for k in kf_ids]), np.array([kf_poses[k] for k in kf_ids]).reshape(-1, 4, 4)),
+        ))
+        loop_rows = [
+            f"{qs:.6f},{ms:.6f},{score:.6f},{inliers},{'true' if entry['accepted'] else 'false'}"
+            for qs, ms, score, inliers, entry in loop_records
+        ]
+        step("loops.csv", lambda: write_text_atomic(out / "loops.csv", "\n".join([LOOPS_CSV_HEADER, *loop_rows]) + "\n"))
+        step("graph.g2o", lambda: graph.write_g2o(out / "graph.g2o"))
+        gt = source.ground_truth
+        gt_frames = None
+        if gt is not None and stamps:
+            def write_gt() -> int:
+                # at the stamps of trajectory.tum: the frames with a pose
+                mask, poses = poses_at(gt, stamps_a[with_pose], config.source.sync_tolerance_s)
+                write_tum(out / "groundtruth.tum", Trajectory(stamps_a[with_pose][mask], poses))
+                return int(mask.sum())
+
+            gt_frames = step("groundtruth.tum", write_gt)
+        seconds["output"] += time.perf_counter() - t8
+        total_s = time.perf_counter() - t_start
+        cpu_s = time.process_time() - cpu_start
+
+        n = len(stamps)
+        counts = {m: methods.count(m) for m in ("init", "pnp", "icp", "lost", "reloc", "segment")}
+        open_episodes = [] if episode is None else [dict(episode, outcome="unresolved at end", last_frame=last_frame[0] if last_frame else None)]
+        segments = graph.segments()
+        tracking = {
+            "lost_frames": _ranges([i for i, m in enumerate(methods) if m == "lost"]),
+            "lost_episodes": episodes + open_episodes,
+            "relocalisation": {
+                "queries": detector.relocalisation_queries,
+                "candidates_verified": detector.relocalisation_candidates,
+                "relocalised": sum(e.get("outcome") == "relocalised" for e in episodes),
+            },
+            "segments": [
+                {"id": sid, "keyframes": len(kfs), "first_frame": kf_frames.get(kfs[0]), "last_frame": kf_frames.get(kfs[-1])}
+                for sid, kfs in sorted(segments.items())
+            ],
+            "merges": graph.merges,
+            "cross_segment_landmark_links_skipped": graph.num_cross_segment_landmark_links_skipped,
+        }
+        report = {
+            "source": str(source.path),
+            "format": source.format,
+            "frames": n,
+            "keyframes": len(kf_ids),
+            "keyframe_reasons": dict(odometry.stats.reasons),
+            "odometry": {
+                "frames_by_method": counts,
+                "icp_frames": _ranges([i for i, m in enumerate(methods) if m == "icp"]),
+                "lost_frames": _ranges([i for i, m in enumerate(methods) if m == "lost"]),
+                "keyframe_promotions": odometry.stats.promotions,
+                "icp_attempts": odometry.stats.icp_attempts,
+                "icp_failures": odometry.stats.icp_failures,
+            },
+            "tracking": tracking,
+            "covisibility": {
+                "attempts": covisibility.attempts,
+                "edges": graph.num_extra_edges,
+                "failures": dict(covisibility.failures),
+            },
+            "loops": {
+                "queries": detector.queries,
+                "candidates_verified": detector.candidates,
+                "geometric_failures": verification_failures,
+                "verified": len(loop_rows),
+                "accepted": graph.num_loops_accepted,
+                "rejected": graph.num_loops_rejected,
+                "decisions": loop_decisions,
+                "candidates": loop_candidates,
+            },
+            "graph_error": step("graph error", graph.total_error),
+            "semantics": semantics_report,
+            "stage_ms": {k: round(v * 1e3, 1) for k, v in seconds.items()},
+            "stage_ms_per_frame": {k: round(v * 1e3 / max(n, 1), 2) for k, v in seconds.items()},
+            "seconds": round(total_s, 3),
+            "frames_per_second": round(n / total_s, 2) if total_s > 0 else None,
+            # CPU time of this process (all threads): on a shared machine a steadier speed figure
+            "cpu_seconds": round(cpu_s, 3),
+            "frames_per_cpu_second": round(n / cpu_s, 2) if cpu_s > 0 else None,
+            "peak_memory_mb": round(_peak_memory_mb(), 1),
+            "problems": source.problems,
+            "stopped": stopped,
+        }
+        if gt_frames is not None:
+            report["groundtruth_frames"] = gt_frames
+        if int(with_pose.sum()) != n:
+            report["frames_with_pose"] = int(with_pose.sum())
+        def write_json() -> None:
+            write_text_atomic(out / "report.json", json.dumps(report, indent=2) + "\n")
+
+        step("report.json", write_json)
+        failed_before = len(failures)
+        if rec is not None:
+            step("rerun map", lambda: _record_map(rec, out, stamps[-1] if stamps else 0.0, config))
+            step("rerun", rec.close)
+        from slam.report import write_report
+
+        step("report.html", lambda: write_report(out, config))
+        if len(failures) > failed_before:  # report.json lists those failures too
+            step("report.json", write_json)
+        if failures and stopped["completed"]:
+            raise failures[0]
+        lost = counts["lost"]
+        extra = ""
+        if episodes or open_episodes:
+            extra = (f", {len(episodes) + len(open_episodes)} tracking losses ({tracking['relocalisation']['relocalised']} "
+                     f"relocalised, {counts['segment']} new segments, {len(graph.merges)} merged)")
+        return (
+            f"{n} frames ({counts['pnp']} pnp, {counts['icp']} icp, {lost} lost){extra}, {len(kf_ids)} keyframes, "
+            f"loops {graph.num_loops_accepted} accepted / {graph.num_loops_rejected} rejected, "
+            f"{report['frames_per_second']} frames/s; results in {out}"
+        )
+
+    try:
+        summary = write_outputs()
+    finally:
+        stopper.restore()
+    if stop is not None:
+        raise RunStopped(summary, stopped, out) from stop[1]
+    return summary

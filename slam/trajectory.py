@@ -37,11 +37,16 @@ def format_tum(traj: Trajectory) -> str:
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:
-    """Write a file through a temporary file and a rename, so a reader never sees half of it."""
+    """Write a file through a temporary file and a rename, so a reader never sees half of it
+    (the temporary file is removed when writing fails or is interrupted)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def write_tum(path: str | Path, traj: Trajectory) -> None:

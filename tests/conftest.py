@@ -28,3 +28,19 @@ def run_slam(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "slam.cli"]
     env = dict(os.environ, COLUMNS="200")
     return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, timeout=timeout, env=env)
+
+
+SMALL_SYNTH = ["synth.frames=200"]
+
+
+@pytest.fixture(scope="session")
+def small_synth(tmp_path_factory) -> Path:
+    """The first 200 frames of the default synthetic walk (640x480, 15 Hz; frames 167-183
+    revisit frames 0-11), rendered once per test session (about 25 s on an idle 2-core
+    machine): the sequence the robustness tests damage and run."""
+    from slam.config import load_config
+    from slam.synth import write_sequence
+
+    out = tmp_path_factory.mktemp("small_synth") / "seq"
+    write_sequence(out, load_config(overrides=SMALL_SYNTH).synth)
+    return out

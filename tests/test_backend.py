@@ -171,3 +171,70 @@ def test_extra_edges_reduce_drift_and_are_written(tmp_path) -> None:
     assert graph.add_edges([]) == 0
     with pytest.raises(ValueError, match="not in the graph"):
         graph.add_edges([OdometryEdge(0, 99, np.eye(4), ODOM_SIGMAS)])
+
+
+def _two_segments(offset: np.ndarray) -> tuple[PoseGraph, list[np.ndarray]]:
+    """The square walked in two map segments: keyframes 0-7 and 8-16, the second started (as
+    after a kidnap) with a prior at a wrong pose: its true pose composed with `offset`."""
+    gt = _square()
+    graph = PoseGraph(load_config().backend)
+    graph.add_keyframe(0, gt[0], None)
+    for i in range(1, len(gt)):
+        rel = np.linalg.inv(gt[i - 1]) @ gt[i]
+        if i == 8:
+            graph.add_keyframe(i, offset @ gt[i], None, new_segment=True)
+        else:
+            graph.add_keyframe(i, gt[i], OdometryEdge(i - 1, i, rel, ODOM_SIGMAS))
+    return graph, gt
+
+
+def test_segments_merge_after_two_agreeing_loops() -> None:
+    offset = _T(0.8, (1.5, 0.2, -0.7))
+    graph, gt = _two_segments(offset)
+    assert graph.segments() == {0: list(range(8)), 8: list(range(8, 17))}
+    # an edge across unjoined segments (covisibility) is never added
+    assert graph.add_edges([OdometryEdge(7, 8, np.linalg.inv(gt[7]) @ gt[8], ODOM_SIGMAS)]) == 0
+    first = graph.add_loop(_true_loop(gt))  # 16 -> 0
+    assert not first.accepted and first.merge_pending
+    assert np.allclose(graph.pose(16), offset @ gt[16])  # held: nothing moved
+    second = graph.add_loop(LoopConstraint(15, 1, np.linalg.inv(gt[1]) @ gt[15], LOOP_SIGMAS, 0.9, 100))
+    assert second.accepted and second.confirms == (16, 0)
+    assert graph.segments() == {0: list(range(17))}
+    assert graph.num_loops_accepted == 2 and graph.num_loops_rejected == 0
+    assert _position_errors_m(graph, gt).max() < 1e-3  # the second segment moved into the first's frame
+    assert graph.merges[0]["kept_segment"] == 0 and graph.merges[0]["keyframes_moved"] == 9
+
+
+def test_segment_merge_needs_agreement() -> None:
+    """A false loop between segments is held, a true one that disagrees with it replaces it,
+    and a second true one then merges: the false alignment never touches the graph."""
+    offset = _T(-0.5, (0.4, 0.0, 2.0))
+    graph, gt = _two_segments(offset)
+    false = LoopConstraint(14, 3, _T(0.3, (0.4, 0.0, 0.2)), LOOP_SIGMAS, 0.9, 100)
+    assert graph.add_loop(false).merge_pending
+    d = graph.add_loop(_true_loop(gt))
+    assert not d.accepted and d.merge_pending and "disagrees" in d.reason
+    d = graph.add_loop(LoopConstraint(15, 1, np.linalg.inv(gt[1]) @ gt[15], LOOP_SIGMAS, 0.9, 100))
+    assert d.accepted and d.confirms == (16, 0)
+    assert _position_errors_m(graph, gt).max() < 1e-3
+    assert graph.num_loops_accepted == 2 and graph.num_loops_rejected == 1
+
+
+def test_landmarks_of_a_merged_segment_move_with_it() -> None:
+    offset = _T(0.8, (1.5, 0.2, -0.7))
+    graph, gt = _two_segments(offset)
+    p_world = np.array([0.5, 0.3, 1.5])
+    for lm, kfs in ((0, (1, 2)), (1, (10, 11))):
+        graph.add_landmark(lm, p_world if lm == 0 else offset[:3, :3] @ p_world + offset[:3, 3])
+        for k in kfs:
+            T = gt[k] if k < 8 else offset @ gt[k]
+            p_cam = np.linalg.inv(T)[:3, :3] @ (p_world if lm == 0 else offset[:3, :3] @ p_world + offset[:3, 3]) + np.linalg.inv(T)[:3, 3]
+            graph.add_landmark_observation(k, lm, p_cam, np.full(3, 0.02))
+    graph.merge_landmarks(0, 1)  # before the segments are joined: refused, nothing linked
+    assert graph.num_cross_segment_landmark_links_skipped == 1 and len(graph.landmark_positions()) == 2
+    graph.add_loop(_true_loop(gt))
+    assert graph.add_loop(LoopConstraint(15, 1, np.linalg.inv(gt[1]) @ gt[15], LOOP_SIGMAS, 0.9, 100)).accepted
+    pos = graph.landmark_positions()
+    assert np.linalg.norm(pos[1] - p_world) < 1e-3 and np.linalg.norm(pos[0] - p_world) < 1e-3
+    graph.merge_landmarks(0, 1)  # now one map: the duplicate merges
+    assert list(graph.landmark_positions()) == [0]

@@ -100,6 +100,11 @@ def test_query_excludes_recent_keyframes_and_normalises(kitchen):
             # normalised by the best score against the 2 most recent keyframes (380 and 390)
             ref = db.scores(w, np.array([len(db) - 2, len(db) - 1])).max()
             assert c.score == pytest.approx(c.raw_score / ref)
+    # keyframes of another map segment may be candidates although recent (no odometry joins them)
+    recent = frozenset(k.kf_id for i, k in kfs.items() if i in indices and k.stamp_s >= kfs[390].stamp_s - 5.0)
+    exempt = db.query(1000, kfs[390].stamp_s + 1e-3, w, exempt_kfs=recent)
+    found = {c.match_kf for isl in exempt for c in isl.candidates}
+    assert found & recent and not (found - recent) - {c.match_kf for isl in islands for c in isl.candidates}
 
 
 def test_temporal_consistency():
@@ -152,3 +157,34 @@ def test_loop_detector_needs_temporal_consistency(kitchen):
                 T_gt = invert(gt[j]) @ gt[i]
                 err = invert(T_gt) @ v.constraint.T_match_query
                 assert np.linalg.norm(err[:3, 3]) < 0.1, (i, j)
+
+
+def test_relocalise_a_lost_frame_against_every_keyframe(kitchen):
+    """A lost frame finds the keyframe it overlaps among all (recent ones too), with the
+    loop verification's pose; a frame of an unseen place and a featureless one find nothing."""
+    src, kfs = kitchen
+    cfg = load_config()
+    det = LoopDetector(cfg.loops, src.camera)
+    for i in range(0, 400, 10):
+        det.process(kfs[i])
+    gt = src.ground_truth.T_world_cam
+    v = det.relocalise(205, kfs[205].stamp_s, kfs[205].features, cfg.relocalisation)
+    assert v is not None and v.constraint.query_kf == -1
+    match_frame = next(i for i, k in kfs.items() if k.kf_id == v.constraint.match_kf)
+    assert match_frame in (190, 200, 210, 220)
+    err = invert(invert(gt[match_frame]) @ gt[205]) @ v.constraint.T_match_query
+    assert np.linalg.norm(err[:3, 3]) < 0.05 and np.degrees(rotation_angle_rad(err)) < 4.0
+    # frame 500 is 0.5 m and 21 deg from frame 270 (in the database): when found, the pose is right
+    v500 = det.relocalise(500, kfs[500].stamp_s, kfs[500].features, cfg.relocalisation)
+    if v500 is not None:
+        m = next(i for i, k in kfs.items() if k.kf_id == v500.constraint.match_kf)
+        err = invert(invert(gt[m]) @ gt[500]) @ v500.constraint.T_match_query
+        assert np.linalg.norm(err[:3, 3]) < 0.05
+    # an unrelated image (noise texture with depth) finds nothing
+    noise = np.random.default_rng(1).integers(0, 256, size=(480, 640, 3), dtype=np.uint8)
+    nf = FeatureExtractor(cfg.features, src.camera).extract(noise, np.ones((480, 640), np.float32))
+    assert det.relocalise(999, 0.0, nf, cfg.relocalisation) is None
+    f = kfs[205].features
+    few = f.__class__(f.keypoints_px[:10], f.descriptors[:10], f.points_cam_m[:10], f.has_depth[:10], f.level_scale[:10], f.response[:10])
+    assert det.relocalise(205, 0.0, few, cfg.relocalisation) is None
+    assert len(det.database) == 40  # relocalisation queries never enter the database

@@ -14,7 +14,7 @@ from frontend.odometry import VisualOdometry
 from frontend.pnp import invert, project, rotation_angle_rad, se3_exp, sigmas_from_covariance, solve_pnp
 from slam.config import FeaturesConfig, KeyframesConfig, OdometryConfig, load_config
 from slam.sources import open_dataset
-from slam.types import CameraIntrinsics
+from slam.types import CameraIntrinsics, OdometryEdge
 
 CAM = CameraIntrinsics(585.0, 585.0, 320.0, 240.0, 640, 480)
 
@@ -128,7 +128,6 @@ def test_keyframe_selector_rules():
     assert sel.decide(I, "pnp", 400, 800, 50).reason == "age"
     assert sel.decide(I, "icp", 0, 800, 3).reason == "tracking"
     assert not sel.decide(I, "icp", 0, 800, 1).new_keyframe
-    assert sel.decide(I, "lost", 0, 800, 1).new_keyframe
 
 
 def _frames(path, indices):
@@ -200,10 +199,39 @@ def test_odometry_falls_back_to_icp_without_features(redkitchen):
     err = invert(T_gt) @ T_est
     assert np.linalg.norm(err[:3, 3]) < 0.03
     assert vo.stats.icp_attempts == 2
-    # with the fallback off the same frames are lost and keep the motion prior
+    # with the fallback off the same frames are lost: no pose is made up for them
     vo2 = VisualOdometry(OdometryConfig(icp_fallback=False), cfg.keyframes, src.camera)
     vo2.track(frames[0], fe.extract(frames[0].rgb, frames[0].depth_m))
-    assert vo2.track(frames[1], none).method == "lost"
+    lost = vo2.track(frames[1], none)
+    assert lost.method == "lost" and lost.T_kf_cam is None and not lost.new_keyframes and vo2.lost
+
+
+def test_lost_tracking_stays_lost_until_restarted(redkitchen):
+    """Lost frames get no pose, also when a later frame could be tracked again (the pipeline
+    relocalises it with the stricter loop verification); `restart` makes a lost frame a
+    keyframe, with or without an edge from the keyframe it was relocalised against."""
+    src, frames = _frames(redkitchen, [0, 3, 6, 9, 12])
+    cfg = load_config()
+    fe = FeatureExtractor(cfg.features, src.camera)
+    vo = VisualOdometry(OdometryConfig(icp_fallback=False), cfg.keyframes, src.camera)
+    none = FrameFeatures(np.zeros((0, 2)), np.zeros((0, 32), np.uint8), np.zeros((0, 3)), np.zeros(0, bool), np.zeros(0), np.zeros(0))
+    black = vo.track(frames[0], none)
+    assert black.method == "lost" and black.kf_id == -1  # no map to start from a black frame
+    assert vo.track(frames[0], fe.extract(frames[0].rgb, frames[0].depth_m)).method == "init"
+    for f in frames[1:3]:  # the camera is covered for two frames while it moves on
+        r = vo.track(f, none)
+        assert r.method == "lost" and r.T_kf_cam is None and not r.edges
+    again = vo.track(frames[3], fe.extract(frames[3].rgb, frames[3].depth_m))
+    assert again.method == "lost" and again.T_kf_cam is None and vo.lost
+    gt = src.ground_truth.T_world_cam
+    # restart: a keyframe with the relocalisation's edge, or a new segment without one
+    T = invert(gt[0]) @ gt[12]
+    reloc = vo.restart(frames[4], fe.extract(frames[4].rgb, frames[4].depth_m), OdometryEdge(0, -1, T, np.full(6, 0.01)))
+    assert reloc.method == "reloc" and len(reloc.new_keyframes) == 1 and np.allclose(reloc.T_kf_cam, np.eye(4))
+    (edge,) = reloc.edges
+    assert (edge.from_kf, edge.to_kf) == (0, reloc.kf_id) and np.allclose(edge.T_from_to, T)
+    seg = vo.restart(frames[4], fe.extract(frames[4].rgb, frames[4].depth_m))
+    assert seg.method == "segment" and not seg.edges and seg.kf_id == reloc.kf_id + 1
 
 
 def _keyframe(kf_id, pix, pts_cam, descriptors):

@@ -97,6 +97,14 @@ def _stamp_text(stem: str) -> str:
         return stem
 
 
+def _read_poses(path: Path):
+    """A TUM file of the run, or None when it is absent or holds no pose (a run that never
+    tracked a frame writes empty ones)."""
+    if not path.exists() or not any(ln.strip() and not ln.lstrip().startswith("#") for ln in path.read_text().splitlines()):
+        return None
+    return read_tum(path)
+
+
 def build_report(run_dir: Path, config: SlamConfig | None = None) -> tuple[str, ReportContent]:
     """The page's HTML and what went into it (write_report writes it)."""
     from slam.evaluation.report import evaluate_run_loops, read_loops_csv, write_pr_curve_png
@@ -113,9 +121,7 @@ def build_report(run_dir: Path, config: SlamConfig | None = None) -> tuple[str, 
     sections: list[_Section] = []
 
     traj_path, kf_path, gt_path, loops_path = (run_dir / n for n in ("trajectory.tum", "keyframes.tum", "groundtruth.tum", "loops.csv"))
-    est = read_tum(traj_path) if traj_path.exists() else None
-    keyframes = read_tum(kf_path) if kf_path.exists() else None
-    gt = read_tum(gt_path) if gt_path.exists() else None
+    est, keyframes, gt = (_read_poses(p) for p in (traj_path, kf_path, gt_path))
     candidates = read_loops_csv(loops_path) if loops_path.exists() else None
 
     metrics = None
