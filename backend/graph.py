@@ -126,20 +126,28 @@ class PoseGraph:
         self._segment_prior: dict[int, int] = {}
         self._merge_pending: dict[frozenset, tuple[LoopConstraint, np.ndarray]] = {}
         self._merges: list[dict] = []
+        self._segment_anchor: dict[int, tuple[int, np.ndarray, float]] = {}  # segment -> lost_from kf, T_kf_cam, bound
         self._lm_segment: dict[int, int] = {}  # landmark -> segment of its first observation
         self._lm_cross_segment_skipped = 0
 
     # --- building the graph ------------------------------------------------------------------
 
     def add_keyframe(
-        self, kf_id: int, T_world_cam_guess: np.ndarray, edge: OdometryEdge | None, *, new_segment: bool = False
+        self, kf_id: int, T_world_cam_guess: np.ndarray, edge: OdometryEdge | None, *, new_segment: bool = False,
+        lost_from: tuple[int, np.ndarray] | None = None, max_offset_m: float | None = None,
     ) -> None:
         """Add keyframe `kf_id`. The first one, and the first of a new map segment
         (`new_segment`), take no edge: each is anchored at `T_world_cam_guess` by a prior. Every
         other one needs the `OdometryEdge` from a keyframe already in the graph (the previous one,
         or the one it was relocalised against); its initial value is that keyframe's current
         (possibly loop-corrected) estimate composed with the edge, so `T_world_cam_guess` (an
-        odometry-frame pose) only anchors priors."""
+        odometry-frame pose) only anchors priors.
+
+        A new segment may say where tracking was lost: `lost_from` (keyframe id, T_kf_cam of
+        the last frame with a pose) and `max_offset_m`, how far from there the segment's first
+        keyframe can be (the distance the camera can have moved while lost). A merge that would
+        put it farther is refused: in a house with look-alike rooms, that is a loop into the
+        wrong room."""
         kf_id = int(kf_id)
         if kf_id in self._kf_set:
             raise ValueError(f"keyframe {kf_id} is already in the graph")
@@ -156,6 +164,8 @@ class PoseGraph:
             )
             self._segment_prior[kf_id] = self._graph.size()
             self._segment[kf_id] = kf_id
+            if lost_from is not None and max_offset_m is not None and int(lost_from[0]) in self._kf_set:
+                self._segment_anchor[kf_id] = (int(lost_from[0]), np.asarray(lost_from[1], np.float64).copy(), float(max_offset_m))
         else:
             if edge is None:
                 raise ValueError(f"keyframe {kf_id} needs an odometry edge from a keyframe in the graph")
@@ -312,6 +322,20 @@ class PoseGraph:
                 f"merge of segments {keep} and {move}: disagrees with the held loop by {dist_m:.2f} m, "
                 f"{angle_deg:.1f} deg; holding this one instead"
             )
+        # the camera cannot have gone farther while lost than the segment's bound
+        anchor = self._segment_anchor.get(move)
+        if anchor is not None and self._segment.get(anchor[0]) == keep:
+            expected = self.pose(anchor[0]) @ anchor[1]
+            aligned = T_keep_move @ self.pose(move)
+            offset_m = float(np.linalg.norm(aligned[:3, 3] - expected[:3, 3]))
+            if offset_m > anchor[2]:
+                self._merge_pending.pop(pair, None)
+                self._loops_rejected += 1
+                return LoopDecision(
+                    False, f"merge of segments {keep} and {move} would put segment {move}'s start {offset_m:.2f} m from "
+                    f"where tracking was lost, over the {anchor[2]:.2f} m the camera can have moved", q, m,
+                    gate_chi2=self._gate_chi2,
+                )
         # confirmed: move the segment, drop its prior, add both loops, optimise as one
         first = held[0]
         values = gtsam.Values()

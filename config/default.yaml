@@ -111,6 +111,8 @@ relocalisation:
   min_features: 40           # fewest keypoints with depth of a lost frame that is tried or starts a segment, count
   max_candidates: 3          # best bag-of-words candidates verified per lost frame, count
   min_common_words: 0.05     # least shared words of a candidate, fraction of the frame's words
+  max_speed_m_s: 1.0         # a relocalised pose / merged segment start lies within max_speed x time lost + margin of the last pose (0 = no bound), m/s
+  prior_margin_m: 0.5        # the distance added to that bound, m
   merge_neighbours: 2        # a loop between segments is confirmed by verifying its keyframes' neighbours (this many each side), count
 
 # Extra pose-graph edges from each new keyframe to earlier non-consecutive keyframes it overlaps

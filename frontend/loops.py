@@ -7,6 +7,7 @@ query's 3D points, the match's keypoints), giving a `LoopConstraint`."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -128,6 +129,7 @@ class LoopDetector:
         self.candidates = 0
         self.relocalisation_queries = 0
         self.relocalisation_candidates = 0
+        self.relocalisation_implausible = 0
 
     def process(self, kf: Keyframe, exempt_kfs: frozenset[int] = frozenset()) -> list[Verification]:
         """Query the database with a new keyframe, verify the temporally consistent candidates,
@@ -150,12 +152,17 @@ class LoopDetector:
         self._keyframes[kf.kf_id] = kf
         return out
 
-    def relocalise(self, frame_index: int, stamp_s: float, features: FrameFeatures, config: RelocalisationConfig) -> Verification | None:
+    def relocalise(
+        self, frame_index: int, stamp_s: float, features: FrameFeatures, config: RelocalisationConfig,
+        plausible: Callable[[Verification], bool] | None = None,
+    ) -> Verification | None:
         """Try a lost frame against every keyframe in the database (recent ones included, no
         temporal consistency: the frame is on its own): the best `config.max_candidates` by
         bag-of-words score, each through the loop's geometric verification. Returns the first
         that passes (its constraint's `query_kf` is -1 and `T_match_query` the frame's pose in
-        the matched keyframe), else None. The frame does not enter the database."""
+        the matched keyframe) and is `plausible` (the caller's test of the pose it implies, e.g.
+        how far the camera can have moved while lost), else None. The frame does not enter the
+        database."""
         if len(features) < config.min_features or int(features.has_depth.sum()) < config.min_features:
             return None
         self.relocalisation_queries += 1
@@ -166,7 +173,9 @@ class LoopDetector:
             self.relocalisation_candidates += 1
             v = verify_loop(query, self._keyframes[cand.match_kf], cand, self.config, self.K)
             if v.constraint is not None:
-                return v
+                if plausible is None or plausible(v):
+                    return v
+                self.relocalisation_implausible += 1
         return None
 
     def verify_pair(self, query_kf: int, match_kf: int) -> Verification:

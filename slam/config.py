@@ -411,6 +411,8 @@ class RelocalisationConfig(_Section):
     min_features: int = Field(40, ge=6, description="fewest keypoints with depth of a lost frame that is tried or starts a segment, count")
     max_candidates: int = Field(3, ge=1, description="best bag-of-words candidates verified per lost frame, count")
     min_common_words: float = Field(0.05, ge=0.0, le=1.0, description="least shared words of a relocalisation candidate, fraction of the frame's words")
+    max_speed_m_s: float = Field(1.0, ge=0.0, description="a relocalised pose, or a merged segment's start, lies at most max_speed x time lost + prior_margin_m from the last pose before the loss (a look-alike room elsewhere fails this; 0 = no bound, for real kidnaps), m/s")
+    prior_margin_m: float = Field(0.5, ge=0.0, description="the distance added to that bound, m")
     merge_neighbours: int = Field(2, ge=0, description="a loop between two map segments is confirmed by verifying its keyframes' neighbours (this many on each side) against each other, count")
 
 

@@ -237,6 +237,7 @@ def run_pipeline(
     from frontend.covisibility import CovisibilityEdges
     from frontend.loops import LoopDetector
     from frontend.odometry import TrackResult, VisualOdometry
+    from slam.input_checks import InputMonitor
     from slam.types import OdometryEdge
 
     # detector from semantics.detector (`--detector`); a bad spec fails before anything is written
@@ -250,6 +251,7 @@ def run_pipeline(
     detector = LoopDetector(config.loops, colour)
     covisibility = CovisibilityEdges(config.covisibility, colour)
     graph = PoseGraph(config.backend)
+    monitor = InputMonitor(config.input_checks)
     rec = _open_recording(config, rerun, rerun_spawn)
 
     seconds = dict.fromkeys(STAGES, 0.0)
@@ -266,7 +268,7 @@ def run_pipeline(
     reloc = config.relocalisation
     episodes: list[dict] = []  # tracking-loss episodes (report.json "tracking")
     episode: dict | None = None  # the one under way
-    last_posed: tuple[int, np.ndarray] | None = None  # (kf_id, T_kf_cam) of the last frame with a pose
+    last_posed: tuple[int, np.ndarray, float] | None = None  # (kf_id, T_kf_cam, stamp_s) of the last frame with a pose
     bar = _Progress(progress, len(source))
 
     def offer(v, stamp_s: float):
@@ -363,6 +365,9 @@ def run_pipeline(
             except StopIteration:
                 end_of_input = True
                 break
+            if monitor.check(frame).skip:  # a duplicate or out-of-order stamp: reported, not processed
+                seconds["decode"] += time.perf_counter() - t0
+                continue
             t1 = time.perf_counter()
             stopper.stage = "features"
             feats = extractor.extract(frame.rgb, frame.depth_m)
@@ -377,9 +382,19 @@ def run_pipeline(
                                "relocalisation_tries": 0}
                 restart = None
                 enough = feats.num_with_depth >= reloc.min_features
+                # how far the camera can have gone since the last pose (look-alike rooms elsewhere)
+                reach_m = None
+                if reloc.max_speed_m_s > 0 and last_posed is not None:
+                    reach_m = reloc.max_speed_m_s * (frame.stamp_s - last_posed[2]) + reloc.prior_margin_m
+                    p_lost = (graph.pose(last_posed[0]) @ last_posed[1])[:3, 3]
+
+                def plausible(v) -> bool:
+                    p = (graph.pose(v.constraint.match_kf) @ v.constraint.T_match_query)[:3, 3]
+                    return reach_m is None or float(np.linalg.norm(p - p_lost)) <= reach_m
+
                 if reloc.enabled and enough:
                     episode["relocalisation_tries"] += 1
-                    v = detector.relocalise(frame.index, frame.stamp_s, feats, reloc)
+                    v = detector.relocalise(frame.index, frame.stamp_s, feats, reloc, plausible)
                     if v is not None:
                         c = v.constraint
                         restart = odometry.restart(frame, feats, OdometryEdge(c.match_kf, -1, c.T_match_query, c.sigmas))
@@ -420,13 +435,17 @@ def run_pipeline(
                 t4 = time.perf_counter()
                 edge = edges.get(kf.kf_id)
                 new_segment = track.method == "segment" and kf.kf_id == track.kf_id
+                lost_from = max_offset_m = None
                 if edge is not None:
                     guess = graph.pose(edge.from_kf) @ edge.T_from_to
                 elif new_segment and last_posed is not None:
                     guess = graph.pose(last_posed[0]) @ last_posed[1]  # where tracking was lost
+                    lost_from = (last_posed[0], last_posed[1])
+                    if reloc.max_speed_m_s > 0:
+                        max_offset_m = reloc.max_speed_m_s * (frame.stamp_s - last_posed[2]) + reloc.prior_margin_m
                 else:
                     guess = np.eye(4)
-                graph.add_keyframe(kf.kf_id, guess, edge, new_segment=new_segment)
+                graph.add_keyframe(kf.kf_id, guess, edge, new_segment=new_segment, lost_from=lost_from, max_offset_m=max_offset_m)
                 kf_stamps[kf.kf_id] = kf.stamp_s
                 kf_frames[kf.kf_id] = kf.frame_index
                 graph.add_edges(covisibility.process(kf, graph.poses()))
@@ -449,7 +468,7 @@ def run_pipeline(
                     if decision is not None and decision.merge_pending:
                         confirm_merge(decision, frame.stamp_s)
             if track.T_kf_cam is not None:
-                last_posed = (track.kf_id, track.T_kf_cam)
+                last_posed = (track.kf_id, track.T_kf_cam, float(frame.stamp_s))
             if rec is not None and track.T_kf_cam is not None:
                 _record_frame(rec, frame, tracked, graph.pose(track.kf_id) @ track.T_kf_cam)
             bar.advance(f"kf {len(kf_stamps)}  loops {graph.num_loops_accepted}  {track.method}")
@@ -544,6 +563,7 @@ def run_pipeline(
                 "queries": detector.relocalisation_queries,
                 "candidates_verified": detector.relocalisation_candidates,
                 "relocalised": sum(e.get("outcome") == "relocalised" for e in episodes),
+                "implausible": detector.relocalisation_implausible,
             },
             "segments": [
                 {"id": sid, "keyframes": len(kfs), "first_frame": kf_frames.get(kfs[0]), "last_frame": kf_frames.get(kfs[-1])}
@@ -593,6 +613,7 @@ def run_pipeline(
             "frames_per_cpu_second": round(n / cpu_s, 2) if cpu_s > 0 else None,
             "peak_memory_mb": round(_peak_memory_mb(), 1),
             "problems": source.problems,
+            "input_checks": monitor.report(),
             "stopped": stopped,
         }
         if gt_frames is not None:

@@ -238,3 +238,23 @@ def test_landmarks_of_a_merged_segment_move_with_it() -> None:
     assert np.linalg.norm(pos[1] - p_world) < 1e-3 and np.linalg.norm(pos[0] - p_world) < 1e-3
     graph.merge_landmarks(0, 1)  # now one map: the duplicate merges
     assert list(graph.landmark_positions()) == [0]
+
+
+def test_segment_merge_is_bounded_by_where_tracking_was_lost() -> None:
+    """A new segment remembers where tracking was lost and how far the camera can have gone
+    since: two agreeing loops that would put its start farther (a look-alike room) are refused."""
+    gt = _square()
+    for bound_m, merges in ((0.3, 0), (5.0, 1)):
+        graph = PoseGraph(load_config().backend)
+        graph.add_keyframe(0, gt[0], None)
+        for i in range(1, len(gt)):
+            rel = np.linalg.inv(gt[i - 1]) @ gt[i]
+            if i == 8:  # lost after keyframe 7; the segment starts 0.5 m on (1 keyframe step)
+                graph.add_keyframe(i, gt[7], None, new_segment=True, lost_from=(7, np.eye(4)), max_offset_m=bound_m)
+            else:
+                graph.add_keyframe(i, gt[i], OdometryEdge(i - 1, i, rel, ODOM_SIGMAS))
+        graph.add_loop(_true_loop(gt))
+        d = graph.add_loop(LoopConstraint(15, 1, np.linalg.inv(gt[1]) @ gt[15], LOOP_SIGMAS, 0.9, 100))
+        assert len(graph.merges) == merges and d.accepted == bool(merges)
+        if not merges:
+            assert "where tracking was lost" in d.reason and len(graph.segments()) == 2

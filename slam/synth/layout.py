@@ -69,10 +69,12 @@ class MeshBuilder:
         self.F: list[np.ndarray] = []
         self.attrs: dict[str, list[np.ndarray]] = {k: [] for k in ("mat", "tint", "u", "v", "inst", "cls")}
         self.nv = 0
+        self.starts: list[int] = []  # first vertex of each block of triangles
 
     def add(self, V: np.ndarray, F: np.ndarray, mat: int, tint, u_axes: np.ndarray, v_axes: np.ndarray, inst: int, cls: int) -> None:
         """V (n,3) world, F (m,3), u_axes/v_axes (m,4) texel mapping: u = V . a[:3] + a[3]."""
         m = len(F)
+        self.starts.append(self.nv)
         self.V.append(np.asarray(V, np.float64))
         self.F.append(np.asarray(F, np.int64) + self.nv)
         self.nv += len(V)
@@ -82,6 +84,26 @@ class MeshBuilder:
         self.attrs["v"].append(np.asarray(v_axes, np.float64))
         self.attrs["inst"].append(np.full(m, inst, np.int32))
         self.attrs["cls"].append(np.full(m, cls, np.int32))
+
+    def copy_block(self, j: int, shift_m: np.ndarray, inst: int) -> None:
+        """Append block j moved by shift_m (3,), its textures moving with it, as instance `inst`."""
+        shift_m = np.asarray(shift_m, np.float64)
+        a = {k: v[j] for k, v in self.attrs.items()}
+        # u = p . a[:3] + a[3] holds for the moved points p + shift when a[3] drops by a[:3] . shift
+        u, v = a["u"].copy(), a["v"].copy()
+        u[:, 3] -= u[:, :3] @ shift_m
+        v[:, 3] -= v[:, :3] @ shift_m
+        m = len(self.F[j])
+        self.starts.append(self.nv)
+        self.V.append(self.V[j] + shift_m)
+        self.F.append(self.F[j] - self.starts[j] + self.nv)
+        self.nv += len(self.V[j])
+        self.attrs["mat"].append(a["mat"].copy())
+        self.attrs["tint"].append(a["tint"].copy())
+        self.attrs["u"].append(u)
+        self.attrs["v"].append(v)
+        self.attrs["inst"].append(np.full(m, inst, np.int32))
+        self.attrs["cls"].append(a["cls"].copy())
 
 
 @dataclass
@@ -600,15 +622,16 @@ class HouseBuilder:
         self._inst += 1
         return self._inst
 
-    def structure(self, V, F, mat, tint, face_u, face_v, cls: str):
+    def structure(self, V, F, mat, tint, face_u, face_v, cls: str, offset=None):
+        """Walls, floor, ceiling (instance 0); `offset` (2,) texels, else a random texture offset."""
         tpm = self.atlas.size / self.atlas.materials[mat].repeat_m
-        off = self.rng.uniform(0, self.atlas.size, 2)
+        off = self.rng.uniform(0, self.atlas.size, 2) if offset is None else np.asarray(offset, float)
         u, v = _planar_axes(V, F, tpm, off, face_u, face_v)
         self.mesh.add(V, F, mat, tint, u, v, 0, CLASS_ID[cls])
 
-    def wall_quad(self, p0, pu, pv, mat, tint):
+    def wall_quad(self, p0, pu, pv, mat, tint, offset=None):
         V, F = _quad(p0, pu, pv)
-        self.structure(V, F, mat, tint, np.asarray(pu, float), np.asarray(pv, float), "wall")
+        self.structure(V, F, mat, tint, np.asarray(pu, float), np.asarray(pv, float), "wall", offset)
 
 
 def _rect_overlap(a, b) -> bool:
@@ -616,10 +639,15 @@ def _rect_overlap(a, b) -> bool:
 
 
 def build_house(rng: np.random.Generator, cfg) -> House:
-    """A random house for `cfg` (a SynthConfig): rooms, corridors, furniture, pictures."""
+    """A random house for `cfg` (a SynthConfig): rooms, corridors, furniture, pictures.
+
+    With `cfg.identical_rooms` every room is a copy of the first (same size, kind, floor, walls,
+    furniture and posters at the same room-relative places, textures included); only the door
+    openings differ, and posters keep clear of every wall that has an opening in any room."""
     hb = HouseBuilder(rng, cfg.texture_size_px)
     atlas = hb.atlas
     n_rooms = cfg.rooms
+    identical = bool(cfg.identical_rooms) and n_rooms > 1
     kinds = list(ROOM_TEMPLATES)
     start = int(rng.integers(0, len(kinds)))
     rooms: list[Room] = []
@@ -628,7 +656,10 @@ def build_house(rng: np.random.Generator, cfg) -> House:
     for i in range(n_rooms):
         W = float(rng.uniform(cfg.room_width_min_m, cfg.room_width_max_m))
         D = float(rng.uniform(cfg.room_depth_min_m, cfg.room_depth_max_m))
-        room = Room(i, kinds[(start + i) % len(kinds)], x, W, D, cfg.room_height_m)
+        kind = kinds[(start + i) % len(kinds)]
+        if identical and i > 0:
+            W, D, kind = rooms[0].width_m, rooms[0].depth_m, rooms[0].kind
+        room = Room(i, kind, x, W, D, cfg.room_height_m)
         if i > 0:
             room.openings.append("west")
         if i < n_rooms - 1:
@@ -646,8 +677,14 @@ def build_house(rng: np.random.Generator, cfg) -> House:
     ceil_mat = atlas.add("plain", contrast=0.04)
     poster_mats = [atlas.add("poster") for _ in range(6)]
     grey = np.ones(3, np.float32)
+    all_openings = sorted({side for r in rooms for side in r.openings})
+    template: _RoomTemplate | None = None
     for room in rooms:
         hb.room_index = room.index
+        if template is not None:
+            _replicate_room(hb, template, room, cw)
+            continue
+        first_block, first_object = len(hb.mesh.V), len(hb.objects)
         x0, W, D, H = room.x0_m, room.width_m, room.depth_m, room.height_m
         y0, y1, x1 = -D / 2, D / 2, x0 + W
         fm = floor_mats[int(rng.integers(0, len(floor_mats)))]
@@ -659,7 +696,12 @@ def build_house(rng: np.random.Generator, cfg) -> House:
         wt = furn.tint(0.15)
         hb.wall_quad([x0, y0, 0], [W, 0, 0], [0, 0, H], wm, wt)  # south
         hb.wall_quad([x1, y1, 0], [-W, 0, 0], [0, 0, H], wm, wt)  # north
-        for side, xw, sgn in (("west", x0, 1), ("east", x1, -1)):
+        side_blocks = range(len(hb.mesh.V), len(hb.mesh.V))
+        if identical:  # one texture offset per wall, kept by every room whatever its openings
+            side_offsets = {side: rng.uniform(0, atlas.size, 2) for side in ("west", "east")}
+            _side_walls(hb, room, wm, wt, cw, side_offsets, bare_mat)
+            side_blocks = range(side_blocks.start, len(hb.mesh.V))
+        for side, xw, sgn in () if identical else (("west", x0, 1), ("east", x1, -1)):
             if side in room.openings:
                 # two segments either side of a full-height opening as wide as the corridor
                 hb.wall_quad([xw, y0, 0], [0, D / 2 - cw / 2, 0], [0, 0, H], wm, wt)
@@ -669,7 +711,10 @@ def build_house(rng: np.random.Generator, cfg) -> House:
             else:
                 hb.wall_quad([xw, y0, 0], [0, D, 0], [0, 0, H], wm, wt)
         _furnish(hb, furn, room, cfg)
-        _pictures(hb, room, poster_mats, cfg)
+        _pictures(hb, room, poster_mats, cfg, all_openings if identical else None)
+        if identical:
+            blocks = [j for j in range(first_block, len(hb.mesh.V)) if j not in side_blocks]
+            template = _RoomTemplate(room, blocks, hb.objects[first_object:], wm, wt, side_offsets)
     corr_wall = atlas.add("bricks")
     for xa, xb in corridors:
         L = xb - xa
@@ -707,6 +752,50 @@ def build_house(rng: np.random.Generator, cfg) -> House:
         material_repeat_m=np.array([m.repeat_m for m in atlas.materials]),
         material_names=[m.name for m in atlas.materials],
     )
+
+
+@dataclass
+class _RoomTemplate:
+    """The first room of a house of identical rooms: what the other rooms copy."""
+
+    room: Room
+    blocks: list[int]  # its mesh blocks except the west and east walls (openings differ)
+    objects: list[ObjectInfo]
+    wall_mat: int
+    wall_tint: np.ndarray
+    side_offsets: dict  # "west"/"east" -> texture offset (2,) texels
+
+
+def _side_walls(hb: HouseBuilder, room: Room, mat: int, tint, cw: float, offsets: dict, bare_mat: int | None) -> None:
+    """The west and east walls of a room of a house of identical rooms, with its openings."""
+    x0, W, D, H = room.x0_m, room.width_m, room.depth_m, room.height_m
+    y0 = -D / 2
+    for side, xw in (("west", x0), ("east", x0 + W)):
+        off = offsets[side]
+        if side in room.openings:
+            hb.wall_quad([xw, y0, 0], [0, D / 2 - cw / 2, 0], [0, 0, H], mat, tint, off)
+            hb.wall_quad([xw, cw / 2, 0], [0, D / 2 - cw / 2, 0], [0, 0, H], mat, tint, off)
+        elif side == "west" and room.index == 0 and bare_mat is not None:
+            hb.wall_quad([xw, y0, 0], [0, D, 0], [0, 0, H], bare_mat, tint, off)  # the bare wall
+        else:
+            hb.wall_quad([xw, y0, 0], [0, D, 0], [0, 0, H], mat, tint, off)
+
+
+def _replicate_room(hb: HouseBuilder, t: _RoomTemplate, room: Room, cw: float) -> None:
+    """Room `room` as a copy of the template room moved along x: floor, ceiling, south and north
+    walls, furniture and posters (new instance ids, same room-relative places and textures); its
+    own west and east walls with its own openings."""
+    shift = np.array([room.x0_m - t.room.x0_m, 0.0, 0.0])
+    new_inst = {0: 0}
+    for o in t.objects:
+        new_inst[o.instance_id] = hb.next_instance()
+        hb.objects.append(
+            ObjectInfo(new_inst[o.instance_id], o.class_name, room.index, o.box_centre_m + shift, o.box_size_m.copy(), o.box_rotation.copy())
+        )
+    for j in t.blocks:
+        hb.mesh.copy_block(j, shift, new_inst[int(hb.mesh.attrs["inst"][j][0])])
+    _side_walls(hb, room, t.wall_mat, t.wall_tint, cw, t.side_offsets, None)
+    room.wall_items = {k: list(v) for k, v in t.room.wall_items.items()}
 
 
 def walk_zone(room: Room, cfg) -> list[tuple[float, float, float, float]]:
@@ -773,9 +862,11 @@ def _poster(hb: HouseBuilder, mat: int, centre: np.ndarray, yaw: float, w: float
     o.finish()
 
 
-def _pictures(hb: HouseBuilder, room: Room, poster_mats: list[int], cfg) -> None:
-    """Posters and pictures on the walls, above low furniture, never over tall furniture or doors."""
+def _pictures(hb: HouseBuilder, room: Room, poster_mats: list[int], cfg, openings: list[str] | None = None) -> None:
+    """Posters and pictures on the walls, above low furniture, never over tall furniture or doors
+    (nor over the openings of `openings`, by default the room's own)."""
     rng = hb.rng
+    openings = room.openings if openings is None else openings
     x0, W, D = room.x0_m, room.width_m, room.depth_m
     walls = {
         "south": (np.array([x0, -D / 2]), np.array([1.0, 0]), W),
@@ -791,7 +882,7 @@ def _pictures(hb: HouseBuilder, room: Room, poster_mats: list[int], cfg) -> None
             w, h = float(rng.uniform(0.4, 0.9)), float(rng.uniform(0.4, 0.8))
             a, b = pos, pos + w
             blocked = any(s - 0.05 < b and a < e + 0.05 and gh > 1.15 for s, e, gh in room.wall_items[wname])
-            opening = wname in room.openings and abs((p0 + dvec * (a + b) / 2)[1]) < cfg.corridor_width_m / 2 + w / 2 + 0.1
+            opening = wname in openings and abs((p0 + dvec * (a + b) / 2)[1]) < cfg.corridor_width_m / 2 + w / 2 + 0.1
             if not blocked and not opening and b < L - 0.2 and rng.random() < 0.8:
                 c = p0 + dvec * (a + w / 2)
                 yaw = np.arctan2(dvec[1], dvec[0])

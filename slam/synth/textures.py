@@ -55,7 +55,7 @@ def tiles(rng: np.random.Generator, size: int, n: int = 4) -> np.ndarray:
     base = _colour(rng, 0.45, 0.95)
     grout = base * rng.uniform(0.25, 0.45)
     cell = size // n
-    img = np.empty((size, size, 3), np.float32)
+    img = np.zeros((size, size, 3), np.float32)  # every texel defined (a size not divisible by the rows leaves some)
     for i in range(n):
         for j in range(n):
             shade = base * rng.uniform(0.82, 1.12) + rng.normal(0, 0.03, 3).astype(np.float32)
@@ -79,7 +79,7 @@ def tiles(rng: np.random.Generator, size: int, n: int = 4) -> np.ndarray:
 def parquet(rng: np.random.Generator, size: int, planks: int = 6) -> np.ndarray:
     """Wooden floor planks with staggered ends, grain and darker joints."""
     base = np.array([0.62, 0.42, 0.24], np.float32) * rng.uniform(0.6, 1.25)
-    img = np.empty((size, size, 3), np.float32)
+    img = np.zeros((size, size, 3), np.float32)  # every texel defined (a size not divisible by the rows leaves some)
     ph = size // planks
     yy, xx = np.mgrid[0:size, 0:size].astype(np.float32)
     warp = _fbm(rng, size, 4, 3)
@@ -176,7 +176,7 @@ def bricks(rng: np.random.Generator, size: int) -> np.ndarray:
     rows = 8
     bh = size // rows
     bw = size // 4
-    img = np.empty((size, size, 3), np.float32)
+    img = np.zeros((size, size, 3), np.float32)  # every texel defined (a size not divisible by the rows leaves some)
     yy, xx = np.mgrid[0:size, 0:size]
     for r in range(rows):
         sl = slice(r * bh, (r + 1) * bh)

@@ -1,0 +1,137 @@
+"""Input checks: each issue is found on frames damaged by slam.perturb's own faults, on real
+7-Scenes and synthetic frames, and no issue is raised on the clean frames."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from slam.config import load_config
+from slam.input_checks import InputMonitor, measure
+from slam.perturb import PerturbedSource, parse_fault, plan_frames
+from slam.sources import open_source
+
+# each pixel fault in its own range of frames, with healthy frames between for the running medians
+PIXEL_FAULTS = ["black@20-25", "zero_depth@40-45", "depth_holes:0.3@60-70", "noise:0.05@80-90", "blur:15@100-120", "noise:0.01@140-150"]
+EXPECTED = {"black": [[20, 24]], "no_depth": [[40, 44]], "depth_holes": [[60, 69]], "noise": [[80, 89], [140, 149]]}
+
+
+def _source(path, n):
+    return open_source(path, load_config(overrides=[f"source.max_frames={n}"]))
+
+
+def _monitor_over(frames, config=None):
+    mon = InputMonitor(config or load_config().input_checks)
+    checks = [mon.check(f) for f in frames]
+    return mon, checks
+
+
+def test_no_false_alarm_on_300_clean_real_frames(redkitchen):
+    mon, checks = _monitor_over(_source(redkitchen, 300))
+    assert len(checks) == 300
+    assert mon.report() == {}
+    assert not any(c.skip or c.issues for c in checks)
+
+
+def test_pixel_faults_found_on_real_frames(redkitchen):
+    faults = [parse_fault(s) for s in PIXEL_FAULTS]
+    mon, checks = _monitor_over(PerturbedSource(_source(redkitchen, 160), faults, seed=1))
+    rep = mon.report()
+    for issue, ranges in EXPECTED.items():
+        assert rep[issue]["ranges"] == ranges, issue
+        assert rep[issue]["frames"] == sum(b - a + 1 for a, b in ranges)
+        assert rep[issue]["description"]
+    # real Kinect frames are already soft: a 15 px motion blur is found on most of its frames
+    blurred = [i for i, c in enumerate(checks) if "blur" in c.issues]
+    assert all(100 <= i < 120 for i in blurred) and len(blurred) >= 15
+    assert set(rep) == set(EXPECTED) | {"blur"}
+    assert not any(c.skip for c in checks)
+
+
+def test_stamp_faults_on_real_frames(redkitchen):
+    n = 200
+    faults = [parse_fault(s) for s in ("drop:0.1", "duplicate:0.05", "reorder:0.05@100-")]
+    src = PerturbedSource(_source(redkitchen, n), faults, seed=1)
+    plan = plan_frames(np.arange(n) / 30.0, src.faults, np.random.default_rng([1, 3]))  # what perturb wrote
+    mon, checks = _monitor_over(src)
+    skipped = [i for i, c in enumerate(checks) if c.skip]
+    # skipped frames are exactly the repeated and backward stamps of the plan
+    latest, expected_skip = -1.0, []
+    for k, o in enumerate(plan):
+        if o.stamp_s <= latest + 1e-9:
+            expected_skip.append(k)
+        else:
+            latest = o.stamp_s
+    assert skipped == expected_skip and len(skipped) > 5
+    rep = mon.report()
+    assert rep["duplicate_stamp"]["frames"] == sum(plan[k] == plan[k - 1] for k in range(1, len(plan)))
+    backward = [r[0] for r in rep["out_of_order_stamp"]["ranges"]]
+    assert len(backward) >= 5 and min(backward) >= 100 - 25  # reorder only from source frame 100 on
+    # every gap the drops left (two or more frame intervals between kept frames) is reported
+    kept = [o for o, c in zip(plan, checks) if not c.skip]
+    gaps = {k for k in range(1, len(kept)) if kept[k].rgb_index - kept[k - 1].rgb_index >= 2 and kept[k].stamp_s - kept[k - 1].stamp_s > 1.9 / 30}
+    kept_index = [k for k, c in enumerate(checks) if not c.skip]
+    reported = {kept_index.index(i) for i, c in enumerate(checks) if "stamp_gap" in c.issues}
+    assert gaps and gaps - reported <= {1, 2, 3, 4, 5}  # before min_history_frames intervals there is no median yet
+    assert reported <= gaps
+
+
+def test_synthetic_frames_clean_and_damaged(small_synth):
+    clean, checks = _monitor_over(_source(small_synth, 360))
+    assert clean.report() == {} and len(checks) >= 200
+    faults = [parse_fault(s) for s in PIXEL_FAULTS + ["blur:9@160-180"]]
+    mon, _ = _monitor_over(PerturbedSource(_source(small_synth, 200), faults, seed=1))
+    rep = mon.report()
+    for issue, ranges in EXPECTED.items():
+        assert rep[issue]["ranges"] == ranges, issue
+    assert rep["blur"]["ranges"] == [[100, 119], [160, 179]]  # the synthetic frames are sharp: every blurred frame found
+
+
+def test_saturated_and_thresholds_from_config(redkitchen):
+    frames = list(_source(redkitchen, 12))
+    white = [replace(f, rgb=np.full_like(f.rgb, 255)) if 8 <= f.index < 10 else f for f in frames]
+    mon, checks = _monitor_over(white)
+    assert [c.issues for c in checks[8:10]] == [("saturated",), ("saturated",)]
+    assert mon.report()["saturated"]["ranges"] == [[8, 9]]
+    # a threshold above every real frame's mean grey makes every frame "black"
+    cfg = load_config(overrides=["input_checks.black_max_grey=200"]).input_checks
+    mon, checks = _monitor_over(frames, cfg)
+    assert mon.report()["black"]["frames"] == 12
+    off = load_config(overrides=["input_checks.enabled=false"]).input_checks
+    mon, checks = _monitor_over(PerturbedSource(_source(redkitchen, 12), [parse_fault("black")]), off)
+    assert mon.report() == {} and not any(c.issues for c in checks)
+
+
+def test_lasting_scene_change_is_relearned(redkitchen):
+    """A blur that lasts longer than relearn_after_frames becomes the new normal."""
+    cfg = load_config(overrides=["input_checks.relearn_after_frames=10"]).input_checks
+    src = PerturbedSource(_source(redkitchen, 60), [parse_fault("blur:21@20-")], seed=0)
+    mon, checks = _monitor_over(src, cfg)
+    flagged = [i for i, c in enumerate(checks) if "blur" in c.issues]
+    assert flagged[0] == 20 and 10 <= len(flagged) <= 20 and max(flagged) < 45
+
+
+def test_measure_is_cheap_on_a_vga_frame(redkitchen):
+    """Not a timing target (that is benchmarks/faults.py), a guard against an accidental
+    full-resolution float pipeline: 640x480 must measure in a few milliseconds even on a busy machine."""
+    f = next(iter(_source(redkitchen, 1)))
+    cfg = load_config().input_checks
+    t0 = time.perf_counter()
+    for _ in range(20):
+        measure(f.rgb, f.depth_m, cfg)
+    assert (time.perf_counter() - t0) / 20 < 5e-3
+
+
+@pytest.mark.parametrize("stamps,skips,issues", [
+    ([0.0, 0.1, 0.1, 0.2], [False, False, True, False], [(), (), ("duplicate_stamp",), ()]),
+    ([0.0, 0.1, 0.05, 0.2], [False, False, True, False], [(), (), ("out_of_order_stamp",), ()]),
+])  # fmt: skip
+def test_stamp_rules(redkitchen, stamps, skips, issues):
+    f = next(iter(_source(redkitchen, 1)))
+    mon = InputMonitor(load_config().input_checks)
+    checks = [mon.check(replace(f, index=i, stamp_s=s)) for i, s in enumerate(stamps)]
+    assert [c.skip for c in checks] == skips
+    assert [c.issues for c in checks] == issues
