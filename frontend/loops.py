@@ -130,6 +130,7 @@ class LoopDetector:
         self.relocalisation_queries = 0
         self.relocalisation_candidates = 0
         self.relocalisation_implausible = 0
+        self._previous: tuple[Keyframe, list, set] | None = None  # last query: keyframe, islands, spans verified
 
     def process(self, kf: Keyframe, exempt_kfs: frozenset[int] = frozenset()) -> list[Verification]:
         """Query the database with a new keyframe, verify the temporally consistent candidates,
@@ -141,15 +142,43 @@ class LoopDetector:
         if self.config.enabled:
             self.queries += 1
             islands = self.database.query(kf.kf_id, kf.stamp_s, words, exempt_kfs)[: self.config.max_islands]
-            for island in self.consistency.update(islands):
-                for cand in island.candidates[: self.config.max_verifications]:
-                    self.candidates += 1
-                    v = verify_loop(kf, self._keyframes[cand.match_kf], cand, self.config, self.K)
-                    out.append(v)
-                    if v.constraint is not None:
-                        break
+            consistent = self.consistency.update(islands)
+            for island in consistent:
+                if self.config.verify_previous_query:
+                    out += self._verify_previous(island)
+                out += self._verify_island(kf, island)
+            self._previous = (kf, islands, {isl.span for isl in consistent})
         self.database.add(kf.kf_id, kf.stamp_s, words)
         self._keyframes[kf.kf_id] = kf
+        return out
+
+    def _verify_island(self, kf: Keyframe, island) -> list[Verification]:
+        """The island's best candidates for `kf`, until one passes."""
+        out = []
+        for cand in island.candidates[: self.config.max_verifications]:
+            self.candidates += 1
+            v = verify_loop(kf, self._keyframes[cand.match_kf], cand, self.config, self.K)
+            out.append(v)
+            if v.constraint is not None:
+                break
+        return out
+
+    def _verify_previous(self, island) -> list[Verification]:
+        """Temporal consistency makes the first keyframe of a revisit wait for the next: when
+        `island` has just become consistent, the previous query's overlapping island (the one
+        that made it so, never verified) is verified for the previous keyframe too, once."""
+        if self._previous is None:
+            return []
+        prev_kf, prev_islands, verified = self._previous
+        a, b = island.span
+        m = self.config.island_keyframes
+        out = []
+        for p in prev_islands:
+            pa, pb = p.span
+            if p.span in verified or not (a <= pb + m and b >= pa - m):
+                continue
+            verified.add(p.span)
+            out += self._verify_island(prev_kf, p)
         return out
 
     def relocalise(

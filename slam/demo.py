@@ -146,5 +146,21 @@ def run_demo(out: Path, config: SlamConfig | None = None) -> str:
             rows.append(("loops", f"not evaluated: {exc}"))
     elif "loops" in report:
         rows.append(("loops", json.dumps(report["loops"])))
+    tracking = report.get("tracking") or {}
+    if tracking.get("lost_episodes"):
+        outcomes = [e.get("outcome", "?") for e in tracking["lost_episodes"]]
+        rows.append(("tracking losses", f"{len(outcomes)} ({', '.join(outcomes)}); {len(tracking.get('segments', []))} map segment(s) at the end"))
+    if (out / "run" / "landmarks.json").exists():
+        try:
+            from slam.evaluation.semantics import evaluate_semantics_run
+
+            lm = evaluate_semantics_run(out / "run", seq, cfg.evaluation, cfg.semantics.classes).landmarks
+            pct = lambda x: "n/a" if x != x else f"{100 * x:.0f} %"  # noqa: E731
+            err = "n/a" if lm.median_error_m != lm.median_error_m else f"{100 * lm.median_error_m:.1f} cm"
+            rows.append(("landmarks", f"{lm.n_landmarks} (detector {cfg.semantics.detector}): precision {pct(lm.precision)}, "
+                                      f"recall {pct(lm.recall)} of {lm.n_objects} objects, median error {err}, "
+                                      f"{lm.duplicates} duplicates"))  # fmt: skip
+        except Exception as exc:
+            rows.append(("landmarks", f"not evaluated: {exc}"))
     rows.append(("pipeline", run_summary))
     return _rows_table(rows)

@@ -34,8 +34,8 @@ def test_online_vocabulary_reuses_words():
 
 @pytest.fixture(scope="module")
 def kitchen(redkitchen):
-    """Keyframes every 10th frame of the first 400, plus frames 987 (the revisit) and 500."""
-    wanted = set(range(0, 400, 10)) | {205, 500, 987}
+    """Keyframes every 10th frame of the first 400, plus frames 975 and 987 (the revisit) and 500."""
+    wanted = set(range(0, 400, 10)) | {205, 500, 975, 987}
     cfg = load_config([], ["source.max_frames=988"])
     src = open_dataset(redkitchen, cfg)
     fe = FeatureExtractor(cfg.features, src.camera)
@@ -153,10 +153,31 @@ def test_loop_detector_needs_temporal_consistency(kitchen):
     for i, vs in results.items():
         for v in vs:
             if v.constraint is not None:
-                j = order[v.candidate.match_kf]
-                T_gt = invert(gt[j]) @ gt[i]
+                j, q = order[v.candidate.match_kf], order[v.constraint.query_kf]
+                T_gt = invert(gt[j]) @ gt[q]
                 err = invert(T_gt) @ v.constraint.T_match_query
                 assert np.linalg.norm(err[:3, 3]) < 0.1, (i, j)
+
+
+def test_first_keyframe_of_a_revisit_is_verified_when_the_second_confirms_it(kitchen):
+    """Temporal consistency holds the revisit's first keyframe (975) back; when the next one
+    (987) makes the island consistent, 975 is verified against it too (and is a true loop)."""
+    src, kfs = kitchen
+    gt = src.ground_truth.T_world_cam
+    for previous in (True, False):
+        cfg = LoopsConfig(exclude_recent_s=3.0, temporal_consistency=2, verify_previous_query=previous)
+        det = LoopDetector(cfg, src.camera)
+        order = list(range(0, 400, 10)) + [975, 987]
+        out = {i: det.process(Keyframe(k, kfs[i].frame_index, kfs[i].stamp_s, kfs[i].features)) for k, i in enumerate(order)}
+        assert out[975] == []  # not consistent yet
+        first = [v for v in out[987] if v.candidate.query_kf == order.index(975)]
+        assert bool(first) == previous
+        if previous:
+            passed = [v for v in first if v.constraint is not None]
+            assert passed, [v.reason for v in first]
+            for v in passed:
+                err = invert(invert(gt[order[v.candidate.match_kf]]) @ gt[975]) @ v.constraint.T_match_query
+                assert np.linalg.norm(err[:3, 3]) < 0.1
 
 
 def test_relocalise_a_lost_frame_against_every_keyframe(kitchen):
