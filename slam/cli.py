@@ -192,13 +192,13 @@ def synth(
 @app.command()
 def demo(
     out: Path = typer.Option(Path("runs/demo"), "--out", help="Where the sequence and the run's outputs go."),
-    detector: Optional[str] = typer.Option(None, help="Object detector for the run, e.g. ssd:rgb (default: semantics.detector, none); with one the summary scores the landmarks against the generator's objects."),
+    detector: str = typer.Option("ssd:rgb", help="Object detector for the run: the shipped SSD-RGB weights (trained on other synthetic houses), another spec, or none; with one the summary scores the landmarks against the generator's objects."),
 ) -> None:
     """Generate the default sequence (no network, no data needed), run the pipeline on it and print a summary."""
     from slam.config import load_config
     from slam.demo import run_demo
 
-    cfg = load_config(overrides=[f"semantics.detector={detector}"] if detector is not None else [])
+    cfg = load_config(overrides=[f"semantics.detector={detector}"])
     typer.echo(run_demo(out, cfg))
 
 

@@ -236,9 +236,9 @@ def run_pipeline(
     from frontend.features import FeatureExtractor, colour_camera
     from frontend.covisibility import CovisibilityEdges
     from frontend.loops import LoopDetector
-    from frontend.odometry import TrackResult, VisualOdometry
+    from frontend.odometry import VisualOdometry
     from slam.input_checks import InputMonitor
-    from slam.types import OdometryEdge
+    from slam.tracking_loss import TrackingLoss
 
     # detector from semantics.detector (`--detector`); a bad spec fails before anything is written
     semantics = SemanticStage(config, source.camera, None)
@@ -265,10 +265,7 @@ def run_pipeline(
     loop_decisions: list[dict] = []
     loop_candidates: list[dict] = []  # every geometrically verified candidate, passed or not
     verification_failures: dict[str, int] = {}
-    reloc = config.relocalisation
-    episodes: list[dict] = []  # tracking-loss episodes (report.json "tracking")
-    episode: dict | None = None  # the one under way
-    last_posed: tuple[int, np.ndarray, float] | None = None  # (kf_id, T_kf_cam, stamp_s) of the last frame with a pose
+    loss = TrackingLoss(config.relocalisation, odometry, detector, graph)
     bar = _Progress(progress, len(source))
 
     def offer(v, stamp_s: float):
@@ -328,7 +325,7 @@ def run_pipeline(
         """A loop between two map segments waits for a second one: verify the neighbours of
         its two keyframes against each other (`relocalisation.merge_neighbours` on each side,
         within each one's segment) and offer those that pass, until the merge is accepted."""
-        n = reloc.merge_neighbours
+        n = config.relocalisation.merge_neighbours
         q, m = held.query_kf, held.match_kf
         ids = graph.keyframe_ids
         near_q = [k for k in ids if 0 < abs(k - q) <= n and graph.segment_of(k) == graph.segment_of(q)]
@@ -374,50 +371,7 @@ def run_pipeline(
             t2 = time.perf_counter()
             stopper.stage = "odometry"
             track = odometry.track(frame, feats)
-            if track.method == "lost" and graph.keyframe_ids:
-                # lost with a map: relocalise against the keyframe database, or after
-                # `relocalisation.timeout_s` start a new map segment (report.json "tracking")
-                if episode is None:
-                    episode = {"first_frame": int(frame.index), "first_stamp_s": float(frame.stamp_s),
-                               "relocalisation_tries": 0}
-                restart = None
-                enough = feats.num_with_depth >= reloc.min_features
-                # how far the camera can have gone since the last pose (look-alike rooms elsewhere)
-                reach_m = None
-                if reloc.max_speed_m_s > 0 and last_posed is not None:
-                    reach_m = reloc.max_speed_m_s * (frame.stamp_s - last_posed[2]) + reloc.prior_margin_m
-                    p_lost = (graph.pose(last_posed[0]) @ last_posed[1])[:3, 3]
-
-                def plausible(v) -> bool:
-                    p = (graph.pose(v.constraint.match_kf) @ v.constraint.T_match_query)[:3, 3]
-                    return reach_m is None or float(np.linalg.norm(p - p_lost)) <= reach_m
-
-                if reloc.enabled and enough:
-                    episode["relocalisation_tries"] += 1
-                    v = detector.relocalise(frame.index, frame.stamp_s, feats, reloc, plausible)
-                    if v is not None:
-                        c = v.constraint
-                        restart = odometry.restart(frame, feats, OdometryEdge(c.match_kf, -1, c.T_match_query, c.sigmas))
-                        episode.update(outcome="relocalised", match_kf=int(c.match_kf),
-                                       match_frame=kf_frames[c.match_kf], inliers=int(c.inliers))
-                if restart is None and enough and frame.stamp_s - episode["first_stamp_s"] >= reloc.timeout_s:
-                    restart = odometry.restart(frame, feats)
-                    episode["outcome"] = "new segment"
-                if restart is not None:
-                    episode.update(last_frame=int(frame.index) - 1, restart_frame=int(frame.index),
-                                   duration_s=round(float(frame.stamp_s) - episode["first_stamp_s"], 3))
-                    episodes.append(episode)
-                    episode = None
-                    track = TrackResult(
-                        frame.index, frame.stamp_s, restart.kf_id, restart.T_kf_cam, restart.method, 0,
-                        track.new_keyframes + restart.new_keyframes, track.edges + restart.edges, restart.keyframe_reason,
-                    )
-            elif track.method != "lost" and episode is not None:
-                # tracked again against the current keyframe (from the last good pose)
-                episode.update(outcome="recovered", last_frame=int(frame.index) - 1, restart_frame=int(frame.index),
-                               duration_s=round(float(frame.stamp_s) - episode["first_stamp_s"], 3))
-                episodes.append(episode)
-                episode = None
+            track = loss.on_frame(frame, feats, track, kf_frames)  # relocalised or a new segment when lost
             t3 = time.perf_counter()
             seconds["decode"] += t1 - t0
             seconds["features"] += t2 - t1
@@ -438,11 +392,9 @@ def run_pipeline(
                 lost_from = max_offset_m = None
                 if edge is not None:
                     guess = graph.pose(edge.from_kf) @ edge.T_from_to
-                elif new_segment and last_posed is not None:
-                    guess = graph.pose(last_posed[0]) @ last_posed[1]  # where tracking was lost
-                    lost_from = (last_posed[0], last_posed[1])
-                    if reloc.max_speed_m_s > 0:
-                        max_offset_m = reloc.max_speed_m_s * (frame.stamp_s - last_posed[2]) + reloc.prior_margin_m
+                elif new_segment:  # where tracking was lost, and how far the camera can be from there
+                    start = loss.segment_start
+                    guess, lost_from, max_offset_m = start["guess"], start["lost_from"], start["max_offset_m"]
                 else:
                     guess = np.eye(4)
                 graph.add_keyframe(kf.kf_id, guess, edge, new_segment=new_segment, lost_from=lost_from, max_offset_m=max_offset_m)
@@ -467,8 +419,6 @@ def run_pipeline(
                     decision = offer(v, frame.stamp_s)
                     if decision is not None and decision.merge_pending:
                         confirm_merge(decision, frame.stamp_s)
-            if track.T_kf_cam is not None:
-                last_posed = (track.kf_id, track.T_kf_cam, float(frame.stamp_s))
             if rec is not None and track.T_kf_cam is not None:
                 _record_frame(rec, frame, tracked, graph.pose(track.kf_id) @ track.T_kf_cam)
             bar.advance(f"kf {len(kf_stamps)}  loops {graph.num_loops_accepted}  {track.method}")
@@ -554,24 +504,9 @@ def run_pipeline(
 
         n = len(stamps)
         counts = {m: methods.count(m) for m in ("init", "pnp", "icp", "lost", "reloc", "segment")}
-        open_episodes = [] if episode is None else [dict(episode, outcome="unresolved at end", last_frame=last_frame[0] if last_frame else None)]
-        segments = graph.segments()
-        tracking = {
-            "lost_frames": _ranges([i for i, m in enumerate(methods) if m == "lost"]),
-            "lost_episodes": episodes + open_episodes,
-            "relocalisation": {
-                "queries": detector.relocalisation_queries,
-                "candidates_verified": detector.relocalisation_candidates,
-                "relocalised": sum(e.get("outcome") == "relocalised" for e in episodes),
-                "implausible": detector.relocalisation_implausible,
-            },
-            "segments": [
-                {"id": sid, "keyframes": len(kfs), "first_frame": kf_frames.get(kfs[0]), "last_frame": kf_frames.get(kfs[-1])}
-                for sid, kfs in sorted(segments.items())
-            ],
-            "merges": graph.merges,
-            "cross_segment_landmark_links_skipped": graph.num_cross_segment_landmark_links_skipped,
-        }
+        tracking = loss.report(
+            _ranges([i for i, m in enumerate(methods) if m == "lost"]), kf_frames, last_frame[0] if last_frame else None
+        )
         report = {
             "source": str(source.path),
             "format": source.format,
@@ -637,8 +572,8 @@ def run_pipeline(
             raise failures[0]
         lost = counts["lost"]
         extra = ""
-        if episodes or open_episodes:
-            extra = (f", {len(episodes) + len(open_episodes)} tracking losses ({tracking['relocalisation']['relocalised']} "
+        if tracking["lost_episodes"]:
+            extra = (f", {len(tracking['lost_episodes'])} tracking losses ({tracking['relocalisation']['relocalised']} "
                      f"relocalised, {counts['segment']} new segments, {len(graph.merges)} merged)")
         return (
             f"{n} frames ({counts['pnp']} pnp, {counts['icp']} icp, {lost} lost){extra}, {len(kf_ids)} keyframes, "

@@ -38,14 +38,14 @@ OBJECTS = [
 ]
 
 
-def _lm(i, cls, p):
-    d = np.full(len(CLASSES) + 1, 0.02)
-    d[CLASSES.index(cls)] = 1 - 0.02 * len(CLASSES)
-    return Landmark(i, CLASSES.index(cls), cls, 0.9, d, np.asarray(p, float), np.eye(3) * 1e-4, np.asarray(p, float),
+def _lm(i, cls, p, classes=CLASSES):
+    d = np.full(len(classes) + 1, 0.02)
+    d[classes.index(cls)] = 1 - 0.02 * len(classes)
+    return Landmark(i, classes.index(cls), cls, 0.9, d, np.asarray(p, float), np.eye(3) * 1e-4, np.asarray(p, float),
                     np.full(3, 0.3), np.eye(3), 0.0, 4, (0, 1))
 
 
-def _make(tmp_path):
+def _make(tmp_path, more_classes=False):
     """GT world and a run whose world frame is the GT's moved by G^-1 (so alignment is needed)."""
     gt_dir, run = tmp_path / "synth", tmp_path / "run"
     gt_dir.mkdir()
@@ -74,7 +74,12 @@ def _make(tmp_path):
         _lm(4, "cup", est((5.0, 5.0, 1.0))),  # nothing there
         _lm(5, "monitor", est((0.0, 3.03, 1.2))),  # tv, 0.03 m
     ]
-    write_landmarks_json(run / "landmarks.json", lms, CLASSES)
+    classes = CLASSES
+    if more_classes:  # a detector that also knows lamps and desks
+        classes = CLASSES + ("lamp", "desk")
+        lms = [_lm(lm.id, lm.class_name, lm.centroid_m, classes) for lm in lms]
+        lms += [_lm(6, "lamp", est((0.0, -2.0, 0.85)), classes), _lm(7, "desk", est((2.0, 2.1, 0.4)), classes)]
+    write_landmarks_json(run / "landmarks.json", lms, classes)
     # map points: 10 in chair A predicted chair, 5 + 5 in the desk predicted chair / table,
     # 10 far away predicted background, 2 far away predicted cup
     rng = np.random.default_rng(1)
@@ -110,6 +115,16 @@ def test_landmark_and_point_metrics_exact(tmp_path):
     tight = load_config(overrides=["evaluation.landmark_match_distance_m=0.15"]).evaluation
     m2 = evaluate_semantics_run(run, gt_dir, tight, CLASSES).landmarks
     assert m2.true_positives == 3 and m2.duplicates == 0 and m2.precision == pytest.approx(3 / 6)
+
+
+def test_the_runs_own_classes_decide_what_is_counted(tmp_path):
+    """A detector with other classes (landmarks.json lists them): its lamp landmark is scored
+    against the lamp, and its "desk" goes through the aliases like the ground truth's."""
+    run, gt_dir = _make(tmp_path, more_classes=True)
+    m = evaluate_semantics_run(run, gt_dir, load_config().evaluation, CLASSES).landmarks
+    assert m.n_objects == 5 and m.n_landmarks == 8  # the lamp counts now
+    assert m.per_class["lamp"] == (1, 1, 1) and m.per_class["table"] == (2, 1, 1)  # the "desk" is a table: a duplicate
+    assert m.duplicates == 2
 
 
 def test_points_in_rotated_boxes_take_the_smallest_box(tmp_path):

@@ -8,7 +8,10 @@ Landmarks (`match_landmarks`) are compared by position: with `landmark_position:
 with `centroid` the landmark's centroid against the object's (area-weighted surface) centroid —
 a landmark's centroid is that of the surfaces its keyframes saw, so it leans towards the
 camera's side of large objects. Ground-truth class names go through `semantic_class_aliases`
-(desk -> table, tv -> monitor); objects whose class is then no project class are ignored. Per
+(desk -> table, tv -> monitor), and so do the landmarks'; objects whose class is then none
+of the run's classes are ignored — the run's classes are those its landmarks.json lists (the
+detector's: the shipped SSD weights know 16 synthetic-house classes, the COCO map other ones),
+else the project's `semantics.classes`. Per
 class, every (landmark, object) pair with centroid distance <= `landmark_match_distance_m` is a
 candidate; candidates are taken greedily by increasing distance, each landmark and object once.
 A matched landmark is a true positive; an unmatched one is a false positive, and a duplicate
@@ -221,12 +224,17 @@ def evaluate_semantics_run(
     except ValueError as exc:
         raise InputError(est_path, f"{exc} in {gt_path}") from None
     S = metrics.T_gt_est
-    objects = read_objects_json(gt / "objects.json", config.semantic_class_aliases)
+    aliases = config.semantic_class_aliases
+    objects = read_objects_json(gt / "objects.json", aliases)
     lms = read_landmarks_json(run / "landmarks.json")
+    doc = read_json(run / "landmarks.json", "landmarks file")
+    listed = doc.get("classes") if isinstance(doc, dict) else None
+    if isinstance(listed, list) and listed:  # the run's own classes (the detector's), mapped
+        classes = list(dict.fromkeys(map_class(str(c), aliases) for c in listed if str(c) != BACKGROUND))
     box = config.landmark_position == "box_centre"
     positions = _transform(S, np.array([lm.box_centre_m if box else lm.centroid_m for lm in lms]).reshape(-1, 3))
     matching = match_landmarks(
-        [lm.class_name for lm in lms], positions, objects, classes,
+        [map_class(lm.class_name, aliases) for lm in lms], positions, objects, classes,
         config.landmark_match_distance_m, config.landmark_min_gt_frames, use_box_centres=box,
     )
     points = None
@@ -236,7 +244,7 @@ def evaluate_semantics_run(
         labels = list(classes) + [BACKGROUND]
         index = {n: i for i, n in enumerate(labels)}
         # the map's own class order, re-indexed onto ours (unknown names count as background)
-        remap = np.array([index.get(n, len(classes)) for n in smap.class_names], np.int64)
+        remap = np.array([index.get(map_class(n, aliases), len(classes)) for n in smap.class_names], np.int64)
         pred = remap[smap.class_ids] if len(smap.class_ids) else np.zeros(0, np.int64)
         gt_lab = label_points(_transform(S, smap.points_m), objects, classes, config.semantic_box_margin_m)
         points = point_metrics(pred, gt_lab, labels)
