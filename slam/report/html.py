@@ -179,6 +179,15 @@ def build_report(run_dir: Path, config: SlamConfig | None = None) -> tuple[str, 
     methods = _get(report, "odometry", "frames_by_method")
     if isinstance(methods, dict):
         rows.append(("odometry by method", ", ".join(f"{k} {v}" for k, v in methods.items())))
+    tracking = report.get("tracking") if isinstance(report.get("tracking"), dict) else {}
+    for ep in tracking.get("lost_episodes") or []:
+        rows.append(("tracking lost", f"frames {ep.get('first_frame')}-{ep.get('last_frame')}: {ep.get('outcome')}"
+                                      f" ({ep.get('relocalisation_tries', 0)} relocalisation tries)"))  # fmt: skip
+    if len(tracking.get("segments") or []) > 1 or tracking.get("merges"):
+        rows.append(("map segments", f"{len(tracking.get('segments') or [])} at the end, {len(tracking.get('merges') or [])} merged"))
+    checks = report.get("input_checks") if isinstance(report.get("input_checks"), dict) else {}
+    if checks:
+        rows.append(("input checks", "; ".join(f"{k} ({v.get('frames')} frames)" for k, v in checks.items() if isinstance(v, dict))))
     if report.get("problems"):
         rows.append(("problems", "; ".join(map(str, report["problems"]))))
     content.summary = rows
