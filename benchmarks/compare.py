@@ -257,7 +257,9 @@ def main(argv: list[str] | None = None) -> None:
             "",
             *sections,
         ]
-        write_text_atomic(args.write, "\n".join(body).rstrip() + "\n")
+        from markdown_section import write_section  # benchmarks/ is on sys.path when run as a script
+
+        write_section(args.write, "compare.py", "\n".join(body))  # the other scripts' sections stay
         print(f"written to {args.write}", flush=True)
 
 
