@@ -30,9 +30,11 @@ change of scene). Colour checks (noise, blur) are skipped on black or saturated 
 
 A reordered pair of frames shows as a `stamp_gap` (the later frame first) then an
 `out_of_order_stamp` (skipped). Colour-depth desynchronisation (`slam perturb --fault desync`)
-is not detected: no cheap per-frame test was found (a delay of a few frames moves depth edges by
-a few pixels, within the ordinary disagreement of colour and depth edges); its effect shows in
-the odometry instead.
+is not detected. Tried: the colour step at depth edges over the colour step elsewhere (2.5-3.5
+on registered synthetic frames, where object boundaries are colour edges); 3 frames of delay
+bring it to ~0.35 of its running median, but clean frames dip to 0.37 (views with few depth
+edges), and on 7-Scenes, whose depth is not registered to colour, it is ~1 with or without delay.
+Its effect shows in the odometry instead.
 """
 
 from __future__ import annotations
