@@ -28,7 +28,10 @@ confirmed by a second loop between the same two segments, from another query key
 `merge_agreement_m` / `merge_agreement_deg`. Then the newer segment's poses and landmarks are
 moved by that alignment, its prior is removed, both loops enter as robust factors, and the graph
 is optimised as one (each loop's residual afterwards must still pass the gate). A proposal that
-disagrees with the held one replaces it.
+disagrees with the held one replaces it. A segment started with `lost_from` / `max_offset_m`
+(where tracking was lost, how far the camera can have gone since) is merged only when the
+alignment puts its first keyframe within that distance. Covisibility edges and landmark
+observations never join two unjoined segments.
 
 Object landmarks: each keyframe observation of landmark k is a `BearingRangeFactor3D` between
 X(kf) and L(k): the bearing (Unit3) and range of the object's centroid in the keyframe's camera

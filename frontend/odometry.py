@@ -5,8 +5,8 @@ becomes the keyframe and tracking is retried; then KISS-ICP on the depth clouds.
 lands farther from the motion prior than `max_jump_m` / `max_jump_deg` is not believed either.
 When all of that fails the frame is "lost": it gets no pose (`T_kf_cam` is None), and so does
 every following frame until the pipeline restarts tracking with `restart` (relocalised against a
-keyframe of the database, or the first keyframe of a new map segment). Edges between consecutive keyframes carry sigmas from
-the PnP covariance (floored) or fixed ICP sigmas.
+keyframe of the database, or the first keyframe of a new map segment). Edges between consecutive
+keyframes carry sigmas from the PnP covariance (floored) or fixed ICP sigmas.
 """
 
 from __future__ import annotations
