@@ -16,7 +16,11 @@ A loop constraint is committed only when it is consistent with the graph (`add_l
    quantile. A robust kernel lets an outlier loop sit with a large residual instead of bending the
    graph, so check 2 also catches an outlier that check 1 missed.
 Only then is the factor committed: iSAM2 is re-seeded from the trial optimum (a batch step, once
-per accepted loop) and iterated. A rejected loop never enters the graph, so the poses stay exactly
+per accepted loop) and iterated. A loop whose own residual at the current estimate is already
+under the gate skips the trial: as the estimate minimises the graph error, adding it raises the
+optimum's error by at most half that residual and leaves the loop at most that residual, so both
+checks of step 2 hold; it enters by an incremental iSAM2 update. That keeps the cost of the many
+loops of a revisit (after its first one removed the drift) from growing with the graph. A rejected loop never enters the graph, so the poses stay exactly
 as they were.
 
 Map segments: when tracking is lost and relocalisation fails, the pipeline starts a new segment
@@ -262,6 +266,24 @@ class PoseGraph:
         # every true loop whose drift exceeds a few loop sigmas), then with the robust one from there.
         factor = gtsam.BetweenFactorPose3(X(m), X(q), measured, self._loop_noise(gaussian))
         check_factor = gtsam.BetweenFactorPose3(X(m), X(q), measured, gaussian)
+        residual_now = float(2.0 * check_factor.error(self._estimate))
+        if residual_now <= gate:
+            # the loop already fits the current estimate (the usual case once a revisit's first
+            # loop has removed the drift): since the estimate minimises the graph's error, adding
+            # the loop raises the optimum's error by at most residual_now / 2 and leaves the loop
+            # a residual of at most residual_now, so both checks of the trial pass without it.
+            # An incremental iSAM2 update is enough (no copy, no LM, no re-seeding).
+            self._graph.add(factor)
+            new = gtsam.NonlinearFactorGraph()
+            new.add(factor)
+            self._isam.update(new, gtsam.Values())
+            self._estimate = self._isam.calculateEstimate()
+            self._edges.append((m, q, measured, sigmas))
+            self._loops_accepted += 1
+            return LoopDecision(
+                True, f"consistent (fits the current estimate: residual chi2 {residual_now:.1f})", q, m,
+                innovation_chi2=innovation, residual_chi2=residual_now, error_increase=residual_now / 2, gate_chi2=gate,
+            )
         lm_params = gtsam.LevenbergMarquardtParams()
         lm_params.setMaxIterations(self.config.loop_check_max_iterations)
         result = self._estimate
@@ -406,6 +428,20 @@ class PoseGraph:
             True, f"segments {keep} and {move} merged", q, m, residual_chi2=worst, gate_chi2=self._gate_chi2,
             confirms=(int(first.query_kf), int(first.match_kf)),
         )
+
+    def optimise(self) -> float:
+        """A batch Levenberg-Marquardt optimisation of the whole graph from the current estimate,
+        iSAM2 re-seeded from its result (the run's end: the incremental updates leave the
+        estimate within the relinearisation threshold of the optimum). Returns the graph error."""
+        if not self._kf_ids:
+            return 0.0
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(self.config.loop_check_max_iterations)
+        result = gtsam.LevenbergMarquardtOptimizer(self._graph, self._estimate, params).optimize()
+        self._isam = gtsam.ISAM2(self._isam_params())
+        self._isam.update(self._graph, result)
+        self._estimate = self._isam.calculateEstimate()
+        return float(self._graph.error(self._estimate))
 
     def add_landmark(self, lm_id: int, p_world_guess_m: np.ndarray) -> None:
         """Declare landmark `lm_id` with an initial world position (m); it enters the graph with

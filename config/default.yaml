@@ -146,6 +146,7 @@ backend:
   loop_update_iterations: 2          # iSAM2 update iterations after an accepted loop
   relinearize_threshold: 0.01        # iSAM2 relinearisation threshold, rad or m (tangent delta)
   relinearize_skip: 1                # iSAM2 relinearises every N updates
+  final_optimisation: true          # one batch LM optimisation of the whole graph at the end of a run
   landmark_robust_kernel: cauchy     # robust M-estimator on landmark observation factors: cauchy, huber, dcs, none
   landmark_robust_width: 1.345       # landmark robust kernel parameter, whitened units (sigmas)
   landmark_min_sigma_m: 0.3          # floor on each axis of a landmark observation's sigma in the graph, m

@@ -8,15 +8,21 @@ evaluated on would flatter the results); a small shipped vocabulary generalises 
 scenes. An online vocabulary (as in iBoW-LCD / OBIndex) adapts to whatever scene is mapped and
 works the same on bags, datasets and synthetic worlds. A word is the first descriptor that
 founded it; a descriptor joins the nearest word within `radius_bits` (Hamming), else it founds a
-new word. Revisited places reuse their words, so the vocabulary grows with the explored area,
-not with time. Quantisation is exhaustive (OpenCV's Hamming brute force), which is fine for the
-tens of thousands of words of a house-sized map; a larger map would want an LSH or tree index.
+new word. Revisited places reuse many of their words, but not all: on the long synthetic run
+(benchmarks/long_run.py) about 175 words are founded per keyframe even in rooms already seen, so
+the vocabulary grows with time too. Quantisation is exhaustive (OpenCV's Hamming brute force, in
+chunks of `CHUNK_WORDS`: its matcher refuses 2^18 stored descriptors or more), fine for the
+hundreds of thousands of words of a house-sized map over an hour; a larger map would want an LSH
+or tree index and the pruning of words seen once.
 """
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+
+
+CHUNK_WORDS = 1 << 17  # words matched at once (OpenCV's BFMatcher refuses >= 2^18 train rows)
 
 
 class OnlineVocabulary:
@@ -55,10 +61,13 @@ class OnlineVocabulary:
         if n == 0:
             return ids
         if self._size > 0:
-            matches = self._matcher.match(descriptors, self.words)
-            for m in matches:
-                if m.distance <= self.radius_bits:
-                    ids[m.queryIdx] = m.trainIdx
+            best = np.full(n, np.inf)
+            for start in range(0, self._size, CHUNK_WORDS):
+                chunk = self._words[start : min(start + CHUNK_WORDS, self._size)]
+                for m in self._matcher.match(descriptors, chunk):
+                    if m.distance <= self.radius_bits and m.distance < best[m.queryIdx]:
+                        best[m.queryIdx] = m.distance
+                        ids[m.queryIdx] = start + m.trainIdx
         if grow:
             new = np.flatnonzero(ids < 0)
             if len(new):

@@ -86,6 +86,9 @@ class BackendConfig(_Section):
         0.01, gt=0, description="iSAM2 relinearisation threshold on the tangent delta, rad or m"
     )
     relinearize_skip: int = Field(1, ge=1, description="iSAM2 relinearises every N updates, -")
+    final_optimisation: bool = Field(
+        True, description="at the end of a run, one batch Levenberg-Marquardt optimisation of the whole graph before the outputs are written"
+    )
     landmark_robust_kernel: Literal["cauchy", "huber", "dcs", "none"] = Field(
         "cauchy", description="robust M-estimator on landmark observation factors (none = Gaussian), -"
     )

@@ -463,6 +463,10 @@ def run_pipeline(
                 return default
 
         stopper.stage = "output"
+        if config.backend.final_optimisation:
+            t_b = time.perf_counter()
+            step("final optimisation", graph.optimise)
+            seconds["backend"] += time.perf_counter() - t_b
         t_sem = time.perf_counter()
         semantics_report = step("semantics", lambda: semantics.finish(out, graph, kf_stamps))
         if semantics_report is None:

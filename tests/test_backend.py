@@ -258,3 +258,21 @@ def test_segment_merge_is_bounded_by_where_tracking_was_lost() -> None:
         assert len(graph.merges) == merges and d.accepted == bool(merges)
         if not merges:
             assert "where tracking was lost" in d.reason and len(graph.segments()) == 2
+
+
+def test_a_loop_that_fits_the_estimate_enters_incrementally() -> None:
+    """After the first loop removed the drift, a second true loop fits the estimate: it is
+    accepted without the trial optimisation, and the poses stay where the batch path puts them."""
+    gt = _square()
+    graph = _drifting_graph(gt)
+    assert graph.add_loop(_true_loop(gt)).accepted
+    second = LoopConstraint(15, 1, np.linalg.inv(gt[1]) @ gt[15], LOOP_SIGMAS, 0.9, 100)
+    d = graph.add_loop(second)
+    assert d.accepted and "fits the current estimate" in d.reason and d.residual_chi2 <= d.gate_chi2
+    # the incremental update lands where a batch optimisation of the same factors does, within
+    # iSAM2's relinearisation threshold (it keeps linearisation points that moved less)
+    batch = gtsam.LevenbergMarquardtOptimizer(graph._graph, graph._estimate).optimize()
+    tol = load_config().backend.relinearize_threshold
+    for k in range(len(gt)):
+        assert np.linalg.norm(batch.atPose3(gtsam.symbol_shorthand.X(k)).translation() - graph.pose(k)[:3, 3]) < tol
+    assert graph.num_loops_accepted == 2

@@ -209,3 +209,19 @@ def test_relocalise_a_lost_frame_against_every_keyframe(kitchen):
     few = f.__class__(f.keypoints_px[:10], f.descriptors[:10], f.points_cam_m[:10], f.has_depth[:10], f.level_scale[:10], f.response[:10])
     assert det.relocalise(205, 0.0, few, cfg.relocalisation) is None
     assert len(det.database) == 40  # relocalisation queries never enter the database
+
+
+def test_vocabulary_past_opencv_matcher_limit(monkeypatch):
+    """Quantisation works in chunks: the nearest word is found whichever chunk holds it (the
+    chunk size lowered here; OpenCV's matcher itself refuses 2^18 words or more)."""
+    import frontend.vocabulary as vocabulary
+
+    monkeypatch.setattr(vocabulary, "CHUNK_WORDS", 64)
+    rng = np.random.default_rng(3)
+    voc = OnlineVocabulary(radius_bits=40)
+    d = rng.integers(0, 256, size=(300, 32), dtype=np.uint8)
+    ids = voc.quantize(d)
+    assert len(voc) == 300
+    noisy = d.copy()
+    noisy[:, :1] ^= 0x03  # 2 bits: each descriptor's own word is the nearest, in its own chunk
+    assert np.array_equal(voc.quantize(noisy, grow=False), ids)
