@@ -406,7 +406,7 @@ class OdometryConfig(_Section):
 
 
 class RelocalisationConfig(_Section):
-    """Tracking loss (frontend.odometry, frontend.loops.relocalise, slam.pipeline): while lost every
+    """Tracking loss (frontend.odometry, frontend.loops.relocalise, slam.tracking_loss): while lost every
     frame is tried against the keyframe database; after `timeout_s` a new map segment starts."""
 
     enabled: bool = Field(True, description="try lost frames against the keyframe database (else a lost run of frames always ends in a new map segment)")
