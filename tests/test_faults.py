@@ -72,8 +72,7 @@ def test_faulted_run_completes_reports_and_stays_accurate(faulted, clean):
     assert found["no_depth"]["ranges"] == [[70, 79]]
     for issue in ("stamp_gap", "duplicate_stamp", "out_of_order_stamp"):
         assert found[issue]["frames"] >= 2 and found[issue]["ranges"][0][0] >= 100, (issue, found[issue])
-    if "input_checks" in report:  # the pipeline checks every decoded frame: the same verdicts
-        assert report["input_checks"] == found
+    assert report["input_checks"] == found  # the pipeline checks every decoded frame: the same verdicts
     assert report["frames"] <= frames
     assert loops.false_positives == 0
     _, ate_clean, _ = clean
