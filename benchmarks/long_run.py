@@ -339,7 +339,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--rooms", type=int, default=None, help="rooms in the house (default synth.rooms)")
     ap.add_argument("--threads", type=int, default=0, help="ray-casting threads (0 = all cores)")
-    ap.add_argument("--out", type=Path, default=Path("/tmp/long_run"))
+    ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "runs" / "bench-long-run")
     ap.add_argument("--max-minutes", type=float, default=None, help="end the sequence at the first checkpoint after this long (the run then finishes normally)")
     ap.add_argument("--profile", action="store_true", help="also CPU time per stage and sizes of the growing structures per block")
     ap.add_argument("--write", type=Path, default=None, help="put the table into this markdown file's long-run section")
