@@ -50,7 +50,6 @@ of `drop` go to `keep`.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -61,6 +60,7 @@ from gtsam.symbol_shorthand import L, X
 from scipy.stats import chi2
 
 from slam.config import BackendConfig
+from slam.trajectory import write_atomic
 from slam.types import LoopConstraint, OdometryEdge
 
 
@@ -601,14 +601,7 @@ class PoseGraph:
             values.insert(k, self._estimate.atPose3(X(k)))
         for a, b, measured, sigmas in self._edges:
             graph.add(gtsam.BetweenFactorPose3(a, b, measured, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-        try:
-            gtsam.writeG2o(graph, values, str(tmp))
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
+        write_atomic(path, lambda tmp: gtsam.writeG2o(graph, values, str(tmp)))
 
     # --- helpers -----------------------------------------------------------------------------
 

@@ -23,7 +23,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
@@ -35,6 +34,7 @@ from torch import nn
 
 from slam.config import SemanticsConfig
 from slam.errors import InputError
+from slam.trajectory import write_bytes_atomic
 from slam.types import Detections
 from semantics.boxes import batched_nms, clip_boxes
 from semantics.encodings import input_fusion_rgbd, jet_depth, rgb_overlaid_jet
@@ -360,12 +360,6 @@ class SsdMeta:
         return SsdMeta(arch, enc, names, float(d["max_depth_m"]), float(d["grey_min"]), float(d["grey_max"]), d.get("training") or {})
 
 
-def _write_bytes_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def save_weights(path: str | Path, model: SsdNet, meta: SsdMeta) -> int:
     """Write a weights file (atomically); returns its size in bytes. Tensors are stored as float32."""
     path = Path(path)
@@ -374,7 +368,7 @@ def save_weights(path: str | Path, model: SsdNet, meta: SsdMeta) -> int:
     buf = io.BytesIO()
     torch.save({"format": WEIGHTS_FORMAT, "version": WEIGHTS_VERSION, "meta": meta.to_json(), "state_dict": state}, buf)
     data = buf.getvalue()
-    _write_bytes_atomic(path, data)
+    write_bytes_atomic(path, data)
     return len(data)
 
 

@@ -45,7 +45,6 @@ The box follows objects.json of the synthetic generator: a point p is inside whe
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -54,7 +53,7 @@ import numpy as np
 
 from slam.errors import InputError
 from slam.jsonio import read_json
-from slam.trajectory import write_text_atomic
+from slam.trajectory import write_bytes_atomic, write_text_atomic
 
 FORMAT = "semantic-slam landmarks"
 VERSION = 1
@@ -93,16 +92,6 @@ def class_colours(n_classes: int) -> np.ndarray:
         out[i] = np.round(np.array(colorsys.hsv_to_rgb(h, 0.85, 0.95)) * 255)
     out[n_classes] = (160, 160, 160)
     return out
-
-
-def _write_bytes_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def _r(x, nd: int = 6):
@@ -212,7 +201,7 @@ def write_semantic_map_ply(
     header += [f"element vertex {len(pts)}", "property float x", "property float y", "property float z",
                "property uchar red", "property uchar green", "property uchar blue",
                "property uchar class", "property float confidence", "end_header"]
-    _write_bytes_atomic(Path(path), ("\n".join(header) + "\n").encode("ascii") + v.tobytes())
+    write_bytes_atomic(Path(path), ("\n".join(header) + "\n").encode("ascii") + v.tobytes())
 
 
 @dataclass(frozen=True)

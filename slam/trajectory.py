@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -36,17 +37,28 @@ def format_tum(traj: Trajectory) -> str:
     return "\n".join(lines) + ("\n" if lines else "")
 
 
-def write_text_atomic(path: str | Path, text: str) -> None:
-    """Write a file through a temporary file and a rename, so a reader never sees half of it
-    (the temporary file is removed when writing fails or is interrupted)."""
+def write_atomic(path: str | Path, write: Callable[[Path], object]) -> None:
+    """Write a file through a temporary file and a rename, so a reader never sees half of it:
+    `write(tmp)` writes the temporary file beside `path` (removed when writing fails or is
+    interrupted)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
-        tmp.write_text(text)
+        write(tmp)
         os.replace(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """`write_atomic` of a text."""
+    write_atomic(path, lambda tmp: tmp.write_text(text))
+
+
+def write_bytes_atomic(path: str | Path, data: bytes) -> None:
+    """`write_atomic` of bytes."""
+    write_atomic(path, lambda tmp: tmp.write_bytes(data))
 
 
 def write_tum(path: str | Path, traj: Trajectory) -> None:

@@ -4,13 +4,13 @@ loop closures instead."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
 from slam.config import SlamConfig
 from slam.errors import InputError
+from slam.trajectory import write_bytes_atomic
 
 
 def render_view(run_dir: Path, png: Path, config: SlamConfig | None = None) -> str:
@@ -48,9 +48,7 @@ def render_view(run_dir: Path, png: Path, config: SlamConfig | None = None) -> s
         what = f"trajectory: {len(est)} poses (the run has no semantic map)"
     else:
         raise InputError(run_dir, "nothing to view: no semantic_map.ply, landmarks.json or trajectory.tum")
-    tmp = png.with_name(f".{png.name}.tmp{os.getpid()}")
-    tmp.write_bytes(data)
-    os.replace(tmp, png)
+    write_bytes_atomic(png, data)
     return what
 
 

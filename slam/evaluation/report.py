@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +13,7 @@ from slam.config import EvaluationConfig
 from slam.errors import InputError
 from slam.evaluation.loops import LoopCandidates, LoopEvaluation, evaluate_loops
 from slam.evaluation.trajectory import TrajectoryMetrics, evaluate_trajectory
-from slam.trajectory import read_tum
+from slam.trajectory import read_tum, write_atomic
 
 LOOPS_CSV_HEADER = ["query_stamp", "match_stamp", "score", "inliers", "accepted"]
 _TRUE = {"1", "true", "yes"}
@@ -175,14 +174,10 @@ def write_pr_curve_png(ev: LoopEvaluation, path: str | Path) -> None:
     ax.set_title(f"loop closure PR, recall@100%P = {100 * ev.recall_at_100_precision:.1f} %")
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
-        fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
+        write_atomic(path, lambda tmp: fig.savefig(tmp, format="png"))
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
 
 
 def _table(rows: list[tuple[str, str]]) -> str:

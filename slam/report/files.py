@@ -6,7 +6,6 @@ Every reader tolerates a missing file (returns None) and turns a malformed one i
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
@@ -15,6 +14,7 @@ import numpy as np
 
 from slam.errors import InputError
 from slam.jsonio import read_json
+from slam.trajectory import write_bytes_atomic
 
 THUMBNAIL_DIR = "thumbnails"  # RUN_DIR/thumbnails/<stamp>.jpg, boxes already drawn
 
@@ -273,13 +273,7 @@ def save_keyframe_thumbnail(
     ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 85])
     if not ok:
         raise InputError(path, "JPEG encoding failed")
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_bytes(buf.tobytes())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    write_bytes_atomic(path, buf.tobytes())
     return path
 
 
