@@ -566,6 +566,11 @@ class PoseGraph:
         """The map segment of keyframe `kf_id`, named by its first keyframe's id."""
         return self._segment[int(kf_id)]
 
+    @property
+    def num_segments(self) -> int:
+        """Map segments (connected parts of the graph): one prior each."""
+        return len(self._segment_prior)
+
     def segments(self) -> dict[int, list[int]]:
         """Keyframe ids of every map segment (a connected part of the graph), by segment id."""
         out: dict[int, list[int]] = {}

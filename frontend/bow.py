@@ -102,18 +102,25 @@ class BowDatabase:
                 out[k] = float(np.minimum(qv[iq], v[ic]).sum())
         return out
 
+    def _common_words(self, qw: np.ndarray) -> np.ndarray | None:
+        """Inverted index: how many of the query's (unique) words each document shares, or None
+        when no document shares any."""
+        if not self._kf_ids or len(qw) == 0:
+            return None
+        known = qw[qw < len(self._postings)]
+        lists = [self._postings[w] for w in known if self._postings[w]]
+        if not lists:
+            return None
+        return np.bincount(np.concatenate([np.asarray(p, dtype=np.int64) for p in lists]), minlength=len(self._kf_ids))
+
     def rank(self, word_ids: np.ndarray, min_common_words: float, top: int) -> list[Candidate]:
         """The `top` keyframes with the best raw L1 score against a frame, best first, among
         those sharing at least `min_common_words` of its words: relocalisation, where there is
         no recent keyframe to normalise by and every keyframe (recent ones too) may match."""
         qw, _ = self.histogram(np.asarray(word_ids))
-        if not self._kf_ids or len(qw) == 0:
+        common = self._common_words(qw)
+        if common is None:
             return []
-        known = qw[qw < len(self._postings)]
-        lists = [self._postings[w] for w in known if self._postings[w]]
-        if not lists:
-            return []
-        common = np.bincount(np.concatenate([np.asarray(p, dtype=np.int64) for p in lists]), minlength=len(self._kf_ids))
         rows = np.flatnonzero(common >= max(min_common_words * len(qw), 1))
         if len(rows) == 0:
             return []
@@ -140,13 +147,9 @@ class BowDatabase:
         ref = float(self.scores(word_ids, recent).max()) if len(recent) else 0.0
         if ref < c.min_reference_score:
             return []
-        # inverted index: documents sharing words with the query, and how many
-        known = qw[qw < len(self._postings)]
-        lists = [self._postings[w] for w in known if self._postings[w]]
-        if not lists:
+        common = self._common_words(qw)
+        if common is None:
             return []
-        rows_all = np.concatenate([np.asarray(p, dtype=np.int64) for p in lists])
-        common = np.bincount(rows_all, minlength=len(self._kf_ids))
         stamps = np.asarray(self._stamps_s)
         old = stamps < stamp_s - c.exclude_recent_s
         if exempt_kfs:

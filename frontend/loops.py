@@ -192,7 +192,7 @@ class LoopDetector:
         the matched keyframe) and is `plausible` (the caller's test of the pose it implies, e.g.
         how far the camera can have moved while lost), else None. The frame does not enter the
         database."""
-        if len(features) < config.min_features or int(features.has_depth.sum()) < config.min_features:
+        if features.num_with_depth < config.min_features:
             return None
         self.relocalisation_queries += 1
         strongest = features.strongest(self.config.bow_features)

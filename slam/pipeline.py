@@ -347,7 +347,7 @@ def run_pipeline(
     frames = iter(source)
     # per-frame results are kept for the frames fully processed: `frames_done` of them, the last
     # one `last_frame` (index, stamp); a stop mid-frame drops that frame's partial results
-    frames_done, last_frame, end_of_input = 0, None, False
+    frames_done, last_frame = 0, None
     stop: tuple[str, BaseException | None] | None = None  # (reason, exception) of an early stop
     stopper = _StopOnSignal().install()
     try:
@@ -360,7 +360,6 @@ def run_pipeline(
             try:
                 frame = next(frames)
             except StopIteration:
-                end_of_input = True
                 break
             if monitor.check(frame).skip:  # a duplicate or out-of-order stamp: reported, not processed
                 seconds["decode"] += time.perf_counter() - t0
@@ -409,8 +408,10 @@ def run_pipeline(
                     rec.log_keyframe(kf.kf_id, kf.stamp_s, graph.pose(kf.kf_id))
                 stopper.stage = "loops"
                 t5 = time.perf_counter()
-                segment = graph.segment_of(kf.kf_id)
-                other_segments = frozenset(k for k in graph.keyframe_ids if graph.segment_of(k) != segment)
+                other_segments = frozenset()
+                if graph.num_segments > 1:  # keyframes of the other segments may be candidates though recent
+                    segment = graph.segment_of(kf.kf_id)
+                    other_segments = frozenset(k for k in graph.keyframe_ids if graph.segment_of(k) != segment)
                 verifications = detector.process(kf, other_segments)
                 t6 = time.perf_counter()
                 seconds["backend"] += t5 - t4
