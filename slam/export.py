@@ -145,7 +145,11 @@ def write_landmarks_json(
 def read_landmarks_json(path: str | Path) -> list[LandmarkRecord]:
     """The landmarks of a landmarks.json file (InputError naming the file when it is not one)."""
     path = Path(path)
-    doc = read_json(path, "landmarks file")
+    return landmarks_from_doc(read_json(path, "landmarks file"), path)
+
+
+def landmarks_from_doc(doc, path: Path) -> list[LandmarkRecord]:
+    """The landmarks of landmarks.json's parsed JSON `doc` (`path` names the file in errors)."""
     if not isinstance(doc, dict) or doc.get("format") != FORMAT or not isinstance(doc.get("landmarks"), list):
         raise InputError(path, f"not a landmarks file (expected format '{FORMAT}' and a list 'landmarks')")
     out = []

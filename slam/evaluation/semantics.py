@@ -214,7 +214,7 @@ def evaluate_semantics_run(
     """Evaluate RUN_DIR (trajectory.tum, landmarks.json, optional semantic_map.ply) against
     GT_DIR (groundtruth.tum, objects.json)."""
     from slam.evaluation.trajectory import evaluate_trajectory
-    from slam.export import read_landmarks_json, read_semantic_map_ply
+    from slam.export import landmarks_from_doc, read_semantic_map_ply
     from slam.trajectory import read_tum
 
     run, gt = Path(run_dir), Path(gt_dir)
@@ -226,8 +226,8 @@ def evaluate_semantics_run(
     S = metrics.T_gt_est
     aliases = config.semantic_class_aliases
     objects = read_objects_json(gt / "objects.json", aliases)
-    lms = read_landmarks_json(run / "landmarks.json")
     doc = read_json(run / "landmarks.json", "landmarks file")
+    lms = landmarks_from_doc(doc, run / "landmarks.json")
     listed = doc.get("classes") if isinstance(doc, dict) else None
     if isinstance(listed, list) and listed:  # the run's own classes (the detector's), mapped
         classes = list(dict.fromkeys(map_class(str(c), aliases) for c in listed if str(c) != BACKGROUND))
