@@ -17,11 +17,15 @@ A loop constraint is committed only when it is consistent with the graph (`add_l
    graph, so check 2 also catches an outlier that check 1 missed.
 Only then is the factor committed: iSAM2 is re-seeded from the trial optimum (a batch step, once
 per accepted loop) and iterated. A loop whose own residual at the current estimate is already
-under the gate skips the trial: as the estimate minimises the graph error, adding it raises the
-optimum's error by at most half that residual and leaves the loop at most that residual, so both
-checks of step 2 hold; it enters by an incremental iSAM2 update. That keeps the cost of the many
-loops of a revisit (after its first one removed the drift) from growing with the graph. A rejected loop never enters the graph, so the poses stay exactly
-as they were.
+under the gate skips both steps, since both would pass: the innovation (step 1) weights the same
+residual by a larger covariance, so it is smaller; and as the estimate minimises the graph error,
+adding the loop raises the optimum's error by at most half that residual and leaves the loop at
+most that residual (step 2). It enters by an incremental iSAM2 update. That keeps the cost of the
+many loops of a revisit (after its first one removed the drift) from growing with the graph: no
+joint marginal (whose cost grows with the Bayes tree between the two keyframes), no trial copy.
+The estimate itself is computed lazily: single poses from iSAM2 (`calculateEstimatePose3`), the
+whole estimate only when asked for (`poses()`, cached until the next update). A rejected loop
+never enters the graph, so the poses stay exactly as they were.
 
 Map segments: when tracking is lost and relocalisation fails, the pipeline starts a new segment
 (`add_keyframe(..., new_segment=True)`): a keyframe with its own prior and no edge to the rest, a
@@ -114,7 +118,8 @@ class PoseGraph:
         self.config = config
         self._isam = gtsam.ISAM2(self._isam_params())
         self._graph = gtsam.NonlinearFactorGraph()  # every committed factor (trial checks, error)
-        self._estimate = gtsam.Values()
+        self._values: gtsam.Values | None = gtsam.Values()  # the estimate, computed when asked for (None: stale)
+        self._poses_cache: dict[int, np.ndarray] | None = None
         self._kf_ids: list[int] = []
         self._kf_set: set[int] = set()
         # (from_kf, to_kf, measurement, Gaussian sigmas) of every committed between factor, for g2o
@@ -188,13 +193,13 @@ class PoseGraph:
                     X(prev), X(kf_id), measured, gtsam.noiseModel.Diagonal.Sigmas(sigmas)
                 )
             )
-            pose = self._estimate.atPose3(X(prev)).compose(measured)
+            pose = self._pose_of(prev).compose(measured)
             self._edges.append((prev, kf_id, measured, sigmas))
             self._segment[kf_id] = self._segment[prev]
         values.insert(X(kf_id), pose)
         self._graph.push_back(factors)
         self._isam.update(factors, values)
-        self._estimate = self._isam.calculateEstimate()
+        self._changed()
         self._kf_ids.append(kf_id)
         self._kf_set.add(kf_id)
 
@@ -221,7 +226,7 @@ class PoseGraph:
             return 0
         self._graph.push_back(factors)
         self._isam.update(factors, gtsam.Values())
-        self._estimate = self._isam.calculateEstimate()
+        self._changed()
         self._edges.extend(added)
         self._extra_edges += len(added)
         return len(added)
@@ -250,9 +255,37 @@ class PoseGraph:
         measured = _pose3(loop.T_match_query)
         gaussian = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
         gate = self._gate_chi2
+        factor = gtsam.BetweenFactorPose3(X(m), X(q), measured, self._loop_noise(gaussian))
+        check_factor = gtsam.BetweenFactorPose3(X(m), X(q), measured, gaussian)
+        T_m, T_q = self._pose_of(m), self._pose_of(q)
+        T_rel = T_m.between(T_q)
+        pair = gtsam.Values()
+        pair.insert(X(m), T_m)
+        pair.insert(X(q), T_q)
+        residual_now = float(2.0 * check_factor.error(pair))  # the loop's chi2 at the current estimate
+        if residual_now <= gate:
+            # The loop already fits the current estimate (the usual case once a revisit's first
+            # loop has removed the drift). Then every check below passes, so none is run:
+            # 1. the innovation r' (C + S)^-1 r, with C the graph's relative-pose covariance (PSD),
+            #    is at most the loop's own r' S^-1 r = residual_now <= gate;
+            # 2. since the estimate minimises the graph's error, adding the loop raises the
+            #    optimum's error by at most residual_now / 2 and leaves the loop a residual of at
+            #    most residual_now. An incremental iSAM2 update is enough (no joint marginal, no
+            #    copy, no LM, no re-seeding): this path costs the same at any graph size but for
+            #    iSAM2's own update.
+            self._graph.add(factor)
+            new = gtsam.NonlinearFactorGraph()
+            new.add(factor)
+            self._isam.update(new, gtsam.Values())
+            self._changed()
+            self._edges.append((m, q, measured, sigmas))
+            self._loops_accepted += 1
+            return LoopDecision(
+                True, f"consistent (fits the current estimate: residual chi2 {residual_now:.1f}, an upper bound of the innovation)",
+                q, m, residual_chi2=residual_now, error_increase=residual_now / 2, gate_chi2=gate,
+            )
 
         # 1. innovation against the current estimate with the graph's relative-pose covariance
-        T_rel = self._estimate.atPose3(X(m)).between(self._estimate.atPose3(X(q)))
         residual = gtsam.Pose3.Logmap(measured.between(T_rel))
         cov_rel = self._relative_covariance(m, q, T_rel)
         innovation = float(residual @ np.linalg.solve(cov_rel + np.diag(sigmas**2), residual))
@@ -264,26 +297,6 @@ class PoseGraph:
         # 2. trial optimisation on a copy; the iSAM2 graph is untouched until accepted. First with
         # the Gaussian loop (a robust kernel evaluated at the drifted estimate would down-weight
         # every true loop whose drift exceeds a few loop sigmas), then with the robust one from there.
-        factor = gtsam.BetweenFactorPose3(X(m), X(q), measured, self._loop_noise(gaussian))
-        check_factor = gtsam.BetweenFactorPose3(X(m), X(q), measured, gaussian)
-        residual_now = float(2.0 * check_factor.error(self._estimate))
-        if residual_now <= gate:
-            # the loop already fits the current estimate (the usual case once a revisit's first
-            # loop has removed the drift): since the estimate minimises the graph's error, adding
-            # the loop raises the optimum's error by at most residual_now / 2 and leaves the loop
-            # a residual of at most residual_now, so both checks of the trial pass without it.
-            # An incremental iSAM2 update is enough (no copy, no LM, no re-seeding).
-            self._graph.add(factor)
-            new = gtsam.NonlinearFactorGraph()
-            new.add(factor)
-            self._isam.update(new, gtsam.Values())
-            self._estimate = self._isam.calculateEstimate()
-            self._edges.append((m, q, measured, sigmas))
-            self._loops_accepted += 1
-            return LoopDecision(
-                True, f"consistent (fits the current estimate: residual chi2 {residual_now:.1f})", q, m,
-                innovation_chi2=innovation, residual_chi2=residual_now, error_increase=residual_now / 2, gate_chi2=gate,
-            )
         lm_params = gtsam.LevenbergMarquardtParams()
         lm_params.setMaxIterations(self.config.loop_check_max_iterations)
         result = self._estimate
@@ -308,7 +321,7 @@ class PoseGraph:
         self._isam.update(self._graph, result)
         for _ in range(self.config.loop_update_iterations - 1):
             self._isam.update()
-        self._estimate = self._isam.calculateEstimate()
+        self._changed()
         self._edges.append((m, q, measured, sigmas))
         self._loops_accepted += 1
         return LoopDecision(True, "consistent", q, m, gate_chi2=gate, **numbers)
@@ -415,7 +428,7 @@ class PoseGraph:
         self._isam.update(self._graph, result)
         for _ in range(c.loop_update_iterations - 1):
             self._isam.update()
-        self._estimate = self._isam.calculateEstimate()
+        self._changed()
         for lp, meas, s_lp, *_ in loop_factors:
             self._edges.append((int(lp.match_kf), int(lp.query_kf), meas, s_lp))
         self._merge_pending = {p: v for p, v in self._merge_pending.items() if move not in p}
@@ -440,7 +453,7 @@ class PoseGraph:
         result = gtsam.LevenbergMarquardtOptimizer(self._graph, self._estimate, params).optimize()
         self._isam = gtsam.ISAM2(self._isam_params())
         self._isam.update(self._graph, result)
-        self._estimate = self._isam.calculateEstimate()
+        self._changed()
         return float(self._graph.error(self._estimate))
 
     def add_landmark(self, lm_id: int, p_world_guess_m: np.ndarray) -> None:
@@ -484,7 +497,7 @@ class PoseGraph:
             return
         self._graph.push_back(factors)
         self._isam.update(factors, values)
-        self._estimate = self._isam.calculateEstimate()
+        self._changed()
         measurements = kept
         for m in measurements:
             lm = self._resolve_landmark(int(m.lm_id))
@@ -522,7 +535,7 @@ class PoseGraph:
             self._lm_segment[keep] = self._lm_segment[drop]
         self._graph.push_back(factors)
         self._isam.update(factors, values)
-        self._estimate = self._isam.calculateEstimate()
+        self._changed()
         self._lm_in_graph.discard(drop)
         self._lm_in_graph.add(keep)
 
@@ -532,6 +545,9 @@ class PoseGraph:
         """Current optimised world position (3,) m of every landmark in the graph (merged-away
         landmarks excluded), by landmark id."""
         return {k: np.asarray(self._estimate.atPoint3(L(k)), np.float64).copy() for k in sorted(self._lm_in_graph)}
+
+    def has_keyframe(self, kf_id: int) -> bool:
+        return int(kf_id) in self._kf_set
 
     def has_landmark(self, lm_id: int) -> bool:
         """Whether `lm_id` was added (observed or not; merged-away ids count: they resolve to
@@ -549,14 +565,17 @@ class PoseGraph:
         return self._lm_cross_segment_skipped
 
     def poses(self) -> dict[int, np.ndarray]:
-        """Current optimised `T_world_cam` (4x4, m) of every keyframe, by keyframe id."""
-        return {k: self._estimate.atPose3(X(k)).matrix() for k in self._kf_ids}
+        """Current optimised `T_world_cam` (4x4, m) of every keyframe, by keyframe id (a new dict;
+        the matrices are shared until the next update and must not be changed)."""
+        if self._poses_cache is None:
+            self._poses_cache = {k: self._estimate.atPose3(X(k)).matrix() for k in self._kf_ids}
+        return dict(self._poses_cache)
 
     def pose(self, kf_id: int) -> np.ndarray:
         """Current optimised `T_world_cam` (4x4, m) of keyframe `kf_id`."""
         if int(kf_id) not in self._kf_set:
             raise KeyError(f"keyframe {kf_id} is not in the graph")
-        return self._estimate.atPose3(X(int(kf_id))).matrix()
+        return self._pose_of(int(kf_id)).matrix()
 
     @property
     def keyframe_ids(self) -> list[int]:
@@ -610,6 +629,25 @@ class PoseGraph:
 
     # --- helpers -----------------------------------------------------------------------------
 
+    @property
+    def _estimate(self) -> gtsam.Values:
+        """iSAM2's current estimate of every variable, computed on first use after an update (the
+        full estimate costs O(variables); a run mostly needs single poses: `_pose_of`)."""
+        if self._values is None:
+            self._values = self._isam.calculateEstimate()
+        return self._values
+
+    def _pose_of(self, kf_id: int) -> gtsam.Pose3:
+        """One keyframe's current estimate, without computing the others."""
+        if self._values is not None:
+            return self._values.atPose3(X(kf_id))
+        return self._isam.calculateEstimatePose3(X(kf_id))
+
+    def _changed(self) -> None:
+        """After every iSAM2 update (or re-seeding): the estimate and the poses are stale."""
+        self._values = None
+        self._poses_cache = None
+
     def _isam_params(self) -> gtsam.ISAM2Params:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(self.config.relinearize_threshold)
@@ -647,13 +685,7 @@ class PoseGraph:
         return gtsam.noiseModel.Robust.Create(m_estimator, gaussian)
 
     def _loop_noise(self, gaussian):
-        kernel = self.config.loop_robust_kernel
-        width = self.config.loop_robust_width
-        est = gtsam.noiseModel.mEstimator
-        if kernel == "none":
-            return gaussian
-        m_estimator = {"cauchy": est.Cauchy, "huber": est.Huber, "dcs": est.DCS}[kernel].Create(width)
-        return gtsam.noiseModel.Robust.Create(m_estimator, gaussian)
+        return self._robust(gaussian, self.config.loop_robust_kernel, self.config.loop_robust_width)
 
     def _relative_covariance(self, m: int, q: int, T_rel: gtsam.Pose3) -> np.ndarray:
         """Covariance (6x6, tangent of T_rel, rotation first) of T_match_query = T_m^-1 T_q from

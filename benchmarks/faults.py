@@ -33,10 +33,9 @@ Checks (each run must pass every one; the script exits 1 otherwise):
 - exit status 0;
 - the fault is reported: the offline monitor's issue for the kind (drop: stamp_gap, duplicate:
   duplicate_stamp, reorder: out_of_order_stamp, black: black, depth_holes, zero_depth: no_depth,
-  noise, blur) is in the run's report.json "input_checks"; corrupt/truncate: the source's
-  "problems" name the skipped frames; kidnap: report.json "tracking" has a lost episode (or the
-  odometry lost frames) from the kidnap on; desync has no input check (slam/input_checks.py
-  says why) and is judged on the other checks only;
+  noise, blur, desync) is in the run's report.json "input_checks" (desync: with its estimated
+  lag_frames shown); corrupt/truncate: the source's "problems" name the skipped frames; kidnap:
+  report.json "tracking" has a lost episode (or the odometry lost frames) from the kidnap on;
 - no false loop accepted;
 - no more duplicate landmarks than the clean run;
 - ATE of the estimated frames <= max(ATE_BOUND_FACTOR x clean, clean + ATE_BOUND_MARGIN_M).
@@ -84,7 +83,7 @@ BAG_KINDS = ("duplicate", "reorder", "corrupt", "truncate")  # written as ROS1 b
 CLEAN_BAG_SPEC = "drop:0"  # a fault that changes nothing: the clean bag the bag faults are compared with
 EXPECTED_ISSUE = {
     "drop": "stamp_gap", "duplicate": "duplicate_stamp", "reorder": "out_of_order_stamp", "black": "black",
-    "depth_holes": "depth_holes", "zero_depth": "no_depth", "noise": "noise", "blur": "blur",
+    "depth_holes": "depth_holes", "zero_depth": "no_depth", "noise": "noise", "blur": "blur", "desync": "desync",
 }  # fmt: skip
 
 
@@ -188,14 +187,13 @@ def reported(kind: str, res: dict, offline: dict) -> tuple[str | None, str]:
         if lost:
             return True, f"odometry lost {lost}"
         return False, "no lost frames"
-    if kind == "desync":
-        return None, "no check (see slam/input_checks.py)"
     issue = EXPECTED_ISSUE[kind]
     off = f"offline {issue}: {offline.get(issue, {}).get('frames', 0)} fr"
     if ic is None:
         return None, f"run: no input_checks; {off}"
     got = ic.get(issue, {}).get("frames", 0)
-    return got > 0, f"{issue}: {got} fr ({', '.join(sorted(ic))})"
+    lag = f", lag {ic[issue]['lag_frames']:+d} fr" if got and ic[issue].get("lag_frames") is not None else ""
+    return got > 0, f"{issue}: {got} fr{lag} ({', '.join(sorted(ic))})"
 
 
 def section_text(text: str, camera) -> str:

@@ -79,6 +79,10 @@ loops:
   enabled: true              # detect loops at all
   word_radius_bits: 48       # a descriptor joins the nearest word within this distance, else founds one, bits
   bow_features: 400          # strongest keypoints of a keyframe that enter its bag of words, count
+  vocabulary_index_min_words: 65536  # from this many words on, search a FAISS binary HNSW index (0: always), count
+  vocabulary_hnsw_neighbours: 16     # HNSW links per word (FAISS M), count
+  vocabulary_hnsw_ef_search: 64      # HNSW search beam width (FAISS efSearch), count
+  vocabulary_hnsw_ef_construction: 40  # HNSW construction beam width (FAISS efConstruction), count
   exclude_recent_s: 10.0     # no candidates from the last this many seconds, s
   normalization_keyframes: 3 # normalise by the best score against this many most recent keyframes, count
   min_reference_score: 0.01  # skip the query when its score against recent keyframes is below this, score
@@ -144,7 +148,7 @@ backend:
   loop_gate_probability: 0.999       # chi-square (6 dof) quantile of the loop consistency gate
   loop_check_max_iterations: 50      # Levenberg-Marquardt iterations of a loop's trial optimisation
   loop_update_iterations: 2          # iSAM2 update iterations after an accepted loop
-  relinearize_threshold: 0.01        # iSAM2 relinearisation threshold, rad or m (tangent delta)
+  relinearize_threshold: 0.05        # iSAM2 relinearisation threshold, rad or m (tangent delta)
   relinearize_skip: 1                # iSAM2 relinearises every N updates
   final_optimisation: true          # one batch LM optimisation of the whole graph at the end of a run
   landmark_robust_kernel: cauchy     # robust M-estimator on landmark observation factors: cauchy, huber, dcs, none
@@ -166,7 +170,8 @@ evaluation:
   loop_pose_max_error_deg: 5.0       # ... and rotation, deg
   landmark_match_distance_m: 0.5     # eval semantics: landmark matches a GT object of its class this close, m
   landmark_position: box_centre    # eval semantics compares box centres (box_centre) or centroids (centroid)
-  landmark_min_gt_frames: 10         # GT objects boxed in fewer frames are not counted in recall, frames
+  landmark_min_gt_frames: 10         # GT objects boxed in fewer frames (within range) are not counted in recall, frames
+  landmark_max_gt_distance_m: 4.0    # only frames with the camera this close to the box count for that, m (0: any)
   semantic_box_margin_m: 0.03        # map points within this of a GT object's box take its class, m
   semantic_class_aliases: {desk: table, tv: monitor}   # GT class -> project class (others by name)
 
@@ -262,6 +267,7 @@ landmarks:
 semantic_stage:
   detect_on_keyframes: true      # detector also on every frame that becomes a keyframe, -
   track_image_scale: 1.0         # box tracking on the grey image resized by this factor, -
+  stale_box_inside_fraction: 0.5 # unconfirmed tracked box this much inside a confirmed same-class box: a drifted copy, left out, ratio
   up_axis_from_first_keyframe: true  # landmarks' up = first keyframe camera's -y snapped to a world axis (false: landmarks.up_axis)
   thumbnail_every_n_keyframes: 5 # thumbnail with tracked boxes of every N-th keyframe, keyframes
   max_thumbnails: 48             # thumbnails kept at most (then every other dropped, N doubled), count
@@ -366,3 +372,12 @@ input_checks:
   noise_neighbour_grey: 60.0  # noise: an isolated pixel differs from its right and lower neighbours by more than this, grey levels
   blur_ratio: 0.45           # blur: mean 1-px grey difference along rows or along columns under this x its running median, ratio
   relearn_after_frames: 150  # a running median that has flagged this many frames in a row starts again from the current frames (a lasting scene change; 0 = never), frames
+  desync_max_lag_frames: 5   # desync: lags tried between depth and colour, -N..N, frames
+  desync_depth_step_m: 0.1   # desync: a depth edge is a jump over this between neighbouring subsampled pixels, both with depth, m
+  desync_depth_step_fraction: 0.05  # desync: a depth edge also jumps over this fraction of the nearer depth, fraction
+  desync_min_edge_px: 20     # desync: a frame with fewer depth-edge subsampled pixels is not scored, px
+  desync_min_spread: 1.3     # desync: frames whose best lag scores under this x their worst are uninformative (camera barely moving), ratio
+  desync_lag_ratio: 1.5      # desync: a frame votes for its best non-zero lag when that lag scores at least this x lag 0, ratio
+  desync_min_peak: 1.6       # desync: only judged while the median over recent frames of best lag score / median lag score is at least this (depth registered to colour), ratio
+  desync_window_frames: 15   # desync: a frame is flagged when the median vote of this many recent informative frames is its lag (within 1), frames
+  desync_registration_frames: 60  # desync: the registration median (desync_min_peak) is over this many recent informative frames, frames

@@ -9,6 +9,8 @@ refinement, not a place-recognition guess: a PnP that lands far from that pose i
 
 from __future__ import annotations
 
+from typing import Mapping
+
 import numpy as np
 
 from slam.config import CovisibilityConfig
@@ -85,7 +87,12 @@ class CovisibilityEdges:
         self.attempts = 0
         self.failures: dict[str, int] = {}
 
-    def process(self, kf: Keyframe, poses: dict[int, np.ndarray]) -> list[OdometryEdge]:
+    @property
+    def recent_kf_ids(self) -> list[int]:
+        """Ids of the earlier keyframes the next `process` call tries (its `poses` need these and the new one's)."""
+        return [k.kf_id for k in self._recent]
+
+    def process(self, kf: Keyframe, poses: Mapping[int, np.ndarray]) -> list[OdometryEdge]:
         c = self.config
         out: list[OdometryEdge] = []
         if c.enabled:

@@ -121,7 +121,13 @@ class LoopDetector:
     def __init__(self, config: LoopsConfig, camera: CameraIntrinsics) -> None:
         self.config = config
         self.K = camera.K
-        self.vocabulary = OnlineVocabulary(config.word_radius_bits)
+        self.vocabulary = OnlineVocabulary(
+            config.word_radius_bits,
+            index_min_words=config.vocabulary_index_min_words,
+            hnsw_neighbours=config.vocabulary_hnsw_neighbours,
+            hnsw_ef_search=config.vocabulary_hnsw_ef_search,
+            hnsw_ef_construction=config.vocabulary_hnsw_ef_construction,
+        )
         self.database = BowDatabase(config)
         self.consistency = TemporalConsistency(config.temporal_consistency, config.island_keyframes)
         self._keyframes: dict[int, Keyframe] = {}

@@ -8,17 +8,32 @@ evaluated on would flatter the results); a small shipped vocabulary generalises 
 scenes. An online vocabulary (as in iBoW-LCD / OBIndex) adapts to whatever scene is mapped and
 works the same on bags, datasets and synthetic worlds. A word is the first descriptor that
 founded it; a descriptor joins the nearest word within `radius_bits` (Hamming), else it founds a
-new word. Revisited places reuse many of their words, but not all: on the long synthetic run
+new word.
+
+Revisited places reuse many of their words, but not all: on the long synthetic run
 (benchmarks/long_run.py) about 175 words are founded per keyframe even in rooms already seen, so
-the vocabulary grows with time too. Quantisation is exhaustive (OpenCV's Hamming brute force, in
-chunks of `CHUNK_WORDS`: its matcher refuses 2^18 stored descriptors or more), fine for the
-hundreds of thousands of words of a house-sized map over an hour; a larger map would want an LSH
-or tree index and the pruning of words seen once.
+the vocabulary grows with time. The nearest-word search therefore has two regimes:
+
+- Exhaustive (OpenCV's Hamming brute force, in chunks of `CHUNK_WORDS`: its matcher refuses 2^18
+  stored descriptors or more) while the vocabulary has fewer than `index_min_words` words: exact,
+  and cheap for the tens of thousands of words of a room-sized run (60 ms per keyframe at 62,000
+  words on this 2-core machine, and linear in the words).
+- From `index_min_words` on, a FAISS binary HNSW graph (`faiss.IndexBinaryHNSW`, built once from
+  all words at the switch, then grown word by word): about 15 ms per keyframe's 400 descriptors at
+  500,000 words against 570 ms exhaustive, and nearly flat in the words (logarithmic). It is
+  approximate: on real ORB descriptors (7-Scenes + synthetic, 500,000 words) with `ef_search`
+  64 it finds a word within the radius for 95 % of the descriptors that have one (the rest found
+  new words), the very nearest word for 79 % (89 % at the same distance); it never returns a word
+  beyond the radius, since the distance it returns is the true Hamming distance.
+
+FAISS runs one thread here (`faiss.omp_set_num_threads(1)`) so graph construction is
+reproducible and does not compete with the pipeline's other stages.
 """
 
 from __future__ import annotations
 
 import cv2
+import faiss
 import numpy as np
 
 
@@ -26,13 +41,25 @@ CHUNK_WORDS = 1 << 17  # words matched at once (OpenCV's BFMatcher refuses >= 2^
 
 
 class OnlineVocabulary:
-    """Binary words of 32-byte ORB descriptors, grown on demand."""
+    """Binary words of 32-byte ORB descriptors, grown on demand; exhaustive search below
+    `index_min_words` words, a FAISS binary HNSW index from there on (0: always the index)."""
 
-    def __init__(self, radius_bits: int, descriptor_bytes: int = 32) -> None:
+    def __init__(
+        self,
+        radius_bits: int,
+        descriptor_bytes: int = 32,
+        index_min_words: int = 1 << 16,
+        hnsw_neighbours: int = 16,
+        hnsw_ef_search: int = 64,
+        hnsw_ef_construction: int = 40,
+    ) -> None:
         self.radius_bits = radius_bits
         self._words = np.zeros((1024, descriptor_bytes), dtype=np.uint8)
         self._size = 0
         self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
+        self.index_min_words = index_min_words
+        self._hnsw_params = (hnsw_neighbours, hnsw_ef_search, hnsw_ef_construction)
+        self._index: faiss.IndexBinaryHNSW | None = None
 
     def __len__(self) -> int:
         return self._size
@@ -40,6 +67,11 @@ class OnlineVocabulary:
     @property
     def words(self) -> np.ndarray:
         return self._words[: self._size]
+
+    @property
+    def indexed(self) -> bool:
+        """True once the search goes through the HNSW index (the vocabulary passed `index_min_words`)."""
+        return self._index is not None
 
     def _append(self, descriptors: np.ndarray) -> np.ndarray:
         n = len(descriptors)
@@ -50,7 +82,37 @@ class OnlineVocabulary:
         ids = np.arange(self._size, self._size + n)
         self._words[self._size : self._size + n] = descriptors
         self._size += n
+        if self._index is not None:
+            self._index.add(descriptors)  # FAISS ids are insertion order: the same as ours
+        elif self._size >= self.index_min_words:
+            self._build_index()
         return ids
+
+    def _build_index(self) -> None:
+        neighbours, ef_search, ef_construction = self._hnsw_params
+        faiss.omp_set_num_threads(1)
+        index = faiss.IndexBinaryHNSW(8 * self._words.shape[1], neighbours)
+        index.hnsw.efConstruction = ef_construction
+        index.hnsw.efSearch = ef_search
+        index.add(np.ascontiguousarray(self.words))
+        self._index = index
+
+    def _nearest_exhaustive(self, descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = len(descriptors)
+        best = np.full(n, np.iinfo(np.int64).max, dtype=np.int64)
+        ids = np.full(n, -1, dtype=np.int64)
+        for start in range(0, self._size, CHUNK_WORDS):
+            chunk = self._words[start : min(start + CHUNK_WORDS, self._size)]
+            for m in self._matcher.match(descriptors, chunk):
+                if m.distance < best[m.queryIdx]:
+                    best[m.queryIdx] = int(m.distance)
+                    ids[m.queryIdx] = start + m.trainIdx
+        return ids, best
+
+    def _nearest_indexed(self, descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        faiss.omp_set_num_threads(1)
+        distance_bits, ids = self._index.search(descriptors, 1)
+        return ids[:, 0].astype(np.int64), distance_bits[:, 0].astype(np.int64)
 
     def quantize(self, descriptors: np.ndarray, grow: bool = True) -> np.ndarray:
         """Word id of every descriptor (N,) int64; -1 for a descriptor without a word within the
@@ -61,13 +123,10 @@ class OnlineVocabulary:
         if n == 0:
             return ids
         if self._size > 0:
-            best = np.full(n, np.inf)
-            for start in range(0, self._size, CHUNK_WORDS):
-                chunk = self._words[start : min(start + CHUNK_WORDS, self._size)]
-                for m in self._matcher.match(descriptors, chunk):
-                    if m.distance <= self.radius_bits and m.distance < best[m.queryIdx]:
-                        best[m.queryIdx] = m.distance
-                        ids[m.queryIdx] = start + m.trainIdx
+            search = self._nearest_indexed if self._index is not None else self._nearest_exhaustive
+            nearest, distance_bits = search(descriptors)
+            ok = (nearest >= 0) & (distance_bits <= self.radius_bits)
+            ids[ok] = nearest[ok]
         if grow:
             new = np.flatnonzero(ids < 0)
             if len(new):

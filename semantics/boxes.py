@@ -31,6 +31,18 @@ def iou_matrix(a_xyxy: np.ndarray, b_xyxy: np.ndarray) -> np.ndarray:
     return out
 
 
+def inside_fraction_matrix(a_xyxy: np.ndarray, b_xyxy: np.ndarray) -> np.ndarray:
+    """(N, M) fraction of each box `a` (N, 4)'s area that lies inside box `b` (M, 4); 0 for a
+    degenerate `a`."""
+    a = np.asarray(a_xyxy, dtype=np.float64).reshape(-1, 4)
+    b = np.asarray(b_xyxy, dtype=np.float64).reshape(-1, 4)
+    w = np.clip(np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
+    h = np.clip(np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
+    area = box_area(a)[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(area > 0, w * h / np.where(area > 0, area, 1.0), 0.0)
+
+
 def iou(a_xyxy: np.ndarray, b_xyxy: np.ndarray) -> float:
     """IoU of two single boxes."""
     return float(iou_matrix(a_xyxy, b_xyxy)[0, 0])

@@ -83,7 +83,7 @@ class BackendConfig(_Section):
         2, ge=1, description="iSAM2 update iterations after an accepted loop, -"
     )
     relinearize_threshold: float = Field(
-        0.01, gt=0, description="iSAM2 relinearisation threshold on the tangent delta, rad or m"
+        0.05, gt=0, description="iSAM2 relinearisation threshold on the tangent delta (the run ends with one batch optimisation, backend.final_optimisation, which the outputs come from), rad or m"
     )
     relinearize_skip: int = Field(1, ge=1, description="iSAM2 relinearises every N updates, -")
     final_optimisation: bool = Field(
@@ -139,7 +139,10 @@ class EvaluationConfig(_Section):
         "box_centre", description="`slam eval semantics` compares landmark and object box centres, or centroids, -"
     )
     landmark_min_gt_frames: int = Field(
-        10, ge=0, description="ground-truth objects with a 2D box in fewer frames are not counted in recall, frames"
+        10, ge=0, description="ground-truth objects with a 2D box in fewer frames (seen from within landmark_max_gt_distance_m) are not counted in recall, frames"
+    )
+    landmark_max_gt_distance_m: float = Field(
+        4.0, ge=0, description="only frames whose camera is within this of an object's box count towards landmark_min_gt_frames (the sensor gives no depth farther; 0: any distance), m"
     )
     semantic_box_margin_m: float = Field(
         0.03, ge=0, description="map points within this of a ground-truth object's box take its class, m"
@@ -436,6 +439,10 @@ class LoopsConfig(_Section):
     enabled: bool = Field(True, description="detect loops at all")
     word_radius_bits: int = Field(48, ge=1, le=256, description="a descriptor joins the nearest word within this distance, else founds a new word, bits")
     bow_features: int = Field(400, ge=10, description="strongest keypoints of a keyframe that enter its bag of words, count")
+    vocabulary_index_min_words: int = Field(65536, ge=0, description="from this many vocabulary words on, the nearest word is searched in a FAISS binary HNSW index instead of exhaustively (0: always the index), count")
+    vocabulary_hnsw_neighbours: int = Field(16, ge=2, le=256, description="HNSW graph links per word (FAISS M), count")
+    vocabulary_hnsw_ef_search: int = Field(64, ge=1, description="HNSW search beam width (FAISS efSearch): larger finds the nearest word more often, slower, count")
+    vocabulary_hnsw_ef_construction: int = Field(40, ge=1, description="HNSW construction beam width (FAISS efConstruction), count")
     exclude_recent_s: float = Field(10.0, ge=0.0, description="no candidates from the last this many seconds of the trajectory, s")
     normalization_keyframes: int = Field(3, ge=1, description="normalise scores by the best score against this many most recent keyframes, count")
     min_reference_score: float = Field(0.01, ge=0.0, description="skip the query when its score against recent keyframes is below this, score")
@@ -585,6 +592,9 @@ class SemanticStageConfig(_Section):
     track_image_scale: float = Field(
         1.0, gt=0, le=1, description="box tracking runs on the grey image resized by this factor (boxes scaled back), -"
     )
+    stale_box_inside_fraction: float = Field(
+        0.5, gt=0, le=1, description="on a keyframe, a tracked box the detector did not confirm that lies by at least this fraction of its area inside a confirmed box of its class is a drifted copy of it and is left out of labels and objects, ratio"
+    )
     up_axis_from_first_keyframe: bool = Field(
         True, description="landmarks' up axis: the first keyframe camera's -y snapped to the nearest world axis (a run's world is its first camera's frame); false: landmarks.up_axis, -"
     )
@@ -615,6 +625,15 @@ class InputChecksConfig(_Section):
     noise_neighbour_grey: float = Field(60.0, ge=0, le=255, description="noise: an isolated pixel differs from its right and lower neighbours by more than this, grey levels")
     blur_ratio: float = Field(0.45, gt=0, lt=1, description="blur: mean 1-px grey difference along rows or along columns under this x its running median, ratio")
     relearn_after_frames: int = Field(150, ge=0, description="a running median that has flagged this many frames in a row starts again from the current frames (a lasting scene change; 0 = never), frames")
+    desync_max_lag_frames: int = Field(5, ge=1, le=15, description="desync: lags tried between depth and colour, -N..N, frames")
+    desync_depth_step_m: float = Field(0.1, gt=0, description="desync: a depth edge is a jump over this between neighbouring subsampled pixels, both with depth, m")
+    desync_depth_step_fraction: float = Field(0.05, ge=0, description="desync: a depth edge also jumps over this fraction of the nearer depth, fraction")
+    desync_min_edge_px: int = Field(20, ge=1, description="desync: a frame with fewer depth-edge subsampled pixels is not scored, px")
+    desync_min_spread: float = Field(1.3, ge=1, description="desync: frames whose best lag scores under this x their worst are uninformative (camera barely moving), ratio")
+    desync_lag_ratio: float = Field(1.5, gt=1, description="desync: a frame votes for its best non-zero lag when that lag scores at least this x lag 0, ratio")
+    desync_min_peak: float = Field(1.6, gt=1, description="desync: only judged while the median over recent frames of best lag score / median lag score is at least this (depth registered to colour), ratio")
+    desync_window_frames: int = Field(15, ge=3, description="desync: a frame is flagged when the median vote of this many recent informative frames is its lag (within 1), frames")
+    desync_registration_frames: int = Field(60, ge=3, description="desync: the registration median (desync_min_peak) is over this many recent informative frames, frames")
 
 
 class SlamConfig(_Section):

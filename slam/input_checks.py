@@ -18,10 +18,11 @@ Issues (thresholds in the `input_checks` config section, `InputChecksConfig`):
 | `depth_holes` | valid depth fraction below `depth_holes_ratio` x the median of recent healthy frames | no |
 | `noise` | more than `noise_max_fraction` of the pixels pure black/white and unlike their neighbours | no |
 | `blur` | mean 1-px grey difference along the rows, or along the columns, below `blur_ratio` x its recent healthy median | no |
+| `desync` | depth edges line up with the colour of another frame (lag within `desync_max_lag_frames`) better than with their own, over a window of recent frames | no |
 
 Everything is measured on a subsample (every `stride_px`-th pixel of every `stride_px`-th row
 and column; the 1-px differences along every `stride_px`-th full row and column), so a 640x480
-frame costs well under a millisecond. The running medians (frame rate, valid depth fraction,
+frame costs under a millisecond (about 0.3 ms; the desync test adds about 0.4 ms). The running medians (frame rate, valid depth fraction,
 1-px differences) are over a window of recent healthy frames only, so a fault that lasts does not
 become the new normal; relative tests (`stamp_gap`, `depth_holes`, `blur`) wait for
 `min_history_frames` healthy frames, so a fault present from the first frame is not seen by
@@ -29,18 +30,43 @@ them. A median that has flagged `relearn_after_frames` frames in a row starts ag
 change of scene). Colour checks (noise, blur) are skipped on black or saturated frames.
 
 A reordered pair of frames shows as a `stamp_gap` (the later frame first) then an
-`out_of_order_stamp` (skipped). Colour-depth desynchronisation (`slam perturb --fault desync`)
-is not detected. Tried: the colour step at depth edges over the colour step elsewhere (2.5-3.5
-on registered synthetic frames, where object boundaries are colour edges); 3 frames of delay
-bring it to ~0.35 of its running median, but clean frames dip to 0.37 (views with few depth
-edges), and on 7-Scenes, whose depth is not registered to colour, it is ~1 with or without delay.
-Its effect shows in the odometry instead.
+`out_of_order_stamp` (skipped).
+
+Colour-depth desynchronisation (`slam perturb --fault desync:N`) is a relative test, a frame
+against its neighbours (an absolute "colour step at depth edges" score varies with the view more
+than a delay changes it). The last K = `desync_max_lag_frames` frames' depth edges (jumps between
+neighbouring subsampled pixels over `desync_depth_step_m` and `desync_depth_step_fraction` of the
+nearer depth, along rows and along columns) and colour steps (1-px steps of the grey subsample
+over their frame mean) are kept. For the newest frame t, lag l >= 0 pairs the depth of frame t-l
+with the colour of t (depth from l frames later than its colour, what `desync:l` writes), l < 0
+the depth of t with the colour of t-|l|; score = mean normalised colour step across the depth
+edges, same direction (1: no alignment). A frame with too few edges, or whose lags all score
+within `desync_min_spread` of each other (a still camera), is no evidence. Any other frame votes
+for its best lag if that is not 0 and scores `desync_lag_ratio` x lag 0, else for 0; it is
+flagged `desync` when the median vote of the last `desync_window_frames` such frames is non-zero
+and within 1 of its own best lag (so a delay is reported about half a window after it starts);
+report.json adds `lag_frames`, the median estimate (> 0: depth from later frames than its
+colour). All this is judged only while depth looks registered to colour: the median over the
+last `desync_registration_frames` informative frames of best score / median score over the lags
+is at least `desync_min_peak` (one sharp peak).
+
+Measured (K = 5): on the default synthetic walk the lag-0 score is 2.0-4.1 (10th-90th
+percentile), the best lag is 0 on 99 % of the frames and the registration median stays at
+1.9-3.2; with `desync:3@120-180` the best lag is +3 on every scored frame of the fault, at 2.3 x
+the lag-0 score (median), and 49 of its 60 frames are flagged (lag +3; lags 1, 2 and 5 are found
+the same way, 6 only in part, as 4). 7-Scenes depth is not registered to colour: lag-0 scores
+0.9-1.9, the best lag wanders (0 on 9 % of the frames), the registration median stays at
+1.2-1.4 over 1000 frames, so the test is never judged there: no false alarm, and a desync on
+7-Scenes is not reported (a known gap). The sharp peak does not depend on the lag, so a desync
+present from the first frame is found too (`desync:3` on the whole walk: from frame 19, 305 of
+360 frames). A delay longer than K frames, or one while the camera barely moves, is not seen;
+its effect shows in the odometry instead.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -71,8 +97,12 @@ class FrameMeasures:
 
 def measure(rgb: np.ndarray, depth_m: np.ndarray, config: InputChecksConfig) -> FrameMeasures:
     """The numbers the checks use, from every `stride_px`-th row/column of the frame."""
-    s = config.stride_px
     grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)  # full resolution: SIMD, cheaper than a strided copy
+    return _measure_grey(grey, depth_m, config)
+
+
+def _measure_grey(grey: np.ndarray, depth_m: np.ndarray, config: InputChecksConfig) -> FrameMeasures:
+    s = config.stride_px
     h, w = grey.shape
     grid = grey[::s, ::s]
     mean_grey = float(grid.mean())
@@ -96,6 +126,59 @@ def measure(rgb: np.ndarray, depth_m: np.ndarray, config: InputChecksConfig) -> 
     step_rows = cv2.norm(rows[:, 1:], rows[:, :-1], cv2.NORM_L1) / max(rows[:, 1:].size, 1)
     step_cols = cv2.norm(cols[1:], cols[:-1], cv2.NORM_L1) / max(cols[1:].size, 1)
     return FrameMeasures(mean_grey, saturated, valid, isolated_fraction, float(step_rows), float(step_cols))
+
+
+@dataclass
+class EdgeFrame:
+    """One frame's subsampled depth edges and colour steps (flattened float32, (h-1) x (w-1) cells):
+    None where that half of the frame is unusable (black, saturated, noisy colour; no depth)."""
+
+    edges_x: np.ndarray | None  # 1 where depth jumps to the right-hand neighbour
+    edges_y: np.ndarray | None  # 1 where depth jumps to the lower neighbour
+    edge_count: int
+    steps_x: np.ndarray | None  # |grey step| to the right-hand neighbour / its frame mean
+    steps_y: np.ndarray | None  # |grey step| to the lower neighbour / its frame mean
+
+
+def edge_frame(grey_grid: np.ndarray | None, depth_grid: np.ndarray | None, config: InputChecksConfig) -> EdgeFrame:
+    """Depth edges and normalised colour steps of a subsampled frame (either may be None)."""
+    ex = ey = sx = sy = None
+    n = 0
+    if depth_grid is not None:
+        d = np.ascontiguousarray(depth_grid, dtype=np.float32)
+        a, right, down = d[:-1, :-1], d[:-1, 1:], d[1:, :-1]
+        frac, step = config.desync_depth_step_fraction, config.desync_depth_step_m
+        ok = a > 0
+        jx = cv2.absdiff(a, right) > np.maximum(step, frac * np.minimum(a, right))
+        jy = cv2.absdiff(a, down) > np.maximum(step, frac * np.minimum(a, down))
+        mx, my = jx & ok & (right > 0), jy & ok & (down > 0)
+        n = int(np.count_nonzero(mx)) + int(np.count_nonzero(my))
+        ex, ey = mx.astype(np.float32).ravel(), my.astype(np.float32).ravel()
+    if grey_grid is not None:
+        g = grey_grid.astype(np.float32)
+        a = g[:-1, :-1]
+        gx, gy = cv2.absdiff(a, g[:-1, 1:]), cv2.absdiff(a, g[1:, :-1])
+        sx = (gx / (float(gx.mean()) + 1e-3)).ravel()
+        sy = (gy / (float(gy.mean()) + 1e-3)).ravel()
+    return EdgeFrame(ex, ey, n, sx, sy)
+
+
+def edge_alignment(depth: EdgeFrame, colour: EdgeFrame, min_edges: int) -> float:
+    """Mean normalised colour step across the depth edges of `depth`, same direction (1: no
+    alignment, > 1: depth edges on colour edges); nan without enough edges or either half."""
+    if depth.edges_x is None or colour.steps_x is None or depth.edge_count < max(min_edges, 1):
+        return float("nan")
+    return (float(np.dot(depth.edges_x, colour.steps_x)) + float(np.dot(depth.edges_y, colour.steps_y))) / depth.edge_count
+
+
+@dataclass
+class _Desync:
+    """The lag test's state: recent frames' edges, recent votes and peak ratios, estimates."""
+
+    frames: deque
+    votes: deque
+    peaks: deque
+    estimates: list[int] = field(default_factory=list)  # window median lag of every flagged frame
 
 
 class _Ranges:
@@ -155,6 +238,9 @@ class InputMonitor:
         self._met: dict[str, _Ranges] = {}
         self.frames_checked = 0
         self.last_measures: FrameMeasures | None = None
+        k = c.desync_max_lag_frames
+        self._desync = _Desync(deque(maxlen=k + 1), deque(maxlen=c.desync_window_frames), deque(maxlen=c.desync_registration_frames))
+        self.last_lag_scores: dict[int, float] | None = None  # lag, frames -> edge alignment score of the newest frame
 
     def check(self, frame: RGBDFrame) -> FrameCheck:
         """The verdict on the next frame of the stream (call once per decoded frame, in order)."""
@@ -177,7 +263,8 @@ class InputMonitor:
                 self._rate.add(1.0 / dt)
         self._last_stamp_s = stamp
 
-        m = measure(frame.rgb, frame.depth_m, cfg)
+        grey = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)
+        m = _measure_grey(grey, frame.depth_m, cfg)
         self.last_measures = m
         colour_bad = False
         if m.mean_grey < cfg.black_max_grey:
@@ -202,7 +289,49 @@ class InputMonitor:
                 else:
                     self._step_rows.add(m.step_rows_grey)
                     self._step_cols.add(m.step_cols_grey)
+        s = cfg.stride_px
+        colour_ok = not colour_bad and "noise" not in issues
+        depth_ok = "no_depth" not in issues
+        ef = edge_frame(grey[::s, ::s] if colour_ok else None, frame.depth_m[::s, ::s] if depth_ok else None, cfg)
+        if self._desync_lag(ef) is not None:
+            issues.append("desync")
         return self._note(frame.index, tuple(issues), skip=False)
+
+    def _desync_lag(self, newest: EdgeFrame) -> int | None:
+        """The lag (frames, > 0: depth from later frames than its colour) when the newest frame is
+        flagged `desync`, else None (see the module docstring)."""
+        cfg, st = self.config, self._desync
+        st.frames.append(newest)
+        self.last_lag_scores = None
+        k = cfg.desync_max_lag_frames
+        if len(st.frames) <= k:
+            return None
+        frames = list(st.frames)  # oldest .. newest; frames[-1 - l] is frame t-l
+        lags = range(-k, k + 1)
+        scores = np.array([
+            edge_alignment(frames[-1 - l], newest, cfg.desync_min_edge_px) if l >= 0
+            else edge_alignment(newest, frames[-1 + l], cfg.desync_min_edge_px)
+            for l in lags
+        ])  # fmt: skip
+        if not np.isfinite(scores).all():
+            return None
+        self.last_lag_scores = dict(zip(lags, scores.tolist()))
+        best_score = float(scores.max())
+        if best_score < cfg.desync_min_spread * max(float(scores.min()), 1e-6):
+            return None  # all lags alike: the camera barely moved, no evidence either way
+        best = int(np.argmax(scores)) - k
+        st.peaks.append(best_score / max(float(np.median(scores)), 1e-6))
+        vote = best if best != 0 and best_score >= cfg.desync_lag_ratio * float(scores[k]) else 0
+        st.votes.append(vote)
+        if vote == 0 or len(st.votes) < cfg.desync_window_frames or len(st.peaks) < min(cfg.desync_window_frames, st.peaks.maxlen):
+            return None
+        if float(np.median(st.peaks)) < cfg.desync_min_peak:
+            return None  # depth not registered to colour (or too few sharp frames): no judgement
+        window = sorted(st.votes)[len(st.votes) // 2]
+        if window == 0 or abs(window - vote) > 1:
+            return None
+        st.estimates.append(window)
+        return window
 
     def _note(self, index: int, issues: tuple[str, ...], skip: bool) -> FrameCheck:
         for issue in issues:
@@ -211,10 +340,25 @@ class InputMonitor:
 
     def report(self) -> dict:
         """report.json's "input_checks": {issue: {"frames", "ranges", "description"}} for each issue met."""
-        return {
+        out = {
             issue: {"frames": r.count, "ranges": [list(x) for x in r.ranges], "description": self.describe(issue)}
             for issue, r in self._met.items()
         }
+        if "desync" in out:
+            out["desync"]["lag_frames"] = self.desync_lag_frames()
+        return out
+
+    def desync_peak_ratio(self) -> float | None:
+        """Median over recent informative frames of best lag score / median lag score (the
+        registration gate, `desync_min_peak`), ratio; None before any informative frame."""
+        peaks = self._desync.peaks
+        return float(np.median(peaks)) if peaks else None
+
+    def desync_lag_frames(self) -> int | None:
+        """Median estimated colour-depth lag over the flagged frames (> 0: depth from later frames
+        than its colour, as `slam perturb --fault desync:N` writes it), frames; None if none flagged."""
+        est = sorted(self._desync.estimates)
+        return int(est[len(est) // 2]) if est else None
 
     def describe(self, issue: str) -> str:
         c = self.config
@@ -229,4 +373,11 @@ class InputMonitor:
             "noise": f"over {100 * c.noise_max_fraction:g} % of colour pixels isolated pure black or white (salt-and-pepper)",
             "blur": f"mean 1-px grey difference (rows or columns) under {c.blur_ratio:g} x the median of the last "
                     f"{c.history_frames} healthy frames",
+            "desync": self._describe_desync(),
         }.get(issue, issue)  # fmt: skip
+
+    def _describe_desync(self) -> str:
+        c, lag = self.config, self.desync_lag_frames()
+        when = "unknown" if lag is None else f"{abs(lag)} frames {'later' if lag > 0 else 'earlier'}"
+        return (f"depth edges line up with the colour of another frame (at least {c.desync_lag_ratio:g} x their own, "
+                f"median of {c.desync_window_frames} frames): depth from about {when} than its colour")

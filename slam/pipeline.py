@@ -399,7 +399,8 @@ def run_pipeline(
                 graph.add_keyframe(kf.kf_id, guess, edge, new_segment=new_segment, lost_from=lost_from, max_offset_m=max_offset_m)
                 kf_stamps[kf.kf_id] = kf.stamp_s
                 kf_frames[kf.kf_id] = kf.frame_index
-                graph.add_edges(covisibility.process(kf, graph.poses()))
+                window_poses = {k: graph.pose(k) for k in (*covisibility.recent_kf_ids, kf.kf_id) if graph.has_keyframe(k)}
+                graph.add_edges(covisibility.process(kf, window_poses))
                 stopper.stage = "semantics"
                 t_sem = time.perf_counter()
                 semantics.on_keyframe(kf.kf_id, kf.frame_index, graph)

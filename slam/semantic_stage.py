@@ -9,7 +9,8 @@
   `semantic_stage.track_image_scale`. The last two frames (depth and tracked boxes) are kept,
   because odometry may promote the previous frame to a keyframe.
 * `on_keyframe(kf_id, frame_index, graph)` after the keyframe is in the pose graph: the
-  keyframe's depth is labelled with the tracked boxes of its frame (semantics/labels.py: a
+  keyframe's depth is labelled with the tracked boxes of its frame, less the drifted copies of
+  confirmed boxes (semantics/tracking.py `without_stale_copies`, semantic_stage.stale_box_inside_fraction) (semantics/labels.py: a
   keyframe-local observation, kept by keyframe id), segmented into object observations, and
   associated with the landmarks, which enter the graph as `L(k)` with one factor per
   observation (slam/objects.py `add_keyframe_objects`).
@@ -204,6 +205,7 @@ class SemanticStage:
             return 0
         from semantics.labels import label_keyframe
         from semantics.landmarks import LandmarkMap, segment_objects
+        from semantics.tracking import without_stale_copies
         from slam.objects import add_keyframe_objects
 
         memo = next((m for m in reversed(self._recent) if m.index == int(frame_index)), None)
@@ -218,14 +220,15 @@ class SemanticStage:
             self._lmap = LandmarkMap(lcfg, self.class_names)
         t0 = time.perf_counter()
         sc = self.sc
+        boxes = without_stale_copies(memo.boxes, self.stc.stale_box_inside_fraction)
         kobs = label_keyframe(  # over the detector's classes (the project's for onnx/file detectors)
-            int(kf_id), memo.depth_m, self.camera, memo.boxes.as_detections(), len(self.class_names),
+            int(kf_id), memo.depth_m, self.camera, boxes.as_detections(), len(self.class_names),
             voxel_size_m=sc.label_voxel_size_m, max_distance_m=sc.label_max_distance_m,
             background_boost=sc.label_background_boost, stride_px=sc.label_pixel_stride,
             max_box_score=sc.label_max_box_score,
         )
         t1 = time.perf_counter()
-        objects = segment_objects(kobs, memo.boxes, self.camera, self._lmap.config)
+        objects = segment_objects(kobs, boxes, self.camera, self._lmap.config)
         t2 = time.perf_counter()
         update = add_keyframe_objects(self._lmap, graph, int(kf_id), objects)
         t3 = time.perf_counter()

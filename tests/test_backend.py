@@ -264,15 +264,34 @@ def test_a_loop_that_fits_the_estimate_enters_incrementally() -> None:
     """After the first loop removed the drift, a second true loop fits the estimate: it is
     accepted without the trial optimisation, and the poses stay where the batch path puts them."""
     gt = _square()
-    graph = _drifting_graph(gt)
+    graph = _drifting_graph(gt, relinearize_threshold=0.01)
     assert graph.add_loop(_true_loop(gt)).accepted
     second = LoopConstraint(15, 1, np.linalg.inv(gt[1]) @ gt[15], LOOP_SIGMAS, 0.9, 100)
     d = graph.add_loop(second)
     assert d.accepted and "fits the current estimate" in d.reason and d.residual_chi2 <= d.gate_chi2
+    assert np.isnan(d.innovation_chi2)  # its upper bound, the residual, passed: no joint marginal
     # the incremental update lands where a batch optimisation of the same factors does, within
     # iSAM2's relinearisation threshold (it keeps linearisation points that moved less)
     batch = gtsam.LevenbergMarquardtOptimizer(graph._graph, graph._estimate).optimize()
-    tol = load_config().backend.relinearize_threshold
+    tol = 0.01  # the relinearisation threshold above, m
     for k in range(len(gt)):
         assert np.linalg.norm(batch.atPose3(gtsam.symbol_shorthand.X(k)).translation() - graph.pose(k)[:3, 3]) < tol
     assert graph.num_loops_accepted == 2
+
+
+def test_poses_are_fresh_after_every_update_and_a_copy() -> None:
+    """The estimate is computed lazily: single poses straight from iSAM2, the whole set cached
+    until the next update. Either way what comes back is the current estimate."""
+    gt = _square()
+    graph = _drifting_graph(gt)
+    before = graph.poses()
+    assert np.allclose(before[16], graph.pose(16))
+    before.pop(16)
+    assert 16 in graph.poses()  # the caller's dict is its own
+    assert graph.add_loop(_true_loop(gt)).accepted
+    after = graph.poses()
+    assert np.linalg.norm(after[16][:3, 3] - gt[16][:3, 3]) < 0.01  # the loop's correction shows
+    assert np.allclose(after[8], graph.pose(8))
+    graph.add_keyframe(17, gt[16], OdometryEdge(16, 17, np.eye(4), ODOM_SIGMAS))
+    assert np.allclose(graph.poses()[17], graph.pose(16)) and graph.has_keyframe(17) and not graph.has_keyframe(18)
+

@@ -225,3 +225,42 @@ def test_vocabulary_past_opencv_matcher_limit(monkeypatch):
     noisy = d.copy()
     noisy[:, :1] ^= 0x03  # 2 bits: each descriptor's own word is the nearest, in its own chunk
     assert np.array_equal(voc.quantize(noisy, grow=False), ids)
+
+
+def test_vocabulary_index_finds_the_same_words():
+    """Past `index_min_words` the nearest word comes from the FAISS HNSW index: words founded
+    before the switch keep their ids, noisy copies still find their own words, and a descriptor
+    far from every word gets none (the index returns true Hamming distances)."""
+    rng = np.random.default_rng(5)
+    voc = OnlineVocabulary(radius_bits=40, index_min_words=1000)
+    d = rng.integers(0, 256, size=(3000, 32), dtype=np.uint8)
+    first = voc.quantize(d[:800])
+    assert not voc.indexed and np.array_equal(first, np.arange(800))
+    rest = voc.quantize(d[800:])
+    assert voc.indexed and len(voc) == 3000 and np.array_equal(rest, np.arange(800, 3000))
+    noisy = d.copy()
+    noisy[:, :2] ^= 0x0F  # 8 bits flipped; random words are ~128 bits apart
+    found = voc.quantize(noisy, grow=False)
+    assert np.mean(found == np.arange(3000)) >= 0.99 and np.all((found == -1) | (found == np.arange(3000)))
+    far = rng.integers(0, 256, size=(50, 32), dtype=np.uint8)
+    assert np.all(voc.quantize(far, grow=False) == -1) and len(voc) == 3000
+
+
+def test_vocabulary_index_on_real_descriptors(kitchen):
+    """On the kitchen keyframes' ORB descriptors the HNSW vocabulary (index from the first word)
+    founds at most 10 % more words than the exhaustive one, and of the revisit keyframe's
+    descriptors that have a word within the radius, it finds one for at least 90 %."""
+    _, kfs = kitchen
+    cfg = LoopsConfig()
+    exact = OnlineVocabulary(cfg.word_radius_bits)
+    approx = OnlineVocabulary(cfg.word_radius_bits, index_min_words=0)
+    for i in range(0, 400, 10):
+        descriptors = kfs[i].features.descriptors
+        exact.quantize(descriptors)
+        approx.quantize(descriptors)
+    assert approx.indexed and not exact.indexed
+    assert len(exact) <= len(approx) <= 1.1 * len(exact)
+    revisit = np.concatenate([kfs[i].features.descriptors for i in (975, 987, 500)])
+    have = exact.quantize(revisit, grow=False) >= 0
+    assert have.sum() > 100
+    assert np.mean(approx.quantize(revisit, grow=False)[have] >= 0) >= 0.9

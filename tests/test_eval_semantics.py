@@ -156,3 +156,24 @@ def test_cli_eval_semantics_and_detections(tmp_path):
     res = runner.invoke(app, ["eval", "detections", str(tmp_path / "pred.json"), str(tmp_path / "gt.json")])
     assert res.exit_code == 0, res.output
     assert f"{100 * 6 / 11:.2f} %" in res.output and "mAP (11point, IoU 0.5, 1 frames)" in res.output
+
+
+def test_recall_counts_objects_seen_from_within_depth_range(tmp_path):
+    """With the sequence's boxes.json, an object counts in recall only for the frames that box it
+    with the camera within `landmark_max_gt_distance_m` of its box: the camera circles 1 m around
+    the origin, inside chair A's reach; chair B, the desk and the tv stay 1.2-2 m away or more."""
+    run, gt_dir = _make(tmp_path)
+    stamps = 100.0 + np.arange(30) / 15
+    frames = [{"index": i, "stamp_s": float(s), "boxes": [{"instance_id": iid} for iid in (1, 2, 3, 4, 6)] +
+               ([{"instance_id": 5}] if i < 3 else [])} for i, s in enumerate(stamps)]
+    (gt_dir / "boxes.json").write_text(json.dumps({"frames": frames}))
+    far = evaluate_semantics_run(run, gt_dir, load_config().evaluation, CLASSES).landmarks
+    assert far.n_objects == 4 and far.objects_found == 3  # 4 m: as without boxes.json
+    near_cfg = load_config(overrides=["evaluation.landmark_max_gt_distance_m=1.0"]).evaluation
+    near = evaluate_semantics_run(run, gt_dir, near_cfg, CLASSES).landmarks
+    assert near.n_objects == 1 and near.objects_found == 1 and near.recall == 1.0  # chair A only
+    assert near.true_positives == far.true_positives == 4  # what a landmark matches is unchanged
+    objs = read_objects_json(gt_dir / "objects.json", near_cfg.semantic_class_aliases)
+    from slam.evaluation.semantics import distance_to_box_m
+    a = next(o for o in objs if o.instance_id == 1)
+    assert distance_to_box_m(np.array([[1.0, 0.0, 0.45], [2.25, 0.0, 0.45], [1.0, 1.25, 1.9]]), a) == pytest.approx([0.0, 1.0, np.sqrt(2.0)])

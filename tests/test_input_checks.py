@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import replace
 
 import numpy as np
@@ -112,6 +113,88 @@ def test_lasting_scene_change_is_relearned(redkitchen):
     mon, checks = _monitor_over(src, cfg)
     flagged = [i for i, c in enumerate(checks) if "blur" in c.issues]
     assert flagged[0] == 20 and 10 <= len(flagged) <= 20 and max(flagged) < 45
+
+
+def _colour_later(frames, n, start, end):
+    """Frames start..end-1 get the colour of n frames later (depth n frames earlier than its
+    colour: the opposite of `desync:n`), stamps and depth unchanged; a real re-pairing of frames."""
+    ahead: deque = deque()
+    for f in frames:
+        ahead.append(f)
+        if len(ahead) > n:
+            g = ahead.popleft()
+            yield replace(g, rgb=f.rgb) if start <= g.index < end else g
+    yield from ahead
+
+
+def _desync_frames(checks):
+    return [i for i, c in enumerate(checks) if "desync" in c.issues]
+
+
+def test_desync_found_on_synthetic_frames(small_synth):
+    """Depth 3 frames ahead of its colour (slam.perturb's own desync:3) on frames 100-159 of the
+    synthetic walk: flagged on most of them with lag +3; colour 3 frames ahead: lag -3; the clean
+    walk has its best edge alignment at lag 0 (its clean run has no issue at all:
+    test_synthetic_frames_clean_and_damaged)."""
+    cfg = load_config().input_checks
+    k = cfg.desync_max_lag_frames
+    mon = InputMonitor(cfg)
+    best = []
+    for f in _source(small_synth, 200):
+        assert "desync" not in mon.check(f).issues
+        if mon.last_lag_scores:
+            s = mon.last_lag_scores
+            best.append(max(s, key=s.get))
+    assert len(best) > 150 and np.mean(np.array(best) == 0) > 0.9
+    assert mon.desync_peak_ratio() > cfg.desync_min_peak  # registered depth: one sharp peak
+
+    mon = InputMonitor(cfg)
+    checks, own_best = [], []  # each frame's verdict, and its own best lag where it is flagged
+    for f in PerturbedSource(_source(small_synth, 200), [parse_fault("desync:3@100-160")], seed=1):
+        checks.append(mon.check(f))
+        if "desync" in checks[-1].issues:
+            s = mon.last_lag_scores
+            own_best.append(max(s, key=s.get))
+    flagged = _desync_frames(checks)
+    assert len(flagged) >= 40 and 100 <= min(flagged) and max(flagged) < 160 + k, flagged
+    assert all(abs(b - 3) <= 1 for b in own_best) and np.median(own_best) == 3
+    rep = mon.report()
+    assert set(rep) == {"desync"} and not any(c.skip for c in checks)
+    assert rep["desync"]["lag_frames"] == 3 and rep["desync"]["frames"] == len(flagged)
+    assert "3 frames later" in rep["desync"]["description"]
+
+    mon, checks = _monitor_over(_colour_later(_source(small_synth, 200), 3, 100, 160))
+    flagged = _desync_frames(checks)
+    assert len(flagged) >= 40 and 100 <= min(flagged) and max(flagged) < 160 + k, flagged
+    assert mon.report()["desync"]["lag_frames"] == -3 and "3 frames earlier" in mon.report()["desync"]["description"]
+
+    # the thresholds are the config's: a lag ratio no frame reaches votes for lag 0 only
+    strict = load_config(overrides=["input_checks.desync_lag_ratio=50"]).input_checks
+    mon, checks = _monitor_over(PerturbedSource(_source(small_synth, 200), [parse_fault("desync:3@100-160")], seed=1), strict)
+    assert _desync_frames(checks) == [] and mon.report() == {}
+
+
+def test_desync_not_judged_on_unregistered_7scenes_depth(redkitchen):
+    """7-Scenes depth is not registered to colour: no lag gives a sharp alignment peak, so the
+    test is never judged there, clean (no false alarm) or 3 frames out of step (a known gap)."""
+    cfg = load_config().input_checks
+    mon, checks = _monitor_over(_source(redkitchen, 150))
+    assert not _desync_frames(checks) and mon.report() == {}
+    assert mon.desync_peak_ratio() < cfg.desync_min_peak
+    mon, checks = _monitor_over(PerturbedSource(_source(redkitchen, 150), [parse_fault("desync:3@30-150")], seed=1))
+    assert not _desync_frames(checks)
+    assert mon.desync_peak_ratio() < cfg.desync_min_peak
+
+
+def test_still_camera_is_no_desync_evidence(small_synth):
+    """One frame repeated (new stamps): every lag scores the same, no frame is informative."""
+    f = next(iter(_source(small_synth, 1)))
+    mon = InputMonitor(load_config().input_checks)
+    checks = [mon.check(replace(f, index=i, stamp_s=i / 15)) for i in range(40)]
+    assert not any(c.issues for c in checks)
+    s = mon.last_lag_scores
+    assert s is not None and max(s.values()) == pytest.approx(min(s.values())) and max(s.values()) > 1.5
+    assert mon.desync_peak_ratio() is None  # nothing informative seen
 
 
 def test_measure_is_cheap_on_a_vga_frame(redkitchen):

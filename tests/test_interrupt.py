@@ -163,6 +163,7 @@ class _FailingSource(Source):
 def test_an_exception_mid_run_writes_everything_and_is_raised(redkitchen, tmp_path):
     cfg = load_config([], ["source.max_frames=40", "semantics.detector=none"])
     out = tmp_path / "run"
+    handlers_before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)  # SIG_IGN under nohup
     with pytest.raises(RunStopped) as info:
         run_pipeline(_FailingSource(open_dataset(redkitchen, cfg), 25), cfg, out)
     stop = info.value
@@ -178,4 +179,4 @@ def test_an_exception_mid_run_writes_everything_and_is_raised(redkitchen, tmp_pa
     assert len(read_tum(out / "keyframes.tum")) == report["keyframes"]
     assert (out / "graph.g2o").is_file() and (out / "loops.csv").read_text().startswith(LOOPS_CSV_HEADER)
     # the handlers run_pipeline installed for the run are gone again
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == handlers_before

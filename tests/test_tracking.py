@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from slam.config import load_config
-from slam.types import Detections
-from semantics.boxes import iou, iou_matrix
-from semantics.tracking import BoxTracker, Track, apply_update_rule, grid_points, median_flow
+from slam.types import Detections, TrackedBoxes
+from semantics.boxes import inside_fraction_matrix, iou, iou_matrix
+from semantics.tracking import BoxTracker, Track, apply_update_rule, grid_points, median_flow, without_stale_copies
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 MODEL = SHARED / "models" / "yolox-nano" / "yolox_nano.onnx"
@@ -64,6 +64,30 @@ def test_unmatched_tracks_are_halved_and_new_detections_start_tracks():
     assert by_id[1].score == pytest.approx(0.45) and not by_id[1].detected
     assert by_id[2].score == pytest.approx(0.5) and by_id[2].class_id == 0 and by_id[2].age == 0
     assert by_id[3].score == pytest.approx(0.4) and by_id[3].class_id == 2
+
+
+def test_inside_fraction_matrix():
+    f = inside_fraction_matrix([[0, 0, 10, 10], [5, 5, 5, 9]], [[5, 0, 20, 10], [0, 0, 100, 100]])
+    np.testing.assert_allclose(f, [[0.5, 1.0], [0.0, 0.0]])  # a degenerate box is inside nothing
+
+
+def test_stale_copies_inside_a_confirmed_box_are_left_out():
+    """The case the drop:0.1 fault met on the default walk (keyframe 45): a chair track the
+    detector no longer confirms, drifted inside the new detection of the same chair (IoU 0.57,
+    under track_match_iou, so the update rule kept both)."""
+    cfg = _cfg()
+    tracks = [_track([54, 222, 128, 435], 0, 0.9, 25), _track([300, 100, 340, 200], 0, 0.9, 3),
+              _track([10, 230, 60, 300], 2, 0.9, 4)]
+    det = _dets([[0, 222, 127, 435]], [0.9], [0])
+    out, _ = apply_update_rule(tracks, det, cfg, next_id=28)
+    assert len(out) == 4 and {t.track_id: t.detected for t in out} == {25: False, 3: False, 4: False, 28: True}
+    boxes = TrackedBoxes(0.0, tuple(t.value() for t in out))
+    kept = without_stale_copies(boxes, 0.5)
+    # 25 (99 % inside detection 28, same class) goes; 3 (elsewhere) and 4 (inside, other class) stay
+    assert sorted(b.track_id for b in kept.boxes) == [3, 4, 28]
+    assert len(without_stale_copies(boxes, 1.0)) == 4  # 25 is 73/74 inside, not wholly: kept
+    carried, _ = apply_update_rule(out, None, cfg, next_id=29)  # no detector run: nothing confirmed
+    assert len(without_stale_copies(TrackedBoxes(0.0, tuple(t.value() for t in carried)), 0.5)) == 4
 
 
 def test_iou_threshold_is_strict_and_best_overlap_wins():

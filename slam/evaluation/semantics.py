@@ -17,8 +17,14 @@ candidate; candidates are taken greedily by increasing distance, each landmark a
 A matched landmark is a true positive; an unmatched one is a false positive, and a duplicate
 when an object of its class it could have matched was taken by another landmark. Precision =
 TP / landmarks; recall = matched objects / objects, counting only objects boxed in at least
-`landmark_min_gt_frames` frames (`frames_with_box`; a landmark may still match a rarely seen
-object and is then a true positive). The centroid error is over the matches.
+`landmark_min_gt_frames` frames from within `landmark_max_gt_distance_m` of the object (the
+camera centre of groundtruth.tum to the nearest point of the object's box; `frames_in_range`,
+from the sequence's boxes.json — objects.json's `frames_with_box` counts boxes at any distance).
+An object seen only from farther is one the sensor gives no depth for (the synthetic Kinect
+model's `synth.depth_max_range_m` is 4.5 m, `semantics.label_max_distance_m` 4 m): the demo's
+far room shows a bed and three pictures through a door 7.6-10.7 m away and nowhere nearer. A
+landmark may still match a rarely seen object and is then a true positive. The centroid error is
+over the matches.
 
 Map points (`label_points`, `point_metrics`): a point's ground-truth class is that of the
 object whose oriented box (grown by `semantic_box_margin_m`) contains it — the smallest such
@@ -29,7 +35,7 @@ Class accuracy is the fraction of points whose argmax class is that label; per-c
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -53,6 +59,10 @@ class GroundTruthObject:
     box_size_m: np.ndarray  # (3,)
     box_rotation: np.ndarray  # (3, 3), columns = box axes
     frames_with_box: int
+    frames_in_range: int | None = None  # boxed frames with the camera within range (None: not known)
+
+    def frames_counted(self) -> int:
+        return self.frames_with_box if self.frames_in_range is None else self.frames_in_range
 
 
 @dataclass(frozen=True)
@@ -107,7 +117,7 @@ def match_landmarks(
     P = np.asarray(landmark_centroids_m, np.float64).reshape(-1, 3)
     known = set(classes)
     objs = [o for o in objects if o.class_name in known]
-    counted = np.array([o.frames_with_box >= min_gt_frames for o in objs], bool)
+    counted = np.array([o.frames_counted() >= min_gt_frames for o in objs], bool)
     cand = []
     near_any = np.zeros(len(P), bool)
     for i, (c, p) in enumerate(zip(landmark_classes, P)):
@@ -204,6 +214,40 @@ def read_objects_json(path: str | Path, aliases: Mapping[str, str]) -> list[Grou
     return out
 
 
+def distance_to_box_m(points_m: np.ndarray, obj: GroundTruthObject) -> np.ndarray:
+    """(N,) distance of each point (N, 3) to the nearest point of the object's oriented box, m
+    (0 inside)."""
+    local = (np.asarray(points_m, np.float64).reshape(-1, 3) - obj.box_centre_m) @ obj.box_rotation
+    return np.linalg.norm(np.maximum(np.abs(local) - obj.box_size_m / 2.0, 0.0), axis=1)
+
+
+def with_frames_in_range(
+    objects: Sequence[GroundTruthObject], boxes_path: str | Path, gt_stamps_s: np.ndarray,
+    gt_positions_m: np.ndarray, max_distance_m: float, max_dt_s: float,
+) -> list[GroundTruthObject]:
+    """`objects` with `frames_in_range`: the frames of boxes.json (slam/synth/writer.py) that box
+    the object while the ground-truth camera is within `max_distance_m` of its box (a frame
+    without a ground-truth pose within `max_dt_s` does not count)."""
+    doc = read_json(boxes_path, "boxes file")
+    stamps = np.asarray(gt_stamps_s, np.float64)
+    by_id = {o.instance_id: o for o in objects}
+    counts = dict.fromkeys(by_id, 0)
+    try:
+        for frame in doc["frames"]:
+            ids = [int(b["instance_id"]) for b in frame["boxes"] if int(b["instance_id"]) in by_id]
+            if not ids or len(stamps) == 0:
+                continue
+            k = int(np.argmin(np.abs(stamps - float(frame["stamp_s"]))))
+            if abs(stamps[k] - float(frame["stamp_s"])) > max_dt_s:
+                continue
+            for i in ids:
+                if distance_to_box_m(gt_positions_m[k], by_id[i])[0] <= max_distance_m:
+                    counts[i] += 1
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(boxes_path, f"not a boxes file: missing or malformed field ({exc.__class__.__name__}: {exc})") from None
+    return [replace(o, frames_in_range=counts[o.instance_id]) for o in objects]
+
+
 def _transform(S: np.ndarray, p: np.ndarray) -> np.ndarray:
     return np.asarray(p, np.float64).reshape(-1, 3) @ S[:3, :3].T + S[:3, 3]
 
@@ -226,6 +270,12 @@ def evaluate_semantics_run(
     S = metrics.T_gt_est
     aliases = config.semantic_class_aliases
     objects = read_objects_json(gt / "objects.json", aliases)
+    if config.landmark_max_gt_distance_m > 0 and (gt / "boxes.json").exists():
+        gt_traj = read_tum(gt_path)
+        objects = with_frames_in_range(
+            objects, gt / "boxes.json", gt_traj.stamps_s, gt_traj.T_world_cam[:, :3, 3],
+            config.landmark_max_gt_distance_m, config.association_max_dt_s,
+        )
     doc = read_json(run / "landmarks.json", "landmarks file")
     lms = landmarks_from_doc(doc, run / "landmarks.json")
     listed = doc.get("classes") if isinstance(doc, dict) else None
