@@ -256,6 +256,7 @@ landmarks:
   overlap_fraction: 0.5          # this fraction of points inside a same-class landmark's box also associates
   box_margin_m: 0.05             # landmark boxes grown by this on every side for that test, m
   min_observations: 3            # landmarks seen by fewer keyframes are not confirmed/exported, keyframes
+  min_confidence: 0.4            # landmarks less confident than this are not confirmed/exported, ratio
   up_axis: z                     # world up axis for ground-plane extents: x y z -x -y -z none (3D PCA)
   extent_percentile: 2.0         # extents span percentiles p .. 100-p along each axis, %
   reanchor_tolerance_m: 0.002    # recompute a landmark when a keyframe of it moved more than this, m
@@ -267,7 +268,7 @@ landmarks:
 semantic_stage:
   detect_on_keyframes: true      # detector also on every frame that becomes a keyframe, -
   track_image_scale: 1.0         # box tracking on the grey image resized by this factor, -
-  stale_box_inside_fraction: 0.5 # unconfirmed tracked box this much inside a confirmed same-class box: a drifted copy, left out, ratio
+  stale_box_inside_fraction: 0.5 # unconfirmed tracked box overlapping a confirmed same-class box by this of the smaller: a drifted copy, left out, ratio
   up_axis_from_first_keyframe: true  # landmarks' up = first keyframe camera's -y snapped to a world axis (false: landmarks.up_axis)
   thumbnail_every_n_keyframes: 5 # thumbnail with tracked boxes of every N-th keyframe, keyframes
   max_thumbnails: 48             # thumbnails kept at most (then every other dropped, N doubled), count

@@ -26,7 +26,11 @@ observations and the current poses: `reanchor(poses)` recomputes the landmarks w
 moved and then merges duplicates — two same-class landmarks that no keyframe saw together and
 that pass the same test (the smaller one, by points, against the other) become one, keeping the
 one with more observations (then the lower id). Landmarks seen by fewer than `min_observations`
-keyframes are kept but not confirmed (`landmarks()` leaves them out).
+keyframes, or whose confidence is under `min_confidence`, are kept but not confirmed
+(`landmarks()` leaves them out). On the demo's house with the shipped SSD-RGB, 0.4 leaves out
+two false landmarks (a chair on the desk and a picture on a lamp, confidence 0.34 and 0.36) and
+no true one (the least confident, a lamp, has 0.47); on 7-Scenes with YOLOX-nano the least
+confident object the tests count, the second screen, has 0.47.
 
 A landmark's centroid is the information-weighted mean of its observations' world centroids
 and its covariance that mean's covariance (what the pose graph's L(k) estimates). Its oriented
@@ -354,10 +358,12 @@ class LandmarkMap:
     # --- reading -----------------------------------------------------------------------------
 
     def landmarks(self, confirmed_only: bool = True) -> list[Landmark]:
-        """Landmarks by id; `confirmed_only`: seen by at least `min_observations` keyframes."""
+        """Landmarks by id; `confirmed_only`: seen by at least `min_observations` keyframes, with
+        a confidence of at least `min_confidence`."""
         out = [tr.value for _, tr in sorted(self._tracks.items()) if tr.value is not None]
         if confirmed_only:
-            out = [lm for lm in out if lm.n_observations >= self.config.min_observations]
+            c = self.config
+            out = [lm for lm in out if lm.n_observations >= c.min_observations and lm.confidence >= c.min_confidence]
         return out
 
     def landmark(self, lm_id: int) -> Landmark:

@@ -181,20 +181,22 @@ def apply_update_rule(
 
 
 def without_stale_copies(boxes: TrackedBoxes, min_inside_fraction: float) -> TrackedBoxes:
-    """`boxes` less the tracked boxes the detector did not confirm in this frame that lie, by at
-    least `min_inside_fraction` of their area, inside a confirmed box of their class: a track
-    that drifted off its object (median flow over a gap of dropped frames, a partly occluded
-    object) while a new detection of the same object started a new track, since their IoU stayed
-    under `track_match_iou`. The update rule keeps such a track alive (its score halved per
-    detector run); the keyframe's labels and object observations must not see the object twice.
-    Frames without a detector run have no confirmed box and keep all their boxes."""
+    """`boxes` less the tracked boxes the detector did not confirm in this frame that overlap a
+    confirmed box of their class by at least `min_inside_fraction` of the smaller box's area
+    (one lies mostly inside the other): a track that drifted off its object, or grew or shrank
+    round it (median flow over a gap of dropped frames, a partly occluded object), while a new
+    detection of the same object started a new track, since their IoU stayed under
+    `track_match_iou`. The update rule keeps such a track alive (its score halved per detector
+    run); the keyframe's labels and object observations must not see the object twice. Frames
+    without a detector run have no confirmed box and keep all their boxes."""
     confirmed = [b for b in boxes.boxes if b.detected]
     stale = [b for b in boxes.boxes if not b.detected]
     if not confirmed or not stale:
         return boxes
-    inside = inside_fraction_matrix(np.array([b.box_xyxy for b in stale]), np.array([b.box_xyxy for b in confirmed]))
+    s_xyxy, c_xyxy = np.array([b.box_xyxy for b in stale]), np.array([b.box_xyxy for b in confirmed])
+    overlap = np.maximum(inside_fraction_matrix(s_xyxy, c_xyxy), inside_fraction_matrix(c_xyxy, s_xyxy).T)
     same_class = np.array([[s.class_id == c.class_id for c in confirmed] for s in stale])
-    copies = {id(s) for s, row in zip(stale, np.where(same_class, inside, 0.0)) if row.max() >= min_inside_fraction}
+    copies = {id(s) for s, row in zip(stale, np.where(same_class, overlap, 0.0)) if row.max() >= min_inside_fraction}
     if not copies:
         return boxes
     return TrackedBoxes(boxes.stamp_s, tuple(b for b in boxes.boxes if id(b) not in copies))

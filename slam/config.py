@@ -336,6 +336,9 @@ class LandmarksConfig(_Section):
     min_observations: int = Field(
         3, ge=1, description="landmarks seen by fewer keyframes are not confirmed (not exported), keyframes"
     )
+    min_confidence: float = Field(
+        0.4, ge=0, le=1, description="landmarks whose confidence (mean observation score x (1 - 0.5^observations)) is under this are not confirmed (not exported), ratio"
+    )
     up_axis: Literal["x", "y", "z", "-x", "-y", "-z", "none"] = Field(
         "z", description="world up axis for the ground-plane oriented extent (none: 3D PCA), -"
     )
@@ -593,7 +596,7 @@ class SemanticStageConfig(_Section):
         1.0, gt=0, le=1, description="box tracking runs on the grey image resized by this factor (boxes scaled back), -"
     )
     stale_box_inside_fraction: float = Field(
-        0.5, gt=0, le=1, description="on a keyframe, a tracked box the detector did not confirm that lies by at least this fraction of its area inside a confirmed box of its class is a drifted copy of it and is left out of labels and objects, ratio"
+        0.5, gt=0, le=1, description="on a keyframe, a tracked box the detector did not confirm that overlaps a confirmed box of its class by at least this fraction of the smaller box's area is a drifted copy of it and is left out of labels and objects, ratio"
     )
     up_axis_from_first_keyframe: bool = Field(
         True, description="landmarks' up axis: the first keyframe camera's -y snapped to the nearest world axis (a run's world is its first camera's frame); false: landmarks.up_axis, -"

@@ -71,6 +71,21 @@ def test_object_in_front_of_a_wall_is_segmented_from_its_box():
 # --- association, re-anchoring, merging ------------------------------------------------------------
 
 
+def test_landmarks_below_min_confidence_are_not_confirmed():
+    """Confidence = mean observation score x (1 - 0.5^n): a cup seen 3 times at score 0.4 (0.35)
+    stays unconfirmed under min_confidence 0.4, a chair seen 3 times at 0.9 (0.79) is confirmed;
+    a fourth sighting at 0.9 lifts the cup to 0.52."""
+    lmap = LandmarkMap(_cfg(up_axis="-y").landmarks, ("chair", "table", "cup"))
+    poses = {k: np.eye(4) for k in range(4)}
+    for k in range(3):
+        lmap.update(k, [_box_obs(k, (0.0, 0.0, 2.0)), _box_obs(k, (1.0, 0.0, 2.0), class_id=2, score=0.4)], poses)
+    assert [lm.class_name for lm in lmap.landmarks()] == ["chair"]
+    cup = next(lm for lm in lmap.landmarks(confirmed_only=False) if lm.class_name == "cup")
+    assert cup.confidence == pytest.approx(0.4 * (1 - 0.5**3))
+    lmap.update(3, [_box_obs(3, (1.0, 0.0, 2.0), class_id=2, score=0.9)], poses)
+    assert sorted(lm.class_name for lm in lmap.landmarks()) == ["chair", "cup"]
+
+
 def test_observations_associate_and_a_corrected_pose_merges_the_duplicate():
     """One object seen from keyframes 0, 1, 2: with keyframe 2's pose off by 0.8 m the third view
     starts a second landmark; once the pose is corrected the re-anchoring merges it back."""

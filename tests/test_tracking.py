@@ -3,6 +3,7 @@ known motions on a synthetic texture, and boxes carried over 10 real 7-Scenes fr
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -86,6 +87,11 @@ def test_stale_copies_inside_a_confirmed_box_are_left_out():
     # 25 (99 % inside detection 28, same class) goes; 3 (elsewhere) and 4 (inside, other class) stay
     assert sorted(b.track_id for b in kept.boxes) == [3, 4, 28]
     assert len(without_stale_copies(boxes, 1.0)) == 4  # 25 is 73/74 inside, not wholly: kept
+    # a drifted track grown round its object (the demo's keyframe 15: a monitor 93 x 118 px round
+    # the new 69 x 49 px detection): the confirmed box lies inside it, so it is a copy too
+    grown = TrackedBoxes(0.0, (_track([54, 182, 147, 300], 1, 0.45, 5).value(), _track([73, 187, 142, 236], 1, 1.0, 6).value()))
+    grown = TrackedBoxes(0.0, (replace(grown.boxes[0], detected=False), grown.boxes[1]))
+    assert [b.track_id for b in without_stale_copies(grown, 0.5).boxes] == [6]
     carried, _ = apply_update_rule(out, None, cfg, next_id=29)  # no detector run: nothing confirmed
     assert len(without_stale_copies(TrackedBoxes(0.0, tuple(t.value() for t in carried)), 0.5)) == 4
 
