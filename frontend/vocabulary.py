@@ -27,14 +27,19 @@ the vocabulary grows with time. The nearest-word search therefore has two regime
   beyond the radius, since the distance it returns is the true Hamming distance.
 
 FAISS runs one thread here (`faiss.omp_set_num_threads(1)`) so graph construction is
-reproducible and does not compete with the pipeline's other stages.
+reproducible and does not compete with the pipeline's other stages; it is imported only when the
+index is built (the library costs about 24 MB of memory, which a room-sized run never needs).
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import cv2
-import faiss
 import numpy as np
+
+if TYPE_CHECKING:
+    import faiss
 
 
 CHUNK_WORDS = 1 << 17  # words matched at once (OpenCV's BFMatcher refuses >= 2^18 train rows)
@@ -89,6 +94,8 @@ class OnlineVocabulary:
         return ids
 
     def _build_index(self) -> None:
+        import faiss
+
         neighbours, ef_search, ef_construction = self._hnsw_params
         faiss.omp_set_num_threads(1)
         index = faiss.IndexBinaryHNSW(8 * self._words.shape[1], neighbours)
@@ -110,6 +117,8 @@ class OnlineVocabulary:
         return ids, best
 
     def _nearest_indexed(self, descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        import faiss
+
         faiss.omp_set_num_threads(1)
         distance_bits, ids = self._index.search(descriptors, 1)
         return ids[:, 0].astype(np.int64), distance_bits[:, 0].astype(np.int64)
