@@ -346,8 +346,9 @@ def run_pipeline(
     cpu_start = time.process_time()
     frames = iter(source)
     # per-frame results are kept for the frames fully processed: `frames_done` of them, the last
-    # one `last_frame` (index, stamp); a stop mid-frame drops that frame's partial results
+    # one `last_frame` (index, stamp); a stop mid-frame keeps or drops the frame under way (below)
     frames_done, last_frame = 0, None
+    under_way: tuple[int, float] | None = None  # (index, stamp) of the last frame whose pose was recorded
     stop: tuple[str, BaseException | None] | None = None  # (reason, exception) of an early stop
     stopper = _StopOnSignal().install()
     try:
@@ -382,6 +383,7 @@ def run_pipeline(
             frame_kf.append(track.kf_id)
             frame_T_kf_cam.append(track.T_kf_cam)
             methods.append(track.method)
+            under_way = (int(frame.index), float(frame.stamp_s))
             edges = {e.to_kf: e for e in track.edges}
             for kf in track.new_keyframes:
                 stopper.stage = "backend"
@@ -433,7 +435,16 @@ def run_pipeline(
         stop = ("exception", exc)
     finally:
         bar.close()
-    # a frame stopped half way leaves nothing behind in the per-frame lists
+    # A frame stopped half way (a second signal, an exception) is kept when its pose was recorded
+    # and the keyframe it is tracked against is in the graph: its keyframe may already be there,
+    # and a keyframe is never without its frame. Only its remaining stages (loops, ...) are
+    # skipped. Otherwise it leaves nothing behind in the per-frame lists.
+    kept_under_way = (
+        under_way is not None and frames_done + 1 == len(stamps) == len(frame_kf) == len(frame_T_kf_cam) == len(methods)
+        and graph.has_keyframe(frame_kf[-1])
+    )
+    if kept_under_way:
+        frames_done, last_frame = frames_done + 1, under_way
     for per_frame in (stamps, frame_kf, frame_T_kf_cam, methods):
         del per_frame[frames_done:]
     stopped = {
@@ -441,7 +452,8 @@ def run_pipeline(
         "reason": "end of input" if stop is None else stop[0],
         "message": (
             "" if stop is None or stop[1] is None
-            else f"a second {stop[0]}: stopped at once, the frame under way dropped"
+            else f"a second {stop[0]}: stopped at once, " + (
+                "the rest of the frame under way skipped" if kept_under_way else "the frame under way dropped")
             if stopper.signal_name is not None and isinstance(stop[1], (KeyboardInterrupt, Terminated))
             else _one_line(stop[1])
         ),

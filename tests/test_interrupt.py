@@ -100,8 +100,9 @@ def test_a_signal_mid_run_writes_everything(redkitchen, tmp_path, sig, reason, s
 
 
 def test_two_quick_ctrl_c_still_write_everything(redkitchen, tmp_path):
-    """The second Ctrl-C stops at once, mid-frame if one is running: that frame's partial results
-    are dropped and the rest is written all the same."""
+    """The second Ctrl-C stops at once, mid-frame if one is running: that frame is kept when its
+    pose and its keyframe are already in the graph (keyframes.tum never lists a keyframe whose
+    frame trajectory.tum lacks), else dropped; the rest is written all the same."""
     out = tmp_path / "run"
     proc = _start_run(redkitchen, out)
     proc.send_signal(signal.SIGINT)
