@@ -31,6 +31,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Callable, Sequence
 
 import numpy as np
 import psutil
@@ -218,6 +219,19 @@ def _record_map(rec, out: Path, stamp_s: float, config: SlamConfig) -> None:
         )
 
 
+def keep_frame_under_way(frames_done: int, per_frame: Sequence[list], in_graph: Callable[[int], bool]) -> bool:
+    """After a stop: whether the frame under way (one past the `frames_done` finished ones) is
+    kept. A frame stopped half way (a second signal, an exception) is kept when all its per-frame
+    results were recorded (`per_frame`: stamps, keyframe ids, T_kf_cam, methods, one entry more
+    than `frames_done` each) and the keyframe it is tracked against is in the graph: that
+    keyframe may be the frame itself, and keyframes.tum never lists a keyframe whose frame
+    trajectory.tum lacks. Only its remaining stages (loops, ...) are skipped then. Otherwise it
+    leaves nothing behind."""
+    if any(len(values) != frames_done + 1 for values in per_frame):
+        return False
+    return bool(in_graph(per_frame[1][-1]))
+
+
 def run_pipeline(
     source: Source,
     config: SlamConfig,
@@ -348,7 +362,7 @@ def run_pipeline(
     # per-frame results are kept for the frames fully processed: `frames_done` of them, the last
     # one `last_frame` (index, stamp); a stop mid-frame keeps or drops the frame under way (below)
     frames_done, last_frame = 0, None
-    under_way: tuple[int, float] | None = None  # (index, stamp) of the last frame whose pose was recorded
+    under_way: tuple[int, float] | None = None  # (index, stamp) of the last frame whose results were recorded
     stop: tuple[str, BaseException | None] | None = None  # (reason, exception) of an early stop
     stopper = _StopOnSignal().install()
     try:
@@ -435,14 +449,7 @@ def run_pipeline(
         stop = ("exception", exc)
     finally:
         bar.close()
-    # A frame stopped half way (a second signal, an exception) is kept when its pose was recorded
-    # and the keyframe it is tracked against is in the graph: its keyframe may already be there,
-    # and a keyframe is never without its frame. Only its remaining stages (loops, ...) are
-    # skipped. Otherwise it leaves nothing behind in the per-frame lists.
-    kept_under_way = (
-        under_way is not None and frames_done + 1 == len(stamps) == len(frame_kf) == len(frame_T_kf_cam) == len(methods)
-        and graph.has_keyframe(frame_kf[-1])
-    )
+    kept_under_way = keep_frame_under_way(frames_done, (stamps, frame_kf, frame_T_kf_cam, methods), graph.has_keyframe)
     if kept_under_way:
         frames_done, last_frame = frames_done + 1, under_way
     for per_frame in (stamps, frame_kf, frame_T_kf_cam, methods):

@@ -181,3 +181,19 @@ def test_an_exception_mid_run_writes_everything_and_is_raised(redkitchen, tmp_pa
     assert (out / "graph.g2o").is_file() and (out / "loops.csv").read_text().startswith(LOOPS_CSV_HEADER)
     # the handlers run_pipeline installed for the run are gone again
     assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == handlers_before
+
+
+def test_the_frame_under_way_is_kept_only_with_its_keyframe_in_the_graph():
+    """The rule the stop applies to a frame stopped half way (slam.pipeline.keep_frame_under_way):
+    kept when all its per-frame results were recorded and its keyframe is in the graph."""
+    from slam.pipeline import keep_frame_under_way
+
+    in_graph = {0, 1, 2}.__contains__
+    done = [[0.0, 0.1], [0, 1], [np.eye(4), np.eye(4)], ["pnp", "pnp"]]
+    under_way_kf2 = [v + [w] for v, w in zip(done, (0.2, 2, np.eye(4), "pnp"))]
+    assert keep_frame_under_way(2, under_way_kf2, in_graph)  # its new keyframe 2 is in the graph
+    under_way_kf3 = [v + [w] for v, w in zip(done, (0.2, 3, np.eye(4), "pnp"))]
+    assert not keep_frame_under_way(2, under_way_kf3, in_graph)  # keyframe 3 never reached the graph
+    half = [done[0] + [0.2], done[1] + [2], done[2], done[3]]  # stopped between the appends
+    assert not keep_frame_under_way(2, half, in_graph)
+    assert not keep_frame_under_way(2, done, in_graph)  # no frame under way (decode, or the end)
