@@ -9,10 +9,11 @@
   `semantic_stage.track_image_scale`. The last two frames (depth and tracked boxes) are kept,
   because odometry may promote the previous frame to a keyframe.
 * `on_keyframe(kf_id, frame_index, graph)` after the keyframe is in the pose graph: the
-  keyframe's depth is labelled with the tracked boxes of its frame, less the drifted copies of
-  confirmed boxes (semantics/tracking.py `without_stale_copies`, semantic_stage.stale_box_inside_fraction) (semantics/labels.py: a
-  keyframe-local observation, kept by keyframe id), segmented into object observations, and
-  associated with the landmarks, which enter the graph as `L(k)` with one factor per
+  tracked boxes of its frame, less the drifted copies of boxes the detector confirmed there
+  (semantics/tracking.py `without_stale_copies`, `semantic_stage.stale_box_inside_fraction`),
+  label the keyframe's depth (semantics/labels.py: a keyframe-local observation, kept by
+  keyframe id); the labels are segmented into object observations, which are associated
+  with the landmarks; those enter the graph as `L(k)` with one factor per
   observation (slam/objects.py `add_keyframe_objects`).
 * `on_optimised(graph)` after an accepted loop: the landmarks are re-anchored to the new poses
   and the duplicates the loop reveals are merged, in the map and in the graph.
