@@ -33,6 +33,16 @@ def run_slam(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
 SMALL_SYNTH = ["synth.frames=200"]
 
 
+def small_synth_config(**overrides):
+    """The default synth section at 320x240 (focal length scaled with it), 24 frames, with
+    `overrides` (SynthConfig fields) on top: the small worlds the generator and stream tests render."""
+    from slam.config import load_config
+
+    base = dict(frames=24, width_px=320, height_px=240, fx_px=262.5, fy_px=262.5)
+    base.update(overrides)
+    return load_config().synth.model_copy(update=base)
+
+
 @pytest.fixture(scope="session")
 def small_synth(tmp_path_factory) -> Path:
     """The first 200 frames of the default synthetic walk (640x480, 15 Hz; frames 167-183

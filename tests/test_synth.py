@@ -23,6 +23,7 @@ from slam.synth.render import Renderer, depth_sigma_m, disparity_step_m
 from slam.synth.revisits import find_revisits, revisit_events
 from slam.synth.writer import frame_rng, make_world, synth_camera
 from slam.trajectory import read_tum
+from tests.conftest import small_synth_config
 
 REPO = Path(__file__).resolve().parents[1]
 THESIS_CLASSES = set(CLASSES[1:20])
@@ -30,9 +31,7 @@ THESIS_CLASSES = set(CLASSES[1:20])
 
 def small_cfg(**kw):
     """320x240, 1 Hz (0.35 m between frames), so 24 frames walk both loops of the first room."""
-    base = dict(frames=24, width_px=320, height_px=240, fx_px=262.5, fy_px=262.5, fps_hz=1.0)
-    base.update(kw)
-    return load_config().synth.model_copy(update=base)
+    return small_synth_config(**{"fps_hz": 1.0, **kw})
 
 
 @pytest.fixture(scope="module")

@@ -20,12 +20,10 @@ from slam.synth import write_sequence
 from slam.synth.layout import build_house
 from slam.synth.stream import SynthStream, quantise_depth_m
 from slam.trajectory import read_tum
+from tests.conftest import small_synth_config
 
 
-def small_cfg(**kw):
-    base = dict(frames=24, width_px=320, height_px=240, fx_px=262.5, fy_px=262.5)
-    base.update(kw)
-    return load_config().synth.model_copy(update=base)
+small_cfg = small_synth_config  # 320x240, 24 frames at the default 15 Hz
 
 
 @pytest.fixture(scope="module")
