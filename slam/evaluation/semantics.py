@@ -264,14 +264,14 @@ def evaluate_semantics_run(
     run, gt = Path(run_dir), Path(gt_dir)
     est_path, gt_path = run / "trajectory.tum", gt / "groundtruth.tum"
     try:
-        metrics = evaluate_trajectory(read_tum(est_path), read_tum(gt_path), config.association_max_dt_s)
+        gt_traj = read_tum(gt_path)
+        metrics = evaluate_trajectory(read_tum(est_path), gt_traj, config.association_max_dt_s)
     except ValueError as exc:
         raise InputError(est_path, f"{exc} in {gt_path}") from None
     S = metrics.T_gt_est
     aliases = config.semantic_class_aliases
     objects = read_objects_json(gt / "objects.json", aliases)
     if config.landmark_max_gt_distance_m > 0 and (gt / "boxes.json").exists():
-        gt_traj = read_tum(gt_path)
         objects = with_frames_in_range(
             objects, gt / "boxes.json", gt_traj.stamps_s, gt_traj.T_world_cam[:, :3, 3],
             config.landmark_max_gt_distance_m, config.association_max_dt_s,
