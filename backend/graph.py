@@ -124,6 +124,8 @@ class PoseGraph:
         self._kf_set: set[int] = set()
         # (from_kf, to_kf, measurement, Gaussian sigmas) of every committed between factor, for g2o
         self._edges: list[tuple[int, int, gtsam.Pose3, np.ndarray]] = []
+        self._pairs: set[tuple[int, int]] = set()  # keyframe pairs of self._edges[:self._pairs_seen]
+        self._pairs_seen = 0
         self._gate_chi2 = float(chi2.ppf(config.loop_gate_probability, 6))
         self._loops_accepted = 0
         self._loops_rejected = 0
@@ -234,6 +236,27 @@ class PoseGraph:
     @property
     def num_extra_edges(self) -> int:
         return self._extra_edges
+
+    def has_edge(self, a: int, b: int) -> bool:
+        """Whether a between factor (odometry, extra edge or loop) joins keyframes `a` and `b`."""
+        for f, t, _, _ in self._edges[self._pairs_seen:]:
+            self._pairs.add((min(f, t), max(f, t)))
+        self._pairs_seen = len(self._edges)
+        a, b = int(a), int(b)
+        return (min(a, b), max(a, b)) in self._pairs
+
+    def edge_chi2(self, edge: OdometryEdge) -> float:
+        """Chi-square (6 dof) of a relative-pose measurement between two keyframes in the graph
+        at the current estimate, under the edge's own sigmas."""
+        sigmas = _sigmas(edge.sigmas, "edge")
+        T_rel = self._pose_of(int(edge.from_kf)).between(self._pose_of(int(edge.to_kf)))
+        r = gtsam.Pose3.Logmap(_pose3(edge.T_from_to).between(T_rel))
+        return float(np.sum((r / sigmas) ** 2))
+
+    @property
+    def gate_chi2(self) -> float:
+        """The loop gate: chi-square (6 dof) quantile `loop_gate_probability`."""
+        return self._gate_chi2
 
     def add_loop(self, loop: LoopConstraint) -> LoopDecision:
         """Gate `loop` (module docstring) and, if consistent, add it with the robust noise model

@@ -73,6 +73,17 @@ keyframes:
   min_inlier_fraction: 0.55  # ... or below this fraction of the first tracked frame's inliers, ratio
   max_frames: 150            # new keyframe after this many frames at the latest, count
   min_frames: 2              # no new keyframe sooner (unless tracking degrades), count
+  # Map reuse (frontend/reuse.py): where an earlier keyframe covers the view, tracking switches to
+  # it instead of making a new keyframe, joined by one gated edge per new keyframe pair. Off by
+  # default: the loop-detection evaluation counts loops found at revisits, which reuse replaces;
+  # a robot that keeps touring the same rooms turns it on (benchmarks/long_run.py --set keyframes.reuse=true).
+  reuse: false               # track against an earlier keyframe on revisits instead of making a new one
+  reuse_max_distance_m: 0.3  # candidate: graph pose this close to the frame's, m
+  reuse_max_rotation_deg: 20.0  # ... optical axis within this angle, deg
+  reuse_candidates: 2        # nearest candidates tried per keyframe decision, count
+  reuse_min_inliers: 80      # fewest PnP inliers against the earlier keyframe, count
+  reuse_min_inlier_fraction: 0.3  # ... and this fraction of the current keyframe's first-frame inliers, ratio
+  reuse_refresh_keyframes: 50  # re-read all keyframe poses for the search after this many new keyframes (and after loops), count
 
 # Bag-of-words loop detection and geometric verification (frontend/vocabulary.py, bow.py, loops.py).
 loops:

@@ -6,7 +6,10 @@ lands farther from the motion prior than `max_jump_m` / `max_jump_deg` is not be
 When all of that fails the frame is "lost": it gets no pose (`T_kf_cam` is None), and so does
 every following frame until the pipeline restarts tracking with `restart` (relocalised against a
 keyframe of the database, or the first keyframe of a new map segment). Edges between consecutive
-keyframes carry sigmas from the PnP covariance (floored) or fixed ICP sigmas.
+keyframes carry sigmas from the PnP covariance (floored) or fixed ICP sigmas. With map reuse
+(`keyframes.reuse`, frontend/reuse.py) a keyframe decision may switch tracking to an earlier
+keyframe that covers the view instead of making a new one; the result then carries the edge from
+the keyframe left to it (`TrackResult.reuse_edge`).
 """
 
 from __future__ import annotations
@@ -49,6 +52,7 @@ class TrackResult:
     new_keyframes: tuple[Keyframe, ...] = ()
     edges: tuple[OdometryEdge, ...] = ()
     keyframe_reason: str = ""
+    reuse_edge: OdometryEdge | None = None  # the frame switched to an earlier keyframe (`kf_id`): relative pose from the keyframe it left
 
 
 @dataclass
@@ -68,7 +72,13 @@ class _Stats:
     promotions: int = 0
     icp_attempts: int = 0
     icp_failures: int = 0
+    reuse_attempts: int = 0  # PnP tries against earlier keyframes
     reasons: dict = field(default_factory=dict)
+
+
+# keyframe reasons for which map reuse may offer an earlier keyframe instead (not "tracking":
+# features failed; not "first", "promoted", "reloc", "segment": those need the frame itself)
+REUSE_REASONS = frozenset({"translation", "rotation", "inliers", "overlap", "age"})
 
 
 class VisualOdometry:
@@ -98,6 +108,7 @@ class VisualOdometry:
         self._frames_since_kf = 0
         self._kf_reference_inliers = 0
         self._lost = False
+        self.reuse = None  # frontend.reuse.KeyframeReuse when keyframes.reuse is on (set by the pipeline)
 
     @property
     def lost(self) -> bool:
@@ -169,11 +180,15 @@ class VisualOdometry:
             return T_last.copy()
         return T_last @ invert(self._T_kf_before_last) @ T_last
 
-    def _track_pnp(self, feats: FrameFeatures, T_kf_pred: np.ndarray) -> PnPResult | None:
+    def _track_pnp(
+        self, feats: FrameFeatures, T_kf_pred: np.ndarray, kf: Keyframe | None = None, idx: np.ndarray | None = None
+    ) -> PnPResult | None:
+        """PnP of the frame against keyframe `kf` (default: the current one; `idx` its keypoints
+        with depth) from the predicted pose `T_kf_pred` of the frame in it."""
         c = self.config
-        kf = self._kf
-        assert kf is not None and self._kf_points_idx is not None
-        idx = self._kf_points_idx
+        if kf is None:
+            kf, idx = self._kf, self._kf_points_idx
+        assert kf is not None and idx is not None
         if len(idx) < c.min_inliers or len(feats) < c.min_inliers:
             return None
         self.stats.pnp_attempts += 1
@@ -205,13 +220,12 @@ class VisualOdometry:
         )
         if res is None or not c.symmetric_refinement:
             return res
-        return self._symmetric(res, feats, qi[res.inliers], idx[ti[res.inliers]])
+        return self._symmetric(res, feats, qi[res.inliers], idx[ti[res.inliers]], kf)
 
-    def _symmetric(self, res: PnPResult, feats: FrameFeatures, q_in: np.ndarray, k_in: np.ndarray) -> PnPResult:
+    def _symmetric(self, res: PnPResult, feats: FrameFeatures, q_in: np.ndarray, k_in: np.ndarray, kf: Keyframe) -> PnPResult:
         """Average the forward pose (keyframe 3D -> frame pixels) with the reverse refinement
         (frame 3D -> keyframe pixels) on the same inliers: both depth maps then contribute."""
         c = self.config
-        kf = self._kf
         ok = feats.has_depth[q_in]
         if ok.sum() < c.min_inliers:
             return res
@@ -268,7 +282,7 @@ class VisualOdometry:
         if tracked(res, T_pred):
             return self._accept(cur, res, frame, new_kfs, edges)
         T = None
-        if self.icp is not None:
+        if self.icp is not None and self._kf_depth is not None:  # (an earlier keyframe switched to by reuse keeps no depth)
             self.stats.icp_attempts += 1
             T = self.icp.register(self._kf.kf_id, self._kf_depth, frame.depth_m, last.T_kf_cam, T_pred)
             if T is None:
@@ -302,11 +316,53 @@ class VisualOdometry:
         reason = decision.reason if make else ""
         self._T_kf_before_last = last.T_kf_cam  # the motion prior: velocity of the last two frames
         self._last = cur
+        reuse_edge = None
+        if make and self.reuse is not None and cur.method == "pnp" and decision.reason in REUSE_REASONS:
+            reuse_edge = self._reuse(cur)
+            if reuse_edge is not None:
+                make, reason = False, "reused"
         if make:
             kf, edge = self._switch_keyframe(cur, decision.reason)
             new_kfs.append(kf)
             edges.append(edge)
         return TrackResult(
             frame.index, frame.stamp_s, self._kf.kf_id, cur.T_kf_cam.copy(), cur.method, inliers,
-            tuple(new_kfs), tuple(edges), reason,
+            tuple(new_kfs), tuple(edges), reason, reuse_edge,
         )
+
+    def _reuse(self, cur: _Frame) -> OdometryEdge | None:
+        """Map reuse (frontend/reuse.py): switch to the first earlier keyframe that tracks the
+        frame well and fits the graph; returns the edge from the keyframe left to it, or None."""
+        c = self.config
+        kc = self.selector.config
+        left = self._kf
+        assert left is not None
+        need = max(kc.reuse_min_inliers, kc.reuse_min_inlier_fraction * self._kf_reference_inliers)
+        for cand in self.reuse.candidates(left.kf_id, cur.T_kf_cam):
+            kf = cand.keyframe
+            idx = np.flatnonzero(kf.features.has_depth)
+            self.stats.reuse_attempts += 1
+            res = self._track_pnp(cur.features, cand.T_kf_cam_pred, kf, idx)
+            if res is None or res.num_inliers < need:
+                continue
+            T_kf_cam = invert(res.T_cam_ref)
+            if self._jumped(T_kf_cam, cand.T_kf_cam_pred):
+                continue
+            sigmas = sigmas_from_covariance(res.covariance, c.sigma_scale, c.min_sigma_rot_rad, c.min_sigma_trans_m)
+            # the keyframe left -> the earlier one, through the frame: both legs' uncertainty
+            edge = OdometryEdge(left.kf_id, kf.kf_id, cur.T_kf_cam @ invert(T_kf_cam), np.sqrt(cur.sigmas**2 + sigmas**2))
+            if not self.reuse.accept(edge):
+                continue
+            T_new_old = T_kf_cam @ invert(cur.T_kf_cam)  # the keyframe left's frame -> the earlier one's
+            self._kf = kf
+            self._kf_depth = None
+            self._kf_points_idx = idx
+            self._kf_reference_inliers = res.num_inliers
+            self._frames_since_kf = 0
+            cur.T_kf_cam = T_kf_cam
+            cur.sigmas = sigmas
+            if self._T_kf_before_last is not None:
+                self._T_kf_before_last = T_new_old @ self._T_kf_before_last
+            self.stats.reasons["reused"] = self.stats.reasons.get("reused", 0) + 1
+            return edge
+        return None

@@ -434,6 +434,13 @@ class KeyframesConfig(_Section):
     min_inlier_fraction: float = Field(0.55, ge=0.0, le=1.0, description="new keyframe when inliers fall below this fraction of the first tracked frame's, ratio")
     max_frames: int = Field(150, ge=1, description="new keyframe after this many frames at the latest, count")
     min_frames: int = Field(2, ge=1, description="no new keyframe sooner than this many frames after the last (unless tracking degrades), count")
+    reuse: bool = Field(False, description="on a revisit, track against an earlier keyframe that covers the view instead of making a new one (frontend.reuse): the map stops growing where it is complete")
+    reuse_max_distance_m: float = Field(0.3, gt=0.0, description="an earlier keyframe is a reuse candidate when its graph pose is this close to the frame's, m")
+    reuse_max_rotation_deg: float = Field(20.0, gt=0.0, description="... and its optical axis within this angle of the frame's, deg")
+    reuse_candidates: int = Field(2, ge=1, description="nearest candidates tried (PnP from the predicted pose) per keyframe decision, count")
+    reuse_min_inliers: int = Field(80, ge=1, description="fewest PnP inliers against the earlier keyframe, count")
+    reuse_min_inlier_fraction: float = Field(0.3, ge=0.0, le=1.0, description="... and at least this fraction of the inliers the current keyframe had with its first tracked frame, ratio")
+    reuse_refresh_keyframes: int = Field(50, ge=1, description="the candidate search re-reads every keyframe's pose from the graph after this many new keyframes (and after every accepted loop), count")
 
 
 class LoopsConfig(_Section):

@@ -251,6 +251,7 @@ def run_pipeline(
     from frontend.covisibility import CovisibilityEdges
     from frontend.loops import LoopDetector
     from frontend.odometry import VisualOdometry
+    from frontend.reuse import KeyframeReuse
     from slam.input_checks import InputMonitor
     from slam.tracking_loss import TrackingLoss
 
@@ -265,6 +266,9 @@ def run_pipeline(
     detector = LoopDetector(config.loops, colour)
     covisibility = CovisibilityEdges(config.covisibility, colour)
     graph = PoseGraph(config.backend)
+    reuse = KeyframeReuse(config.keyframes, graph, detector) if config.keyframes.reuse else None
+    odometry.reuse = reuse
+    reuse_edges = 0  # reuse edges that entered the graph (a keyframe pair without a factor yet)
     monitor = InputMonitor(config.input_checks)
     rec = _open_recording(config, rerun, rerun_spawn)
 
@@ -304,6 +308,8 @@ def run_pipeline(
         decision = graph.add_loop(v.constraint)
         seconds["backend"] += time.perf_counter() - t7
         if decision.accepted:
+            if reuse is not None:
+                reuse.invalidate()
             stopper.stage = "semantics"
             t_sem = time.perf_counter()
             semantics.on_optimised(graph)
@@ -430,6 +436,8 @@ def run_pipeline(
                     segment = graph.segment_of(kf.kf_id)
                     other_segments = frozenset(k for k in graph.keyframe_ids if graph.segment_of(k) != segment)
                 verifications = detector.process(kf, other_segments)
+                if reuse is not None:
+                    reuse.add(kf.kf_id)
                 t6 = time.perf_counter()
                 seconds["backend"] += t5 - t4
                 seconds["loops"] += t6 - t5
@@ -437,6 +445,13 @@ def run_pipeline(
                     decision = offer(v, frame.stamp_s)
                     if decision is not None and decision.merge_pending:
                         confirm_merge(decision, frame.stamp_s)
+            if track.reuse_edge is not None:  # switched to an earlier keyframe (frontend/reuse.py)
+                e = track.reuse_edge
+                if not graph.has_edge(e.from_kf, e.to_kf):
+                    stopper.stage = "backend"
+                    t8 = time.perf_counter()
+                    reuse_edges += graph.add_edges([e])
+                    seconds["backend"] += time.perf_counter() - t8
             if rec is not None and track.T_kf_cam is not None:
                 _record_frame(rec, frame, tracked, graph.pose(track.kf_id) @ track.T_kf_cam)
             bar.advance(f"kf {len(kf_stamps)}  loops {graph.num_loops_accepted}  {track.method}")
@@ -545,11 +560,18 @@ def run_pipeline(
                 "keyframe_promotions": odometry.stats.promotions,
                 "icp_attempts": odometry.stats.icp_attempts,
                 "icp_failures": odometry.stats.icp_failures,
+                "reuse": None if reuse is None else {
+                    "switches": odometry.stats.reasons.get("reused", 0),
+                    "decisions_with_candidates": reuse.offered,
+                    "pnp_attempts": odometry.stats.reuse_attempts,
+                    "rejected_by_graph": reuse.rejected_by_graph,
+                    "edges_added": reuse_edges,
+                },
             },
             "tracking": tracking,
             "covisibility": {
                 "attempts": covisibility.attempts,
-                "edges": graph.num_extra_edges,
+                "edges": graph.num_extra_edges - reuse_edges,
                 "failures": dict(covisibility.failures),
             },
             "loops": {
