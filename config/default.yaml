@@ -42,7 +42,9 @@ odometry:
   huber_px: 2.0              # Huber threshold of the refinement, px
   min_inliers: 20            # fewest PnP inliers for a tracked frame, count
   symmetric_refinement: true # average the PnP pose with the reverse refinement (frame depth -> keyframe pixels)
-  depth_residual: false      # add 3D point-to-point residuals (both frames' depth) to the PnP refinement
+  # 3D residuals: synthetic ATE 1.45 -> 1.07 cm, but with injected faults (tests/test_faults.py,
+  # test_relocalisation.py) tracking breaks (ATE 30 cm, segments left unmerged): off by default
+  depth_residual: false      # add 3D point-to-point residuals (both depths) to the PnP refinement; auto: when depth is registered to colour (not 7-Scenes)
   depth_sigma_base_m: 0.002  # 3D residual sigma = base + quadratic * z^2: base, m
   depth_sigma_quadratic_per_m: 0.0025  # 3D residual sigma: quadratic, 1/m
   min_sigma_rot_rad: 0.002   # floor of an odometry edge's rotation sigma, rad

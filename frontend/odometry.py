@@ -94,6 +94,8 @@ class VisualOdometry:
         """`camera`: the colour camera of the keypoints; `depth_camera`: the depth image's, for
         the ICP fallback (default: the same)."""
         self.config = config
+        # "auto" is the pipeline's to resolve from the source (slam.pipeline.resolve_auto); unresolved it is off
+        self.depth_residual = config.depth_residual is True
         self.camera = camera
         self.K = camera.K
         self.selector = KeyframeSelector(keyframes)
@@ -215,8 +217,8 @@ class VisualOdometry:
             huber_px=c.huber_px,
             min_inliers=c.min_inliers,
             T_guess=T_cam_kf_pred,
-            points_cam_m=feats.points_cam_m[qi] if c.depth_residual else None,
-            depth_sigma=(c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if c.depth_residual else None,
+            points_cam_m=feats.points_cam_m[qi] if self.depth_residual else None,
+            depth_sigma=(c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if self.depth_residual else None,
         )
         if res is None or not c.symmetric_refinement:
             return res
@@ -233,8 +235,8 @@ class VisualOdometry:
         T_kf_cam_r, cov_r, err = refine_pose(
             T_kf_cam_f, feats.points_cam_m[q_in[ok]], kf.features.keypoints_px[k_in[ok]], self.K,
             kf.features.level_scale[k_in[ok]], c.refine_iterations, c.huber_px,
-            kf.features.points_cam_m[k_in[ok]] if c.depth_residual else None,
-            (c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if c.depth_residual else None,
+            kf.features.points_cam_m[k_in[ok]] if self.depth_residual else None,
+            (c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if self.depth_residual else None,
         )
         if np.median(err) > c.ransac_reprojection_px:
             return res

@@ -387,7 +387,7 @@ class OdometryConfig(_Section):
     huber_px: float = Field(2.0, gt=0.0, description="Huber threshold of the refinement, px")
     min_inliers: int = Field(20, ge=6, description="fewest PnP inliers for a tracked frame, count")
     symmetric_refinement: bool = Field(True, description="average the PnP pose with the reverse refinement (frame depth -> keyframe pixels)")
-    depth_residual: bool = Field(False, description="add 3D point-to-point residuals (both frames' depth) to the PnP refinement")
+    depth_residual: bool | Literal["auto"] = Field(False, description="add 3D point-to-point residuals (both frames' depth) to the PnP refinement; auto: when the source's depth is registered to colour (not 7-Scenes; a bag whose depth topic says registered/aligned)")
     depth_sigma_base_m: float = Field(0.002, gt=0.0, description="3D residual sigma = base + quadratic * z^2: base, m")
     depth_sigma_quadratic_per_m: float = Field(0.0025, ge=0.0, description="3D residual sigma = base + quadratic * z^2: quadratic, 1/m")
     min_sigma_rot_rad: float = Field(0.002, gt=0.0, description="floor of an odometry edge's rotation sigma, rad")

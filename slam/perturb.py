@@ -172,6 +172,7 @@ class PerturbedSource(Source):
         self.base = base
         self.path = base.path
         self.format = base.format
+        self.depth_registered = base.depth_registered
         self.faults = [f for f in faults if f.kind not in BAG_ONLY]
         self.seed = seed
         self._camera = base.camera

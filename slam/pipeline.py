@@ -219,6 +219,15 @@ def _record_map(rec, out: Path, stamp_s: float, config: SlamConfig) -> None:
         )
 
 
+def resolve_auto(config: SlamConfig, source: Source) -> SlamConfig:
+    """The configuration with its source-dependent "auto" values decided (what config.yaml then
+    records): `odometry.depth_residual` is on when the source's depth is registered to colour."""
+    if config.odometry.depth_residual == "auto":
+        odometry = config.odometry.model_copy(update={"depth_residual": bool(source.depth_registered)})
+        config = config.model_copy(update={"odometry": odometry})
+    return config
+
+
 def keep_frame_under_way(frames_done: int, per_frame: Sequence[list], in_graph: Callable[[int], bool]) -> bool:
     """After a stop: whether the frame under way (one past the `frames_done` finished ones) is
     kept. A frame stopped half way (a second signal, an exception) is kept when all its per-frame
@@ -255,6 +264,7 @@ def run_pipeline(
     from slam.input_checks import InputMonitor
     from slam.tracking_loss import TrackingLoss
 
+    config = resolve_auto(config, source)
     # detector from semantics.detector (`--detector`); a bad spec fails before anything is written
     semantics = SemanticStage(config, source.camera, None)
     out = prepare_out_dir(out, overwrite)

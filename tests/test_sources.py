@@ -94,3 +94,26 @@ def test_tum_intrinsics_from_camera_yaml_then_config(tmp_path, redkitchen):
     assert open_dataset(root, load_config(["kinect.yaml"])).camera.fx == 525.0
     (root / "camera.yaml").write_text("camera: {fx: 600, fy: 601, cx: 319.5, cy: 239.5, width: 640, height: 480}\n")
     assert open_dataset(root, load_config()).camera.fy == 601.0
+
+
+def test_depth_registration_decides_the_depth_residual(tmp_path, redkitchen):
+    """7-Scenes' depth is not registered to its colour (two uncalibrated cameras), a TUM folder's
+    is; a bag says so by its depth topic's name, which `slam convert` keeps. `odometry.depth_residual:
+    auto` follows, and config.yaml records the decision."""
+    from slam.pipeline import resolve_auto
+    from slam.sources import open_bag
+    from slam.sources.bag_writer import write_bag
+
+    cfg = load_config([], ["source.max_frames=3", "odometry.depth_residual=auto"])
+    kitchen = open_dataset(redkitchen, cfg)
+    tum = open_dataset(_tum_folder(tmp_path, redkitchen, name="rgbd_dataset_freiburg1_test"), cfg)
+    assert kitchen.depth_registered is False and tum.depth_registered is True
+    assert resolve_auto(cfg, kitchen).odometry.depth_residual is False
+    assert resolve_auto(cfg, tum).odometry.depth_residual is True
+    forced = load_config([], ["odometry.depth_residual=true"])
+    assert resolve_auto(forced, kitchen).odometry.depth_residual is True  # an explicit value stays
+    for src, topic in ((kitchen, "/camera/depth/image_raw"), (tum, "/camera/depth_registered/image_raw")):
+        bag = tmp_path / f"{src.format}.bag"
+        write_bag(src, bag, format="ros1", compressed=False)
+        back = open_bag(bag, cfg)
+        assert back.depth_topic == topic and back.depth_registered is src.depth_registered

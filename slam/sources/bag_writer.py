@@ -21,6 +21,7 @@ from slam.trajectory import poses_at, pose_to_tum_row
 
 RGB_TOPIC = "/camera/rgb/image_raw"
 DEPTH_TOPIC = "/camera/depth_registered/image_raw"
+UNREGISTERED_DEPTH_TOPIC = "/camera/depth/image_raw"  # a source whose depth is not registered (7-Scenes)
 INFO_TOPIC = "/camera/rgb/camera_info"
 GT_TOPIC = "/ground_truth/pose"
 CAMERA_FRAME = "camera_rgb_optical_frame"
@@ -91,7 +92,8 @@ def write_bag(
         writer.open()
         img_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
         rgb_topic = RGB_TOPIC + ("/compressed" if compressed else "")
-        depth_topic = DEPTH_TOPIC + ("/compressedDepth" if compressed else "")
+        # the depth topic says whether depth is registered to colour, as ROS drivers name it
+        depth_topic = (DEPTH_TOPIC if source.depth_registered else UNREGISTERED_DEPTH_TOPIC) + ("/compressedDepth" if compressed else "")
         c_rgb = writer.add_connection(rgb_topic, img_type, typestore=ts)
         c_depth = writer.add_connection(depth_topic, img_type, typestore=ts)
         c_info = writer.add_connection(INFO_TOPIC, "sensor_msgs/msg/CameraInfo", typestore=ts)

@@ -21,6 +21,9 @@ class Source(abc.ABC):
     format: str
     _camera: CameraIntrinsics  # set by each source's constructor
     _gt: Trajectory | None = None
+    # whether each depth pixel is measured along the colour pixel's ray (depth registered to the
+    # colour camera): the odometry's 3D residuals (`odometry.depth_residual: auto`) need it
+    depth_registered: bool = True
 
     @property
     def camera(self) -> CameraIntrinsics:

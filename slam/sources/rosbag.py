@@ -108,6 +108,8 @@ class BagSource(Source):
             self._topics = topics
             self.rgb_topic = self._pick_colour(config.source.rgb_topic)
             self.depth_topic = self._pick_depth(config.source.depth_topic)
+            # ROS drivers name registered depth so (openni `depth_registered`, realsense `aligned_depth_to_color`)
+            self.depth_registered = any(w in self.depth_topic.lower() for w in ("registered", "aligned"))
             self.info_topic = self._pick_info(config.source.info_topic)
             self.gt_topic = next(
                 (t.name for t in topics.values() if t.msgtype in POSE_TYPES and any(w in t.name.lower() for w in ("ground", "truth", "gt", "vicon", "mocap"))),

@@ -24,6 +24,7 @@ def is_sevenscenes(path: Path) -> bool:
 
 class SevenScenesSource(Source):
     format = "7scenes"
+    depth_registered = False  # two uncalibrated Kinect cameras: colour and depth slightly misaligned
 
     def __init__(self, path: Path, config: SlamConfig) -> None:
         self.path = Path(path)
