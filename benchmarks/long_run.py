@@ -42,7 +42,7 @@ from slam.evaluation.report import evaluate_trajectory_files  # noqa: E402
 from slam.pipeline import RunStopped, run_pipeline  # noqa: E402
 from slam.sources.base import Source  # noqa: E402
 from slam.synth.stream import SynthStream  # noqa: E402
-from slam.trajectory import read_tum, write_text_atomic  # noqa: E402
+from slam.trajectory import poses_at, read_tum, write_text_atomic  # noqa: E402
 from slam.types import RGBDFrame  # noqa: E402
 
 
@@ -262,6 +262,8 @@ def markdown(rows: list[dict], summary: dict) -> str:
         f"ATE RMSE {f(s.get('ate_rmse_cm'), '{:.2f}')} cm, {s['total_s']:.0f} s "
         f"(outputs after the last frame: {s['finish_s']:.1f} s), peak RSS {s['peak_mb']:.0f} MB",
     ]
+    if s.get("ate_block_cm"):
+        lines.append("- ATE RMSE per block of frames (the whole run's alignment), cm: " + ", ".join(f(v, "{:.2f}") for v in s["ate_block_cm"]))
     if s.get("stopped"):
         st = s["stopped"]
         lines.append(f"- **the run stopped at frame {st.get('frame_index')} of {s['requested_frames']}** ({st.get('reason')}, stage "
@@ -397,6 +399,21 @@ def main() -> None:
     finish(args, config, synth_cfg, metered.checkpoints, total_s, setup_s, stream.render_seconds, metered.stopped_early_at, stopped)
 
 
+def block_ate_cm(run: Path, rows: list[dict], T_gt_est: np.ndarray, max_dt_s: float) -> list[float | None]:
+    """ATE RMSE (cm) of the frames of each checkpoint's block, under the whole run's alignment
+    `T_gt_est`: whether the error stays where it was or grows with the tours (None: no frame)."""
+    est, gt = read_tum(run / "trajectory.tum"), read_tum(run / "groundtruth.tum")
+    ok, G = poses_at(gt, est.stamps_s, max_dt_s)
+    p = est.T_world_cam[ok][:, :3, 3] @ T_gt_est[:3, :3].T + T_gt_est[:3, 3]
+    err, stamps = np.linalg.norm(p - G[:, :3, 3], axis=1), est.stamps_s[ok]
+    out, start = [], -np.inf
+    for r in rows:
+        sel = (stamps > start) & (stamps <= r["last_stamp_s"] + 1e-6)
+        out.append(round(float(np.sqrt(np.mean(err[sel] ** 2))) * 100, 2) if sel.any() else None)
+        start = r["last_stamp_s"] + 1e-6
+    return out
+
+
 def finish(args, config, synth_cfg, rows, total_s, setup_s, render_s, stopped_early_at, stopped) -> None:
     """Keyframes per checkpoint, slopes, ATE; writes long_run.json / .md (and the BENCHMARKS section)."""
     run = args.out / "run"
@@ -424,6 +441,7 @@ def finish(args, config, synth_cfg, rows, total_s, setup_s, render_s, stopped_ea
         m = evaluate_trajectory_files(run / "trajectory.tum", run / "groundtruth.tum", config.evaluation)
         summary["ate_rmse_cm"] = round(m.ate_rmse_m * 100, 2)
         summary["ate_max_cm"] = round(m.ate_max_m * 100, 2)
+        summary["ate_block_cm"] = block_ate_cm(run, rows, m.T_gt_est, config.evaluation.association_max_dt_s)
     except Exception as exc:  # an evaluation failure must not lose the timing table
         summary["ate_error"] = str(exc)
     argv = sys.argv[1:]

@@ -18,7 +18,7 @@ from slam.sources.base import Source, check_frame_shapes
 from slam.trajectory import associate_stamps
 from slam.sources.images import read_depth_raw, read_rgb
 from slam.trajectory import read_tum
-from slam.types import CameraIntrinsics, RGBDFrame, SourceInfo, Trajectory
+from slam.types import CameraIntrinsics, RGBDFrame, SourceInfo
 
 
 def is_tum(path: Path) -> bool:
