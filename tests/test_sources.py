@@ -99,7 +99,8 @@ def test_tum_intrinsics_from_camera_yaml_then_config(tmp_path, redkitchen):
 def test_depth_registration_decides_the_depth_residual(tmp_path, redkitchen):
     """7-Scenes' depth is not registered to its colour (two uncalibrated cameras), a TUM folder's
     is; a bag says so by its depth topic's name, which `slam convert` keeps. `odometry.depth_residual:
-    auto` follows, and config.yaml records the decision."""
+    auto` follows (`resolve_auto`, which run_pipeline applies before it writes config.yaml); an
+    explicit value stays."""
     from slam.pipeline import resolve_auto
     from slam.sources import open_bag
     from slam.sources.bag_writer import write_bag
