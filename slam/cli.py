@@ -62,6 +62,7 @@ def info(
         ]
     rows += [
         ("depth", i.depth_encoding),
+        ("depth registered", "yes (to the colour camera)" if src.depth_registered else "no (colour and depth cameras not aligned)"),
         ("duration", f"{i.duration_s:.2f} s"),
         ("ground truth", "yes" if i.has_ground_truth else "no"),
     ]

@@ -13,6 +13,8 @@ from slam.errors import InputError
 from slam.sources import open_dataset, open_source
 from slam.trajectory import associate_stamps as associate
 
+from .conftest import run_slam
+
 
 def test_associate_is_one_to_one_within_tolerance():
     a = np.array([0.0, 0.033, 0.066, 0.100, 0.500])
@@ -118,3 +120,5 @@ def test_depth_registration_decides_the_depth_residual(tmp_path, redkitchen):
         write_bag(src, bag, format="ros1", compressed=False)
         back = open_bag(bag, cfg)
         assert back.depth_topic == topic and back.depth_registered is src.depth_registered
+    info = run_slam("info", redkitchen)
+    assert info.returncode == 0 and "depth registered  no (colour and depth cameras not aligned)" in info.stdout
