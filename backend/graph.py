@@ -104,6 +104,15 @@ def _pose3(T: np.ndarray) -> gtsam.Pose3:
     return gtsam.Pose3(gtsam.Rot3.ClosestTo(T[:3, :3]), T[:3, 3].copy())
 
 
+def _chi2_at(factor, poses: dict[int, gtsam.Pose3]) -> float:
+    """Chi-square of a Gaussian between factor at the keyframe poses given (by keyframe id):
+    twice its GTSAM error."""
+    values = gtsam.Values()
+    for kf_id, pose in poses.items():
+        values.insert(X(kf_id), pose)
+    return float(2.0 * factor.error(values))
+
+
 def _sigmas(sigmas: np.ndarray, what: str) -> np.ndarray:
     s = np.asarray(sigmas, dtype=np.float64).reshape(-1)
     if s.shape != (6,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
@@ -247,11 +256,12 @@ class PoseGraph:
 
     def edge_chi2(self, edge: OdometryEdge) -> float:
         """Chi-square (6 dof) of a relative-pose measurement between two keyframes in the graph
-        at the current estimate, under the edge's own sigmas."""
-        sigmas = _sigmas(edge.sigmas, "edge")
-        T_rel = self._pose_of(int(edge.from_kf)).between(self._pose_of(int(edge.to_kf)))
-        r = gtsam.Pose3.Logmap(_pose3(edge.T_from_to).between(T_rel))
-        return float(np.sum((r / sigmas) ** 2))
+        at the current estimate, under the edge's own sigmas (the test `add_loop` puts a loop to
+        before its fast path)."""
+        a, b = int(edge.from_kf), int(edge.to_kf)
+        gaussian = gtsam.noiseModel.Diagonal.Sigmas(_sigmas(edge.sigmas, "edge"))
+        factor = gtsam.BetweenFactorPose3(X(a), X(b), _pose3(edge.T_from_to), gaussian)
+        return _chi2_at(factor, {a: self._pose_of(a), b: self._pose_of(b)})
 
     @property
     def gate_chi2(self) -> float:
@@ -282,10 +292,7 @@ class PoseGraph:
         check_factor = gtsam.BetweenFactorPose3(X(m), X(q), measured, gaussian)
         T_m, T_q = self._pose_of(m), self._pose_of(q)
         T_rel = T_m.between(T_q)
-        pair = gtsam.Values()
-        pair.insert(X(m), T_m)
-        pair.insert(X(q), T_q)
-        residual_now = float(2.0 * check_factor.error(pair))  # the loop's chi2 at the current estimate
+        residual_now = _chi2_at(check_factor, {m: T_m, q: T_q})  # the loop's chi2 at the current estimate
         if residual_now <= gate:
             # The loop already fits the current estimate (the usual case once a revisit's first
             # loop has removed the drift). Then every check below passes, so none is run:
