@@ -58,6 +58,7 @@ from scipy.stats import chi2
 
 from slam.config import LandmarksConfig
 from slam.types import CameraIntrinsics, Detections, TrackedBoxes
+from semantics.boxes import inside_fraction_matrix
 from semantics.labels import KeyframeObservation, voxel_means
 
 _UP = {"x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1), "-x": (-1, 0, 0), "-y": (0, -1, 0), "-z": (0, 0, -1)}
@@ -134,16 +135,11 @@ def segment_objects(
     def area(b: np.ndarray) -> float:
         return float((b[2] - b[0]) * (b[3] - b[1]))
 
-    def contained(small: np.ndarray, big: np.ndarray) -> float:
-        w = min(small[2], big[2]) - max(small[0], big[0])
-        h = min(small[3], big[3]) - max(small[1], big[1])
-        return max(w, 0.0) * max(h, 0.0) / max(area(small), 1e-9)
-
     for box, cls, score, track in sorted(strong, key=lambda b: -b[2]):
         x1, y1, x2, y2 = box
         inside = in_box(box) & (dist[:, cls] > dist[:, -1])
         for other, o_cls, _, _ in strong:  # a box of another class (nearly) inside this one: its object
-            if o_cls != cls and area(other) < area(box) and contained(other, box) >= config.nested_box_fraction:
+            if o_cls != cls and area(other) < area(box) and inside_fraction_matrix(other, box)[0, 0] >= config.nested_box_fraction:
                 inside &= ~in_box(other)
         idx = np.flatnonzero(inside)
         if len(idx) < config.min_points:
