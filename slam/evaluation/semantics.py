@@ -44,6 +44,8 @@ import numpy as np
 from slam.config import EvaluationConfig
 from slam.errors import InputError
 from slam.jsonio import read_json
+from slam.trajectory import poses_at
+from slam.types import Trajectory
 
 BACKGROUND = "background"
 
@@ -222,29 +224,27 @@ def distance_to_box_m(points_m: np.ndarray, obj: GroundTruthObject) -> np.ndarra
 
 
 def with_frames_in_range(
-    objects: Sequence[GroundTruthObject], boxes_path: str | Path, gt_stamps_s: np.ndarray,
-    gt_positions_m: np.ndarray, max_distance_m: float, max_dt_s: float,
+    objects: Sequence[GroundTruthObject], boxes_path: str | Path, gt: Trajectory, max_distance_m: float, max_dt_s: float,
 ) -> list[GroundTruthObject]:
     """`objects` with `frames_in_range`: the frames of boxes.json (slam/synth/writer.py) that box
-    the object while the ground-truth camera is within `max_distance_m` of its box (a frame
-    without a ground-truth pose within `max_dt_s` does not count)."""
+    the object while the ground-truth camera is within `max_distance_m` of its box (its pose from
+    `slam.trajectory.poses_at` within `max_dt_s`; a frame without one does not count)."""
     doc = read_json(boxes_path, "boxes file")
-    stamps = np.asarray(gt_stamps_s, np.float64)
     by_id = {o.instance_id: o for o in objects}
     counts = dict.fromkeys(by_id, 0)
     try:
-        for frame in doc["frames"]:
-            ids = [int(b["instance_id"]) for b in frame["boxes"] if int(b["instance_id"]) in by_id]
-            if not ids or len(stamps) == 0:
-                continue
-            k = int(np.argmin(np.abs(stamps - float(frame["stamp_s"]))))
-            if abs(stamps[k] - float(frame["stamp_s"])) > max_dt_s:
-                continue
-            for i in ids:
-                if distance_to_box_m(gt_positions_m[k], by_id[i])[0] <= max_distance_m:
-                    counts[i] += 1
+        frames = [(float(f["stamp_s"]), [int(b["instance_id"]) for b in f["boxes"]]) for f in doc["frames"]]
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(boxes_path, f"not a boxes file: missing or malformed field ({exc.__class__.__name__}: {exc})") from None
+    has_pose, poses = poses_at(gt, np.array([s for s, _ in frames], np.float64), max_dt_s)
+    camera_m = np.full((len(frames), 3), np.nan)
+    camera_m[has_pose] = poses[:, :3, 3]
+    for (_, ids), posed, p in zip(frames, has_pose, camera_m):
+        if not posed:
+            continue
+        for i in ids:
+            if i in by_id and distance_to_box_m(p, by_id[i])[0] <= max_distance_m:
+                counts[i] += 1
     return [replace(o, frames_in_range=counts[o.instance_id]) for o in objects]
 
 
@@ -273,8 +273,7 @@ def evaluate_semantics_run(
     objects = read_objects_json(gt / "objects.json", aliases)
     if config.landmark_max_gt_distance_m > 0 and (gt / "boxes.json").exists():
         objects = with_frames_in_range(
-            objects, gt / "boxes.json", gt_traj.stamps_s, gt_traj.T_world_cam[:, :3, 3],
-            config.landmark_max_gt_distance_m, config.association_max_dt_s,
+            objects, gt / "boxes.json", gt_traj, config.landmark_max_gt_distance_m, config.association_max_dt_s
         )
     doc = read_json(run / "landmarks.json", "landmarks file")
     lms = landmarks_from_doc(doc, run / "landmarks.json")
