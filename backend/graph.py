@@ -412,7 +412,9 @@ class PoseGraph:
             T = self.pose(k)
             values.insert(X(k), _pose3(T_keep_move @ T if k in moved else T))
         moved_set = set(moved)
-        for lm in self._lm_in_graph:
+        # every landmark variable of the graph: the reported ones and those merged away into
+        # them (`merge_landmarks` ties them; their variables and factors stay)
+        for lm in self._lm_variables():
             p = np.asarray(self._estimate.atPoint3(L(lm)), np.float64)
             if self._lm_segment.get(lm) == move:
                 p = T_keep_move[:3, :3] @ p + T_keep_move[:3, 3]
@@ -683,6 +685,10 @@ class PoseGraph:
         params.setRelinearizeThreshold(self.config.relinearize_threshold)
         params.relinearizeSkip = self.config.relinearize_skip
         return params
+
+    def _lm_variables(self) -> list[int]:
+        """Ids of every landmark variable in the graph, merged-away ones included."""
+        return sorted(lm for lm in {*self._lm_in_graph, *self._lm_alias} if self._estimate.exists(L(lm)))
 
     def _resolve_landmark(self, lm_id: int) -> int:
         while lm_id in self._lm_alias:

@@ -240,6 +240,26 @@ def test_landmarks_of_a_merged_segment_move_with_it() -> None:
     assert list(graph.landmark_positions()) == [0]
 
 
+def test_a_duplicate_merged_inside_a_segment_moves_with_it() -> None:
+    """Two landmarks of the second segment merged before the segments join: the merged-away
+    one stays a graph variable (its factors stay) and moves with the segment at the merge."""
+    offset = _T(0.8, (1.5, 0.2, -0.7))
+    graph, gt = _two_segments(offset)
+    p_world = np.array([0.5, 0.3, 1.5])
+    p_seg = offset[:3, :3] @ p_world + offset[:3, 3]
+    for lm, kfs in ((0, (10, 11)), (1, (12, 13))):
+        graph.add_landmark(lm, p_seg)
+        for k in kfs:
+            T_cam_world = np.linalg.inv(offset @ gt[k])
+            graph.add_landmark_observation(k, lm, T_cam_world[:3, :3] @ p_seg + T_cam_world[:3, 3], np.full(3, 0.02))
+    graph.merge_landmarks(0, 1)
+    assert list(graph.landmark_positions()) == [0]
+    graph.add_loop(_true_loop(gt))
+    assert graph.add_loop(LoopConstraint(15, 1, np.linalg.inv(gt[1]) @ gt[15], LOOP_SIGMAS, 0.9, 100)).accepted
+    assert np.linalg.norm(graph.landmark_positions()[0] - p_world) < 1e-3
+    assert _position_errors_m(graph, gt).max() < 1e-3
+
+
 def test_segment_merge_is_bounded_by_where_tracking_was_lost() -> None:
     """A new segment remembers where tracking was lost and how far the camera can have gone
     since: two agreeing loops that would put its start farther (a look-alike room) are refused."""
