@@ -617,6 +617,10 @@ class PoseGraph:
         """The map segment of keyframe `kf_id`, named by its first keyframe's id."""
         return self._segment[int(kf_id)]
 
+    def pending_merge_loops(self) -> list[LoopConstraint]:
+        """The loops held between two map segments, each awaiting a second loop that agrees."""
+        return [loop for loop, _ in self._merge_pending.values()]
+
     @property
     def num_segments(self) -> int:
         """Map segments (connected parts of the graph): one prior each."""

@@ -42,11 +42,12 @@ odometry:
   huber_px: 2.0              # Huber threshold of the refinement, px
   min_inliers: 20            # fewest PnP inliers for a tracked frame, count
   symmetric_refinement: true # average the PnP pose with the reverse refinement (frame depth -> keyframe pixels)
-  # 3D residuals: synthetic ATE 1.45 -> 1.07 cm, but with injected faults (tests/test_faults.py,
-  # test_relocalisation.py) tracking breaks (ATE 30 cm, segments left unmerged): off by default
-  depth_residual: false      # add 3D point-to-point residuals (both depths) to the PnP refinement; auto: when depth is registered to colour (not 7-Scenes)
+  # 3D residuals where depth is registered to colour: synthetic ATE 1.45 -> 1.07 cm; a frame whose
+  # depth the input checks doubt (desync, noise) or that disagrees with the keyframe's stays pixels-only
+  depth_residual: auto       # add 3D point-to-point residuals (both depths) to the PnP refinement; auto: when depth is registered to colour (not 7-Scenes)
   depth_sigma_base_m: 0.002  # 3D residual sigma = base + quadratic * z^2: base, m
   depth_sigma_quadratic_per_m: 0.0025  # 3D residual sigma: quadratic, 1/m
+  depth_max_median_sigma: 2.0  # 3D residuals only when both depths agree at the pixels' pose (median residual), sigmas
   min_sigma_rot_rad: 0.002   # floor of an odometry edge's rotation sigma, rad
   min_sigma_trans_m: 0.003   # floor of an odometry edge's translation sigma, m
   sigma_scale: 9.0           # factor on the PnP covariance sigmas (correlated errors, depth/colour misalignment), ratio
@@ -104,7 +105,7 @@ loops:
   island_keyframes: 3        # candidates within this many keyframe ids form one island, count
   temporal_consistency: 2    # consecutive queries whose islands agree before verification, count
   max_islands: 3             # best islands followed and verified per query, count
-  max_verifications: 2       # keyframes of an island verified per query (until one passes), count
+  max_verifications: 3       # keyframes of an island verified per query (until one passes), count
   verify_previous_query: true  # an island just become consistent is also verified for the previous keyframe
   match_ratio: 0.85          # Lowe ratio of the verification matches, ratio
   max_hamming_bits: 64       # largest descriptor distance of a verification match, bits
@@ -116,7 +117,9 @@ loops:
   min_inliers: 40            # fewest PnP inliers of a verified loop, count
   min_inlier_fraction: 0.25  # fewest inliers / matches of a verified loop, ratio
   max_translation_m: 0.75    # reject a loop whose relative pose moves more than this (a revisit is within 0.75 m, as the loop evaluation counts it), m
-  max_rotation_deg: 35.0     # reject a loop turning more than this (ORB is not affine invariant; wide-angle poses err 3-6 deg), deg
+  max_rotation_deg: 45.0     # reject a loop turning more than this (a revisit is within 45 deg, as the loop evaluation counts it), deg
+  wide_rotation_deg: 35.0    # a loop turning more must show an accurate pose (ORB is not affine invariant; wide poses err 3-6 deg), deg
+  wide_depth_agreement_ratio: 0.015  # ... its inliers' 3D points agree this closely (fraction of depth; min_depth_agreement of them), ratio
   min_sigma_rot_rad: 0.01    # floor of a loop's rotation sigma, rad
   min_sigma_trans_m: 0.02    # floor of a loop's translation sigma, m
   sigma_scale: 9.0           # factor on the loop PnP covariance sigmas, ratio

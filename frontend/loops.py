@@ -29,7 +29,7 @@ class Verification:
     candidate: Candidate
     inliers: int
     constraint: LoopConstraint | None
-    reason: str  # "ok", "matches", "pnp", "inliers", "fraction", "depth", "translation", "rotation", "reverse"
+    reason: str  # "ok", "matches", "pnp", "inliers", "fraction", "depth", "translation", "rotation", "wide", "reverse"
 
 
 def _pnp_between(
@@ -82,8 +82,13 @@ def _reverse_supports(
     return k >= config.min_inliers and k >= config.min_inlier_fraction * len(mi)
 
 
-def verify_loop(query: Keyframe, match: Keyframe, candidate: Candidate, config: LoopsConfig, K: np.ndarray) -> Verification:
-    """Geometric verification; `T_match_query` is the query keyframe's pose in the match's frame."""
+def verify_loop(
+    query: Keyframe, match: Keyframe, candidate: Candidate, config: LoopsConfig, K: np.ndarray, depth_registered: bool = True
+) -> Verification:
+    """Geometric verification; `T_match_query` is the query keyframe's pose in the match's frame.
+    A loop turning more than `wide_rotation_deg` needs depth registered to colour (else the
+    misalignment hides in the 3D agreement: on 7-Scenes such loops err by 5 deg) and its inliers'
+    3D points agreeing within `wide_depth_agreement_ratio`."""
     res, q_match, m_match = _pnp_between(match.features, query.features, config, K)
     n_matches = len(q_match)
     if res is None:
@@ -96,18 +101,23 @@ def verify_loop(query: Keyframe, match: Keyframe, candidate: Candidate, config: 
     # depth check: the inliers with depth in the query must land on the query's own 3D points
     q_in, m_in = q_match[res.inliers], m_match[res.inliers]
     with_depth = query.features.has_depth[q_in]
+    P_match, P_query = match.features.points_cam_m[m_in[with_depth]], query.features.points_cam_m[q_in[with_depth]]
     if with_depth.sum() >= config.min_inliers:
-        agree = depth_agreement(
-            res.T_cam_ref, match.features.points_cam_m[m_in[with_depth]], query.features.points_cam_m[q_in[with_depth]],
-            config.depth_agreement_ratio,
-        )
+        agree = depth_agreement(res.T_cam_ref, P_match, P_query, config.depth_agreement_ratio)
         if agree.mean() < config.min_depth_agreement:
             return Verification(candidate, n, None, "depth")
     T_match_query = invert(res.T_cam_ref)
     if np.linalg.norm(T_match_query[:3, 3]) > config.max_translation_m:
         return Verification(candidate, n, None, "translation")
-    if np.degrees(rotation_angle_rad(T_match_query)) > config.max_rotation_deg:
+    angle_deg = float(np.degrees(rotation_angle_rad(T_match_query)))
+    if angle_deg > config.max_rotation_deg:
         return Verification(candidate, n, None, "rotation")
+    if angle_deg > config.wide_rotation_deg and not (
+        depth_registered
+        and with_depth.sum() >= config.min_inliers
+        and depth_agreement(res.T_cam_ref, P_match, P_query, config.wide_depth_agreement_ratio).mean() >= config.min_depth_agreement
+    ):
+        return Verification(candidate, n, None, "wide")
     if not _reverse_supports(query.features, match.features, T_match_query, config, K):
         return Verification(candidate, n, None, "reverse")
     sigmas = sigmas_from_covariance(res.covariance, config.sigma_scale, config.min_sigma_rot_rad, config.min_sigma_trans_m)
@@ -118,9 +128,11 @@ def verify_loop(query: Keyframe, match: Keyframe, candidate: Candidate, config: 
 class LoopDetector:
     """Keeps the keyframes' words; `process(kf)` returns the verifications run for `kf`."""
 
-    def __init__(self, config: LoopsConfig, camera: CameraIntrinsics) -> None:
+    def __init__(self, config: LoopsConfig, camera: CameraIntrinsics, depth_registered: bool = True) -> None:
+        """`depth_registered`: the source's depth is registered to colour (`verify_loop`)."""
         self.config = config
         self.K = camera.K
+        self.depth_registered = depth_registered
         self.vocabulary = OnlineVocabulary(
             config.word_radius_bits,
             index_min_words=config.vocabulary_index_min_words,
@@ -163,7 +175,7 @@ class LoopDetector:
         out = []
         for cand in island.candidates[: self.config.max_verifications]:
             self.candidates += 1
-            v = verify_loop(kf, self._keyframes[cand.match_kf], cand, self.config, self.K)
+            v = verify_loop(kf, self._keyframes[cand.match_kf], cand, self.config, self.K, self.depth_registered)
             out.append(v)
             if v.constraint is not None:
                 break
@@ -206,7 +218,7 @@ class LoopDetector:
         query = Keyframe(-1, frame_index, stamp_s, features)
         for cand in self.database.rank(words, config.min_common_words, config.max_candidates):
             self.relocalisation_candidates += 1
-            v = verify_loop(query, self._keyframes[cand.match_kf], cand, self.config, self.K)
+            v = verify_loop(query, self._keyframes[cand.match_kf], cand, self.config, self.K, self.depth_registered)
             if v.constraint is not None:
                 if plausible is None or plausible(v):
                     return v
@@ -219,7 +231,7 @@ class LoopDetector:
         checked this way for a second loop that confirms the merge."""
         self.candidates += 1
         cand = Candidate(query_kf, match_kf, 0.0, 0.0, (match_kf, match_kf))
-        return verify_loop(self._keyframes[query_kf], self._keyframes[match_kf], cand, self.config, self.K)
+        return verify_loop(self._keyframes[query_kf], self._keyframes[match_kf], cand, self.config, self.K, self.depth_registered)
 
     def keyframe(self, kf_id: int) -> Keyframe:
         return self._keyframes[kf_id]

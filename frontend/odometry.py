@@ -24,7 +24,7 @@ from slam.types import CameraIntrinsics, OdometryEdge, RGBDFrame
 from frontend.features import FrameFeatures, match_descriptors
 from frontend.icp import DepthICP
 from frontend.keyframes import KeyframeSelector
-from frontend.pnp import PnPResult, invert, project, refine_pose, rotation_angle_rad, se3_exp, se3_log, sigmas_from_covariance, solve_pnp
+from frontend.pnp import PnPResult, depth_agrees, invert, project, refine_pose, rotation_angle_rad, se3_exp, se3_log, sigmas_from_covariance, solve_pnp
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,7 @@ class Keyframe:
     frame_index: int
     stamp_s: float
     features: FrameFeatures
+    depth_trusted: bool = True  # its depth may enter the odometry's 3D residuals (VisualOdometry.track)
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,7 @@ class _Frame:
     T_kf_cam: np.ndarray
     sigmas: np.ndarray
     method: str
+    depth_trusted: bool = True  # its depth may enter 3D residuals (VisualOdometry.track)
 
 
 @dataclass
@@ -96,6 +98,7 @@ class VisualOdometry:
         self.config = config
         # "auto" is the pipeline's to resolve from the source (slam.pipeline.resolve_auto); unresolved it is off
         self.depth_residual = config.depth_residual is True
+        self._depth_trusted = True  # this frame's depth (see `track`)
         self.camera = camera
         self.K = camera.K
         self.selector = KeyframeSelector(keyframes)
@@ -122,7 +125,7 @@ class VisualOdometry:
         in an older keyframe found by relocalisation (`from_kf` that keyframe; `to_kf` is
         ignored and set to the new keyframe's id): the result's method is "reloc" and carries
         that edge. Without it the keyframe starts a new map segment ("segment", no edge)."""
-        cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, np.eye(4), np.zeros(6), "init")
+        cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, np.eye(4), np.zeros(6), "init", self._depth_trusted)
         kf = self._make_keyframe(cur)
         self._last = cur
         self._T_kf_before_last = None
@@ -149,7 +152,7 @@ class VisualOdometry:
     # --- keyframes -------------------------------------------------------------------------
 
     def _make_keyframe(self, f: _Frame) -> Keyframe:
-        kf = Keyframe(self._next_kf_id, f.index, f.stamp_s, f.features)
+        kf = Keyframe(self._next_kf_id, f.index, f.stamp_s, f.features, f.depth_trusted)
         self._next_kf_id += 1
         self._kf = kf
         self._kf_depth = f.depth_m
@@ -181,6 +184,10 @@ class VisualOdometry:
         if self._T_kf_before_last is None:
             return T_last.copy()
         return T_last @ invert(self._T_kf_before_last) @ T_last
+
+    def _use_depth(self, kf: Keyframe) -> bool:
+        """3D residuals for the frame being tracked against `kf`: both depths trusted."""
+        return self.depth_residual and self._depth_trusted and kf.depth_trusted
 
     def _track_pnp(
         self, feats: FrameFeatures, T_kf_pred: np.ndarray, kf: Keyframe | None = None, idx: np.ndarray | None = None
@@ -217,8 +224,9 @@ class VisualOdometry:
             huber_px=c.huber_px,
             min_inliers=c.min_inliers,
             T_guess=T_cam_kf_pred,
-            points_cam_m=feats.points_cam_m[qi] if self.depth_residual else None,
-            depth_sigma=(c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if self.depth_residual else None,
+            points_cam_m=feats.points_cam_m[qi] if self._use_depth(kf) else None,
+            depth_sigma=(c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if self._use_depth(kf) else None,
+            depth_max_median_sigma=c.depth_max_median_sigma,
         )
         if res is None or not c.symmetric_refinement:
             return res
@@ -232,11 +240,14 @@ class VisualOdometry:
         if ok.sum() < c.min_inliers:
             return res
         T_kf_cam_f = invert(res.T_cam_ref)
+        sigma = (c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m)
+        use3 = self._use_depth(kf) and depth_agrees(
+            T_kf_cam_f, feats.points_cam_m[q_in[ok]], kf.features.points_cam_m[k_in[ok]], sigma, c.depth_max_median_sigma
+        )
         T_kf_cam_r, cov_r, err = refine_pose(
             T_kf_cam_f, feats.points_cam_m[q_in[ok]], kf.features.keypoints_px[k_in[ok]], self.K,
             kf.features.level_scale[k_in[ok]], c.refine_iterations, c.huber_px,
-            kf.features.points_cam_m[k_in[ok]] if self.depth_residual else None,
-            (c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if self.depth_residual else None,
+            kf.features.points_cam_m[k_in[ok]] if use3 else None, sigma if use3 else None,
         )
         if np.median(err) > c.ransac_reprojection_px:
             return res
@@ -245,9 +256,14 @@ class VisualOdometry:
         T_cam_kf = invert(T_kf_cam_f @ half)
         return PnPResult(T_cam_kf, res.inliers, 0.5 * res.covariance, res.rms_px)
 
-    def track(self, frame: RGBDFrame, feats: FrameFeatures) -> TrackResult:
+    def track(self, frame: RGBDFrame, feats: FrameFeatures, depth_trusted: bool = True) -> TrackResult:
+        """Pose of `frame` in its keyframe. `depth_trusted` False (the input checks doubt this
+        frame's depth: slam.input_checks.FrameCheck.depth_trusted) keeps its depth out of the 3D
+        residuals (`depth_residual`), also as a keyframe: frames tracked against a keyframe made
+        from it use pixels only (its keypoints are still lifted with that depth for PnP)."""
         c = self.config
-        cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, np.eye(4), np.zeros(6), "init")
+        self._depth_trusted = depth_trusted
+        cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, np.eye(4), np.zeros(6), "init", self._depth_trusted)
         if self._kf is None:
             if feats.num_with_depth < c.min_inliers:
                 return self._lost_result(frame)  # nothing to start a map from

@@ -182,6 +182,20 @@ def refine_pose(
     return T, cov, err_px
 
 
+def depth_agrees(
+    T_cam_ref: np.ndarray, points_ref_m: np.ndarray, points_cam_m: np.ndarray, depth_sigma: tuple[float, float], max_median_sigma: float
+) -> bool:
+    """Whether the reference points moved by `T_cam_ref` meet the camera's own 3D points (NaN =
+    none) to a median of `max_median_sigma` sigmas (sigma = base + quadratic * z^2)."""
+    Q = points_cam_m
+    ok = np.all(np.isfinite(Q), axis=1)
+    if ok.sum() < 3:
+        return False
+    P = points_ref_m[ok] @ T_cam_ref[:3, :3].T + T_cam_ref[:3, 3]
+    e = np.linalg.norm(P - Q[ok], axis=1) / (depth_sigma[0] + depth_sigma[1] * Q[ok, 2] ** 2)
+    return bool(np.median(e) <= max_median_sigma)
+
+
 def solve_pnp(
     points_ref_m: np.ndarray,
     pixels_px: np.ndarray,
@@ -197,10 +211,13 @@ def solve_pnp(
     T_guess: np.ndarray | None = None,
     points_cam_m: np.ndarray | None = None,
     depth_sigma: tuple[float, float] | None = None,
+    depth_max_median_sigma: float = 2.0,
 ) -> PnPResult | None:
-    """PnP RANSAC (AP3P samples) then Gauss-Newton on the inliers; None when it fails.
-    `T_guess` (a prior T_cam_ref) seeds RANSAC with the iterative solver. `points_cam_m` and
-    `depth_sigma` add the camera's own depth to the refinement (see `refine_pose`)."""
+    """PnP RANSAC (AP3P samples) then Gauss-Newton on the inliers (pixels only, inliers
+    re-selected); None when it fails. `T_guess` (a prior T_cam_ref) seeds RANSAC with the
+    iterative solver. `points_cam_m` and `depth_sigma` add the camera's own depth to the last
+    refinement (see `refine_pose`) when the two depths agree at the pixels' pose: a median 3D
+    residual of at most `depth_max_median_sigma` sigmas."""
     n = len(points_ref_m)
     if n < max(min_inliers, 6):
         return None
@@ -240,11 +257,8 @@ def solve_pnp(
     T, mask = best
     if mask.sum() < max(min_inliers, 6):
         return None
-    for _ in range(2):  # refine on the inliers, re-select inliers, refine again
-        T, cov, _ = refine_pose(
-            T, points_ref_m[mask], pixels_px[mask], K, level_scale[mask], refine_iterations, huber_px,
-            None if points_cam_m is None else points_cam_m[mask], depth_sigma,
-        )
+    for _ in range(2):  # refine on the inliers, re-select inliers, refine again (pixels only)
+        T, cov, _ = refine_pose(T, points_ref_m[mask], pixels_px[mask], K, level_scale[mask], refine_iterations, huber_px)
         uv, z = project(T, points_ref_m, K)
         e = np.linalg.norm(uv - pixels_px, axis=1) / level_scale
         new_mask = (e < reprojection_px) & (z > 0)
@@ -253,6 +267,10 @@ def solve_pnp(
         if np.array_equal(new_mask, mask):
             break
         mask = new_mask
+    if points_cam_m is not None and depth_sigma is not None and not depth_agrees(
+        T, points_ref_m[mask], points_cam_m[mask], depth_sigma, depth_max_median_sigma
+    ):
+        points_cam_m = None  # the two depths disagree at the pixels' pose (out of sync, misregistered): pixels only
     T, cov, err = refine_pose(
         T, points_ref_m[mask], pixels_px[mask], K, level_scale[mask], refine_iterations, huber_px,
         None if points_cam_m is None else points_cam_m[mask], depth_sigma,

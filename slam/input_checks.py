@@ -75,12 +75,17 @@ from slam.config import InputChecksConfig
 from slam.types import RGBDFrame
 
 SKIP_ISSUES = ("duplicate_stamp", "out_of_order_stamp")
+DEPTH_DOUBT_ISSUES = ("desync", "noise")  # the frame's depth may not be where its colour is
 
 
 @dataclass(frozen=True)
 class FrameCheck:
     skip: bool  # the pipeline must not process this frame (duplicate / out-of-order stamp)
     issues: tuple[str, ...]  # e.g. ("black",), ("no_depth",), ("duplicate_stamp",)
+    # whether the frame's depth may enter the odometry's 3D residuals: not when flagged with a
+    # DEPTH_DOUBT_ISSUES issue, nor when this frame's own desync vote is a non-zero lag (a
+    # desync is flagged only once the window agrees; its first frames already vote)
+    depth_trusted: bool = True
 
 
 @dataclass(frozen=True)
@@ -241,6 +246,7 @@ class InputMonitor:
         k = c.desync_max_lag_frames
         self._desync = _Desync(deque(maxlen=k + 1), deque(maxlen=c.desync_window_frames), deque(maxlen=c.desync_registration_frames))
         self.last_lag_scores: dict[int, float] | None = None  # lag, frames -> edge alignment score of the newest frame
+        self.last_lag_vote = 0  # the newest frame's desync vote: its best lag, 0 = in sync or no evidence
 
     def check(self, frame: RGBDFrame) -> FrameCheck:
         """The verdict on the next frame of the stream (call once per decoded frame, in order)."""
@@ -295,7 +301,8 @@ class InputMonitor:
         ef = edge_frame(grey[::s, ::s] if colour_ok else None, frame.depth_m[::s, ::s] if depth_ok else None, cfg)
         if self._desync_lag(ef) is not None:
             issues.append("desync")
-        return self._note(frame.index, tuple(issues), skip=False)
+        trusted = self.last_lag_vote == 0 and not any(i in DEPTH_DOUBT_ISSUES for i in issues)
+        return self._note(frame.index, tuple(issues), skip=False, depth_trusted=trusted)
 
     def _desync_lag(self, newest: EdgeFrame) -> int | None:
         """The lag (frames, > 0: depth from later frames than its colour) when the newest frame is
@@ -303,6 +310,7 @@ class InputMonitor:
         cfg, st = self.config, self._desync
         st.frames.append(newest)
         self.last_lag_scores = None
+        self.last_lag_vote = 0
         k = cfg.desync_max_lag_frames
         if len(st.frames) <= k:
             return None
@@ -323,6 +331,7 @@ class InputMonitor:
         st.peaks.append(best_score / max(float(np.median(scores)), 1e-6))
         vote = best if best != 0 and best_score >= cfg.desync_lag_ratio * float(scores[k]) else 0
         st.votes.append(vote)
+        self.last_lag_vote = vote
         if vote == 0 or len(st.votes) < cfg.desync_window_frames or len(st.peaks) < min(cfg.desync_window_frames, st.peaks.maxlen):
             return None
         if float(np.median(st.peaks)) < cfg.desync_min_peak:
@@ -333,10 +342,10 @@ class InputMonitor:
         st.estimates.append(window)
         return window
 
-    def _note(self, index: int, issues: tuple[str, ...], skip: bool) -> FrameCheck:
+    def _note(self, index: int, issues: tuple[str, ...], skip: bool, depth_trusted: bool = True) -> FrameCheck:
         for issue in issues:
             self._met.setdefault(issue, _Ranges()).add(int(index))
-        return FrameCheck(skip, issues)
+        return FrameCheck(skip, issues, depth_trusted)
 
     def report(self) -> dict:
         """report.json's "input_checks": {issue: {"frames", "ranges", "description"}} for each issue met."""

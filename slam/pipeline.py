@@ -273,7 +273,7 @@ def run_pipeline(
     colour = colour_camera(camera, config.features)
     extractor = FeatureExtractor(config.features, camera)
     odometry = VisualOdometry(config.odometry, config.keyframes, colour, depth_camera=camera)
-    detector = LoopDetector(config.loops, colour)
+    detector = LoopDetector(config.loops, colour, source.depth_registered)
     covisibility = CovisibilityEdges(config.covisibility, colour)
     graph = PoseGraph(config.backend)
     reuse = KeyframeReuse(config.keyframes, graph, detector) if config.keyframes.reuse else None
@@ -351,14 +351,19 @@ def run_pipeline(
         loop_records.append((kf_stamps[c.query_kf], kf_stamps[c.match_kf], float(c.score), int(c.inliers), entry))
         return decision
 
-    def confirm_merge(held, stamp_s: float) -> None:
+    def confirm_merge(held, stamp_s: float, query_kfs: list[int] | None = None) -> None:
         """A loop between two map segments waits for a second one: verify the neighbours of
         its two keyframes against each other (`relocalisation.merge_neighbours` on each side,
-        within each one's segment) and offer those that pass, until the merge is accepted."""
+        within each one's segment) and offer those that pass, until the merge is accepted.
+        `query_kfs` replaces the query's neighbours (a new keyframe of the query's segment: while
+        the merge is pending each one is tried against the match's neighbours too, since the
+        bag of words may rank look-alike places above them)."""
         n = config.relocalisation.merge_neighbours
         q, m = held.query_kf, held.match_kf
         ids = graph.keyframe_ids
         near_q = [k for k in ids if 0 < abs(k - q) <= n and graph.segment_of(k) == graph.segment_of(q)]
+        if query_kfs is not None:
+            near_q = query_kfs
         near_m = [k for k in ids if abs(k - m) <= n and graph.segment_of(k) == graph.segment_of(m)]
         for q2 in sorted(near_q, key=lambda k: abs(k - q)):
             for m2 in sorted(near_m, key=lambda k: abs(k - m)):
@@ -392,7 +397,8 @@ def run_pipeline(
                 frame = next(frames)
             except StopIteration:
                 break
-            if monitor.check(frame).skip:  # a duplicate or out-of-order stamp: reported, not processed
+            check = monitor.check(frame)
+            if check.skip:  # a duplicate or out-of-order stamp: reported, not processed
                 seconds["decode"] += time.perf_counter() - t0
                 continue
             t1 = time.perf_counter()
@@ -400,7 +406,7 @@ def run_pipeline(
             feats = extractor.extract(frame.rgb, frame.depth_m)
             t2 = time.perf_counter()
             stopper.stage = "odometry"
-            track = odometry.track(frame, feats)
+            track = odometry.track(frame, feats, depth_trusted=check.depth_trusted)
             track = loss.on_frame(frame, feats, track, kf_frames)  # relocalised or a new segment when lost
             t3 = time.perf_counter()
             seconds["decode"] += t1 - t0
@@ -455,6 +461,10 @@ def run_pipeline(
                     decision = offer(v, frame.stamp_s)
                     if decision is not None and decision.merge_pending:
                         confirm_merge(decision, frame.stamp_s)
+                for held in graph.pending_merge_loops():
+                    segment = graph.segment_of(kf.kf_id)
+                    if held.query_kf != kf.kf_id and graph.segment_of(held.query_kf) == segment != graph.segment_of(held.match_kf):
+                        confirm_merge(held, frame.stamp_s, [kf.kf_id])
             if track.reuse_edge is not None:  # switched to an earlier keyframe (frontend/reuse.py)
                 e = track.reuse_edge
                 if not graph.has_edge(e.from_kf, e.to_kf):

@@ -331,3 +331,50 @@ def test_depth_residual_sharpens_translation_under_pixel_noise():
             errs[use].append(np.linalg.norm((invert(T_true) @ res.T_cam_ref)[:3, 3]))
     assert np.mean(errs[True]) < 0.8 * np.mean(errs[False])
     assert np.mean(errs[True]) < 3e-3  # measured 1.9 mm (pixels alone 2.9 mm)
+
+
+def test_depth_residual_is_left_out_when_the_two_depths_disagree():
+    """The camera's own depth 8 cm off the reference's (colour and depth out of sync): the 3D
+    residuals would pull the pose, so the refinement keeps to pixels and gives their pose."""
+    rng = np.random.default_rng(6)
+    pts, pix, T_true = _scene(rng, 150)
+    noisy = pix + rng.normal(0, 1.0, pix.shape)
+    pts_cam = pts @ T_true[:3, :3].T + T_true[:3, 3]
+    kw = dict(reprojection_px=4.0, iterations=200)
+    pixels = solve_pnp(pts, noisy, CAM.K, **kw)
+    shifted = solve_pnp(pts, noisy, CAM.K, points_cam_m=pts_cam + [0.08, 0.0, 0.0], depth_sigma=(0.002, 0.0025), **kw)
+    assert np.allclose(shifted.T_cam_ref, pixels.T_cam_ref, atol=1e-12)
+    agreeing = solve_pnp(pts, noisy, CAM.K, points_cam_m=pts_cam, depth_sigma=(0.002, 0.0025), **kw)
+    assert not np.allclose(agreeing.T_cam_ref, pixels.T_cam_ref, atol=1e-6)  # consistent depth does enter
+
+
+def test_a_wide_loop_needs_registered_depth_that_agrees_closely():
+    """A loop turning 40 deg (over `loops.wide_rotation_deg`, under `max_rotation_deg`) passes
+    with registered depth whose 3D points agree; it fails "wide" when the depth is not
+    registered, or when the points agree only loosely (3 %: within the depth check's 5 %)."""
+    from frontend.bow import Candidate
+    from frontend.loops import verify_loop
+
+    rng = np.random.default_rng(12)
+    T_q_m = _pose([0.0, np.radians(40.0), 0.0], [0.3, 0.0, 0.1])  # query camera from match camera
+    uv = rng.uniform([20, 20], [620, 460], size=(3000, 2))
+    z = rng.uniform(1.5, 4.0, size=len(uv))
+    pts = np.stack([(uv[:, 0] - CAM.cx) / CAM.fx * z, (uv[:, 1] - CAM.cy) / CAM.fy * z, z], axis=1)
+    pix_q, z_q = project(T_q_m, pts, CAM.K)
+    seen = (z_q > 0.5) & np.all((pix_q >= [0, 0]) & (pix_q < [640, 480]), axis=1)
+    pts, pix_q = pts[seen][:300], pix_q[seen][:300]
+    assert len(pts) == 300
+    pix_m, _ = project(np.eye(4), pts, CAM.K)
+    des = rng.integers(0, 256, size=(len(pts), 32), dtype=np.uint8)
+    pts_q = pts @ T_q_m[:3, :3].T + T_q_m[:3, 3]
+    cfg = load_config().loops
+    assert cfg.wide_rotation_deg < 40.0 < cfg.max_rotation_deg
+    match = _keyframe(0, pix_m, pts, des)
+    cand = Candidate(5, 0, 1.0, 0.2, (0, 0))
+    query = _keyframe(5, pix_q + rng.normal(0, 0.3, pix_q.shape), pts_q, des)
+    v = verify_loop(query, match, cand, cfg, CAM.K, depth_registered=True)
+    assert v.reason == "ok" and abs(np.degrees(rotation_angle_rad(v.constraint.T_match_query)) - 40.0) < 0.2
+    assert verify_loop(query, match, cand, cfg, CAM.K, depth_registered=False).reason == "wide"
+    loose = pts_q * (1.0 + rng.choice([-0.03, 0.03], size=(len(pts_q), 1)))
+    v = verify_loop(_keyframe(5, query.features.keypoints_px, loose, des), match, cand, cfg, CAM.K, depth_registered=True)
+    assert v.reason == "wide"

@@ -158,6 +158,11 @@ def test_desync_found_on_synthetic_frames(small_synth):
     flagged = _desync_frames(checks)
     assert len(flagged) >= 40 and 100 <= min(flagged) and max(flagged) < 160 + k, flagged
     assert all(abs(b - 3) <= 1 for b in own_best) and np.median(own_best) == 3
+    # the odometry's 3D residuals leave out the flagged frames, and those that already vote for a
+    # lag before the window agrees (from the desync's 4th frame: its lag needs 3 frames behind it)
+    doubted = [i for i, c in enumerate(checks) if not c.depth_trusted]
+    assert set(flagged) <= set(doubted) and min(i for i in doubted if i >= 100) <= 104 < min(flagged), doubted
+    assert sum(1 for i in doubted if i < 95 or i > 170) <= 5  # the clean frames keep their depth
     rep = mon.report()
     assert set(rep) == {"desync"} and not any(c.skip for c in checks)
     assert rep["desync"]["lag_frames"] == 3 and rep["desync"]["frames"] == len(flagged)
