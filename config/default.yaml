@@ -106,6 +106,7 @@ loops:
   temporal_consistency: 2    # consecutive queries whose islands agree before verification, count
   max_islands: 3             # best islands followed and verified per query, count
   max_verifications: 3       # keyframes of an island verified per query (until one passes), count
+  expand_neighbours: 2       # after a loop q -> m, the next keyframe closing none is verified against m's neighbours (this many each side; 0 = off), count
   verify_previous_query: true  # an island just become consistent is also verified for the previous keyframe
   match_ratio: 0.85          # Lowe ratio of the verification matches, ratio
   max_hamming_bits: 64       # largest descriptor distance of a verification match, bits

@@ -463,6 +463,7 @@ class LoopsConfig(_Section):
     temporal_consistency: int = Field(2, ge=1, description="consecutive queries whose islands agree before a candidate is verified, count")
     max_islands: int = Field(3, ge=1, description="best islands followed and verified per query, count")
     max_verifications: int = Field(3, ge=1, description="keyframes of an island verified per query (until one passes), count")
+    expand_neighbours: int = Field(2, ge=0, description="after a loop q -> m, the next keyframe whose own candidates close none is verified against m's neighbours (this many each side; 0 = off), count")
     verify_previous_query: bool = Field(True, description="when an island becomes temporally consistent, also verify the previous query's island for the previous keyframe (else a revisit's first keyframe is never a loop)")
     match_ratio: float = Field(0.85, gt=0.0, le=1.0, description="Lowe ratio of the verification matches, ratio")
     max_hamming_bits: int = Field(64, ge=1, le=256, description="largest descriptor distance of a verification match, bits")

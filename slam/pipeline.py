@@ -318,6 +318,7 @@ def run_pipeline(
         decision = graph.add_loop(v.constraint)
         seconds["backend"] += time.perf_counter() - t7
         if decision.accepted:
+            loop_partner[v.constraint.query_kf] = v.constraint.match_kf
             if reuse is not None:
                 reuse.invalidate()
             stopper.stage = "semantics"
@@ -350,6 +351,35 @@ def run_pipeline(
         loop_decisions.append(entry)
         loop_records.append((kf_stamps[c.query_kf], kf_stamps[c.match_kf], float(c.score), int(c.inliers), entry))
         return decision
+
+    loop_partner: dict[int, int] = {}  # query keyframe -> match keyframe of its last accepted loop
+
+    def expand_loop(kf_id: int, stamp_s: float, tried: set[int]) -> None:
+        """The keyframe before `kf_id` closed a loop to m and `kf_id`'s own candidates did not:
+        verify it against m's neighbours (`loops.expand_neighbours` each side, m's segment,
+        nearest first, none tried already) and offer them until one is accepted. A revisit goes
+        on where the last loop left it, also where the bag of words ranks look-alikes higher."""
+        n = config.loops.expand_neighbours
+        prev = kf_id - 1
+        if n <= 0 or prev not in loop_partner or not graph.has_keyframe(prev):
+            return
+        segment = graph.segment_of(kf_id)
+        m = loop_partner[prev]
+        if graph.segment_of(prev) != segment or graph.segment_of(m) != segment:
+            return
+        near = [
+            k for k in graph.keyframe_ids
+            if abs(k - m) <= n and k not in tried and k != kf_id and graph.segment_of(k) == segment
+            and kf_stamps[kf_id] - kf_stamps[k] >= config.loops.exclude_recent_s
+        ]
+        for k in sorted(near, key=lambda k: abs(k - m)):
+            stopper.stage = "loops"
+            t = time.perf_counter()
+            v = detector.verify_pair(kf_id, k)
+            seconds["loops"] += time.perf_counter() - t
+            d = offer(v, stamp_s)
+            if d is not None and d.accepted:
+                return
 
     def confirm_merge(held, stamp_s: float, query_kfs: list[int] | None = None) -> None:
         """A loop between two map segments waits for a second one: verify the neighbours of
@@ -461,6 +491,8 @@ def run_pipeline(
                     decision = offer(v, frame.stamp_s)
                     if decision is not None and decision.merge_pending:
                         confirm_merge(decision, frame.stamp_s)
+                if kf.kf_id not in loop_partner:
+                    expand_loop(kf.kf_id, frame.stamp_s, {v.candidate.match_kf for v in verifications})
                 for held in graph.pending_merge_loops():
                     segment = graph.segment_of(kf.kf_id)
                     if held.query_kf != kf.kf_id and graph.segment_of(held.query_kf) == segment != graph.segment_of(held.match_kf):

@@ -51,6 +51,19 @@ def _damaged(seq, tmp_path, *faults):
     return _run(bad, tmp_path / "run")
 
 
+def test_clean_revisit_is_followed_loop_by_loop(clean):
+    """On the clean walk every revisit keyframe closes a loop; the one whose bag-of-words
+    candidates fail is found by verifying it against the neighbours of the previous keyframe's
+    match (`loops.expand_neighbours`: score 0, no bag-of-words behind it), and it is true."""
+    report, _, _, loops = clean
+    accepted = [d for d in report["loops"]["decisions"] if d["accepted"]]
+    partner = {d["query_kf"]: d["match_kf"] for d in accepted}
+    expanded = [d for d in accepted if d["score"] == 0.0]
+    assert expanded and all(d["query_kf"] - 1 in partner for d in expanded)
+    assert all(abs(d["match_kf"] - partner[d["query_kf"] - 1]) <= load_config().loops.expand_neighbours for d in expanded)
+    assert loops.false_positives == 0 and loops.recall_at_100_precision == 1.0
+
+
 def test_blackout_frames_get_no_pose_and_tracking_comes_back(seq, clean, tmp_path):
     report, est, ate, loops = _damaged(seq, tmp_path, "black@60-90", "zero_depth@60-90")
     tracking = report["tracking"]
