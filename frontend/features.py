@@ -158,3 +158,34 @@ def match_descriptors(
     keep = order[first]
     keep.sort()
     return qi_a[keep], ti_a[keep]
+
+
+def match_by_projection(
+    projected_px: np.ndarray, descriptors: np.ndarray, scale: np.ndarray, frame: FrameFeatures, radius_px: float, max_bits: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Search by projection: each of N points, projected at `projected_px` (N,2) with its
+    `descriptors` (N,32) and pyramid `scale` (N,), is matched to the `frame` keypoint nearest in
+    descriptor distance within `radius_px` x scale and `max_bits`; each keypoint used once (the
+    closer descriptor wins). Returns (frame keypoint indices, point indices)."""
+    from scipy.spatial import cKDTree
+
+    empty = np.zeros(0, np.int64)
+    if len(projected_px) == 0 or len(frame) == 0:
+        return empty, empty
+    near = cKDTree(frame.keypoints_px).query_ball_point(projected_px, r=radius_px * scale)
+    pi = np.repeat(np.arange(len(projected_px)), [len(n) for n in near])
+    if len(pi) == 0:
+        return empty, empty
+    ki = np.fromiter((k for n in near for k in n), dtype=np.int64, count=len(pi))
+    bits = np.unpackbits(np.bitwise_xor(descriptors[pi], frame.descriptors[ki]), axis=1).sum(axis=1)
+    ok = bits <= max_bits
+    pi, ki, bits = pi[ok], ki[ok], bits[ok]
+    for by_point in (True, False):  # best keypoint per point, then best point per keypoint
+        key = pi if by_point else ki
+        order = np.lexsort((bits, key))
+        first = np.ones(len(order), bool)
+        first[1:] = key[order][1:] != key[order][:-1]
+        keep = order[first]
+        pi, ki, bits = pi[keep], ki[keep], bits[keep]
+    return ki, pi
+

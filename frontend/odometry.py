@@ -21,10 +21,10 @@ import numpy as np
 from slam.config import KeyframesConfig, OdometryConfig
 from slam.types import CameraIntrinsics, OdometryEdge, RGBDFrame
 
-from frontend.features import FrameFeatures, match_descriptors
+from frontend.features import FrameFeatures, match_by_projection, match_descriptors
 from frontend.icp import DepthICP
 from frontend.keyframes import KeyframeSelector
-from frontend.pnp import PnPResult, depth_agrees, invert, project, refine_pose, rotation_angle_rad, se3_exp, se3_log, sigmas_from_covariance, solve_pnp
+from frontend.pnp import PnPResult, depth_agrees, invert, project, refine_inliers, refine_pose, rotation_angle_rad, se3_exp, se3_log, sigmas_from_covariance, solve_pnp
 
 
 @dataclass(frozen=True)
@@ -228,9 +228,41 @@ class VisualOdometry:
             depth_sigma=(c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if self._use_depth(kf) else None,
             depth_max_median_sigma=c.depth_max_median_sigma,
         )
+        if res is not None and c.guided_radius_px > 0:
+            res, qi, ti = self._guided(res, feats, kf, idx, qi, ti)
         if res is None or not c.symmetric_refinement:
             return res
         return self._symmetric(res, feats, qi[res.inliers], idx[ti[res.inliers]], kf)
+
+    def _guided(
+        self, res: PnPResult, feats: FrameFeatures, kf: Keyframe, idx: np.ndarray, qi: np.ndarray, ti: np.ndarray
+    ) -> tuple[PnPResult, np.ndarray, np.ndarray]:
+        """More matches for a tracked pose: the keyframe's 3D points projected with it, each matched
+        by descriptor within `guided_radius_px` (x pyramid scale) of its projection, the pose
+        refined on those (frontend.pnp.refine_inliers). Returns (result, frame indices, indices
+        into `idx`), the guided ones when they give more inliers."""
+        c = self.config
+        uv, z = project(res.T_cam_ref, kf.features.points_cam_m[idx], self.K)
+        seen = np.flatnonzero((z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < self.camera.width) & (uv[:, 1] >= 0) & (uv[:, 1] < self.camera.height))
+        gq, gp = match_by_projection(
+            uv[seen], kf.features.descriptors[idx[seen]], kf.features.level_scale[idx[seen]], feats, c.guided_radius_px, c.max_hamming_bits
+        )
+        if len(gq) <= res.num_inliers:
+            return res, qi, ti
+        gt = seen[gp]
+        P, pix, scale = kf.features.points_cam_m[idx[gt]], feats.keypoints_px[gq], feats.level_scale[gq]
+        uv2, z2 = project(res.T_cam_ref, P, self.K)
+        use3 = self._use_depth(kf)
+        res2 = refine_inliers(
+            res.T_cam_ref, P, pix, self.K, scale, (np.linalg.norm(uv2 - pix, axis=1) / scale < c.ransac_reprojection_px) & (z2 > 0),
+            reprojection_px=c.ransac_reprojection_px, refine_iterations=c.refine_iterations, huber_px=c.huber_px,
+            min_inliers=c.min_inliers, points_cam_m=feats.points_cam_m[gq] if use3 else None,
+            depth_sigma=(c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if use3 else None,
+            depth_max_median_sigma=c.depth_max_median_sigma,
+        )
+        if res2 is None or res2.num_inliers <= res.num_inliers:
+            return res, qi, ti
+        return res2, gq, gt
 
     def _symmetric(self, res: PnPResult, feats: FrameFeatures, q_in: np.ndarray, k_in: np.ndarray, kf: Keyframe) -> PnPResult:
         """Average the forward pose (keyframe 3D -> frame pixels) with the reverse refinement

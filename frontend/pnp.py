@@ -255,6 +255,34 @@ def solve_pnp(
         if best is None or m.sum() > best[1].sum():
             best = (T, m)
     T, mask = best
+    return refine_inliers(
+        T, points_ref_m, pixels_px, K, level_scale, mask, reprojection_px=reprojection_px, refine_iterations=refine_iterations,
+        huber_px=huber_px, min_inliers=min_inliers, points_cam_m=points_cam_m, depth_sigma=depth_sigma,
+        depth_max_median_sigma=depth_max_median_sigma,
+    )
+
+
+def refine_inliers(
+    T_cam_ref: np.ndarray,
+    points_ref_m: np.ndarray,
+    pixels_px: np.ndarray,
+    K: np.ndarray,
+    level_scale: np.ndarray,
+    mask: np.ndarray,
+    *,
+    reprojection_px: float,
+    refine_iterations: int,
+    huber_px: float,
+    min_inliers: int,
+    points_cam_m: np.ndarray | None = None,
+    depth_sigma: tuple[float, float] | None = None,
+    depth_max_median_sigma: float = 2.0,
+) -> PnPResult | None:
+    """From a pose and its inlier `mask` (RANSAC's, or every match near a predicted pose):
+    Gauss-Newton on the inliers (pixels only), inliers re-selected within `reprojection_px`,
+    twice; then the last refinement, with the camera's own 3D points when the two depths agree
+    (see `solve_pnp`). None with fewer than `min_inliers` inliers."""
+    T = T_cam_ref
     if mask.sum() < max(min_inliers, 6):
         return None
     for _ in range(2):  # refine on the inliers, re-select inliers, refine again (pixels only)

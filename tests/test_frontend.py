@@ -378,3 +378,23 @@ def test_a_wide_loop_needs_registered_depth_that_agrees_closely():
     loose = pts_q * (1.0 + rng.choice([-0.03, 0.03], size=(len(pts_q), 1)))
     v = verify_loop(_keyframe(5, query.features.keypoints_px, loose, des), match, cand, cfg, CAM.K, depth_registered=True)
     assert v.reason == "wide"
+
+
+def test_match_by_projection_finds_the_points_near_their_projection():
+    """Points projected 1 px off their keypoints are matched to them by descriptor within the
+    radius; a point whose keypoint lies 10 px away, or whose descriptor is far, gets none; each
+    keypoint is used once."""
+    from frontend.features import match_by_projection
+
+    rng = np.random.default_rng(8)
+    n = 200
+    pix = rng.uniform([20, 20], [620, 460], size=(n, 2))
+    des = rng.integers(0, 256, size=(n, 32), dtype=np.uint8)
+    frame = FrameFeatures(pix, des, np.full((n, 3), np.nan), np.zeros(n, bool), np.ones(n), np.ones(n))
+    projected = pix + rng.normal(0, 0.7, pix.shape)
+    projected[:20] += 10.0  # too far
+    pdes = des.copy()
+    pdes[20:40] = rng.integers(0, 256, size=(20, 32), dtype=np.uint8)  # another descriptor: ~128 bits off
+    ki, pi = match_by_projection(projected, pdes, np.ones(n), frame, radius_px=4.0, max_bits=64)
+    assert len(np.unique(ki)) == len(ki)
+    assert np.array_equal(np.sort(pi), np.arange(40, n)) and np.array_equal(ki, pi)
