@@ -47,7 +47,7 @@ odometry:
   depth_residual: auto       # add 3D point-to-point residuals (both depths) to the PnP refinement; auto: when depth is registered to colour (not 7-Scenes)
   depth_sigma_base_m: 0.002  # 3D residual sigma = base + quadratic * z^2: base, m
   depth_sigma_quadratic_per_m: 0.0025  # 3D residual sigma: quadratic, 1/m
-  guided_radius_px: 0.0       # then match the keyframe's points by projection within this radius (x scale) and refine (synthetic 1.08 -> 0.87 cm, 7-Scenes no gain, 2x slower odometry); 0 = off, px
+  guided_radius_px: 0.0       # then match the keyframe's points by projection within this radius (x scale) and refine (ATE: default synthetic 1.08 -> 0.87 cm, seed-1 1.52 -> 1.71, 7-Scenes 4.51 -> 4.65; 2x slower odometry); 0 = off, px
   depth_max_median_sigma: 2.0  # 3D residuals only when both depths agree at the pixels' pose (median residual), sigmas
   min_sigma_rot_rad: 0.002   # floor of an odometry edge's rotation sigma, rad
   min_sigma_trans_m: 0.003   # floor of an odometry edge's translation sigma, m

@@ -390,7 +390,7 @@ class OdometryConfig(_Section):
     depth_residual: bool | Literal["auto"] = Field("auto", description="add 3D point-to-point residuals (both frames' depth) to the PnP refinement; auto: when the source's depth is registered to colour (not 7-Scenes; a bag whose depth topic says registered/aligned)")
     depth_sigma_base_m: float = Field(0.002, gt=0.0, description="3D residual sigma = base + quadratic * z^2: base, m")
     depth_sigma_quadratic_per_m: float = Field(0.0025, ge=0.0, description="3D residual sigma = base + quadratic * z^2: quadratic, 1/m")
-    guided_radius_px: float = Field(0.0, ge=0.0, description="after PnP, the keyframe's 3D points are projected with the pose and matched within this radius (x pyramid scale), the pose refined on them (default synthetic ATE 1.08 -> 0.87 cm; 7-Scenes no gain, odometry 2x slower); 0 = off, px")
+    guided_radius_px: float = Field(0.0, ge=0.0, description="after PnP, the keyframe's 3D points are projected with the pose and matched within this radius (x pyramid scale), the pose refined on them (ATE: default synthetic 1.08 -> 0.87 cm, but seed-1 house 1.52 -> 1.71, 7-Scenes 4.51 -> 4.65; odometry 2x slower); 0 = off, px")
     depth_max_median_sigma: float = Field(2.0, gt=0.0, description="3D residuals enter only when both depths agree at the pixels' pose: median residual at most this, sigmas")
     min_sigma_rot_rad: float = Field(0.002, gt=0.0, description="floor of an odometry edge's rotation sigma, rad")
     min_sigma_trans_m: float = Field(0.003, gt=0.0, description="floor of an odometry edge's translation sigma, m")
