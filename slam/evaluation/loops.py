@@ -161,7 +161,6 @@ def evaluate_loops(
     perfect = np.nonzero(curve_p == 1.0)[0]
     if len(perfect):
         recall_p = np.nan_to_num(curve_r[perfect])  # NaN when no keyframe has a true partner
-        best = perfect[np.argmax(recall_p)]
         r100 = float(recall_p.max())
         # the lowest threshold reaching that recall at precision 1
         same = perfect[recall_p == r100]
