@@ -171,7 +171,7 @@ backend:
   final_optimisation: true          # one batch LM optimisation of the whole graph at the end of a run
   landmark_robust_kernel: cauchy     # robust M-estimator on landmark observation factors: cauchy, huber, dcs, none
   landmark_robust_width: 1.345       # landmark robust kernel parameter, whitened units (sigmas)
-  landmark_min_sigma_m: 0.3          # floor on each axis of a landmark observation's sigma in the graph, m
+  landmark_min_sigma_m: 2.0          # floor on each axis of a landmark observation's sigma in the graph (0.3: seed-1 ATE 1.5 -> 2.3 cm with ssd:rgb), m
   landmark_merge_sigma_m: 1.0e-3     # merged landmarks tied by a zero Point3 difference with this sigma, m
   merge_agreement_m: 0.1             # two loops between map segments confirm a merge when they agree this well, m
   merge_agreement_deg: 5.0           # the same in rotation, deg

@@ -96,7 +96,7 @@ class BackendConfig(_Section):
         1.345, gt=0, description="landmark robust kernel parameter, in whitened units (sigmas), -"
     )
     landmark_min_sigma_m: float = Field(
-        0.3, ge=0, description="floor on each axis of a landmark observation's 1-sigma in the graph (the centroid of the visible surface moves with the view), m"
+        2.0, ge=0, description="floor on each axis of a landmark observation's 1-sigma in the graph (the centroid of the visible surface moves with the view; at 0.3 m the SSD's one-sided furniture boxes pulled the seed-1 house's ATE from 1.5 to 2.3 cm), m"
     )
     landmark_merge_sigma_m: float = Field(
         1e-3, gt=0, description="two merged landmarks are tied by a zero Point3 difference with this 1-sigma, m"
