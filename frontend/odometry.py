@@ -212,6 +212,7 @@ class VisualOdometry:
         gate = (np.linalg.norm(uv - pix, axis=1) < c.prior_gate_px) & (z > 0)
         if gate.sum() >= max(c.min_inliers, 0.3 * len(qi)):
             qi, ti, pts, pix, scale = qi[gate], ti[gate], pts[gate], pix[gate], scale[gate]
+        use3 = self._use_depth(kf)
         res = solve_pnp(
             pts,
             pix,
@@ -224,8 +225,8 @@ class VisualOdometry:
             huber_px=c.huber_px,
             min_inliers=c.min_inliers,
             T_guess=T_cam_kf_pred,
-            points_cam_m=feats.points_cam_m[qi] if self._use_depth(kf) else None,
-            depth_sigma=(c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if self._use_depth(kf) else None,
+            points_cam_m=feats.points_cam_m[qi] if use3 else None,
+            depth_sigma=(c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if use3 else None,
             depth_max_median_sigma=c.depth_max_median_sigma,
         )
         if res is not None and c.guided_radius_px > 0:
@@ -251,10 +252,9 @@ class VisualOdometry:
             return res, qi, ti
         gt = seen[gp]
         P, pix, scale = kf.features.points_cam_m[idx[gt]], feats.keypoints_px[gq], feats.level_scale[gq]
-        uv2, z2 = project(res.T_cam_ref, P, self.K)
         use3 = self._use_depth(kf)
         res2 = refine_inliers(
-            res.T_cam_ref, P, pix, self.K, scale, (np.linalg.norm(uv2 - pix, axis=1) / scale < c.ransac_reprojection_px) & (z2 > 0),
+            res.T_cam_ref, P, pix, self.K, scale, np.linalg.norm(uv[gt] - pix, axis=1) / scale < c.ransac_reprojection_px,
             reprojection_px=c.ransac_reprojection_px, refine_iterations=c.refine_iterations, huber_px=c.huber_px,
             min_inliers=c.min_inliers, points_cam_m=feats.points_cam_m[gq] if use3 else None,
             depth_sigma=(c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if use3 else None,

@@ -354,6 +354,16 @@ def run_pipeline(
 
     loop_partner: dict[int, int] = {}  # query keyframe -> match keyframe of its last accepted loop
 
+    def verify_and_offer(query_kf: int, match_kf: int, stamp_s: float) -> bool:
+        """Verify two keyframes directly (no bag-of-words candidate) and offer the result to the
+        graph; whether it was accepted."""
+        stopper.stage = "loops"
+        t = time.perf_counter()
+        v = detector.verify_pair(query_kf, match_kf)
+        seconds["loops"] += time.perf_counter() - t
+        d = offer(v, stamp_s)
+        return d is not None and d.accepted
+
     def expand_loop(kf_id: int, stamp_s: float, tried: set[int]) -> None:
         """The keyframe before `kf_id` closed a loop to m and `kf_id`'s own candidates did not:
         verify it against m's neighbours (`loops.expand_neighbours` each side, m's segment,
@@ -373,12 +383,7 @@ def run_pipeline(
             and kf_stamps[kf_id] - kf_stamps[k] >= config.loops.exclude_recent_s
         ]
         for k in sorted(near, key=lambda k: abs(k - m)):
-            stopper.stage = "loops"
-            t = time.perf_counter()
-            v = detector.verify_pair(kf_id, k)
-            seconds["loops"] += time.perf_counter() - t
-            d = offer(v, stamp_s)
-            if d is not None and d.accepted:
+            if verify_and_offer(kf_id, k, stamp_s):
                 return
 
     def confirm_merge(held, stamp_s: float, query_kfs: list[int] | None = None) -> None:
@@ -391,20 +396,16 @@ def run_pipeline(
         n = config.relocalisation.merge_neighbours
         q, m = held.query_kf, held.match_kf
         ids = graph.keyframe_ids
-        near_q = [k for k in ids if 0 < abs(k - q) <= n and graph.segment_of(k) == graph.segment_of(q)]
-        if query_kfs is not None:
+        if query_kfs is None:
+            near_q = [k for k in ids if 0 < abs(k - q) <= n and graph.segment_of(k) == graph.segment_of(q)]
+        else:
             near_q = query_kfs
         near_m = [k for k in ids if abs(k - m) <= n and graph.segment_of(k) == graph.segment_of(m)]
         for q2 in sorted(near_q, key=lambda k: abs(k - q)):
             for m2 in sorted(near_m, key=lambda k: abs(k - m)):
                 if graph.segment_of(q2) == graph.segment_of(m2):
                     return  # merged meanwhile
-                stopper.stage = "loops"
-                t = time.perf_counter()
-                v = detector.verify_pair(q2, m2)
-                seconds["loops"] += time.perf_counter() - t
-                d = offer(v, stamp_s)
-                if d is not None and d.accepted:
+                if verify_and_offer(q2, m2, stamp_s):
                     return
 
     t_start = time.perf_counter()
