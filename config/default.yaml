@@ -157,6 +157,26 @@ covisibility:
   min_sigma_rot_rad: 0.002   # floor of an edge's rotation sigma, rad
   min_sigma_trans_m: 0.003   # floor of an edge's translation sigma, m
 
+# The final bundle adjustment (frontend/tracks.py, backend/graph.py): the keyframe pairs joined in
+# the graph are matched again, matches that agree with the graph's poses form point tracks, and
+# keyframe poses and track points are optimised together with the pose graph once at the end.
+# Default synthetic ATE 1.08 -> 0.78 cm, seed-1 house 1.52 -> 1.37, 7-Scenes 4.51 -> 4.40.
+bundle:
+  enabled: true              # bundle-adjust keyframes and point tracks once at the end of a run
+  max_keyframes: 3000        # skip it for a graph of more keyframes (its cost grows with the map: long runs without map reuse), count
+  match_ratio: 0.85          # Lowe ratio of the matches between keyframes, ratio
+  max_hamming_bits: 64       # largest descriptor distance of a match, bits
+  gate_px: 1.0               # a match agrees with the graph when its 3D point reprojects this close (x pyramid scale), px
+  min_observations: 2        # fewest keyframes seeing a track, count
+  pixel_sigma_px: 1.0        # keypoint sigma at the finest pyramid level (x scale), px
+  huber_px: 2.0              # Huber threshold of the reprojection factors, sigmas
+  depth_sigma_base_m: 0.002  # depth sigma = base + quadratic * z^2: base, m
+  depth_sigma_quadratic_per_m: 0.0025  # depth sigma: quadratic, 1/m
+  unregistered_depth_sigma_scale: 3.0  # depth sigmas times this where depth is not registered to colour (7-Scenes), ratio
+  max_iterations: 30         # Levenberg-Marquardt iterations of each pass, count
+  outlier_probability: 0.95  # after a pass, observations over this chi-square quantile (2 or 3 dof) are dropped, probability
+  outlier_passes: 1          # passes followed by outlier removal before the last one, count
+
 # GTSAM pose graph over keyframes (backend/graph.py). Sigmas: rotation rad, translation m.
 backend:
   prior_rotation_sigma_rad: 1.0e-6   # prior on the first keyframe, rotation 1-sigma, rad

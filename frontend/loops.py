@@ -7,7 +7,8 @@ query's 3D points, the match's keypoints), giving a `LoopConstraint`."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from types import MappingProxyType
+from typing import Callable, Mapping
 
 import numpy as np
 
@@ -235,3 +236,8 @@ class LoopDetector:
 
     def keyframe(self, kf_id: int) -> Keyframe:
         return self._keyframes[kf_id]
+
+    @property
+    def keyframes(self) -> Mapping[int, Keyframe]:
+        """Every keyframe added so far, by id (read-only view)."""
+        return MappingProxyType(self._keyframes)

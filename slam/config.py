@@ -504,6 +504,26 @@ class CovisibilityConfig(_Section):
     min_sigma_trans_m: float = Field(0.003, gt=0.0, description="floor of an edge's translation sigma, m")
 
 
+class BundleConfig(_Section):
+    """The final bundle adjustment: keyframe poses and the world points of ORB tracks across
+    keyframes, jointly with the pose graph (frontend.tracks, backend.graph)."""
+
+    enabled: bool = Field(True, description="bundle-adjust keyframes and point tracks once at the end of a run")
+    max_keyframes: int = Field(3000, ge=2, description="skip it for a graph of more keyframes (its cost grows with the map: long runs without map reuse), count")
+    match_ratio: float = Field(0.85, gt=0.0, le=1.0, description="Lowe ratio of the matches between keyframes, ratio")
+    max_hamming_bits: int = Field(64, ge=1, le=256, description="largest descriptor distance of a match, bits")
+    gate_px: float = Field(1.0, gt=0.0, description="a match agrees with the graph when its 3D point reprojects this close (x pyramid scale), px")
+    min_observations: int = Field(2, ge=2, description="fewest keyframes seeing a track, count")
+    pixel_sigma_px: float = Field(1.0, gt=0.0, description="keypoint sigma at the finest pyramid level (x scale), px")
+    huber_px: float = Field(2.0, gt=0.0, description="Huber threshold of the reprojection factors, sigmas")
+    depth_sigma_base_m: float = Field(0.002, gt=0.0, description="depth sigma = base + quadratic * z^2: base, m")
+    depth_sigma_quadratic_per_m: float = Field(0.0025, ge=0.0, description="depth sigma: quadratic, 1/m")
+    unregistered_depth_sigma_scale: float = Field(3.0, ge=1.0, description="depth sigmas times this where depth is not registered to colour (7-Scenes: depth read at the colour pixel is off at edges), ratio")
+    max_iterations: int = Field(30, ge=1, description="Levenberg-Marquardt iterations of each pass, count")
+    outlier_probability: float = Field(0.95, gt=0.0, lt=1.0, description="after a pass, observations over this chi-square quantile (2 or 3 dof) are dropped, probability")
+    outlier_passes: int = Field(1, ge=0, description="passes followed by outlier removal before the last one, count")
+
+
 class SynthConfig(_Section):
     """The synthetic world generator (`slam synth`, `slam demo`): house, camera path, renderer,
     Kinect-like depth model and the ground truth it derives."""
@@ -662,6 +682,7 @@ class SlamConfig(_Section):
     loops: LoopsConfig = LoopsConfig()
     relocalisation: RelocalisationConfig = RelocalisationConfig()
     covisibility: CovisibilityConfig = CovisibilityConfig()
+    bundle: BundleConfig = BundleConfig()
     backend: BackendConfig = BackendConfig()
     evaluation: EvaluationConfig = EvaluationConfig()
     semantics: SemanticsConfig = SemanticsConfig()

@@ -36,11 +36,11 @@ from typing import Callable, Sequence
 import numpy as np
 import psutil
 
-from slam.config import SlamConfig, dump_config
+from slam.config import BundleConfig, SlamConfig, dump_config
 from slam.errors import InputError
 from slam.sources.base import Source
 from slam.trajectory import poses_at, write_text_atomic, write_tum
-from slam.types import Trajectory
+from slam.types import CameraIntrinsics, Trajectory
 
 LOOPS_CSV_HEADER = "query_stamp,match_stamp,score,inliers,accepted"
 STAGES = ("decode", "features", "odometry", "semantics", "backend", "loops", "output")
@@ -226,6 +226,25 @@ def resolve_auto(config: SlamConfig, source: Source) -> SlamConfig:
         odometry = config.odometry.model_copy(update={"depth_residual": bool(source.depth_registered)})
         config = config.model_copy(update={"odometry": odometry})
     return config
+
+
+def bundle_adjust(graph, keyframes, colour: CameraIntrinsics, config: BundleConfig, depth_registered: bool) -> dict:
+    """The final bundle adjustment: point tracks over the graph's keyframe pairs
+    (frontend.tracks), then keyframes and points optimised with the pose graph; its report."""
+    from frontend.tracks import build_tracks
+
+    n = len(graph.keyframe_ids)
+    if n > config.max_keyframes:
+        return {"enabled": True, "skipped": f"{n} keyframes, over bundle.max_keyframes ({config.max_keyframes})"}
+    t0 = time.perf_counter()
+    tracks = build_tracks(keyframes, graph.poses(), graph.edge_pairs(), config, colour.K)
+    t1 = time.perf_counter()
+    try:
+        out = graph.bundle_adjust(tracks, colour, config, depth_registered)
+    except RuntimeError as exc:  # GTSAM: an indeterminate system; the pose graph's estimate stays
+        out = {"failed": _one_line(exc)}
+    return {"enabled": True, "tracks": tracks.num_tracks, "observations": len(tracks), **out,
+            "tracks_ms": round(1000 * (t1 - t0), 1), "optimise_ms": round(1000 * (time.perf_counter() - t1), 1)}
 
 
 def keep_frame_under_way(frames_done: int, per_frame: Sequence[list], in_graph: Callable[[int], bool]) -> bool:
@@ -556,6 +575,11 @@ def run_pipeline(
             t_b = time.perf_counter()
             step("final optimisation", graph.optimise)
             seconds["backend"] += time.perf_counter() - t_b
+        bundle_report = {"enabled": False}
+        if config.bundle.enabled:
+            t_b = time.perf_counter()
+            bundle_report = step("bundle adjustment", lambda: bundle_adjust(graph, detector.keyframes, colour, config.bundle, source.depth_registered), bundle_report)
+            seconds["backend"] += time.perf_counter() - t_b
         t_sem = time.perf_counter()
         semantics_report = step("semantics", lambda: semantics.finish(out, graph, kf_stamps))
         if semantics_report is None:
@@ -627,6 +651,7 @@ def run_pipeline(
                 "edges": graph.num_extra_edges - reuse_edges,
                 "failures": dict(covisibility.failures),
             },
+            "bundle_adjustment": bundle_report,
             "loops": {
                 "queries": detector.queries,
                 "candidates_verified": detector.candidates,

@@ -111,6 +111,26 @@ class OdometryEdge:
 
 
 @dataclass(frozen=True)
+class PointTracks:
+    """Observations of `num_tracks` world points seen by several keyframes, one row per
+    (keyframe, keypoint) (frontend.tracks builds them, the final bundle adjustment uses them)."""
+
+    track: np.ndarray  # (M,) int, track index 0 .. num_tracks-1
+    kf_id: np.ndarray  # (M,) int
+    uv_px: np.ndarray  # (M, 2) float64, keypoint in the colour image, px
+    level_scale: np.ndarray  # (M,) float64, pyramid scale of the keypoint (1 = finest), ratio
+    depth_m: np.ndarray  # (M,) float64, measured depth of the keypoint, NaN where none, m
+    p_world_m: np.ndarray  # (num_tracks, 3) float64, initial world point (from its nearest observation with depth), m
+
+    @property
+    def num_tracks(self) -> int:
+        return len(self.p_world_m)
+
+    def __len__(self) -> int:
+        return len(self.track)
+
+
+@dataclass(frozen=True)
 class LoopConstraint:
     """A verified loop candidate: `T_match_query` is the pose of keyframe `query_kf` in the camera
     frame of keyframe `match_kf`, from PnP between the two. Sigmas ordered as in OdometryEdge."""
