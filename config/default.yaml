@@ -160,7 +160,7 @@ covisibility:
 # The final bundle adjustment (frontend/tracks.py, backend/graph.py): the keyframe pairs joined in
 # the graph are matched again, matches that agree with the graph's poses form point tracks, and
 # keyframe poses and track points are optimised together with the pose graph once at the end.
-# Default synthetic ATE 1.08 -> 0.78 cm, seed-1 house 1.52 -> 1.37, 7-Scenes 4.51 -> 4.40.
+# Default synthetic ATE 1.08 -> 0.78 cm, seed-1 house 1.52 -> 1.37, 7-Scenes 4.51 -> 4.40 (+2.5 s per 1000 frames).
 bundle:
   enabled: true              # bundle-adjust keyframes and point tracks once at the end of a run
   max_keyframes: 3000        # skip it for a graph of more keyframes (its cost grows with the map: long runs without map reuse), count
@@ -175,7 +175,7 @@ bundle:
   unregistered_depth_sigma_scale: 3.0  # depth sigmas times this where depth is not registered to colour (7-Scenes), ratio
   max_iterations: 30         # Levenberg-Marquardt iterations of each pass, count
   outlier_probability: 0.95  # after a pass, observations over this chi-square quantile (2 or 3 dof) are dropped, probability
-  outlier_passes: 1          # passes followed by outlier removal before the last one, count
+  outlier_passes: 0          # passes followed by outlier removal before the last one (the 1 px gate leaves almost none: 1 of 20,579 on 7-Scenes), count
 
 # GTSAM pose graph over keyframes (backend/graph.py). Sigmas: rotation rad, translation m.
 backend:

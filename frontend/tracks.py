@@ -4,7 +4,7 @@ Every keyframe pair joined in the pose graph (odometry, covisibility and loop ed
 again by descriptor, and a match is kept when it agrees with the graph's relative pose of the
 two keyframes: the 3D point of whichever keypoint has depth reprojects onto the other keypoint
 within `gate_px` (times the keypoint's pyramid scale), both ways where both have depth. The
-kept matches join keypoints into tracks (union-find over (keyframe, keypoint) pairs); a track
+kept matches join keypoints into tracks (connected components of the (keyframe, keypoint) match graph); a track
 that reaches two keypoints of one keyframe is ambiguous and dropped. A track needs depth in at
 least one of its observations, which seeds its world point.
 """
@@ -14,21 +14,35 @@ from __future__ import annotations
 from typing import Iterable, Mapping
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from slam.config import BundleConfig
-from slam.types import PointTracks
+from slam.types import CameraIntrinsics, PointTracks
 
 from frontend.features import match_descriptors
 from frontend.odometry import Keyframe
 from frontend.pnp import invert, project
 
 
+def _visible(f, T_other_this: np.ndarray, camera: CameraIntrinsics) -> np.ndarray:
+    """Keypoints of `f` that may have a partner in the other keyframe: those with depth whose 3D
+    point lands in front of it and inside its image, and those without depth."""
+    uv, z = project(T_other_this, np.nan_to_num(f.points_cam_m), camera.K)
+    inside = (z > 0) & (uv[:, 0] >= -0.5) & (uv[:, 0] < camera.width - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] < camera.height - 0.5)
+    return np.flatnonzero(~f.has_depth | inside)
+
+
 def _pair_matches(
-    a: Keyframe, b: Keyframe, T_a_b: np.ndarray, config: BundleConfig, K: np.ndarray
+    a: Keyframe, b: Keyframe, T_a_b: np.ndarray, config: BundleConfig, camera: CameraIntrinsics
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Keypoint indices (in a, in b) of the matches that agree with the relative pose `T_a_b`."""
+    """Keypoint indices (in a, in b) of the matches that agree with the relative pose `T_a_b`.
+    Only keypoints that can be in the other's view are matched (a smaller, faster search)."""
     fa, fb = a.features, b.features
-    ib, ia = match_descriptors(fb.descriptors, fa.descriptors, config.match_ratio, config.max_hamming_bits)
+    K = camera.K
+    ca, cb = _visible(fa, invert(T_a_b), camera), _visible(fb, T_a_b, camera)
+    jb, ja = match_descriptors(fb.descriptors[cb], fa.descriptors[ca], config.match_ratio, config.max_hamming_bits)
+    ia, ib = ca[ja], cb[jb]
     if len(ia) == 0:
         return ia, ib
     da, db = fa.has_depth[ia], fb.has_depth[ib]
@@ -56,27 +70,17 @@ def build_tracks(
     T_world_kf: Mapping[int, np.ndarray],
     pairs: Iterable[tuple[int, int]],
     config: BundleConfig,
-    K: np.ndarray,
+    camera: CameraIntrinsics,
 ) -> PointTracks:
     """Tracks over `keyframes` (by id) from the matches of each keyframe pair in `pairs` that
-    agree with the poses `T_world_kf` (4x4 T_world_cam, m); pairs naming an unknown keyframe
-    are skipped."""
+    agree with the poses `T_world_kf` (4x4 T_world_cam, m), keypoints in `camera`; pairs naming
+    an unknown keyframe are skipped."""
     ids = sorted(k for k in keyframes if k in T_world_kf)
     offset, total = {}, 0
     for k in ids:
         offset[k] = total
         total += len(keyframes[k].features)
-    parent = np.arange(total)
-
-    def find(i: int) -> int:
-        root = i
-        while parent[root] != root:
-            root = parent[root]
-        while parent[i] != root:
-            parent[i], i = root, parent[i]
-        return root
-
-    done = set()
+    done, links = set(), []
     for a, b in pairs:
         a, b = int(a), int(b)
         key = (min(a, b), max(a, b))
@@ -85,53 +89,43 @@ def build_tracks(
         done.add(key)
         a, b = key
         T_a_b = invert(T_world_kf[a]) @ T_world_kf[b]
-        ia, ib = _pair_matches(keyframes[a], keyframes[b], T_a_b, config, K)
-        for i, j in zip((offset[a] + ia).tolist(), (offset[b] + ib).tolist()):
-            ri, rj = find(i), find(j)
-            if ri != rj:
-                parent[max(ri, rj)] = min(ri, rj)
-    if not done or total == 0:
+        ia, ib = _pair_matches(keyframes[a], keyframes[b], T_a_b, config, camera)
+        links.append((offset[a] + ia, offset[b] + ib))
+    if not links or total == 0:
         return _no_tracks()
-    roots = np.array([find(i) for i in range(total)], dtype=np.int64)
+    i, j = np.concatenate([l[0] for l in links]), np.concatenate([l[1] for l in links])
+    adjacency = coo_matrix((np.ones(len(i), np.int8), (i, j)), shape=(total, total))
+    _, roots = connected_components(adjacency, directed=False)
     kf_of = np.concatenate([np.full(len(keyframes[k].features), k, np.int64) for k in ids])
-    kp_of = np.concatenate([np.arange(len(keyframes[k].features)) for k in ids])
-    # tracks: roots with >= 2 members, all in different keyframes, at least one with depth
+    uv_of = np.concatenate([keyframes[k].features.keypoints_px for k in ids])
+    scale_of = np.concatenate([keyframes[k].features.level_scale for k in ids])
+    p_cam_of = np.concatenate([keyframes[k].features.points_cam_m for k in ids])
+    depth_of = np.where(np.concatenate([keyframes[k].features.has_depth for k in ids]), p_cam_of[:, 2], np.nan)
+    # tracks: components of >= min_observations keypoints, all in different keyframes, one with depth
     order = np.lexsort((kf_of, roots))
     r_sorted, kf_sorted = roots[order], kf_of[order]
     starts = np.flatnonzero(np.r_[True, r_sorted[1:] != r_sorted[:-1]])
     sizes = np.diff(np.r_[starts, len(order)])
-    dup_kf = np.r_[False, (r_sorted[1:] == r_sorted[:-1]) & (kf_sorted[1:] == kf_sorted[:-1])]
-    bad_root = set(r_sorted[dup_kf].tolist())
-    rows_track, rows_obs, p_world = [], [], []
-    for s, n in zip(starts.tolist(), sizes.tolist()):
-        if n < config.min_observations or r_sorted[s] in bad_root:
-            continue
-        members = order[s:s + n]
-        best, best_z = -1, np.inf
-        for m in members.tolist():
-            f = keyframes[int(kf_of[m])].features
-            if f.has_depth[kp_of[m]] and f.points_cam_m[kp_of[m], 2] < best_z:
-                best, best_z = m, f.points_cam_m[kp_of[m], 2]
-        if best < 0:
-            continue
-        f = keyframes[int(kf_of[best])].features
-        T = T_world_kf[int(kf_of[best])]
-        p_world.append(T[:3, :3] @ f.points_cam_m[kp_of[best]] + T[:3, 3])
-        rows_track.append(np.full(n, len(p_world) - 1))
-        rows_obs.append(members)
-    if not p_world:
+    twice = (r_sorted[1:] == r_sorted[:-1]) & (kf_sorted[1:] == kf_sorted[:-1])
+    z_sorted = np.where(np.isfinite(depth_of[order]), depth_of[order], np.inf)
+    nearest_z = np.minimum.reduceat(z_sorted, starts)
+    good = (sizes >= config.min_observations) & np.isfinite(nearest_z)
+    good &= ~np.isin(r_sorted[starts], r_sorted[1:][twice])
+    if not good.any():
         return _no_tracks()
-    track = np.concatenate(rows_track)
-    obs = np.concatenate(rows_obs)
-    kfs, kps = kf_of[obs], kp_of[obs]
-    uv = np.empty((len(obs), 2))
-    scale = np.empty(len(obs))
-    depth = np.full(len(obs), np.nan)
-    for k in np.unique(kfs).tolist():
-        sel = kfs == k
-        f = keyframes[k].features
-        uv[sel] = f.keypoints_px[kps[sel]]
-        scale[sel] = f.level_scale[kps[sel]]
-        d = f.points_cam_m[kps[sel], 2]
-        depth[sel] = np.where(f.has_depth[kps[sel]], d, np.nan)
-    return PointTracks(track, kfs, uv, scale, depth, np.array(p_world))
+    member_of = np.repeat(np.cumsum(good) - 1, sizes)  # track index of each sorted node (valid where good)
+    in_track = np.repeat(good, sizes)
+    obs = order[in_track]
+    track = member_of[in_track]
+    # each track's world point from its nearest observation with depth
+    z_obs = z_sorted[in_track]
+    first = np.r_[0, np.cumsum(sizes[good])[:-1]]
+    nearest = first + np.array([np.argmin(z_obs[f:f + n]) for f, n in zip(first.tolist(), sizes[good].tolist())], np.int64)
+    ref = obs[nearest]
+    p_world = np.empty((len(ref), 3))
+    for k in np.unique(kf_of[ref]).tolist():
+        sel = kf_of[ref] == k
+        T = np.asarray(T_world_kf[k], np.float64)
+        p_world[sel] = p_cam_of[ref[sel]] @ T[:3, :3].T + T[:3, 3]
+    kfs, uv, scale, depth = kf_of[obs], uv_of[obs], scale_of[obs], depth_of[obs]
+    return PointTracks(track, kfs, uv, scale, depth, p_world)

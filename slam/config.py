@@ -521,7 +521,7 @@ class BundleConfig(_Section):
     unregistered_depth_sigma_scale: float = Field(3.0, ge=1.0, description="depth sigmas times this where depth is not registered to colour (7-Scenes: depth read at the colour pixel is off at edges), ratio")
     max_iterations: int = Field(30, ge=1, description="Levenberg-Marquardt iterations of each pass, count")
     outlier_probability: float = Field(0.95, gt=0.0, lt=1.0, description="after a pass, observations over this chi-square quantile (2 or 3 dof) are dropped, probability")
-    outlier_passes: int = Field(1, ge=0, description="passes followed by outlier removal before the last one, count")
+    outlier_passes: int = Field(0, ge=0, description="passes followed by outlier removal before the last one (the 1 px gate leaves almost none: 1 of 20,579 on 7-Scenes), count")
 
 
 class SynthConfig(_Section):

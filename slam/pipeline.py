@@ -237,7 +237,7 @@ def bundle_adjust(graph, keyframes, colour: CameraIntrinsics, config: BundleConf
     if n > config.max_keyframes:
         return {"enabled": True, "skipped": f"{n} keyframes, over bundle.max_keyframes ({config.max_keyframes})"}
     t0 = time.perf_counter()
-    tracks = build_tracks(keyframes, graph.poses(), graph.edge_pairs(), config, colour.K)
+    tracks = build_tracks(keyframes, graph.poses(), graph.edge_pairs(), config, colour)
     t1 = time.perf_counter()
     try:
         out = graph.bundle_adjust(tracks, colour, config, depth_registered)

@@ -70,6 +70,8 @@ def read_tum(path: str | Path) -> Trajectory:
     path = Path(path)
     if not path.exists():
         raise InputError(path, "trajectory file does not exist")
+    if path.is_dir():
+        raise InputError(path, "is a folder, not a TUM trajectory file")
     stamps, poses = [], []
     for lineno, line in enumerate(path.read_text().splitlines(), start=1):
         line = line.strip()

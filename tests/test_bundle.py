@@ -72,7 +72,7 @@ def test_tracks_follow_points_across_keyframes_and_agree_with_the_graph() -> Non
     keyframes = {i: _keyframe(i, T, p_world, des, rng) for i, T in enumerate(poses)}
     config = load_config()
     pairs = [(i, i + 1) for i in range(len(poses) - 1)]
-    tracks = build_tracks(keyframes, dict(enumerate(poses)), pairs, config.bundle, CAMERA.K)
+    tracks = build_tracks(keyframes, dict(enumerate(poses)), pairs, config.bundle, CAMERA)
     assert tracks.num_tracks > 300
     # points are followed through the chain of consecutive pairs: many tracks span 5+ keyframes
     lengths = np.bincount(tracks.track)
@@ -85,7 +85,7 @@ def test_tracks_follow_points_across_keyframes_and_agree_with_the_graph() -> Non
     assert np.percentile(nearest, 95) < 0.05
     # a pose that disagrees with the matches by 2 deg gates nearly every match out
     wrong = {i: T @ _pose(2.0 * (i % 2), 0.0) for i, T in enumerate(poses)}
-    assert build_tracks(keyframes, wrong, pairs, config.bundle, CAMERA.K).num_tracks < 0.05 * tracks.num_tracks
+    assert build_tracks(keyframes, wrong, pairs, config.bundle, CAMERA).num_tracks < 0.05 * tracks.num_tracks
 
 
 def test_bundle_adjustment_removes_odometry_drift() -> None:
@@ -95,7 +95,7 @@ def test_bundle_adjustment_removes_odometry_drift() -> None:
     config = load_config()
     graph = _drifting_graph(poses, config)
     before = _errors_m(graph, poses)
-    tracks = build_tracks(keyframes, graph.poses(), graph.edge_pairs(), config.bundle, CAMERA.K)
+    tracks = build_tracks(keyframes, graph.poses(), graph.edge_pairs(), config.bundle, CAMERA)
     report = graph.bundle_adjust(tracks, CAMERA, config.bundle, depth_registered=True)
     after = _errors_m(graph, poses)
     assert before.max() > 0.012  # the drift is there: 1.2+ cm at the end
@@ -113,7 +113,7 @@ def test_bundle_adjustment_without_tracks_leaves_the_graph_as_it_was() -> None:
     config = load_config()
     graph = _drifting_graph(poses, config)
     before = graph.poses()
-    empty = build_tracks({}, graph.poses(), graph.edge_pairs(), config.bundle, CAMERA.K)
+    empty = build_tracks({}, graph.poses(), graph.edge_pairs(), config.bundle, CAMERA)
     report = graph.bundle_adjust(empty, CAMERA, config.bundle)
     assert empty.num_tracks == 0 and report["points"] == 0
     for k, T in graph.poses().items():

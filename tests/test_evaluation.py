@@ -276,6 +276,8 @@ def test_cli_errors_are_one_line(kitchen_gt: Trajectory, tmp_path: Path) -> None
     assert "groundtruth.tum" in res.stderr and "--gt" in res.stderr
     res = run_slam("eval", "loops", run, "--gt", tmp_path / "missing.tum")
     assert res.returncode == 2 and "missing.tum: trajectory file does not exist" in res.stderr
+    res = run_slam("eval", "loops", run, "--gt", tmp_path)  # a folder (a synthetic sequence) for the file
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "is a folder, not a TUM trajectory file" in res.stderr
     (tmp_path / "far.tum").write_text("1000.0 0 0 0 0 0 0 1\n1001.0 0 0 0 0 0 0 1\n")
     res = run_slam("eval", "traj", tmp_path / "far.tum", run / "keyframes.tum")
     assert res.returncode == 2 and res.stderr.startswith("error: ") and res.stderr.count("\n") == 1
