@@ -1,7 +1,8 @@
 """The keyframe pose graph: GTSAM iSAM2 over `X(i)` poses with odometry and gated robust loop factors.
 
-Keys are `gtsam.symbol_shorthand.X(kf_id)` for keyframe poses and `L(lm_id)` (Point3, world
-frame, m) for object landmarks. The first keyframe gets a tight prior, each later one a `BetweenFactorPose3` from the
+Keys are `gtsam.symbol_shorthand.X(kf_id)` for keyframe poses, `L(lm_id)` (Point3, world
+frame, m) for object landmarks and, after the final bundle adjustment (`bundle_adjust`), `P(t)`
+(Point3, world frame, m) for the points of ORB tracks across keyframes. The first keyframe gets a tight prior, each later one a `BetweenFactorPose3` from the
 previous keyframe (Gaussian, sigmas rotation rad first, then translation m, as GTSAM orders Pose3's
 tangent). iSAM2 is updated once per keyframe.
 
