@@ -25,12 +25,13 @@ from frontend.odometry import Keyframe
 from frontend.pnp import invert, project
 
 
-def _visible(f, T_other_this: np.ndarray, camera: CameraIntrinsics) -> np.ndarray:
-    """Keypoints of `f` that may have a partner in the other keyframe: those with depth whose 3D
-    point lands in front of it and inside its image, and those without depth."""
+def _into_other(f, T_other_this: np.ndarray, camera: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every keypoint's 3D point projected into the other keyframe: (pixels (N,2), depth (N,)
+    there, NaN-free), and the indices of the keypoints that may have a partner there: those
+    with depth landing in front of it and inside its image, and those without depth."""
     uv, z = project(T_other_this, np.nan_to_num(f.points_cam_m), camera.K)
     inside = (z > 0) & (uv[:, 0] >= -0.5) & (uv[:, 0] < camera.width - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] < camera.height - 0.5)
-    return np.flatnonzero(~f.has_depth | inside)
+    return uv, z, np.flatnonzero(~f.has_depth | inside)
 
 
 def _pair_matches(
@@ -39,24 +40,18 @@ def _pair_matches(
     """Keypoint indices (in a, in b) of the matches that agree with the relative pose `T_a_b`.
     Only keypoints that can be in the other's view are matched (a smaller, faster search)."""
     fa, fb = a.features, b.features
-    K = camera.K
-    ca, cb = _visible(fa, invert(T_a_b), camera), _visible(fb, T_a_b, camera)
+    uv_ab, z_ab, ca = _into_other(fa, invert(T_a_b), camera)  # a's points in b
+    uv_ba, z_ba, cb = _into_other(fb, T_a_b, camera)  # b's points in a
     jb, ja = match_descriptors(fb.descriptors[cb], fa.descriptors[ca], config.match_ratio, config.max_hamming_bits)
     ia, ib = ca[ja], cb[jb]
     if len(ia) == 0:
         return ia, ib
     da, db = fa.has_depth[ia], fb.has_depth[ib]
+    err_b = np.linalg.norm(uv_ab[ia] - fb.keypoints_px[ib], axis=1)
+    err_a = np.linalg.norm(uv_ba[ib] - fa.keypoints_px[ia], axis=1)
     ok = da | db
-    gate_b = config.gate_px * fb.level_scale[ib]
-    gate_a = config.gate_px * fa.level_scale[ia]
-    if da.any():  # a's points into b
-        uv, z = project(invert(T_a_b), np.nan_to_num(fa.points_cam_m[ia]), K)
-        err = np.linalg.norm(uv - fb.keypoints_px[ib], axis=1)
-        ok &= ~da | ((z > 0) & (err < gate_b))
-    if db.any():  # b's points into a
-        uv, z = project(T_a_b, np.nan_to_num(fb.points_cam_m[ib]), K)
-        err = np.linalg.norm(uv - fa.keypoints_px[ia], axis=1)
-        ok &= ~db | ((z > 0) & (err < gate_a))
+    ok &= ~da | ((z_ab[ia] > 0) & (err_b < config.gate_px * fb.level_scale[ib]))
+    ok &= ~db | ((z_ba[ib] > 0) & (err_a < config.gate_px * fa.level_scale[ia]))
     return ia[ok], ib[ok]
 
 
