@@ -10,6 +10,7 @@ source:
   max_frames: null           # read at most this many frames (null = all)
   tum_depth_scale: 5000.0    # TUM depth PNGs: value per metre
   sevenscenes_fps: 30.0      # 7-Scenes folders have no stamps: frame i is at i / fps, s
+  prefetch_frames: 4         # frames decoded ahead by a background thread (0 = in the main loop), frames
 
 # Fallback intrinsics, used only when the source carries none (no CameraInfo, no
 # camera-intrinsics.txt). null = none; a source without intrinsics is then an error.

@@ -52,6 +52,9 @@ class SourceConfig(_Section):
     max_frames: int | None = Field(None, gt=0, description="read at most this many frames")
     tum_depth_scale: float = Field(5000.0, gt=0, description="TUM depth PNG value per metre")
     sevenscenes_fps: float = Field(30.0, gt=0, description="7-Scenes frame rate, Hz")
+    prefetch_frames: int = Field(
+        4, ge=0, le=64, description="frames decoded ahead by a background thread (0 = in the main loop), frames"
+    )
 
 
 class BackendConfig(_Section):

@@ -1,6 +1,7 @@
 """The pipeline: wires the stages over a source and writes a run's results folder.
 
-Per frame: decode (the source) -> ORB features -> visual odometry against the current keyframe.
+Per frame: decode (the source, read ahead by a background thread: slam/sources/prefetch.py,
+`source.prefetch_frames`) -> ORB features -> visual odometry against the current keyframe.
 Per new keyframe: its odometry edge into the GTSAM pose graph, then bag-of-words loop detection,
 geometric verification, and each verified loop offered to the graph (which may reject it).
 Every frame's pose is kept relative to its keyframe, so the written trajectory follows the
@@ -282,6 +283,7 @@ def run_pipeline(
     from frontend.reuse import KeyframeReuse
     from slam.input_checks import InputMonitor
     from slam.tracking_loss import TrackingLoss
+    from slam.sources.prefetch import Prefetched, prefetched
 
     config = resolve_auto(config, source)
     # detector from semantics.detector (`--detector`); a bad spec fails before anything is written
@@ -429,7 +431,7 @@ def run_pipeline(
 
     t_start = time.perf_counter()
     cpu_start = time.process_time()
-    frames = iter(source)
+    frames = prefetched(iter(source), config.source.prefetch_frames)
     # per-frame results are kept for the frames fully processed: `frames_done` of them, the last
     # one `last_frame` (index, stamp); a stop mid-frame keeps or drops the frame under way (below)
     frames_done, last_frame = 0, None
@@ -536,6 +538,8 @@ def run_pipeline(
         stop = ("exception", exc)
     finally:
         bar.close()
+        if isinstance(frames, Prefetched):
+            frames.close()
     kept_under_way = keep_frame_under_way(frames_done, (stamps, frame_kf, frame_T_kf_cam, methods), graph.has_keyframe)
     if kept_under_way:
         frames_done, last_frame = frames_done + 1, under_way
