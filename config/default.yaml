@@ -27,7 +27,7 @@ features:
   max_depth_m: 4.5           # depth beyond this is no depth, m
   depth_window_px: 2         # half-size of the depth window checked around a keypoint, px
   max_depth_spread: 0.04     # no depth where the window's (max-min)/depth exceeds this (edges), ratio
-  opencv_threads: 1          # cv2.setNumThreads for the frontend (0 = OpenCV default), count
+  opencv_threads: 2          # cv2.setNumThreads for the run: features, matching, optical flow, ONNX detector (0 = OpenCV default), count
   colour_focal_scale: 1.0    # colour camera focal / the source's (depth) intrinsics; 1 = registered images, ratio
 
 # Frame-to-keyframe visual odometry, KISS-ICP depth fallback (frontend/odometry.py, icp.py).

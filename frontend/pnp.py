@@ -335,28 +335,44 @@ def depth_agreement(T_cam_ref: np.ndarray, P_ref: np.ndarray, P_cam: np.ndarray,
     return d <= ratio * np.maximum(P_cam[:, 2], 1e-6)
 
 
+def _rigid_transforms(P_ref: np.ndarray, P_cam: np.ndarray) -> np.ndarray:
+    """`rigid_transform` of each of K point sets at once: (K, n, 3) each -> (K, 4, 4)."""
+    mr, mc = P_ref.mean(axis=1), P_cam.mean(axis=1)
+    H = np.einsum("kni,knj->kij", P_cam - mc[:, None], P_ref - mr[:, None])
+    U, _, Vt = np.linalg.svd(H)
+    flip = np.linalg.det(U) * np.linalg.det(Vt) < 0
+    U[flip, :, 2] *= -1.0
+    T = np.zeros((len(H), 4, 4))
+    T[:, :3, :3] = U @ Vt
+    T[:, :3, 3] = mc - np.einsum("kij,kj->ki", T[:, :3, :3], mr)
+    T[:, 3, 3] = 1.0
+    return T
+
+
 def rigid_ransac(
     P_ref: np.ndarray, P_cam: np.ndarray, ratio: float, iterations: int, min_inliers: int
 ) -> np.ndarray | None:
     """3D-3D RANSAC (3-point Kabsch samples, a fixed seed so runs repeat exactly), refit on the
     inliers: T_cam_ref, or None with fewer than `min_inliers` agreeing within `ratio` of depth.
-    Unlike PnP on a distant plane it has no two-fold ambiguity: depth fixes the plane's pose."""
+    Unlike PnP on a distant plane it has no two-fold ambiguity: depth fixes the plane's pose.
+    All hypotheses are fitted and scored at once (the first with the most inliers wins)."""
     n = len(P_ref)
     if n < max(min_inliers, 3):
         return None
     rng = np.random.default_rng(0)
-    best, best_n = None, 0
-    for _ in range(iterations):
-        s = rng.choice(n, 3, replace=False)
-        a, b, c = P_ref[s]
-        if np.linalg.norm(np.cross(b - a, c - a)) < 1e-4:
-            continue
-        m = depth_agreement(rigid_transform(P_ref[s], P_cam[s]), P_ref, P_cam, ratio)
-        k = int(m.sum())
-        if k > best_n:
-            best, best_n = m, k
-    if best is None or best_n < min_inliers:
+    samples = np.array([rng.choice(n, 3, replace=False) for _ in range(iterations)])
+    A, B = P_ref[samples], P_cam[samples]  # (K, 3, 3)
+    good = np.linalg.norm(np.cross(A[:, 1] - A[:, 0], A[:, 2] - A[:, 0]), axis=1) >= 1e-4
+    if not np.any(good):
         return None
+    T = _rigid_transforms(A[good], B[good])
+    r = P_ref @ T[:, :3, :3].transpose(0, 2, 1) + T[:, None, :3, 3] - P_cam  # (K, n, 3) residuals
+    agree = np.einsum("kni,kni->kn", r, r) <= (ratio * np.maximum(P_cam[:, 2], 1e-6)) ** 2
+    counts = agree.sum(axis=1)
+    k = int(np.argmax(counts))
+    if counts[k] < min_inliers:
+        return None
+    best = agree[k]
     T = rigid_transform(P_ref[best], P_cam[best])
     m = depth_agreement(T, P_ref, P_cam, ratio)
     return rigid_transform(P_ref[m], P_cam[m]) if m.sum() >= 3 else T

@@ -493,6 +493,7 @@ def run_pipeline(
                 graph.add_edges(covisibility.process(kf, window_poses))
                 stopper.stage = "semantics"
                 t_sem = time.perf_counter()
+                seconds["backend"] += t_sem - t4
                 semantics.on_keyframe(kf.kf_id, kf.frame_index, graph)
                 seconds["semantics"] += time.perf_counter() - t_sem
                 if rec is not None:
@@ -507,7 +508,6 @@ def run_pipeline(
                 if reuse is not None:
                     reuse.add(kf.kf_id)
                 t6 = time.perf_counter()
-                seconds["backend"] += t5 - t4
                 seconds["loops"] += t6 - t5
                 for v in verifications:
                     decision = offer(v, frame.stamp_s)
