@@ -298,6 +298,14 @@ landmarks:
   min_confidence: 0.4            # landmarks less confident than this are not confirmed/exported, ratio
   up_axis: z                     # world up axis for ground-plane extents: x y z -x -y -z none (3D PCA)
   extent_percentile: 2.0         # extents span percentiles p .. 100-p along each axis, %
+  ground_from_map: true          # at the end: up and floor from the map's horizontal surfaces (semantics/ground.py), -
+  ground_normal_radius_m: 0.15   # map point normals from the 16 nearest neighbours, all within this radius, m
+  ground_cone_deg: [45.0, 30.0, 20.0, 10.0, 5.0]  # up = mean of the normals within each angle of the last estimate in turn, deg
+  ground_min_points: 100         # fewer horizontal points in a cone: prior up kept, no floor, points
+  ground_floor_fraction: 0.3     # floor: lowest 2 cm height bin with this fraction of the fullest bin's count, ratio
+  ground_min_camera_height_m: 0.3  # the floor lies at least this far below every keyframe camera, m
+  floor_classes: [chair, table, sofa, bed, dresser, night stand, garbage bin, refrigerator, toilet, oven]  # boxes extend down to the floor (not tall ones: their tops are often out of view)
+  floor_snap_max_m: 0.8          # ... when their bottom is at most this far above (or below) it (a table top seen without legs), m
   reanchor_tolerance_m: 0.002    # recompute a landmark when a keyframe of it moved more than this, m
   extent_max_observations: 20    # extent from at most this many observations, spread over the history
   map_voxel_size_m: 0.03         # landmark world points voxelised at this size for the extent, m

@@ -281,6 +281,20 @@ def _oriented_extent(points: np.ndarray, up: np.ndarray | None, percentile: floa
     return mean + R @ ((lo + hi) / 2), hi - lo, R
 
 
+def _rest_on_floor(
+    box_centre: np.ndarray, extent: np.ndarray, up: np.ndarray, floor_m: float, max_gap_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The box (centre, extent; its third axis `up`) with its bottom moved down (or up) to the
+    floor when it is within `max_gap_m` of it; unchanged otherwise."""
+    bottom = float(box_centre @ up) - extent[2] / 2
+    top = bottom + extent[2]
+    if abs(bottom - floor_m) > max_gap_m or top <= floor_m:
+        return box_centre, extent
+    extent = extent.copy()
+    extent[2] = top - floor_m
+    return box_centre + up * ((floor_m - bottom) / 2), extent
+
+
 class LandmarkMap:
     """Object landmarks from keyframe-local observations and the current keyframe poses."""
 
@@ -291,6 +305,8 @@ class LandmarkMap:
         self._next_id = 0
         self._gate = float(chi2.ppf(config.gate_probability, 3))
         self._up = None if config.up_axis == "none" else np.array(_UP[config.up_axis], np.float64)
+        self._floor_m: float | None = None  # floor height along _up (set_ground), m
+        self._floor_classes = frozenset(config.floor_classes)
         self.recomputed: list[int] = []  # landmarks the last reanchor recomputed
 
     # --- building ----------------------------------------------------------------------------
@@ -351,6 +367,24 @@ class LandmarkMap:
                 self.recomputed.append(tr.id)
         return self._merge_duplicates(poses, set(self.recomputed))
 
+    @property
+    def up(self) -> np.ndarray | None:
+        """The unit up vector the extents use (None: 3D PCA)."""
+        return None if self._up is None else self._up / np.linalg.norm(self._up)
+
+    @property
+    def floor_height_m(self) -> float | None:
+        return self._floor_m
+
+    def set_ground(self, up: np.ndarray, floor_height_m: float | None, poses: Mapping[int, np.ndarray]) -> None:
+        """Use the up vector `up` (semantics/ground.py) for the extents from now on and, with a
+        floor, let boxes of `floor_classes` whose bottom is within `floor_snap_max_m` of it extend
+        down to it; every landmark is recomputed at `poses`."""
+        self._up = np.asarray(up, np.float64) / np.linalg.norm(up)
+        self._floor_m = None if floor_height_m is None else float(floor_height_m)
+        for tr in self._tracks.values():
+            self._recompute(tr, poses)
+
     # --- reading -----------------------------------------------------------------------------
 
     def landmarks(self, confirmed_only: bool = True) -> list[Landmark]:
@@ -409,6 +443,9 @@ class LandmarkMap:
             if keep.sum() >= 3:
                 world = world[keep]
         box_c, extent, R_box = _oriented_extent(world, self._up, self.config.extent_percentile)
+        name = self.class_names[tr.class_id] if tr.class_id < len(self.class_names) else str(tr.class_id)
+        if self._floor_m is not None and self._up is not None and name in self._floor_classes:
+            box_c, extent = _rest_on_floor(box_c, extent, R_box[:, 2], self._floor_m, self.config.floor_snap_max_m)
         yaw = 0.0
         if self._up is not None:
             e1, e2 = _horizontal_basis(self._up / np.linalg.norm(self._up))
@@ -417,7 +454,7 @@ class LandmarkMap:
         dist = np.mean(dists, axis=0)
         kfs = tuple(sorted({o.kf_id for o in tr.observations}))
         tr.value = Landmark(
-            tr.id, tr.class_id, self.class_names[tr.class_id] if tr.class_id < len(self.class_names) else str(tr.class_id),
+            tr.id, tr.class_id, name,
             float(np.mean(scores) * (1.0 - 0.5**n)), dist / dist.sum(), centroid, 0.5 * (cov + cov.T),
             box_c, extent, R_box, yaw, n, kfs,
         )

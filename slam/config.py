@@ -351,6 +351,26 @@ class LandmarksConfig(_Section):
     voxel_support_fraction: float = Field(
         0.3, ge=0, le=1, description="a landmark's extent uses the voxels included by at least this fraction of the best-supported voxel's observations, -"
     )
+    ground_from_map: bool = Field(
+        True, description="at the end of a run the up direction and the floor come from the map's horizontal surfaces (semantics/ground.py); extents then use that up, -"
+    )
+    ground_normal_radius_m: float = Field(0.15, gt=0, description="map point normals from the 16 nearest neighbours, when all are within this radius, m")
+    ground_cone_deg: list[float] = Field(
+        [45.0, 30.0, 20.0, 10.0, 5.0], min_length=1, description="up: mean of the normals within each of these angles of the last estimate in turn, deg"
+    )
+    ground_min_points: int = Field(100, ge=3, description="fewer horizontal map points than this in a cone: the prior up stays, no floor, points")
+    ground_floor_fraction: float = Field(
+        0.3, gt=0, le=1, description="floor: the lowest 2 cm height bin of horizontal points holding this fraction of the fullest bin's count, ratio"
+    )
+    ground_min_camera_height_m: float = Field(0.3, ge=0, description="the floor lies at least this far below every keyframe camera, m")
+    floor_classes: list[str] = Field(
+        ["chair", "table", "sofa", "bed", "dresser", "night stand", "garbage bin", "refrigerator", "toilet",
+         "oven"],
+        description="classes that stand on the floor and are lower than the camera: their boxes extend down to it (legs rarely give depth points; tall ones such as bookshelves and doors are left out, as their tops are often out of view), -",
+    )
+    floor_snap_max_m: float = Field(
+        0.8, ge=0, description="a floor-class box extends to the floor when its bottom is at most this far above it (or below it), m"
+    )
     reanchor_tolerance_m: float = Field(
         0.002, ge=0, description="re-anchoring recomputes a landmark when one of its keyframes (origin or the point 1 m in front) moved more than this, m"
     )

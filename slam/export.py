@@ -9,7 +9,10 @@ there), in metres, and both are written atomically (a temporary file, then a ren
       "format": "semantic-slam landmarks",
       "version": 1,
       "frame": "world frame of trajectory.tum (T_world_cam), metres",
-      "up_axis": "z",                        # world up used for extents and yaw ("none": 3D PCA)
+      "up_axis": "z",                        # world up axis prior ("none": 3D PCA extents)
+      "up": [ux, uy, uz],                    # unit up vector the extents and yaw use (the prior's
+                                             # axis, or the map's horizontal surfaces'), world
+      "floor_height_m": -1.26,               # floor plane {p : p . up = this}, m (null: none found)
       "classes": ["chair", ..., "background"],   # the order of class_id / distributions
       "landmarks": [
         {
@@ -58,6 +61,8 @@ from slam.trajectory import write_bytes_atomic, write_text_atomic
 FORMAT = "semantic-slam landmarks"
 VERSION = 1
 FRAME = "world frame of trajectory.tum (T_world_cam), metres"
+_AXIS_VECTORS = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
+                 "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0)}
 BACKGROUND = "background"
 
 _VERTEX = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"),
@@ -100,7 +105,8 @@ def _r(x, nd: int = 6):
 
 def landmarks_document(
     landmarks: Sequence, class_names: Sequence[str], *, up_axis: str = "z",
-    keyframe_stamps_s: Mapping[int, float] | None = None,
+    keyframe_stamps_s: Mapping[int, float] | None = None, up: Sequence[float] | None = None,
+    floor_height_m: float | None = None,
 ) -> dict:
     """The landmarks.json document of `semantics.landmarks.Landmark` values."""
     names = list(class_names) + [BACKGROUND]
@@ -129,16 +135,22 @@ def landmarks_document(
         if keyframe_stamps_s is not None:
             item["keyframe_stamps_s"] = [round(float(keyframe_stamps_s[k]), 6) for k in lm.keyframes]
         items.append(item)
-    return {"format": FORMAT, "version": VERSION, "frame": FRAME, "up_axis": up_axis, "classes": names,
-            "landmarks": items}
+    if up is None and up_axis in _AXIS_VECTORS:
+        up = _AXIS_VECTORS[up_axis]
+    return {"format": FORMAT, "version": VERSION, "frame": FRAME, "up_axis": up_axis,
+            "up": None if up is None else _r(up, 7),
+            "floor_height_m": None if floor_height_m is None else round(float(floor_height_m), 6),
+            "classes": names, "landmarks": items}
 
 
 def write_landmarks_json(
     path: str | Path, landmarks: Sequence, class_names: Sequence[str], *, up_axis: str = "z",
-    keyframe_stamps_s: Mapping[int, float] | None = None,
+    keyframe_stamps_s: Mapping[int, float] | None = None, up: Sequence[float] | None = None,
+    floor_height_m: float | None = None,
 ) -> None:
     """Write `landmarks` (semantics.landmarks.Landmark) as landmarks.json, atomically."""
-    doc = landmarks_document(landmarks, class_names, up_axis=up_axis, keyframe_stamps_s=keyframe_stamps_s)
+    doc = landmarks_document(landmarks, class_names, up_axis=up_axis, keyframe_stamps_s=keyframe_stamps_s,
+                             up=up, floor_height_m=floor_height_m)
     write_text_atomic(path, json.dumps(doc, indent=1) + "\n")
 
 
@@ -257,10 +269,12 @@ def read_semantic_map_ply(path: str | Path) -> SemanticMap:
 def export_semantics(
     out_dir: str | Path, landmarks: Sequence, points_world_m: np.ndarray, distributions: np.ndarray,
     class_names: Sequence[str], *, up_axis: str = "z", keyframe_stamps_s: Mapping[int, float] | None = None,
+    up: Sequence[float] | None = None, floor_height_m: float | None = None,
 ) -> tuple[Path, Path]:
     """Write landmarks.json and semantic_map.ply into `out_dir`; returns their paths."""
     out = Path(out_dir)
     lj, ply = out / "landmarks.json", out / "semantic_map.ply"
-    write_landmarks_json(lj, landmarks, class_names, up_axis=up_axis, keyframe_stamps_s=keyframe_stamps_s)
+    write_landmarks_json(lj, landmarks, class_names, up_axis=up_axis, keyframe_stamps_s=keyframe_stamps_s,
+                         up=up, floor_height_m=floor_height_m)
     write_semantic_map_ply(ply, points_world_m, distributions, class_names)
     return lj, ply

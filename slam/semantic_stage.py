@@ -18,8 +18,10 @@
 * `on_optimised(graph)` after an accepted loop: the landmarks are re-anchored to the new poses
   and the duplicates the loop reveals are merged, in the map and in the graph.
 * `finish(out_dir, graph, keyframe_stamps_s)` at the end: the landmarks are re-anchored to the
-  final poses, the keyframe observations fused at those poses (semantics/labels.py `fuse`),
-  and the stage writes, into the results folder, in the world frame of trajectory.tum:
+  final poses, the keyframe observations fused at those poses (semantics/labels.py `fuse`);
+  the fused map gives the true up direction and the floor (semantics/ground.py,
+  `landmarks.ground_from_map`), with which the landmark extents are recomputed and the boxes of
+  floor-standing classes reach down to the floor; and the stage writes, into the results folder, in the world frame of trajectory.tum:
   - `landmarks.json` and `semantic_map.ply` (slam/export.py, docs/landmarks.md);
   - `thumbnails/<stamp>.jpg`: every N-th keyframe's colour image (`report.thumbnail_width_px`
     wide) with its tracked boxes and class names drawn (slam/report/files.py
@@ -60,7 +62,7 @@ from slam.config import SlamConfig
 from slam.trajectory import write_text_atomic
 from slam.types import CameraIntrinsics, Detections, RGBDFrame, TrackedBoxes
 
-STAGE_TIMERS = ("detect", "track", "label", "segment", "landmarks", "reanchor", "fuse", "export", "thumbnails")
+STAGE_TIMERS = ("detect", "track", "label", "segment", "landmarks", "reanchor", "fuse", "ground", "export", "thumbnails")
 BOXES_FORMAT = "semantic-slam keyframe boxes"
 _AXES = ("x", "y", "z")
 
@@ -277,23 +279,35 @@ class SemanticStage:
                 self.merges += len(merged)
                 if not merged:
                     break
-            landmarks = self._lmap.landmarks()
-            unconfirmed = len(self._lmap.landmarks(confirmed_only=False)) - len(landmarks)
-        else:
-            landmarks, unconfirmed = [], 0
         poses = graph.poses()
         t1 = time.perf_counter()
         points, dists = fuse(self.observations, poses, self.sc.label_voxel_size_m, FusionCache())
         t2 = time.perf_counter()
+        ground = None
+        if self._lmap is not None and self._lmap.up is not None and self.config.landmarks.ground_from_map:
+            from semantics.ground import estimate_ground
+
+            cams = np.array([np.asarray(T)[:3, 3] for T in poses.values()])
+            ground = estimate_ground(points, self._lmap.up, cams, self.config.landmarks)
+            self._lmap.set_ground(ground.up, ground.floor_height_m, poses)
+        if self._lmap is not None:
+            landmarks = self._lmap.landmarks()
+            unconfirmed = len(self._lmap.landmarks(confirmed_only=False)) - len(landmarks)
+        else:
+            landmarks, unconfirmed = [], 0
+        t_ground = time.perf_counter()
+        self.seconds["ground"] += t_ground - t2
         stamps = {int(k): float(v) for k, v in keyframe_stamps_s.items()}
         lj, ply = export_semantics(out, landmarks, points, dists, self.class_names, up_axis=self.up_axis,
-                                   keyframe_stamps_s=stamps if all(k in stamps for lm in landmarks for k in lm.keyframes) else None)
+                                   keyframe_stamps_s=stamps if all(k in stamps for lm in landmarks for k in lm.keyframes) else None,
+                                   up=None if self._lmap is None else self._lmap.up,
+                                   floor_height_m=None if self._lmap is None else self._lmap.floor_height_m)
         t3 = time.perf_counter()
         files = [lj.name, ply.name] + self._write_thumbnails(out)
         t4 = time.perf_counter()
         self.seconds["reanchor"] += t1 - t0
         self.seconds["fuse"] += t2 - t1
-        self.seconds["export"] += t3 - t2
+        self.seconds["export"] += t3 - t_ground
         self.seconds["thumbnails"] += t4 - t3
         by_class: dict[str, int] = {}
         for lm in landmarks:
@@ -319,6 +333,12 @@ class SemanticStage:
             "landmarks_unconfirmed": unconfirmed,
             "landmarks_by_class": dict(sorted(by_class.items())),
             "up_axis": self.up_axis,
+            "ground": None if ground is None else {
+                "up": [round(float(v), 6) for v in ground.up],
+                "tilt_from_up_axis_deg": round(ground.tilt_deg, 3),
+                "floor_height_m": None if ground.floor_height_m is None else round(ground.floor_height_m, 4),
+                "horizontal_points": ground.horizontal_points,
+            },
             "map_points": int(len(points)),
             "map_points_labelled": int(np.sum(point_classes < len(self.class_names))) if len(points) else 0,
             "files": files,
