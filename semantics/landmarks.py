@@ -41,7 +41,9 @@ view, the object stays); at most `extent_max_observations` observations, spread 
 its history, enter the extent (its cost stays bounded): PCA in the plane orthogonal to `up_axis` (or 3D PCA with `up_axis:
 none`), spanning the `extent_percentile` .. 100 - p percentiles on each axis. Its class
 distribution is the mean of its observations' distributions, its confidence the mean
-observation score times 1 - 0.5^n (n observations).
+observation score times 1 - 0.5^n (n observations). At the end of a run `set_ground` replaces the
+up axis by the map's true vertical (semantics/ground.py) and, with a floor, lets the boxes of
+`floor_classes` whose bottom is within `floor_snap_max_m` of it reach down to it.
 """
 
 from __future__ import annotations

@@ -346,7 +346,7 @@ class LandmarksConfig(_Section):
         "z", description="world up axis for the ground-plane oriented extent (none: 3D PCA), -"
     )
     extent_percentile: float = Field(
-        2.0, ge=0, lt=50, description="extents span the percentiles p .. 100-p of the points along each axis, %"
+        1.0, ge=0, lt=50, description="extents span the percentiles p .. 100-p of the points along each axis, %"
     )
     voxel_support_fraction: float = Field(
         0.3, ge=0, le=1, description="a landmark's extent uses the voxels included by at least this fraction of the best-supported voxel's observations, -"
