@@ -59,11 +59,10 @@ from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
 from slam.config import LandmarksConfig
-from slam.types import CameraIntrinsics, Detections, TrackedBoxes
+from slam.types import AXIS_VECTORS, CameraIntrinsics, Detections, TrackedBoxes
 from semantics.boxes import inside_fraction_matrix
 from semantics.labels import KeyframeObservation, voxel_means
 
-_UP = {"x": (1, 0, 0), "y": (0, 1, 0), "z": (0, 0, 1), "-x": (-1, 0, 0), "-y": (0, -1, 0), "-z": (0, 0, -1)}
 
 
 # --- per-keyframe object observations ---------------------------------------------------------
@@ -306,7 +305,7 @@ class LandmarkMap:
         self._tracks: dict[int, _Track] = {}
         self._next_id = 0
         self._gate = float(chi2.ppf(config.gate_probability, 3))
-        self._up = None if config.up_axis == "none" else np.array(_UP[config.up_axis], np.float64)
+        self._up = None if config.up_axis == "none" else np.array(AXIS_VECTORS[config.up_axis], np.float64)
         self._floor_m: float | None = None  # floor height along _up (set_ground), m
         self._floor_classes = frozenset(config.floor_classes)
         self.recomputed: list[int] = []  # landmarks the last reanchor recomputed

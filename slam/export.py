@@ -57,12 +57,11 @@ import numpy as np
 from slam.errors import InputError
 from slam.jsonio import read_json
 from slam.trajectory import write_bytes_atomic, write_text_atomic
+from slam.types import AXIS_VECTORS
 
 FORMAT = "semantic-slam landmarks"
 VERSION = 1
 FRAME = "world frame of trajectory.tum (T_world_cam), metres"
-_AXIS_VECTORS = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
-                 "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0)}
 BACKGROUND = "background"
 
 _VERTEX = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"),
@@ -135,8 +134,8 @@ def landmarks_document(
         if keyframe_stamps_s is not None:
             item["keyframe_stamps_s"] = [round(float(keyframe_stamps_s[k]), 6) for k in lm.keyframes]
         items.append(item)
-    if up is None and up_axis in _AXIS_VECTORS:
-        up = _AXIS_VECTORS[up_axis]
+    if up is None and up_axis in AXIS_VECTORS:
+        up = AXIS_VECTORS[up_axis]
     return {"format": FORMAT, "version": VERSION, "frame": FRAME, "up_axis": up_axis,
             "up": None if up is None else _r(up, 7),
             "floor_height_m": None if floor_height_m is None else round(float(floor_height_m), 6),

@@ -21,7 +21,8 @@
   final poses, the keyframe observations fused at those poses (semantics/labels.py `fuse`);
   the fused map gives the true up direction and the floor (semantics/ground.py,
   `landmarks.ground_from_map`), with which the landmark extents are recomputed and the boxes of
-  floor-standing classes reach down to the floor; and the stage writes, into the results folder, in the world frame of trajectory.tum:
+  floor-standing classes reach down to the floor; and the stage writes, into the results
+  folder, in the world frame of trajectory.tum:
   - `landmarks.json` and `semantic_map.ply` (slam/export.py, docs/landmarks.md);
   - `thumbnails/<stamp>.jpg`: every N-th keyframe's colour image (`report.thumbnail_width_px`
     wide) with its tracked boxes and class names drawn (slam/report/files.py

@@ -11,6 +11,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# world axis names (config `landmarks.up_axis`, landmarks.json `up_axis`) -> unit vectors
+AXIS_VECTORS: dict[str, tuple[float, float, float]] = {
+    "x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
+    "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0),
+}
+
 
 @dataclass(frozen=True)
 class CameraIntrinsics:
