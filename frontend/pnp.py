@@ -318,14 +318,18 @@ def sigmas_from_covariance(cov: np.ndarray, scale: float, min_rot_rad: float, mi
 
 def rigid_transform(P_ref: np.ndarray, P_cam: np.ndarray) -> np.ndarray:
     """Least-squares rigid T_cam_ref (Kabsch/Umeyama without scale) with P_cam ~ T_cam_ref P_ref."""
-    mr, mc = P_ref.mean(axis=0), P_cam.mean(axis=0)
-    U, _, Vt = np.linalg.svd((P_cam - mc).T @ (P_ref - mr))
-    D = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        D[2, 2] = -1.0
-    T = np.eye(4)
-    T[:3, :3] = U @ D @ Vt
-    T[:3, 3] = mc - T[:3, :3] @ mr
+    return rigid_transforms(P_ref[None], P_cam[None])[0]
+
+
+def rigid_transforms(P_ref: np.ndarray, P_cam: np.ndarray) -> np.ndarray:
+    """`rigid_transform` of each of K point sets at once: (K, n, 3) each -> (K, 4, 4)."""
+    mr, mc = P_ref.mean(axis=1, keepdims=True), P_cam.mean(axis=1, keepdims=True)  # (K, 1, 3)
+    U, _, Vt = np.linalg.svd((P_cam - mc).transpose(0, 2, 1) @ (P_ref - mr))
+    U[np.linalg.det(U) * np.linalg.det(Vt) < 0, :, 2] *= -1.0  # a reflection: flip the weakest axis
+    T = np.zeros((len(U), 4, 4))
+    T[:, :3, :3] = U @ Vt
+    T[:, :3, 3] = (mc - mr @ T[:, :3, :3].transpose(0, 2, 1))[:, 0]
+    T[:, 3, 3] = 1.0
     return T
 
 
@@ -333,20 +337,6 @@ def depth_agreement(T_cam_ref: np.ndarray, P_ref: np.ndarray, P_cam: np.ndarray,
     """Mask of 3D correspondences whose points agree under T_cam_ref within `ratio` of the depth."""
     d = np.linalg.norm(P_ref @ T_cam_ref[:3, :3].T + T_cam_ref[:3, 3] - P_cam, axis=1)
     return d <= ratio * np.maximum(P_cam[:, 2], 1e-6)
-
-
-def _rigid_transforms(P_ref: np.ndarray, P_cam: np.ndarray) -> np.ndarray:
-    """`rigid_transform` of each of K point sets at once: (K, n, 3) each -> (K, 4, 4)."""
-    mr, mc = P_ref.mean(axis=1), P_cam.mean(axis=1)
-    H = np.einsum("kni,knj->kij", P_cam - mc[:, None], P_ref - mr[:, None])
-    U, _, Vt = np.linalg.svd(H)
-    flip = np.linalg.det(U) * np.linalg.det(Vt) < 0
-    U[flip, :, 2] *= -1.0
-    T = np.zeros((len(H), 4, 4))
-    T[:, :3, :3] = U @ Vt
-    T[:, :3, 3] = mc - np.einsum("kij,kj->ki", T[:, :3, :3], mr)
-    T[:, 3, 3] = 1.0
-    return T
 
 
 def rigid_ransac(
@@ -365,7 +355,7 @@ def rigid_ransac(
     good = np.linalg.norm(np.cross(A[:, 1] - A[:, 0], A[:, 2] - A[:, 0]), axis=1) >= 1e-4
     if not np.any(good):
         return None
-    T = _rigid_transforms(A[good], B[good])
+    T = rigid_transforms(A[good], B[good])
     r = P_ref @ T[:, :3, :3].transpose(0, 2, 1) + T[:, None, :3, 3] - P_cam  # (K, n, 3) residuals
     agree = np.einsum("kni,kni->kn", r, r) <= (ratio * np.maximum(P_cam[:, 2], 1e-6)) ** 2
     counts = agree.sum(axis=1)

@@ -115,7 +115,8 @@ def build_tracks(
     # each track's world point from its nearest observation with depth
     z_obs = z_sorted[in_track]
     first = np.r_[0, np.cumsum(sizes[good])[:-1]]
-    nearest = first + np.array([np.argmin(z_obs[f:f + n]) for f, n in zip(first.tolist(), sizes[good].tolist())], np.int64)
+    hits = np.flatnonzero(z_obs == np.repeat(nearest_z[good], sizes[good]))  # each track's nearest depth
+    nearest = hits[np.searchsorted(hits, first)]  # its first such observation
     ref = obs[nearest]
     p_world = np.empty((len(ref), 3))
     for k in np.unique(kf_of[ref]).tolist():
