@@ -71,10 +71,13 @@ def lift_to_3d(
     ray = camera if colour is None else colour
     xn = (keypoints_px[:, 0] - ray.cx) / ray.fx
     yn = (keypoints_px[:, 1] - ray.cy) / ray.fy
-    u = np.clip(np.rint(xn * camera.fx + camera.cx).astype(np.int64), 0, w - 1)
-    v = np.clip(np.rint(yn * camera.fy + camera.cy).astype(np.int64), 0, h - 1)
+    u_raw = np.rint(xn * camera.fx + camera.cx).astype(np.int64)
+    v_raw = np.rint(yn * camera.fy + camera.cy).astype(np.int64)
+    inside = (u_raw >= 0) & (u_raw < w) & (v_raw >= 0) & (v_raw < h)
+    u = np.clip(u_raw, 0, w - 1)
+    v = np.clip(v_raw, 0, h - 1)
     z = depth_m[v, u].astype(np.float64)
-    ok = (z >= config.min_depth_m) & (z <= config.max_depth_m)
+    ok = inside & (z >= config.min_depth_m) & (z <= config.max_depth_m)
     r = config.depth_window_px
     if r > 0:
         offs = np.arange(-r, r + 1)

@@ -97,6 +97,19 @@ def test_lift_to_3d_plane_and_edges():
     assert np.all(np.isnan(pts[1]))
 
 
+def test_lift_to_3d_colour_ray_outside_the_depth_image_has_no_depth():
+    """A wider colour camera (focal 0.9 x the depth camera's) sees past the depth image's border:
+    such a keypoint gets no 3D point (it used to read the border pixel's depth)."""
+    cfg = FeaturesConfig(depth_window_px=0)
+    colour = CameraIntrinsics(585.0 * 0.9, 585.0 * 0.9, 320.0, 240.0, 640, 480)
+    depth = np.full((480, 640), 2.0, dtype=np.float32)
+    # u = 5 in colour lies at (5 - 320) / 0.9 + 320 = -30 in the depth image; u = 60 at 31
+    kps = np.array([[5.0, 240.0], [60.0, 240.0], [320.0, 470.0]])
+    pts, ok = lift_to_3d(kps, depth, CAM, cfg, colour)
+    assert ok.tolist() == [False, True, False]  # v = 470 in colour is 496 in depth: outside too
+    assert np.allclose(pts[1], [(60 - 320) / (585 * 0.9) * 2.0, 0.0, 2.0])
+
+
 def test_match_descriptors_ratio_and_uniqueness():
     rng = np.random.default_rng(4)
     a = rng.integers(0, 256, size=(200, 32), dtype=np.uint8)
