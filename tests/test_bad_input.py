@@ -186,3 +186,16 @@ def test_run_never_silently_overwrites(tmp_path, redkitchen):
     res = run_slam("run", "--dataset", redkitchen, "--out", out, "--set", "source.max_frames=2")
     assert_one_line_error(res, str(out), "not empty")
     assert keep.read_text() == "earlier results"
+
+
+def test_sevenscenes_pose_that_is_not_a_rotation(tmp_path, redkitchen):
+    folder = tmp_path / "seven"
+    folder.mkdir()
+    for ext in ("color.jpg", "depth.png"):
+        shutil.copy(redkitchen / f"frame-000000.{ext}", folder / f"frame-000000.{ext}")
+    shutil.copy(redkitchen / "camera-intrinsics.txt", folder / "camera-intrinsics.txt")
+    T = np.loadtxt(redkitchen / "frame-000000.pose.txt")
+    T[:3, :3] *= 2.0
+    np.savetxt(folder / "frame-000000.pose.txt", T)
+    pose = folder / "frame-000000.pose.txt"
+    assert_one_line_error(run_slam("info", folder), str(pose), "not a rotation")

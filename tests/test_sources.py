@@ -32,7 +32,11 @@ def test_sevenscenes_reads_real_frames(redkitchen):
     cam = src.camera
     assert (cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height) == (585.0, 585.0, 320.0, 240.0, 640, 480)
     assert src.ground_truth is not None and len(src.ground_truth) == 1000
-    np.testing.assert_allclose(src.ground_truth.T_world_cam[0], np.loadtxt(redkitchen / "frame-000000.pose.txt"))
+    np.testing.assert_allclose(src.ground_truth.T_world_cam[0], np.loadtxt(redkitchen / "frame-000000.pose.txt"), atol=1e-4)
+    # the file's rotations are orthonormal to only 2e-4 (KinectFusion in float32); the source's are exact
+    R = src.ground_truth.T_world_cam[:, :3, :3]
+    assert np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max() < 1e-12
+    assert np.abs(np.linalg.svd(np.loadtxt(redkitchen / "frame-000999.pose.txt")[:3, :3])[1] - 1).max() > 1e-4
     frame = next(iter(src))
     raw = cv2.imread(str(redkitchen / "frame-000000.depth.png"), cv2.IMREAD_UNCHANGED)
     valid = (raw > 0) & (raw < 65535)
