@@ -69,9 +69,9 @@ def machine() -> str:
 
 def run_project(dataset: Path, out: Path, frames: int | None, cfg) -> dict:
     """`slam run` on the dataset in a subprocess; its figures from the run folder."""
-    cmd = _slam_exe() + ["run", "--dataset", str(dataset), "--out", str(out), "--overwrite"]
-    if frames:
-        cmd += ["--set", f"source.max_frames={frames}"]
+    extra = ["--overwrite"] + (["--set", f"source.max_frames={frames}"] if frames else [])
+    cmd = _slam_exe() + ["run", "--dataset", str(dataset), "--out", str(out), *extra]
+    shown = ["run", "--dataset", _shown(dataset), "--out", _shown(out), *extra]
     t0 = time.perf_counter()
     res = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -96,7 +96,7 @@ def run_project(dataset: Path, out: Path, frames: int | None, cfg) -> dict:
         "odometry": report.get("odometry", {}).get("frames_by_method", {}),
         "keyframes": report.get("keyframes"),
         "wall_s": wall,
-        "command": " ".join(shlex.quote(c) for c in cmd[len(_slam_exe()):]),
+        "command": " ".join(shlex.quote(c) for c in shown),
     }
 
 
