@@ -334,9 +334,11 @@ def rigid_transforms(P_ref: np.ndarray, P_cam: np.ndarray) -> np.ndarray:
 
 
 def depth_agreement(T_cam_ref: np.ndarray, P_ref: np.ndarray, P_cam: np.ndarray, ratio: float) -> np.ndarray:
-    """Mask of 3D correspondences whose points agree under T_cam_ref within `ratio` of the depth."""
-    d = np.linalg.norm(P_ref @ T_cam_ref[:3, :3].T + T_cam_ref[:3, 3] - P_cam, axis=1)
-    return d <= ratio * np.maximum(P_cam[:, 2], 1e-6)
+    """Mask of 3D correspondences whose points agree under T_cam_ref within `ratio` of the depth:
+    (N,) for one pose (4, 4), (K, N) for a stack of poses (K, 4, 4)."""
+    R, t = T_cam_ref[..., :3, :3], T_cam_ref[..., None, :3, 3]
+    r = P_ref @ np.swapaxes(R, -1, -2) + t - P_cam  # residuals, m
+    return np.einsum("...i,...i->...", r, r) <= (ratio * np.maximum(P_cam[:, 2], 1e-6)) ** 2
 
 
 def rigid_ransac(
@@ -355,9 +357,7 @@ def rigid_ransac(
     good = np.linalg.norm(np.cross(A[:, 1] - A[:, 0], A[:, 2] - A[:, 0]), axis=1) >= 1e-4
     if not np.any(good):
         return None
-    T = rigid_transforms(A[good], B[good])
-    r = P_ref @ T[:, :3, :3].transpose(0, 2, 1) + T[:, None, :3, 3] - P_cam  # (K, n, 3) residuals
-    agree = np.einsum("kni,kni->kn", r, r) <= (ratio * np.maximum(P_cam[:, 2], 1e-6)) ** 2
+    agree = depth_agreement(rigid_transforms(A[good], B[good]), P_ref, P_cam, ratio)  # (K, n)
     counts = agree.sum(axis=1)
     k = int(np.argmax(counts))
     if counts[k] < min_inliers:
