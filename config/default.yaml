@@ -67,6 +67,11 @@ odometry:
   icp_max_correction_deg: 10.0  # reject an ICP pose rotated more than this from the prior, deg
   icp_sigma_rot_rad: 0.02    # rotation sigma of an ICP odometry edge, rad
   icp_sigma_trans_m: 0.03    # translation sigma of an ICP odometry edge, m
+  fallback_fitness_distance_m: 0.05  # fallback check (frontend/fallback_check.py): a frame depth point within this of the keyframe's cloud fits, m
+  fallback_min_fitness: 0.4  # fallback check: fewest frame depth points that fit the keyframe's cloud at the fallback pose, fraction
+  fallback_min_overlap: 0.3  # fallback check: fewest keyframe pixels that land in the frame at the fallback pose, fraction
+  fallback_min_ncc: 0.8      # fallback check: lowest grey-value correlation between keyframe and frame at the fallback pose, -1..1
+  fallback_image_scale: 0.25 # fallback check: images shrunk by this for the photometric check, factor
   max_jump_m: 0.3            # a tracked pose farther than this from the motion prior is a jump (lost), m
   max_jump_deg: 30.0         # a tracked pose turned more than this from the motion prior is a jump (lost), deg
 
@@ -109,6 +114,9 @@ loops:
   max_islands: 3             # best islands followed and verified per query, count
   max_verifications: 3       # keyframes of an island verified per query (until one passes), count
   expand_neighbours: 2       # after a loop q -> m, the next keyframe closing none is verified against m's neighbours (this many each side; 0 = off), count
+  expand_backward: true      # after a loop q -> m, the keyframe before q (when it closed none) is verified against m's neighbours, matched by projection from the loop's pose
+  guided_radius_px: 12.0     # backward expansion: a match by projection lies within this of the predicted pixel (x pyramid scale), px
+  guided_max_hamming_bits: 96  # backward expansion: largest descriptor distance of a match by projection, bits
   verify_previous_query: true  # an island just become consistent is also verified for the previous keyframe
   match_ratio: 0.85          # Lowe ratio of the verification matches, ratio
   max_hamming_bits: 64       # largest descriptor distance of a verification match, bits

@@ -51,6 +51,10 @@ class DepthICP:
         c = self.config
         return depth_to_cloud(depth_m, self.camera, c.icp_stride_px, c.icp_min_range_m, c.icp_max_range_m)
 
+    def forget(self) -> None:
+        """Drop the local map (it holds a frame whose pose was refused); rebuilt at the next call."""
+        self._kf_id = None
+
     def register(
         self, kf_id: int, kf_depth_m: np.ndarray, depth_m: np.ndarray, T_kf_prev: np.ndarray, T_kf_guess: np.ndarray
     ) -> np.ndarray | None:

@@ -16,9 +16,9 @@ from slam.config import LoopsConfig, RelocalisationConfig
 from slam.types import CameraIntrinsics, LoopConstraint
 
 from frontend.bow import BowDatabase, Candidate, TemporalConsistency
-from frontend.features import FrameFeatures, match_descriptors
+from frontend.features import FrameFeatures, match_by_projection, match_descriptors
 from frontend.odometry import Keyframe
-from frontend.pnp import PnPResult, depth_agreement, invert, project, rigid_ransac, rotation_angle_rad, sigmas_from_covariance, solve_pnp
+from frontend.pnp import PnPResult, depth_agreement, invert, project, refine_inliers, rigid_ransac, rotation_angle_rad, sigmas_from_covariance, solve_pnp
 from frontend.vocabulary import OnlineVocabulary
 
 
@@ -83,14 +83,69 @@ def _reverse_supports(
     return k >= config.min_inliers and k >= config.min_inlier_fraction * len(mi)
 
 
+def _by_projection(
+    ref: FrameFeatures, cam: FrameFeatures, T_cam_ref: np.ndarray, radius_px: float, config: LoopsConfig, K: np.ndarray,
+    width: int, height: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`ref`'s keypoints with depth projected into `cam` with `T_cam_ref`, each matched by
+    descriptor within `radius_px` (x pyramid scale) of its projection: (cam keypoint indices, ref
+    keypoint indices, their projections). The position does most of the matching here, so the
+    descriptors may differ more (`guided_max_hamming_bits`) than a ratio-tested match's."""
+    idx = np.flatnonzero(ref.has_depth)
+    uv, z = project(T_cam_ref, ref.points_cam_m[idx], K)
+    seen = np.flatnonzero((z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height))
+    ci, pi = match_by_projection(uv[seen], ref.descriptors[idx[seen]], ref.level_scale[idx[seen]], cam, radius_px, config.guided_max_hamming_bits)
+    return ci, idx[seen[pi]], uv[seen[pi]]
+
+
+def _guided_between(
+    ref: FrameFeatures, cam: FrameFeatures, T_cam_ref_pred: np.ndarray, config: LoopsConfig, K: np.ndarray, size: tuple[int, int]
+) -> tuple[PnPResult | None, np.ndarray, np.ndarray]:
+    """As `_pnp_between`, but the matches found by projection from a predicted pose (no ratio
+    test, which a wide change of view defeats) and the pose refined from that prediction."""
+    res, T = None, T_cam_ref_pred
+    for radius_px in (config.guided_radius_px, 2 * config.ransac_reprojection_px):  # wide from the prediction, then narrow from the refined pose
+        qi, ri, uv = _by_projection(ref, cam, T, radius_px, config, K, *size)
+        if len(qi) < config.min_inliers:
+            return None, qi, ri
+        res = refine_inliers(
+            T, ref.points_cam_m[ri], cam.keypoints_px[qi], K, cam.level_scale[qi], np.ones(len(qi), bool),
+            reprojection_px=config.ransac_reprojection_px, refine_iterations=10, huber_px=config.ransac_reprojection_px / 2,
+            min_inliers=config.min_inliers,
+        )
+        if res is None:
+            return None, qi, ri
+        T = res.T_cam_ref
+    return res, qi, ri
+
+
+def _reverse_by_projection(
+    query: FrameFeatures, match: FrameFeatures, T_match_query: np.ndarray, config: LoopsConfig, K: np.ndarray, size: tuple[int, int]
+) -> bool:
+    """The reverse check of a guided verification: the query's 3D points matched by projection
+    into the match, at least `min_inliers` and `min_inlier_fraction` of them within the RANSAC
+    threshold of their keypoint."""
+    mi, _, uv = _by_projection(query, match, T_match_query, 2 * config.ransac_reprojection_px, config, K, *size)
+    e = np.linalg.norm(uv - match.keypoints_px[mi], axis=1) / match.level_scale[mi]
+    k = int(np.sum(e < config.ransac_reprojection_px))
+    return k >= config.min_inliers and k >= config.min_inlier_fraction * len(mi)
+
+
 def verify_loop(
-    query: Keyframe, match: Keyframe, candidate: Candidate, config: LoopsConfig, K: np.ndarray, depth_registered: bool = True
+    query: Keyframe, match: Keyframe, candidate: Candidate, config: LoopsConfig, K: np.ndarray, depth_registered: bool = True,
+    guided: tuple[np.ndarray, tuple[int, int]] | None = None,
 ) -> Verification:
     """Geometric verification; `T_match_query` is the query keyframe's pose in the match's frame.
     A loop turning more than `wide_rotation_deg` needs depth registered to colour (else the
     misalignment hides in the 3D agreement: on 7-Scenes such loops err by 5 deg) and its inliers'
-    3D points agreeing within `wide_depth_agreement_ratio`."""
-    res, q_match, m_match = _pnp_between(match.features, query.features, config, K)
+    3D points agreeing within `wide_depth_agreement_ratio`. `guided` (a predicted
+    `T_match_query` and the image size, width and height in px) matches by projection from that
+    prediction instead of by descriptor ratio, both ways (the reverse check too); every other
+    test is the same."""
+    if guided is None:
+        res, q_match, m_match = _pnp_between(match.features, query.features, config, K)
+    else:
+        res, q_match, m_match = _guided_between(match.features, query.features, invert(guided[0]), config, K, guided[1])
     n_matches = len(q_match)
     if res is None:
         return Verification(candidate, 0, None, "matches" if n_matches < config.min_inliers else "pnp")
@@ -119,7 +174,11 @@ def verify_loop(
         and depth_agreement(res.T_cam_ref, P_match, P_query, config.wide_depth_agreement_ratio).mean() >= config.min_depth_agreement
     ):
         return Verification(candidate, n, None, "wide")
-    if not _reverse_supports(query.features, match.features, T_match_query, config, K):
+    if guided is None:
+        reverse_ok = _reverse_supports(query.features, match.features, T_match_query, config, K)
+    else:
+        reverse_ok = _reverse_by_projection(query.features, match.features, T_match_query, config, K, guided[1])
+    if not reverse_ok:
         return Verification(candidate, n, None, "reverse")
     sigmas = sigmas_from_covariance(res.covariance, config.sigma_scale, config.min_sigma_rot_rad, config.min_sigma_trans_m)
     constraint = LoopConstraint(query.kf_id, match.kf_id, T_match_query, sigmas, candidate.score, n)
@@ -233,6 +292,16 @@ class LoopDetector:
         self.candidates += 1
         cand = Candidate(query_kf, match_kf, 0.0, 0.0, (match_kf, match_kf))
         return verify_loop(self._keyframes[query_kf], self._keyframes[match_kf], cand, self.config, self.K, self.depth_registered)
+
+    def verify_pair_guided(self, query_kf: int, match_kf: int, T_match_query_pred: np.ndarray, size: tuple[int, int]) -> Verification:
+        """`verify_pair` from a predicted pose of the query in the match (`verify_loop`'s
+        `guided`): for a keyframe next to an accepted loop, whose pose the loop already tells."""
+        self.candidates += 1
+        cand = Candidate(query_kf, match_kf, 0.0, 0.0, (match_kf, match_kf))
+        return verify_loop(
+            self._keyframes[query_kf], self._keyframes[match_kf], cand, self.config, self.K, self.depth_registered,
+            guided=(T_match_query_pred, size),
+        )
 
     def keyframe(self, kf_id: int) -> Keyframe:
         return self._keyframes[kf_id]

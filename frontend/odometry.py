@@ -2,7 +2,9 @@
 frame), seeded by a constant-velocity motion prior, by PnP RANSAC + Gauss-Newton between the
 keyframe's 3D points and the frame's keypoints. When that fails the previous (well tracked) frame
 becomes the keyframe and tracking is retried; then KISS-ICP on the depth clouds. A pose that
-lands farther from the motion prior than `max_jump_m` / `max_jump_deg` is not believed either.
+lands farther from the motion prior than `max_jump_m` / `max_jump_deg` is not believed, nor is a
+fallback pose (the retry's, ICP's) that fails the checks of frontend/fallback_check.py (depth
+fitness and grey-value agreement with the keyframe).
 When all of that fails the frame is "lost": it gets no pose (`T_kf_cam` is None), and so does
 every following frame until the pipeline restarts tracking with `restart` (relocalised against a
 keyframe of the database, or the first keyframe of a new map segment). Edges between consecutive
@@ -21,6 +23,7 @@ import numpy as np
 from slam.config import KeyframesConfig, OdometryConfig
 from slam.types import CameraIntrinsics, OdometryEdge, RGBDFrame
 
+from frontend.fallback_check import FallbackChecker
 from frontend.features import FrameFeatures, match_by_projection, match_descriptors
 from frontend.icp import DepthICP
 from frontend.keyframes import KeyframeSelector
@@ -62,6 +65,7 @@ class _Frame:
     stamp_s: float
     features: FrameFeatures
     depth_m: np.ndarray
+    rgb: np.ndarray
     T_kf_cam: np.ndarray
     sigmas: np.ndarray
     method: str
@@ -73,7 +77,9 @@ class _Stats:
     pnp_attempts: int = 0
     promotions: int = 0
     icp_attempts: int = 0
-    icp_failures: int = 0
+    icp_failures: int = 0  # ICP gave no pose, or one its own gates refused
+    icp_rejected: int = 0  # ICP gave a pose that failed the plausibility checks (frontend/fallback_check.py)
+    fallback_rejected: dict = field(default_factory=dict)  # fallback poses refused by those checks, by kind
     reuse_attempts: int = 0  # PnP tries against earlier keyframes
     reasons: dict = field(default_factory=dict)
 
@@ -103,9 +109,12 @@ class VisualOdometry:
         self.K = camera.K
         self.selector = KeyframeSelector(keyframes)
         self.icp = DepthICP(config, depth_camera or camera) if config.icp_fallback else None
+        self.fallback_check = FallbackChecker(config, depth_camera or camera)
+        self.fallback_checks: list = []  # (frame index, kind, FallbackCheck) of every fallback pose checked (`_plausible`)
         self.stats = _Stats()
         self._kf: Keyframe | None = None
         self._kf_depth: np.ndarray | None = None
+        self._kf_rgb: np.ndarray | None = None
         self._kf_points_idx: np.ndarray | None = None
         self._next_kf_id = 0
         self._last: _Frame | None = None
@@ -125,7 +134,7 @@ class VisualOdometry:
         in an older keyframe found by relocalisation (`from_kf` that keyframe; `to_kf` is
         ignored and set to the new keyframe's id): the result's method is "reloc" and carries
         that edge. Without it the keyframe starts a new map segment ("segment", no edge)."""
-        cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, np.eye(4), np.zeros(6), "init", self._depth_trusted)
+        cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, frame.rgb, np.eye(4), np.zeros(6), "init", self._depth_trusted)
         kf = self._make_keyframe(cur)
         self._last = cur
         self._T_kf_before_last = None
@@ -156,6 +165,7 @@ class VisualOdometry:
         self._next_kf_id += 1
         self._kf = kf
         self._kf_depth = f.depth_m
+        self._kf_rgb = f.rgb
         self._kf_points_idx = np.flatnonzero(f.features.has_depth)
         self._kf_reference_inliers = 0
         self._frames_since_kf = 0
@@ -295,7 +305,7 @@ class VisualOdometry:
         from it use pixels only (its keypoints are still lifted with that depth for PnP)."""
         c = self.config
         self._depth_trusted = depth_trusted
-        cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, np.eye(4), np.zeros(6), "init", self._depth_trusted)
+        cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, frame.rgb, np.eye(4), np.zeros(6), "init", self._depth_trusted)
         if self._kf is None:
             if feats.num_with_depth < c.min_inliers:
                 return self._lost_result(frame)  # nothing to start a map from
@@ -329,14 +339,11 @@ class VisualOdometry:
             T_pred = invert(T_kf_last) @ T_pred
             self._frames_since_kf = 1
             res = self._track_pnp(feats, T_pred)
+            if tracked(res, T_pred) and not self._plausible(frame, invert(res.T_cam_ref), "promoted"):
+                res = None  # a few matches near the prediction can fit a wrong pose (after a kidnap)
         if tracked(res, T_pred):
             return self._accept(cur, res, frame, new_kfs, edges)
-        T = None
-        if self.icp is not None and self._kf_depth is not None:  # (an earlier keyframe switched to by reuse keeps no depth)
-            self.stats.icp_attempts += 1
-            T = self.icp.register(self._kf.kf_id, self._kf_depth, frame.depth_m, last.T_kf_cam, T_pred)
-            if T is None:
-                self.stats.icp_failures += 1
+        T = self._icp_fallback(frame, last.T_kf_cam, T_pred)
         if T is None:
             # lost; a keyframe promoted above stays (its pose and edge are sound)
             lost = self._lost_result(frame)
@@ -345,6 +352,38 @@ class VisualOdometry:
         cur.sigmas = np.array([c.icp_sigma_rot_rad] * 3 + [c.icp_sigma_trans_m] * 3)
         cur.method = "icp"
         return self._finish(cur, frame, 0, new_kfs, edges)
+
+    def _icp_fallback(self, frame: RGBDFrame, T_kf_last: np.ndarray, T_kf_pred: np.ndarray) -> np.ndarray | None:
+        """Depth ICP of the frame against the current keyframe, its pose kept only when it passes
+        the plausibility checks (frontend/fallback_check.py); None: no believable pose."""
+        if self.icp is None or self._kf_depth is None:  # (an earlier keyframe switched to by reuse keeps no depth)
+            return None
+        kf = self._kf
+        assert kf is not None and self._kf_rgb is not None
+        self.stats.icp_attempts += 1
+        T = self.icp.register(kf.kf_id, self._kf_depth, frame.depth_m, T_kf_last, T_kf_pred)
+        if T is None:
+            self.stats.icp_failures += 1
+            return None
+        if not self._plausible(frame, T, "icp"):
+            self.stats.icp_rejected += 1
+            self.icp.forget()  # its local map now holds the refused frame
+            return None
+        return T
+
+    def _plausible(self, frame: RGBDFrame, T_kf_cam: np.ndarray, kind: str) -> bool:
+        """The fallback checks (frontend/fallback_check.py) of a pose that a fallback gave the
+        frame in the current keyframe: `kind` "icp" (depth ICP) or "promoted" (PnP against the
+        previous frame made keyframe). Recorded in `fallback_checks`."""
+        kf = self._kf
+        assert kf is not None
+        if self._kf_rgb is None or self._kf_depth is None:  # an earlier keyframe switched to by reuse: nothing to check against
+            return True
+        check = self.fallback_check.check(kf.kf_id, self._kf_rgb, self._kf_depth, frame.rgb, frame.depth_m, T_kf_cam)
+        self.fallback_checks.append((frame.index, kind, check))
+        if not check.passed:
+            self.stats.fallback_rejected[kind] = self.stats.fallback_rejected.get(kind, 0) + 1
+        return check.passed
 
     def _accept(self, cur: _Frame, res: PnPResult, frame: RGBDFrame, new_kfs: list, edges: list) -> TrackResult:
         c = self.config
@@ -405,7 +444,7 @@ class VisualOdometry:
                 continue
             T_new_old = T_kf_cam @ invert(cur.T_kf_cam)  # the keyframe left's frame -> the earlier one's
             self._kf = kf
-            self._kf_depth = None
+            self._kf_depth = self._kf_rgb = None  # (the images of earlier keyframes are not kept)
             self._kf_points_idx = idx
             self._kf_reference_inliers = res.num_inliers
             self._frames_since_kf = 0

@@ -375,12 +375,17 @@ def run_pipeline(
 
     loop_partner: dict[int, int] = {}  # query keyframe -> match keyframe of its last accepted loop
 
-    def verify_and_offer(query_kf: int, match_kf: int, stamp_s: float) -> bool:
-        """Verify two keyframes directly (no bag-of-words candidate) and offer the result to the
-        graph; whether it was accepted."""
+    def verify_and_offer(query_kf: int, match_kf: int, stamp_s: float, guided: bool = False) -> bool:
+        """Verify two keyframes directly (no bag-of-words candidate; `guided`: by projection
+        from the graph's relative pose of the two) and offer the result to the graph; whether it
+        was accepted."""
         stopper.stage = "loops"
         t = time.perf_counter()
-        v = detector.verify_pair(query_kf, match_kf)
+        if guided:
+            T_match_query = np.linalg.inv(graph.pose(match_kf)) @ graph.pose(query_kf)
+            v = detector.verify_pair_guided(query_kf, match_kf, T_match_query, (colour.width, colour.height))
+        else:
+            v = detector.verify_pair(query_kf, match_kf)
         seconds["loops"] += time.perf_counter() - t
         d = offer(v, stamp_s)
         return d is not None and d.accepted
@@ -406,6 +411,27 @@ def run_pipeline(
         for k in sorted(near, key=lambda k: abs(k - m)):
             if verify_and_offer(kf_id, k, stamp_s):
                 return
+
+    def expand_backward(kf_id: int, stamp_s: float) -> None:
+        """`kf_id` closed a loop to m and the keyframe before it closed none (a revisit's first
+        keyframe, its view still too far turned for descriptor matching): verify that one against
+        m's neighbours (`loops.expand_neighbours` each side, m's segment, nearest first), matched
+        by projection from the pose the graph now gives it, until one is accepted; then on back
+        along the revisit while they pass (`loops.expand_backward`)."""
+        n, q = config.loops.expand_neighbours, kf_id
+        while config.loops.expand_backward and n > 0 and q in loop_partner and q - 1 not in loop_partner and graph.has_keyframe(q - 1):
+            prev, m = q - 1, loop_partner[q]
+            segment = graph.segment_of(prev)
+            if graph.segment_of(q) != segment or graph.segment_of(m) != segment:
+                return
+            near = [
+                k for k in graph.keyframe_ids
+                if abs(k - m) <= n and k != prev and graph.segment_of(k) == segment
+                and kf_stamps[prev] - kf_stamps[k] >= config.loops.exclude_recent_s
+            ]
+            if not any(verify_and_offer(prev, k, stamp_s, guided=True) for k in sorted(near, key=lambda k: abs(k - m))):
+                return
+            q = prev
 
     def confirm_merge(held, stamp_s: float, query_kfs: list[int] | None = None) -> None:
         """A loop between two map segments waits for a second one: verify the neighbours of
@@ -515,6 +541,7 @@ def run_pipeline(
                         confirm_merge(decision, frame.stamp_s)
                 if kf.kf_id not in loop_partner:
                     expand_loop(kf.kf_id, frame.stamp_s, {v.candidate.match_kf for v in verifications})
+                expand_backward(kf.kf_id, frame.stamp_s)
                 for held in graph.pending_merge_loops():
                     segment = graph.segment_of(kf.kf_id)
                     if held.query_kf != kf.kf_id and graph.segment_of(held.query_kf) == segment != graph.segment_of(held.match_kf):
@@ -641,6 +668,12 @@ def run_pipeline(
                 "keyframe_promotions": odometry.stats.promotions,
                 "icp_attempts": odometry.stats.icp_attempts,
                 "icp_failures": odometry.stats.icp_failures,
+                "icp_rejected": odometry.stats.icp_rejected,
+                "fallback_rejected": dict(odometry.stats.fallback_rejected),
+                "fallback_checks": [
+                    {"frame_index": i, "kind": kind, "fitness": round(c.fitness, 3), "overlap": round(c.overlap, 3), "ncc": round(c.ncc, 3), "passed": c.passed}
+                    for i, kind, c in odometry.fallback_checks
+                ],
                 "reuse": None if reuse is None else {
                     "switches": odometry.stats.reasons.get("reused", 0),
                     "decisions_with_candidates": reuse.offered,

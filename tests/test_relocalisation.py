@@ -20,6 +20,7 @@ from slam.perturb import parse_fault, perturb
 from slam.pipeline import run_pipeline
 from slam.sources import open_dataset
 from slam.trajectory import read_tum
+from slam.types import Trajectory
 
 
 
@@ -51,15 +52,22 @@ def _damaged(seq, tmp_path, *faults):
 
 
 def test_clean_revisit_is_followed_loop_by_loop(clean):
-    """On the clean walk every revisit keyframe closes a loop; the one whose bag-of-words
-    candidates fail is found by verifying it against the neighbours of the previous keyframe's
-    match (`loops.expand_neighbours`: score 0, no bag-of-words behind it), and it is true."""
+    """On the clean walk every revisit keyframe closes a loop; those whose bag-of-words
+    candidates fail are found by verifying them against the neighbours of the match of the
+    keyframe next to them (`loops.expand_neighbours`: score 0, no bag-of-words behind it) — the
+    one after a loop by descriptors, the one before (the revisit's first, turned 40 deg from its
+    partner) by projection from the pose the loop gives it (`loops.expand_backward`) — and they
+    are true."""
     report, _, _, loops = clean
     accepted = [d for d in report["loops"]["decisions"] if d["accepted"]]
     partner = {d["query_kf"]: d["match_kf"] for d in accepted}
     expanded = [d for d in accepted if d["score"] == 0.0]
-    assert expanded and all(d["query_kf"] - 1 in partner for d in expanded)
-    assert all(abs(d["match_kf"] - partner[d["query_kf"] - 1]) <= load_config().loops.expand_neighbours for d in expanded)
+    n = load_config().loops.expand_neighbours
+    assert expanded
+    for d in expanded:
+        q = d["query_kf"]
+        near = [partner[k] for k in (q - 1, q + 1) if k in partner and partner[k] is not None]
+        assert any(abs(d["match_kf"] - m) <= n for m in near), d
     assert loops.false_positives == 0 and loops.recall_at_100_precision == 1.0
 
 
@@ -86,3 +94,32 @@ def test_kidnap_relocalises_or_merges_and_keeps_the_map_whole(seq, clean, tmp_pa
     assert len(tracking["merges"]) == 1 and len(tracking["segments"]) == 1
     assert loops.false_positives == 0
     assert ate < clean[2] + 0.01, (ate, clean[2])
+
+
+def test_kidnap_where_the_fallbacks_would_settle_on_a_wrong_pose(seq, clean, tmp_path):
+    """A short version of benchmarks/fault_sweep.py. At frame 100 the camera jumps 30 frames
+    (0.7 m); PnP against the keyframe fails, PnP against the previous frame promoted to keyframe
+    fits 32 matches near the prediction to a pose 0.2 m from it, and the depth ICP converges near
+    the prior on the room's walls: two wrong poses (the first was believed, and the rest of the
+    360-frame walk went on 45 cm off). The fallback checks (frontend/fallback_check.py) refuse
+    both: the frames from the jump on are lost and reported, none gets a made-up pose, and a new
+    segment starts that is as accurate in its own frame as the clean run (this short walk ends
+    before it meets the first segment again)."""
+    report, est, ate, loops = _damaged(seq, tmp_path, "kidnap:30@100")
+    tracking, odo = report["tracking"], report["odometry"]
+    (episode,) = tracking["lost_episodes"]
+    assert episode["first_frame"] == 100 and episode["outcome"] == "new segment", episode
+    assert not any(a <= 100 <= b for a, b in odo["icp_frames"]), odo  # no ICP pose believed at the jump
+    refused = {c["kind"] for c in odo["fallback_checks"] if c["frame_index"] == 100 and not c["passed"]}
+    assert refused == {"promoted", "icp"}, odo["fallback_checks"]
+    lost = sum(b - a + 1 for a, b in tracking["lost_frames"])
+    assert len(est) + lost == report["frames"]  # every frame without a pose is reported
+    assert loops.false_positives == 0
+    stamps = open_dataset(tmp_path / "bad", load_config()).stamps_s
+    gt = read_tum(tmp_path / "run" / "groundtruth.tum")
+    for segment in tracking["segments"]:  # each segment in its own frame
+        a, b = stamps[segment["first_frame"]], stamps[segment["last_frame"]]
+        keep = (est.stamps_s >= a - 1e-6) & (est.stamps_s <= b + 1e-6)
+        part = Trajectory(est.stamps_s[keep], est.T_world_cam[keep])
+        seg_ate = evaluate_trajectory(part, gt).ate_rmse_m
+        assert seg_ate < max(3 * clean[2], clean[2] + 0.01) and seg_ate < 0.05, (segment, seg_ate, clean[2])

@@ -1,0 +1,135 @@
+"""Plausibility of a fallback pose before the odometry believes it.
+
+When PnP fails the depth-only ICP fallback (frontend/icp.py) may still return a pose: near the
+motion prior by construction, since it starts there, and right or wrong alike on the planar walls
+and floors of a house. After a kidnap (the camera carried elsewhere, or frames missing) ICP
+settles on a wrong pose that is just as close to the prior as a right one. So a fallback pose
+`T_kf_cam` (the frame in its keyframe) must also pass two checks that do not come from ICP's
+own objective:
+
+* geometry, `fitness`: the fraction of the frame's depth points that lie, at that pose, within
+  `fallback_fitness_distance_m` of a point of the keyframe's depth cloud (points the keyframe
+  could not see count against it, so a view that left the keyframe fails as it should);
+* photometry, `ncc`: the keyframe's depth pixels are carried into the frame with the pose and the
+  grey values at both ends compared by zero-mean normalised cross-correlation, on images shrunk
+  by `fallback_image_scale` and smoothed, so that blur, noise and a change of exposure keep a
+  right pose above `fallback_min_ncc` while another place's texture falls to about zero; `overlap`
+  is the fraction of the keyframe's sampled pixels that land in the frame.
+
+A pose that fails either is no pose: the frame is lost and the pipeline relocalises it or starts
+a new map segment (frontend/odometry.py, slam/tracking_loss.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from slam.config import OdometryConfig
+from slam.types import CameraIntrinsics
+
+from frontend.icp import depth_to_cloud
+from frontend.pnp import invert
+
+
+@dataclass(frozen=True)
+class FallbackCheck:
+    """What the checks measured for one fallback pose."""
+
+    fitness: float  # fraction of the frame's depth points near the keyframe's cloud at the pose
+    overlap: float  # fraction of the keyframe's sampled pixels that land inside the frame
+    ncc: float  # zero-mean normalised cross-correlation of the smoothed grey values, -1..1
+    passed: bool
+
+    @property
+    def reason(self) -> str:
+        return "passed" if self.passed else f"fitness {self.fitness:.2f}, overlap {self.overlap:.2f}, ncc {self.ncc:.2f}"
+
+
+def small_grey(rgb: np.ndarray, scale: float) -> np.ndarray:
+    """The colour image as float32 grey, shrunk by `scale` and smoothed (sigma 1 px there)."""
+    grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    small = cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    return cv2.GaussianBlur(small.astype(np.float32), (5, 5), 1.0)
+
+
+def ncc(a: np.ndarray, b: np.ndarray) -> float:
+    """Zero-mean normalised cross-correlation of two equal-length samples (0 when flat)."""
+    a = a - a.mean()
+    b = b - b.mean()
+    den = float(np.sqrt((a * a).sum() * (b * b).sum()))
+    return float((a * b).sum() / den) if den > 1e-9 else 0.0
+
+
+class FallbackChecker:
+    """Checks fallback poses against the current keyframe; caches that keyframe's cloud tree and
+    shrunk image (one keyframe at a time)."""
+
+    def __init__(self, config: OdometryConfig, depth_camera: CameraIntrinsics) -> None:
+        self.config = config
+        self.camera = depth_camera
+        self.small_camera = depth_camera.scaled(config.fallback_image_scale)
+        self._kf_id: int | None = None
+        self._tree: cKDTree | None = None
+        self._kf_grey: np.ndarray | None = None
+        self._kf_points_m: np.ndarray | None = None  # keyframe pixels lifted, in the small image's grid
+        self._kf_values: np.ndarray | None = None
+
+    def _cloud(self, depth_m: np.ndarray) -> np.ndarray:
+        c = self.config
+        return depth_to_cloud(depth_m, self.camera, c.icp_stride_px, c.icp_min_range_m, c.icp_max_range_m)
+
+    def _prepare(self, kf_id: int, kf_rgb: np.ndarray, kf_depth_m: np.ndarray) -> None:
+        if self._kf_id == kf_id:
+            return
+        c, cam = self.config, self.small_camera
+        kf_cloud_m = self._cloud(kf_depth_m)
+        self._tree = cKDTree(kf_cloud_m) if len(kf_cloud_m) else None
+        self._kf_grey = small_grey(kf_rgb, c.fallback_image_scale)
+        depth_small = cv2.resize(kf_depth_m, (cam.width, cam.height), interpolation=cv2.INTER_NEAREST)
+        v, u = np.nonzero(depth_small > 0)
+        z = depth_small[v, u].astype(np.float64)
+        self._kf_points_m = np.stack([(u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z], axis=1)
+        self._kf_values = self._kf_grey[v, u]
+        self._kf_id = kf_id
+
+    def check(
+        self,
+        kf_id: int,
+        kf_rgb: np.ndarray,
+        kf_depth_m: np.ndarray,
+        rgb: np.ndarray,
+        depth_m: np.ndarray,
+        T_kf_cam: np.ndarray,
+    ) -> FallbackCheck:
+        """Check the pose `T_kf_cam` of the frame (`rgb`, `depth_m`) in keyframe `kf_id` (its
+        `kf_rgb`, `kf_depth_m`)."""
+        c = self.config
+        self._prepare(kf_id, kf_rgb, kf_depth_m)
+        cloud_m = self._cloud(depth_m)
+        fitness = 0.0
+        if self._tree is not None and len(cloud_m):
+            P_kf = cloud_m @ T_kf_cam[:3, :3].T + T_kf_cam[:3, 3]
+            dist, _ = self._tree.query(P_kf, distance_upper_bound=c.fallback_fitness_distance_m)
+            fitness = float(np.mean(np.isfinite(dist)))
+        overlap, score = self._photometric(small_grey(rgb, c.fallback_image_scale), invert(T_kf_cam))
+        passed = fitness >= c.fallback_min_fitness and overlap >= c.fallback_min_overlap and score >= c.fallback_min_ncc
+        return FallbackCheck(fitness, overlap, score, passed)
+
+    def _photometric(self, grey: np.ndarray, T_cam_kf: np.ndarray) -> tuple[float, float]:
+        cam = self.small_camera
+        P = self._kf_points_m @ T_cam_kf[:3, :3].T + T_cam_kf[:3, 3]
+        if len(P) == 0:
+            return 0.0, 0.0
+        z = np.where(P[:, 2] > 1e-6, P[:, 2], np.nan)
+        u = cam.fx * P[:, 0] / z + cam.cx
+        v = cam.fy * P[:, 1] / z + cam.cy
+        inside = (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)  # NaN compares False
+        overlap = float(np.mean(inside))
+        if inside.sum() < 16:
+            return overlap, 0.0
+        ui, vi = np.rint(u[inside]).astype(int), np.rint(v[inside]).astype(int)
+        return overlap, ncc(self._kf_values[inside], grey[vi, ui])

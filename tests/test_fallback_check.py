@@ -1,0 +1,66 @@
+"""The plausibility checks on a fallback pose (frontend/fallback_check.py), on real rendered
+frames of the default synthetic walk: the true relative pose of two nearby frames passes with
+margin, also with the frame blurred, noisy or darker; the same pose between frames 60 apart (what
+ICP returns after a kidnap: a pose near the motion prior, in a place the camera has left) fails."""
+
+from __future__ import annotations
+
+import itertools
+
+import cv2
+import numpy as np
+import pytest
+
+from frontend.fallback_check import FallbackChecker
+from frontend.pnp import invert
+from slam.config import load_config
+from slam.sources import open_dataset
+
+
+@pytest.fixture(scope="module")
+def walk(small_synth):
+    cfg = load_config()
+    src = open_dataset(small_synth, cfg)
+    frames = list(itertools.islice(iter(src), 0, 110))
+    gt = src.ground_truth
+    return cfg, src.camera, frames, gt
+
+
+def _relative(gt, a: int, b: int) -> np.ndarray:
+    return invert(gt.T_world_cam[a]) @ gt.T_world_cam[b]  # T_kfa_camb
+
+
+def _check(cfg, camera, kf, frame, T_kf_cam, rgb=None):
+    checker = FallbackChecker(cfg.odometry, camera)
+    return checker.check(kf.index, kf.rgb, kf.depth_m, frame.rgb if rgb is None else rgb, frame.depth_m, T_kf_cam)
+
+
+def test_true_pose_passes_with_margin(walk):
+    cfg, camera, frames, gt = walk
+    c = cfg.odometry
+    for a, b in [(10, 13), (40, 44), (80, 82)]:
+        r = _check(cfg, camera, frames[a], frames[b], _relative(gt, a, b))
+        assert r.passed, (a, b, r)
+        assert r.fitness > c.fallback_min_fitness + 0.2 and r.ncc > c.fallback_min_ncc + 0.2, (a, b, r)
+
+
+def test_true_pose_passes_on_damaged_frames(walk):
+    cfg, camera, frames, gt = walk
+    kf, frame = frames[40], frames[43]
+    rng = np.random.default_rng(0)
+    blurred = cv2.blur(frame.rgb, (15, 15))
+    noisy = np.clip(frame.rgb + rng.normal(0, 0.05 * 255, frame.rgb.shape), 0, 255).astype(np.uint8)
+    darker = (frame.rgb * 0.6).astype(np.uint8)
+    for name, rgb in [("blur", blurred), ("noise", noisy), ("dark", darker)]:
+        r = _check(cfg, camera, kf, frame, _relative(gt, 40, 43), rgb)
+        assert r.passed, (name, r)
+
+
+def test_pose_after_a_kidnap_fails(walk):
+    """After a kidnap ICP starts from the motion prior (about the last pose) and stays near it:
+    the frame 60 later at the pose of the frame 2 after the keyframe is not believed."""
+    cfg, camera, frames, gt = walk
+    for a in (10, 30, 45):
+        r = _check(cfg, camera, frames[a], frames[a + 62], _relative(gt, a, a + 2))
+        assert not r.passed, (a, r)
+        assert r.ncc < cfg.odometry.fallback_min_ncc - 0.2, (a, r)
