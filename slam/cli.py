@@ -274,20 +274,35 @@ def eval_traj(
 
 @eval_app.command("loops")
 def eval_loops(
-    run_dir: Path = typer.Argument(..., help="A run folder with loops.csv and keyframes.tum."),
-    gt: Optional[Path] = typer.Option(None, "--gt", help="Ground truth, TUM format (default RUN_DIR/groundtruth.tum)."),
-    png: Optional[Path] = typer.Option(None, "--png", help="PR curve PNG (default RUN_DIR/loops_pr.png)."),
+    paths: List[Path] = typer.Argument(..., help="Run folders (loops.csv, keyframes.tum), batch folders (`slam batch --out`: all their runs with ground truth) or another system's candidates (CSV query_stamp,match_stamp,score)."),
+    gt: Optional[Path] = typer.Option(None, "--gt", help="Ground truth, TUM format (default RUN_DIR/groundtruth.tum); the truth of a candidates CSV."),
+    matrix: Optional[Path] = typer.Option(None, "--matrix", help="Ground-truth match matrix for a candidates CSV whose columns are image indices (.mat as NewCollege/CityCentre, .npy or text; entry i,j: image i revisits image j)."),
+    one_based: bool = typer.Option(False, "--one-based", help="With --matrix: the CSV's image indices count from 1 (MATLAB)."),
+    png: Optional[Path] = typer.Option(None, "--png", help="PR curve PNG (default PATH/loops_pr.png for one folder, CSV_pr.png for one CSV; needed for several inputs)."),
     config: Optional[List[Path]] = ConfigOpt,
     set_: Optional[List[str]] = SetOpt,
 ) -> None:
-    """Precision/recall of the verified loop candidates as the score threshold sweeps, recall at 100 % precision, PR curve PNG."""
-    from slam.evaluation.report import evaluate_run_loops, format_loop_evaluation, write_pr_curve_png
+    """Precision/recall of the loop candidates as the score threshold sweeps, recall at 100 % precision, PR curve PNG; several runs (or a batch) pooled into one curve."""
+    from slam.errors import InputError
+    from slam.evaluation.loop_files import evaluate_loop_paths
+    from slam.evaluation.report import format_loop_evaluation, write_pr_curve_png
 
+    if png is None:
+        if len(paths) != 1:
+            raise InputError(None, "several inputs are pooled into one PR curve: give --png FILE")
+        png = paths[0] / "loops_pr.png" if paths[0].is_dir() else paths[0].with_name(paths[0].stem + "_pr.png")
     cfg = _config(config, set_)
-    ev = evaluate_run_loops(run_dir, cfg.evaluation, gt)
-    typer.echo(format_loop_evaluation(ev))
-    png = png if png is not None else run_dir / "loops_pr.png"
-    write_pr_curve_png(ev, png)
+    found = evaluate_loop_paths(paths, cfg.evaluation, gt=gt, matrix=matrix, one_based=one_based)
+    for name, why in found.skipped:
+        typer.echo(f"left out {name}: {why}")
+    if found.pooled is None:
+        raise InputError(paths[0], "no run with loop candidates and ground truth to evaluate")
+    if len(found.evaluations) > 1:
+        for name, ev in found.evaluations:
+            typer.echo(f"{name}: {ev.accepted} accepted ({ev.true_positives} true, {ev.false_positives} false), "
+                       f"recall @ 100% precision {100 * ev.recall_at_100_precision:.1f} %")
+    typer.echo(format_loop_evaluation(found.pooled))
+    write_pr_curve_png(found.pooled, png)
     typer.echo(f"PR curve written to {png}")
 
 

@@ -129,10 +129,13 @@ def format_loop_evaluation(ev: LoopEvaluation) -> str:
         return "-" if np.isnan(x) else f"{100 * x:.1f} %"
 
     checked = ~np.isnan(ev.pose_error_m)
+    pose_truth = f"GT poses within {p.loop_true_max_distance_m:g} m and {p.loop_true_max_angle_deg:g} deg"
+    matrix_truth = "ground-truth match matrix (image i revisits image j)"
     rows = [
-        ("loop truth", f"GT poses within {p.loop_true_max_distance_m:g} m and {p.loop_true_max_angle_deg:g} deg"),
+        ("loop truth", {"pose": pose_truth, "matrix": matrix_truth}.get(ev.truth, f"{pose_truth}; {matrix_truth}")),
+        *([("runs pooled", str(ev.runs))] if ev.runs > 1 else []),
         ("keyframes", f"{ev.keyframes} ({ev.keyframes_with_gt} with ground truth)"),
-        ("GT loop pairs", f"{ev.gt_loop_pairs} (time gap >= {p.loop_min_time_gap_s:g} s)"),
+        ("GT loop pairs", f"{ev.gt_loop_pairs}" + ("" if ev.truth == "matrix" else f" (time gap >= {p.loop_min_time_gap_s:g} s)")),
         ("loop queries", f"{ev.loop_queries} keyframes with a true earlier partner"),
         ("verified candidates", f"{ev.candidates} ({ev.true_candidates} true, {ev.candidates_with_gt} with GT)"),
         ("accepted", f"{ev.accepted}: {ev.true_positives} true, {ev.false_positives} false"),
