@@ -385,6 +385,12 @@ report:
   view_width_px: 1200        # width of the `slam view` image, px
   view_height_px: 900        # height of the `slam view` image, px
 
+# `slam batch` (slam/batch/): many sequences as Ray tasks.
+batch:
+  cpus_per_run: 1.0          # Ray CPUs each run reserves (--cpus-per-run): at most C / this runs at once on a node of C CPUs, CPUs
+  max_retries: 3             # a run whose worker process dies is started again this many times (Ray max_retries), count
+  stop_wait_s: 600.0         # after Ctrl-C, how long running runs may take to write their partial outputs, s
+
 # Baselines of benchmarks/baselines.py, tuned for indoor range.
 benchmarks:
   open3d_min_depth_m: 0.3    # Open3D odometry: depth below this is ignored, m

@@ -154,6 +154,40 @@ def run(
 
 
 @app.command()
+def batch(
+    inputs: List[Path] = typer.Argument(..., help="Bags, dataset folders and manifest YAML files (sequences with per-sequence name, path, config, set, detector, frames)."),
+    out: Path = typer.Option(..., "--out", help="Batch folder: runs/NAME/ per sequence, summary.csv, summary.html."),
+    config: Optional[List[Path]] = ConfigOpt,
+    set_: Optional[List[str]] = SetOpt,
+    detector: Optional[str] = typer.Option(None, help="Object detector of every run (a manifest entry's own detector wins)."),
+    address: Optional[str] = typer.Option(None, "--address", help="Join a Ray cluster: auto or HOST:PORT (default: a local Ray instance on this machine)."),
+    cpus_per_run: Optional[float] = typer.Option(None, "--cpus-per-run", help="Ray CPUs each run reserves, which bounds how many run at once (default batch.cpus_per_run)."),
+    resume: bool = typer.Option(False, "--resume", help="Go on with OUT: skip the sequences whose run read its whole input, run the rest."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Start OUT again (its runs and summary are removed)."),
+) -> None:
+    """Run many sequences as Ray tasks (locally or on a cluster), each into OUT/runs/NAME/ as `slam run` would; write OUT/summary.csv and summary.html."""
+    from slam.batch.manifest import expand_inputs
+    from slam.batch.scheduler import run_batch
+    from slam.batch.summary import counts_line
+
+    from slam.errors import InputError
+
+    if cpus_per_run is not None and not cpus_per_run > 0:
+        raise InputError(None, f"--cpus-per-run must be positive, got {cpus_per_run:g}")
+    sets = [*(set_ or []), *([f"semantics.detector={detector}"] if detector else [])]
+    cfg = _config(config, sets)
+    items = expand_inputs(inputs, config or [], sets)
+    result = run_batch(items, out, address=address, cpus_per_run=cpus_per_run or cfg.batch.cpus_per_run,
+                       max_retries=cfg.batch.max_retries, stop_wait_s=cfg.batch.stop_wait_s, resume=resume,
+                       overwrite=overwrite, progress=sys.stderr.isatty(), echo=lambda line: typer.echo(line, err=True))
+    typer.echo(f"{counts_line(result.rows)}; summary in {result.summary_csv} and {result.summary_html}")
+    if result.interrupted:
+        sys.exit(130)
+    if any(row.get("status") != "complete" for row in result.rows):
+        sys.exit(1)
+
+
+@app.command()
 def synth(
     out: Path = typer.Option(..., "--out", help="Sequence folder to write (TUM layout plus ground truth, see docs/synthetic.md)."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Random seed (default synth.seed)."),

@@ -618,6 +618,14 @@ class ReportConfig(_Section):
     view_height_px: int = Field(900, ge=100, description="height of the `slam view` image, px")
 
 
+class BatchConfig(_Section):
+    """`slam batch` (slam/batch/): many sequences as Ray tasks, one run each."""
+
+    cpus_per_run: float = Field(1.0, gt=0, description="Ray CPUs each run reserves (`--cpus-per-run`): a node of C CPUs runs at most C / this at once, which bounds the memory, CPUs")
+    max_retries: int = Field(3, ge=0, description="a run whose worker process dies is started again this many times (Ray max_retries), count")
+    stop_wait_s: float = Field(600.0, ge=0, description="after Ctrl-C, how long the running runs may take to write their partial outputs before the summary is written without them, s")
+
+
 class BenchmarksConfig(_Section):
     """The baselines of benchmarks/baselines.py: Open3D RGB-D odometry chained frame to frame and
     KISS-ICP on the depth clouds, tuned for indoor range."""
@@ -713,6 +721,7 @@ class SlamConfig(_Section):
     semantic_stage: SemanticStageConfig = SemanticStageConfig()
     synth: SynthConfig = SynthConfig()
     report: ReportConfig = ReportConfig()
+    batch: BatchConfig = BatchConfig()
     benchmarks: BenchmarksConfig = BenchmarksConfig()
     rerun: RerunConfig = RerunConfig()
     input_checks: InputChecksConfig = InputChecksConfig()
