@@ -26,8 +26,6 @@ import pytest
 
 from .conftest import ROOT, run_slam, small_synth_config
 
-pytest.importorskip("ray")
-
 RAY = Path(sys.executable).parent / "ray"
 # A loopback address of Linux (all of 127/8 is on `lo`): Ray replaces 127.0.0.1 itself with the
 # machine's outward address (ray._private.services.resolve_ip_for_localhost), not this one.

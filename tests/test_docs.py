@@ -19,7 +19,7 @@ def test_readme_configuration_reference_is_current():
 def test_every_command_has_help():
     res = run_slam("--help")
     assert res.returncode == 0
-    for cmd in ("info", "convert", "run", "demo", "synth", "perturb", "eval", "report", "view", "config-reference"):
+    for cmd in ("info", "convert", "run", "batch", "demo", "synth", "perturb", "eval", "report", "view", "config-reference"):
         assert cmd in res.stdout, cmd
         sub = run_slam(cmd, "--help")
         assert sub.returncode == 0 and "Usage" in sub.stdout, cmd

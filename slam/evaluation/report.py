@@ -146,12 +146,13 @@ def format_loop_evaluation(ev: LoopEvaluation) -> str:
             pct(ev.recall_at_100_precision)
             + ("" if np.isnan(ev.threshold_at_100_precision) else f" (score >= {ev.threshold_at_100_precision:.4g})"),
         ),
-        (
+    ]
+    if ev.truth == "pose" or checked.any():  # a detector's candidates carry no estimated pose
+        rows.append((
             "accepted pose agrees",
             f"{int(ev.pose_agrees.sum())} of {int(checked.sum())} (within {p.loop_pose_max_error_m:g} m, "
             f"{p.loop_pose_max_error_deg:g} deg)",
-        ),
-    ]
+        ))
     if checked.any():
         rows.append(
             ("pose error max", f"{np.nanmax(ev.pose_error_m):.4f} m, {np.nanmax(ev.pose_error_deg):.3f} deg")
