@@ -145,6 +145,37 @@ def _collect(refs: dict, items: dict[Any, BatchItem], rows: dict[str, dict], max
             on_row(row)
 
 
+def _run_tasks(todo: Sequence[BatchItem], batch_dir: Path, by_name: dict, rows: dict, address: str | None,
+               cpus_per_run: float, max_retries: int, stop_wait_s: float, on_row, echo) -> bool:
+    """Start Ray, run `todo` as tasks, fill `rows`; whether Ctrl-C interrupted it."""
+    import ray
+
+    refs: dict = {}
+    try:
+        try:
+            _init_ray(address)
+            task = ray.remote(num_cpus=cpus_per_run, max_retries=max_retries, retry_exceptions=False,
+                              max_calls=1)(_ray_task)
+            for it in todo:
+                refs[task.options(name=f"slam-batch-{it.name}").remote(it, batch_dir)] = it.name
+            _collect(refs, by_name, rows, max_retries, on_row, None)
+            return False
+        except KeyboardInterrupt:
+            if not ray.is_initialized():
+                return True
+            echo(f"interrupted: no new run is started; the {len(refs)} unfinished ones are stopped and write their outputs")
+            for ref in refs:
+                ray.cancel(ref, force=False)
+            try:
+                _collect(refs, by_name, rows, max_retries, on_row, stop_wait_s)
+            except KeyboardInterrupt:
+                echo("interrupted again: the summary is written without the runs still under way")
+            return True
+    finally:
+        if ray.is_initialized():
+            ray.shutdown()
+
+
 def run_batch(
     items: Sequence[BatchItem],
     batch_dir: Path,
@@ -183,27 +214,11 @@ def run_batch(
 
     interrupted = False
     if todo:
-        import ray
-
-        _init_ray(address)
         try:
-            task = ray.remote(num_cpus=cpus_per_run, max_retries=max_retries, retry_exceptions=False,
-                              max_calls=1)(_ray_task)
-            refs = {task.options(name=f"slam-batch-{it.name}").remote(it, batch_dir): it.name for it in todo}
-            try:
-                _collect(refs, by_name, rows, max_retries, on_row, None)
-            except KeyboardInterrupt:
-                interrupted = True
-                echo(f"interrupted: no new run is started; the {len(refs)} unfinished ones are stopped and write their outputs")
-                for ref in refs:
-                    ray.cancel(ref, force=False)
-                try:
-                    _collect(refs, by_name, rows, max_retries, on_row, stop_wait_s)
-                except KeyboardInterrupt:
-                    echo("interrupted again: the summary is written without the runs still under way")
+            interrupted = _run_tasks(todo, batch_dir, by_name, rows, address, cpus_per_run, max_retries,
+                                     stop_wait_s, on_row, echo)
         finally:
             bar.close()
-            ray.shutdown()
     for it in items:  # a run with no result back: what its folder shows, if any
         if it.name not in rows:
             rows[it.name] = {"name": it.name, "status": INTERRUPTED, "error": "no result: the batch was interrupted",

@@ -52,10 +52,11 @@ def _run(item: BatchItem, run_dir: Path) -> tuple[str, str]:
     except InputError as exc:
         return STATUS_FAILED, f"error: {exc}"
     except RunStopped as exc:
+        if exc.reason != "exception":  # SIGINT (Ctrl-C of the batch) or SIGTERM: partial outputs written
+            return f"{STATUS_STOPPED} ({exc.reason})", exc.line()
         cause = exc.__cause__
-        why = f"error: {cause}" if isinstance(cause, InputError) else exc.stopped.get("message") or exc.reason
-        status = STATUS_FAILED if exc.reason == "exception" else f"{STATUS_STOPPED} ({exc.reason})"
-        return status, " ".join(f"{exc.line()}: {why}".split())
+        why = f"error: {cause}" if isinstance(cause, InputError) else exc.stopped.get("message") or "exception"
+        return STATUS_FAILED, " ".join(f"{exc.line()}: {why}".split())
     except Exception as exc:  # any other failure of this sequence is its row, not the batch's end
         return STATUS_FAILED, _one_line(exc)
     return COMPLETE, ""
