@@ -157,6 +157,11 @@ def test_batch_on_two_nodes_with_a_bad_input_and_a_killed_worker(cluster, inputs
     html = (out / "summary.html").read_text()
     assert html.count("<tr class=") == 4 and 'href="runs/killed/report.html"' in html
 
+    # the batch's loop candidates pooled: the three runs with ground truth (the bad one has no folder)
+    res = run_slam("eval", "loops", out)
+    assert res.returncode == 0, res.stderr
+    assert "runs pooled              3\n" in res.stdout and (out / "loops_pr.png").exists()
+
     # the retried run is the run `slam run` makes of the same input, byte for byte
     res = run_slam("run", "--dataset", inputs / "seq", "--out", tmp_path / "single")
     assert res.returncode == 0, res.stderr

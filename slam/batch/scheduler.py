@@ -91,15 +91,16 @@ def _init_ray(address: str | None) -> None:
 
 
 def _failed_row(item: BatchItem, exc: BaseException, max_retries: int) -> dict:
+    """The row of a task that returned no row: cancelled before it started, or its worker died in
+    every attempt, or another Ray error."""
     import ray.exceptions as rex
 
+    row = {"name": item.name, "status": "failed", "input": str(item.path)}
     if isinstance(exc, rex.TaskCancelledError):
-        return {"name": item.name, "status": INTERRUPTED, "error": "not run: the batch was interrupted", "input": str(item.path)}
-    text = " ".join(str(exc).split())[:300]
+        return {**row, "status": INTERRUPTED, "error": "not run: the batch was interrupted"}
     if isinstance(exc, (rex.WorkerCrashedError, rex.OutOfMemoryError, rex.NodeDiedError)):
-        text = f"the worker died in each of {max_retries + 1} attempts ({type(exc).__name__})"
-    return {"name": item.name, "status": "failed", "error": f"{type(exc).__name__}: {text}" if not text.startswith("the worker") else text,
-            "input": str(item.path)}
+        return {**row, "error": f"the worker died in each of {max_retries + 1} attempts ({type(exc).__name__})"}
+    return {**row, "error": f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}"}
 
 
 class _Bar:
