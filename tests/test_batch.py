@@ -85,12 +85,12 @@ def cluster(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory) -> Path:
-    """A 60-frame synthetic sequence at 320x240, a file that is not a bag, and a manifest of
+    """An 80-frame synthetic sequence at 320x240, a file that is not a bag, and a manifest of
     four sequences over them (two of them the sequence's first frames)."""
     from slam.synth import write_sequence
 
     root = tmp_path_factory.mktemp("batch_inputs")
-    write_sequence(root / "seq", small_synth_config(frames=60, seed=3))
+    write_sequence(root / "seq", small_synth_config(frames=80, seed=3))
     (root / "broken.bag").write_bytes(b"not a bag at all")
     (root / "suite.yaml").write_text(
         "sequences:\n"
@@ -122,12 +122,12 @@ def _kill_when_running(batch_dir: Path, name: str, proc: subprocess.Popen, timeo
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline and proc.poll() is None:
         if attempts.exists() and (run / "config.yaml").exists():
-            time.sleep(1.0)  # into its frames
+            time.sleep(0.2)  # into its frames (80 of them: a second at least on a fast machine)
             assert not (run / "report.json").exists(), "the run finished before it could be killed"
             pid = json.loads(attempts.read_text().splitlines()[0])["pid"]
             os.kill(pid, signal.SIGKILL)
             return pid
-        time.sleep(0.1)
+        time.sleep(0.05)
     raise AssertionError(f"{name} never started: {proc.communicate()}")
 
 
@@ -146,7 +146,7 @@ def test_batch_on_two_nodes_with_a_bad_input_and_a_killed_worker(cluster, inputs
     assert rows["killed"]["attempts"] == "2" and rows["first40"]["attempts"] == "1"
     attempts = [json.loads(line) for line in (out / "tasks" / "killed.attempts").read_text().splitlines()]
     assert attempts[0]["pid"] == killed_pid and attempts[1]["pid"] != killed_pid
-    assert (rows["killed"]["frames"], rows["first40"]["frames"], rows["first30"]["frames"]) == ("60", "40", "30")
+    assert (rows["killed"]["frames"], rows["first40"]["frames"], rows["first30"]["frames"]) == ("80", "40", "30")
     bad = rows["bad"]
     assert bad["status"] == "failed" and bad["frames"] == ""
     assert bad["error"].startswith(f"error: {inputs / 'broken.bag'}: ") and "\n" not in bad["error"]
@@ -199,3 +199,24 @@ def test_batch_refuses_bad_manifests_and_a_used_folder(inputs: Path, tmp_path: P
     (used / "runs").mkdir(parents=True)
     res = run_slam("batch", inputs / "seq", "--out", used)
     assert res.returncode == 2 and "holds a batch already" in res.stderr
+
+
+def test_manifest_names_and_precedence(inputs: Path, tmp_path: Path) -> None:
+    from slam.batch.manifest import expand_inputs
+
+    (tmp_path / "fast.yaml").write_text("loops:\n  expand_neighbours: 0\n  exclude_recent_s: 7.0\n")
+    manifest = tmp_path / "m.yaml"
+    manifest.write_text(
+        f"defaults: {{set: [loops.exclude_recent_s=3.0], detector: none}}\n"
+        f"sequences:\n"
+        f"  - {inputs / 'seq'}\n"
+        f"  - {{path: {inputs / 'seq'}, config: fast.yaml, frames: 12}}\n"
+        f"  - {{path: {inputs / 'seq'}, name: own, set: [loops.exclude_recent_s=9.0]}}\n"
+    )
+    items = expand_inputs([inputs / "seq", manifest], [], ["loops.exclude_recent_s=1.0", "source.max_frames=50"])
+    assert [it.name for it in items] == ["seq", "seq-2", "seq-3", "own"]
+    # the command's --set, then the manifest's defaults, then the entry's own keys
+    assert [it.config.loops.exclude_recent_s for it in items] == [1.0, 3.0, 3.0, 9.0]
+    assert [it.config.source.max_frames for it in items] == [50, 50, 12, 50]
+    # a config file of the entry (relative to the manifest) applies to it alone, below every --set
+    assert [it.config.loops.expand_neighbours == 0 for it in items] == [False, False, True, False]
