@@ -63,7 +63,7 @@ def prepare_batch_dir(batch_dir: Path, resume: bool, overwrite: bool) -> Path:
             raise InputError(batch_dir, "holds a batch already (--resume goes on with it, --overwrite starts again)")
         for p in ours:
             shutil.rmtree(p) if p.is_dir() else p.unlink(missing_ok=True)
-    (batch_dir / "runs").mkdir(parents=True, exist_ok=True)
+    batch_dir.mkdir(parents=True, exist_ok=True)  # runs/ and tasks/ come with the first run
     return batch_dir
 
 
@@ -155,6 +155,9 @@ def _run_tasks(todo: Sequence[BatchItem], batch_dir: Path, by_name: dict, rows: 
     try:
         try:
             _init_ray(address)
+            most = max((n["Resources"].get("CPU", 0.0) for n in ray.nodes() if n.get("Alive")), default=0.0)
+            if cpus_per_run > most:  # such a task would wait for ever
+                raise InputError(None, f"--cpus-per-run {cpus_per_run:g} is more than any Ray node has ({most:g} CPUs)")
             task = ray.remote(num_cpus=cpus_per_run, max_retries=max_retries, retry_exceptions=False,
                               max_calls=1)(_ray_task)
             for it in todo:
