@@ -169,7 +169,6 @@ def batch(
     from slam.batch.manifest import expand_inputs
     from slam.batch.scheduler import run_batch
     from slam.batch.summary import counts_line
-
     from slam.errors import InputError
 
     if cpus_per_run is not None and not cpus_per_run > 0:
