@@ -171,6 +171,8 @@ def batch(
     from slam.batch.summary import counts_line
     from slam.errors import InputError
 
+    if resume and overwrite:
+        raise InputError(out, "give --resume (go on with the batch) or --overwrite (start it again), not both")
     if cpus_per_run is not None and not cpus_per_run > 0:
         raise InputError(None, f"--cpus-per-run must be positive, got {cpus_per_run:g}")
     sets = [*(set_ or []), *([f"semantics.detector={detector}"] if detector else [])]

@@ -1,5 +1,5 @@
 """DIR/summary.csv and DIR/summary.html of a batch: one row per sequence (columns in
-slam/batch/rows.py), the HTML linking each finished run's report.html."""
+slam/batch/rows.py), the HTML linking the report.html of every run that wrote one."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def summary_html_text(rows: Sequence[dict], title: str) -> str:
         cells = []
         for c in COLUMNS:
             text = html.escape(_cell(row.get(c)))
-            if c == "name" and row.get("status") == COMPLETE:
+            if c == "name" and _cell(row.get("frames")):  # the run wrote its report
                 text = f'<a href="runs/{html.escape(str(row["name"]))}/report.html">{text}</a>'
             cells.append(f"<td>{text}</td>")
         css = "ok" if row.get("status") == COMPLETE else "bad"
