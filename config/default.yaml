@@ -243,6 +243,7 @@ semantics:
   label_pixel_stride: 2          # back-project every N-th depth pixel in u and v, px
   label_background_boost: 0.10   # pixels in no box: background score raised by 10 %, fraction
   label_max_box_score: 0.99      # box scores clipped to this, so no class reaches probability 0
+  label_reanchor_tolerance_m: 0.002  # live map: re-fuse a keyframe after an optimisation moved it more than this, m
   eval_iou_threshold: 0.5        # `slam eval detections`: match at this IoU (§3.1.4), [0, 1]
   eval_ap_method: 11point        # AP: 11-point max-precision (thesis Table 3.2) | area (VOC 2010+)
   encoding_max_depth_m: 8.0      # depth encodings map [0, this] onto the colour scale, m
@@ -401,6 +402,7 @@ rerun:
   image_every_n_frames: 1    # colour, depth and boxes logged every N-th frame, frames
   jpeg_quality: 85           # colour images logged as JPEG of this quality, percent
   trajectory_every_n_frames: 10  # the camera path line is re-logged every N-th frame, frames
+  map_every_n_keyframes: 10  # the live semantic map logged every N-th labelled keyframe and after loops, keyframes
 
 # Per-frame input checks (slam/input_checks.py): report.json "input_checks"; duplicate and
 # out-of-order stamps are skipped. Measured on every stride_px-th pixel.

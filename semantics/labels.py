@@ -11,13 +11,13 @@ and are normalised. Depth beyond the maximum distance makes no point at all.
 
 Because every update is a multiplication, observations of the same voxel from several
 keyframes are fused by multiplying their distributions (summing logs) and normalising, which
-equals applying all the keyframes' updates in turn. `FusionCache` / `fuse` build the world map
-from (keyframe observations, current poses) and transform again only keyframes whose pose changed.
+equals applying all the keyframes' updates in turn. `fuse` builds the world map from scratch
+from (keyframe observations, poses); a run keeps it live (semantics/live_map.py).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
@@ -162,62 +162,28 @@ def transform_points(T_world_cam: np.ndarray, points_cam: np.ndarray) -> np.ndar
     return points_cam @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
 
 
-@dataclass
-class FusionCache:
-    """Per keyframe: the world points of its observation and their log-distributions, keyed by
-    keyframe id, the observation object and the pose used; plus the last fused map."""
-
-    _entries: dict[int, tuple[bytes, KeyframeObservation, np.ndarray, np.ndarray]] = field(default_factory=dict)
-    _last: tuple | None = None
-    recomputed: list[int] = field(default_factory=list)  # keyframes transformed in the last fuse
-
-    def entry(self, obs: KeyframeObservation, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        key = np.ascontiguousarray(T_world_cam, dtype=np.float64).tobytes()
-        hit = self._entries.get(obs.kf_id)
-        if hit is not None and hit[0] == key and hit[1] is obs:
-            return hit[2], hit[3]
-        pts = transform_points(np.asarray(T_world_cam, np.float64), obs.points_cam)
-        logp = hit[3] if hit is not None and hit[1] is obs else np.log(obs.distributions)
-        self._entries[obs.kf_id] = (key, obs, pts, logp)
-        self.recomputed.append(obs.kf_id)
-        return pts, logp
-
-    def forget(self, keep_ids) -> None:
-        for k in set(self._entries) - set(keep_ids):
-            del self._entries[k]
-
-
 def fuse(
     keyframe_observations: Mapping[int, KeyframeObservation] | list[KeyframeObservation],
     poses: Mapping[int, np.ndarray],
     voxel_size_m: float,
-    cache: FusionCache | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The semantic map in the world frame: points (V, 3) m, one per voxel of `voxel_size_m`
-    (mean of the keyframe points in it), and distributions (V, C + 1), the normalised product of
-    the keyframes' distributions in that voxel. `poses[kf_id]` is T_world_cam of each keyframe;
-    with a `cache`, only keyframes whose pose (or observation) changed are transformed again,
-    and nothing is recomputed when none changed."""
+    """The semantic map in the world frame, fused from scratch: points (V, 3) m, one per voxel of
+    `voxel_size_m` (mean of the keyframe points in it), ordered by voxel key, and distributions
+    (V, C + 1), the normalised product of the keyframes' distributions in that voxel.
+    `poses[kf_id]` is T_world_cam of each keyframe. A run keeps this map live instead
+    (semantics/live_map.py), re-fusing only the keyframes an optimisation moved."""
     obs_list = list(keyframe_observations.values()) if isinstance(keyframe_observations, Mapping) else list(keyframe_observations)
-    cache = cache if cache is not None else FusionCache()
-    cache.recomputed = []
     obs_list = [o for o in obs_list if len(o)]
     if not obs_list:
         return np.zeros((0, 3)), np.zeros((0, 0))
     missing = [o.kf_id for o in obs_list if o.kf_id not in poses]
     if missing:
         raise ValueError(f"no pose for keyframe(s) {missing[:5]}")
-    cache.forget([o.kf_id for o in obs_list])
-    parts = [cache.entry(o, poses[o.kf_id]) for o in obs_list]
-    signature = (tuple(o.kf_id for o in obs_list), float(voxel_size_m))
-    if not cache.recomputed and cache._last is not None and cache._last[0] == signature:
-        return cache._last[1], cache._last[2]
-    pts = np.concatenate([p for p, _ in parts])
-    logp = np.concatenate([lp for _, lp in parts])
+    pts = np.concatenate([transform_points(np.asarray(poses[o.kf_id], np.float64), o.points_cam) for o in obs_list])
+    logp = np.concatenate([np.log(o.distributions) for o in obs_list])
     centres, inverse = voxel_means(pts, voxel_size_m)
     sums = group_sum(inverse, logp, len(centres))
     sums -= sums.max(axis=1, keepdims=True)
     dist = np.exp(sums)
     dist /= dist.sum(axis=1, keepdims=True)
-    cache._last = (signature, centres, dist)
     return centres, dist

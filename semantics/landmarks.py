@@ -32,8 +32,13 @@ two false landmarks (a chair on the desk and a picture on a lamp, confidence 0.3
 no true one (the least confident, a lamp, has 0.47); on 7-Scenes with YOLOX-nano the least
 confident object the tests count, the second screen, has 0.47.
 
-A landmark's centroid is the information-weighted mean of its observations' world centroids
-and its covariance that mean's covariance (what the pose graph's L(k) estimates). Its oriented
+A landmark's position has one source of truth, the pose graph's variable L(k) (bearing-range
+factors to its keyframes, optimised with the poses; slam/objects.py passes the graph's
+positions in): its centroid is L(k) once the graph holds it. Before that (a landmark started in
+this update) and for a landmark the graph does not hold, the centroid is the
+information-weighted mean of its observations' world centroids, which is also L(k)'s initial
+guess. Its covariance is that mean's covariance (the association gate's; the graph's marginal
+would cost a Bayes-tree query per landmark and keyframe). Its oriented
 extent comes from the union of its observations' world points, voxelised at `map_voxel_size_m`;
 voxels included by fewer than `voxel_support_fraction` of the observations that the
 best-supported voxel has are dropped (what a box catches around its object changes with the
@@ -231,6 +236,7 @@ class _Track:
     value: Landmark | None = None
     world_points: np.ndarray | None = None  # (P, 3) m, voxelised union of the observations' points
     poses_used: dict[int, np.ndarray] = field(default_factory=dict)  # kf -> T_world_cam used for `value`
+    position_used: np.ndarray | None = None  # the graph's L(id) `value` took its centroid from (None: none)
 
 
 def _moved(T_old: np.ndarray | None, T_new: np.ndarray, tolerance_m: float) -> bool:
@@ -313,11 +319,14 @@ class LandmarkMap:
     # --- building ----------------------------------------------------------------------------
 
     def update(
-        self, kf_id: int, observations: Sequence[ObjectObservation], poses: Mapping[int, np.ndarray]
+        self, kf_id: int, observations: Sequence[ObjectObservation], poses: Mapping[int, np.ndarray],
+        positions: Mapping[int, np.ndarray] | None = None,
     ) -> LandmarkUpdate:
         """Re-anchor to `poses` (T_world_cam by keyframe id; must hold `kf_id` and every keyframe
-        that saw a landmark), then associate the observations of keyframe `kf_id`."""
-        merged = list(self.reanchor(poses))
+        that saw a landmark) and `positions` (the graph's landmark positions, world m, by id:
+        the centroids of the landmarks it holds), then associate the observations of keyframe `kf_id`."""
+        positions = {} if positions is None else positions
+        merged = list(self.reanchor(poses, positions))
         T = np.asarray(poses[int(kf_id)], np.float64)
         R, t = T[:3, :3], T[:3, 3]
         obs = list(observations)
@@ -351,22 +360,28 @@ class LandmarkMap:
                 self._next_id += 1
             tr = self._tracks[assigned[i]]
             tr.observations.append(o)
-            self._recompute(tr, poses)
-        merged += self._merge_duplicates(poses, set(assigned))
+            self._recompute(tr, poses, positions)
+        merged += self._merge_duplicates(poses, set(assigned), positions)
         final = [self._resolve(a, merged) for a in assigned]
         return LandmarkUpdate(tuple(final), tuple(c for c in created if c in self._tracks), tuple(merged))
 
-    def reanchor(self, poses: Mapping[int, np.ndarray]) -> list[tuple[int, int]]:
+    def reanchor(
+        self, poses: Mapping[int, np.ndarray], positions: Mapping[int, np.ndarray] | None = None
+    ) -> list[tuple[int, int]]:
         """Recompute the landmarks whose keyframes' poses changed (only those: a keyframe moved
-        when its origin or the point 1 m in front of it moved by more than `reanchor_tolerance_m`),
-        then merge the duplicates the new poses reveal. Returns the (kept id, dropped id) merges."""
+        when its origin or the point 1 m in front of it moved by more than `reanchor_tolerance_m`)
+        or whose position in `positions` (the graph's, by id) moved by more than that, then merge
+        the duplicates the new poses reveal. Returns the (kept id, dropped id) merges."""
+        positions = {} if positions is None else positions
         self.recomputed = []
+        tol = self.config.reanchor_tolerance_m
         for tr in self._tracks.values():
-            tol = self.config.reanchor_tolerance_m
-            if any(_moved(tr.poses_used.get(o.kf_id), poses[o.kf_id], tol) for o in tr.observations):
-                self._recompute(tr, poses)
+            p = positions.get(tr.id)
+            if (any(_moved(tr.poses_used.get(o.kf_id), poses[o.kf_id], tol) for o in tr.observations)
+                    or (p is not None and (tr.position_used is None or np.linalg.norm(p - tr.position_used) > tol))):
+                self._recompute(tr, poses, positions)
                 self.recomputed.append(tr.id)
-        return self._merge_duplicates(poses, set(self.recomputed))
+        return self._merge_duplicates(poses, set(self.recomputed), positions)
 
     @property
     def up(self) -> np.ndarray | None:
@@ -377,14 +392,17 @@ class LandmarkMap:
     def floor_height_m(self) -> float | None:
         return self._floor_m
 
-    def set_ground(self, up: np.ndarray, floor_height_m: float | None, poses: Mapping[int, np.ndarray]) -> None:
+    def set_ground(
+        self, up: np.ndarray, floor_height_m: float | None, poses: Mapping[int, np.ndarray],
+        positions: Mapping[int, np.ndarray] | None = None,
+    ) -> None:
         """Use the up vector `up` (semantics/ground.py) for the extents from now on and, with a
         floor, let boxes of `floor_classes` whose bottom is within `floor_snap_max_m` of it extend
-        down to it; every landmark is recomputed at `poses`."""
+        down to it; every landmark is recomputed at `poses` (and the graph's `positions`)."""
         self._up = np.asarray(up, np.float64) / np.linalg.norm(up)
         self._floor_m = None if floor_height_m is None else float(floor_height_m)
         for tr in self._tracks.values():
-            self._recompute(tr, poses)
+            self._recompute(tr, poses, positions or {})
 
     # --- reading -----------------------------------------------------------------------------
 
@@ -416,7 +434,7 @@ class LandmarkMap:
                 lm_id = keep
         return lm_id
 
-    def _recompute(self, tr: _Track, poses: Mapping[int, np.ndarray]) -> None:
+    def _recompute(self, tr: _Track, poses: Mapping[int, np.ndarray], positions: Mapping[int, np.ndarray]) -> None:
         cents, infos, pts, dists, scores = [], [], [], [], []
         n_obs = len(tr.observations)
         k_max = self.config.extent_max_observations
@@ -432,7 +450,11 @@ class LandmarkMap:
             scores.append(o.score)
         info = np.sum(infos, axis=0)
         cov = np.linalg.inv(info)
-        centroid = cov @ np.sum([I @ c for I, c in zip(infos, cents)], axis=0)
+        graph_position = positions.get(tr.id)
+        if graph_position is not None:  # the one source of truth: the graph's L(id)
+            centroid = np.array(graph_position, np.float64)
+        else:  # not (yet) in the graph: the information-weighted mean (its initial guess there)
+            centroid = cov @ np.sum([I @ c for I, c in zip(infos, cents)], axis=0)
         world, inverse = voxel_means(np.concatenate(pts), self.config.map_voxel_size_m)
         if len(pts) > 1 and self.config.voxel_support_fraction > 0:
             # voxels that few of the observations include (the floor around a table, a wall
@@ -461,6 +483,7 @@ class LandmarkMap:
         )
         tr.world_points = world
         tr.poses_used = {o.kf_id: np.array(poses[o.kf_id], np.float64) for o in tr.observations}
+        tr.position_used = None if graph_position is None else centroid.copy()
 
     def _inside_fraction(self, points_m: np.ndarray, lm: Landmark) -> float:
         """Fraction of world points inside the landmark's box grown by `box_margin_m`."""
@@ -485,7 +508,9 @@ class LandmarkMap:
         frac = self._inside_fraction(points_w, lm)
         return self._gate * (1.0 - frac) if frac >= self.config.overlap_fraction else np.inf
 
-    def _merge_duplicates(self, poses: Mapping[int, np.ndarray], touched: set[int]) -> list[tuple[int, int]]:
+    def _merge_duplicates(
+        self, poses: Mapping[int, np.ndarray], touched: set[int], positions: Mapping[int, np.ndarray]
+    ) -> list[tuple[int, int]]:
         """Merge duplicate pairs with at least one landmark in `touched` (those that changed);
         the one with more observations (then the lower id) is kept and counts as changed."""
         merged: list[tuple[int, int]] = []
@@ -508,7 +533,7 @@ class LandmarkMap:
                 keep.observations.extend(drop.observations)
                 del self._tracks[drop.id]
                 touched.discard(drop.id)
-                self._recompute(keep, poses)
+                self._recompute(keep, poses, positions)
                 merged.append((keep.id, drop.id))
                 touched.add(keep.id)
                 break

@@ -240,6 +240,9 @@ class SemanticsConfig(_Section):
     label_max_box_score: float = Field(
         0.99, gt=0, lt=1, description="box scores are clipped to this in the class update, so no class reaches probability 0, -"
     )
+    label_reanchor_tolerance_m: float = Field(
+        0.002, ge=0, description="live semantic map: after an optimisation, a keyframe whose pose moved (origin or the point 1 m in front) by more than this is re-fused at its new pose, the others are reused (the map written at the end is re-fused at the final poses exactly), m"
+    )
     eval_iou_threshold: float = Field(
         0.5, gt=0, le=1, description="`slam eval detections`: a detection matches ground truth at this IoU, -"
     )
@@ -638,6 +641,9 @@ class RerunConfig(_Section):
     image_every_n_frames: int = Field(1, ge=1, description="colour, depth and boxes logged every N-th frame, frames")
     jpeg_quality: int = Field(85, ge=1, le=100, description="colour images are logged as JPEG of this quality, percent")
     trajectory_every_n_frames: int = Field(10, ge=1, description="the camera path line is re-logged every N-th frame, frames")
+    map_every_n_keyframes: int = Field(
+        10, ge=1, description="the live semantic map is logged every N-th labelled keyframe (and after every loop that moved it; the final map at the end), keyframes"
+    )
 
 
 class SemanticStageConfig(_Section):

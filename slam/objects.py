@@ -5,7 +5,9 @@ keyframe's object observations with the landmarks at the graph's current poses, 
 new landmarks in the graph (initial guess: their world centroid), applies the duplicate merges
 the association found, and adds one bearing-range factor per observation. After an
 optimisation that moved poses (an accepted loop): `reanchor_objects` recomputes the landmarks
-from the new poses and ties the duplicates that now coincide in the graph too.
+from the new poses and ties the duplicates that now coincide in the graph too. Both hand the
+graph's landmark positions (`PoseGraph.landmark_positions`, L(k)) to the map: the landmarks'
+centroids are the graph's (semantics/landmarks.py), one source of truth.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ def add_keyframe_objects(
     lmap: LandmarkMap, graph: PoseGraph, kf_id: int, observations: Sequence[ObjectObservation]
 ) -> LandmarkUpdate:
     """Associate keyframe `kf_id`'s observations and add their factors (module docstring)."""
-    update = lmap.update(kf_id, observations, graph.poses())
+    update = lmap.update(kf_id, observations, graph.poses(), graph.landmark_positions())
     _apply_merges(lmap, graph, update.merged)
     for lm_id in dict.fromkeys(update.assigned):
         if not graph.has_landmark(lm_id):
@@ -42,6 +44,6 @@ def add_keyframe_objects(
 
 def reanchor_objects(lmap: LandmarkMap, graph: PoseGraph) -> list[tuple[int, int]]:
     """Re-anchor the landmarks to the graph's current poses; merge the duplicates in both."""
-    merged = lmap.reanchor(graph.poses())
+    merged = lmap.reanchor(graph.poses(), graph.landmark_positions())
     _apply_merges(lmap, graph, merged)
     return merged

@@ -302,6 +302,7 @@ def run_pipeline(
     reuse_edges = 0  # reuse edges that entered the graph (a keyframe pair without a factor yet)
     monitor = InputMonitor(config.input_checks)
     rec = _open_recording(config, rerun, rerun_spawn)
+    semantics.attach_recorder(rec)  # rerun shows the live semantic map during the run
 
     seconds = dict.fromkeys(STAGES, 0.0)
     stamps: list[float] = []

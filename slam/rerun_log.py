@@ -13,7 +13,9 @@ Entity paths (world = the run's world frame, camera = OpenCV optical, "RDF"):
   world/trajectory           LineStrips3D of the camera path
   world/keyframes            Points3D of all keyframe positions so far
   world/loops                LineStrips3D between loop keyframes (green accepted, red rejected)
-  world/map                  Points3D with class ids (colours from the annotation context)
+  world/map                  Points3D with class ids (colours from the annotation context): the
+                             live semantic map during the run (slam/semantic_stage.py), the
+                             written semantic_map.ply at the end
   world/landmarks            Boxes3D with labels
 """
 

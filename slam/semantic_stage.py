@@ -12,13 +12,17 @@
   tracked boxes of its frame, less the drifted copies of boxes the detector confirmed there
   (semantics/tracking.py `without_stale_copies`, `semantic_stage.stale_box_inside_fraction`),
   label the keyframe's depth (semantics/labels.py: a keyframe-local observation, kept by
-  keyframe id); the labels are segmented into object observations, which are associated
-  with the landmarks; those enter the graph as `L(k)` with one factor per
-  observation (slam/objects.py `add_keyframe_objects`).
+  keyframe id), which joins the live semantic map (semantics/live_map.py) at the keyframe's
+  pose, after the map's keyframes that the graph updates since the last keyframe moved by more
+  than `semantics.label_reanchor_tolerance_m` were re-fused; the labels are segmented into
+  object observations, which are associated with the landmarks; those enter the graph as
+  `L(k)` with one factor per observation (slam/objects.py `add_keyframe_objects`).
 * `on_optimised(graph)` after an accepted loop: the landmarks are re-anchored to the new poses
-  and the duplicates the loop reveals are merged, in the map and in the graph.
+  and the duplicates the loop reveals are merged, in the map and in the graph; the live map's
+  keyframes that moved are re-fused.
 * `finish(out_dir, graph, keyframe_stamps_s)` at the end: the landmarks are re-anchored to the
-  final poses, the keyframe observations fused at those poses (semantics/labels.py `fuse`);
+  final poses, and every live-map keyframe whose pose changed at all is re-fused, so the map is
+  the one fused from scratch at the final poses (semantics/labels.py `fuse`);
   the fused map gives the true up direction and the floor (semantics/ground.py,
   `landmarks.ground_from_map`), with which the landmark extents are recomputed and the boxes of
   floor-standing classes reach down to the floor; and the stage writes, into the results
@@ -37,7 +41,14 @@
                                 "avg_score": 0.7, "track_id": 5, "detected": true}]}]}`
     (multiply `box_xyxy` by `thumbnail_scale` for thumbnail pixels);
   and returns the report section (`report.json["semantics"]`): detector, frames and detector
-  runs, boxes, keyframes labelled, landmarks by class, files written, milliseconds per stage.
+  runs, boxes, keyframes labelled, landmarks by class, files written, milliseconds per stage,
+  and `reanchoring`: the live map's re-anchoring, `events` (one per re-anchoring that moved
+  keyframes: `frame_index`, `trigger` keyframe / loop / final, `keyframes_moved`,
+  `points_refused`, `max_point_shift_m`, `ms`), `checks` (re-anchorings, those that moved
+  nothing included) and their total `ms`.
+
+With a rerun recording (`attach_recorder`) the live map is logged to `world/map` every
+`rerun.map_every_n_keyframes` labelled keyframes and after every loop that moved it.
 
 With the detector `none` the stage is disabled: every call returns at once and `finish`
 writes nothing and says so. Landmark extents are computed about the world up axis: by default
@@ -133,6 +144,12 @@ class SemanticStage:
         self.reanchors = 0
         self.merges = 0
         self.observations: dict[int, object] = {}  # kf_id -> semantics.labels.KeyframeObservation
+        self.live_map = None  # semantics.live_map.LiveSemanticMap: the fused map, kept at the graph's poses
+        self.reanchor_events: list[dict] = []  # one per re-anchoring that moved keyframes (report)
+        self._reanchor_s = 0.0  # all re-anchoring of the live map, those that moved nothing included
+        self._reanchor_checks = 0
+        self._last_frame: tuple[int, float] | None = None  # (index, stamp_s) of the last frame seen
+        self._recorder = None  # slam.rerun_log.RerunLogger shown the live map (attach_recorder)
         self.up_axis = config.landmarks.up_axis
         self._lmap = None
         self._tracker = None
@@ -141,12 +158,14 @@ class SemanticStage:
         self._thumbs: list[_Thumbnail] = []
         self._thumb_every = self.stc.thumbnail_every_n_keyframes
         if self.detector is not None:
+            from semantics.live_map import LiveSemanticMap
             from semantics.tracking import BoxTracker
 
             self._tracker = BoxTracker(self.sc)
             names = getattr(self.detector, "class_names", None)
             if names:
                 self.class_names = tuple(names)
+            self.live_map = LiveSemanticMap(self.sc.label_voxel_size_m, len(self.class_names) + 1)
 
     @property
     def enabled(self) -> bool:
@@ -167,6 +186,7 @@ class SemanticStage:
         if self.detector is None:
             return None
         self.frames += 1
+        self._last_frame = (int(frame.index), float(frame.stamp_s))
         t0 = time.perf_counter()
         due = self._since_detection is None or self._since_detection + 1 >= self.sc.detect_every_n_frames
         if self.stc.detect_on_keyframes and frame.index in keyframe_frames:
@@ -234,6 +254,8 @@ class SemanticStage:
         t1 = time.perf_counter()
         objects = segment_objects(kobs, boxes, self.camera, self._lmap.config)
         t2 = time.perf_counter()
+        self._fuse_live(kobs, graph.poses())  # (add_keyframe_objects reads the same, cached, estimate)
+        t_lm = time.perf_counter()
         update = add_keyframe_objects(self._lmap, graph, int(kf_id), objects)
         t3 = time.perf_counter()
         self.observations[int(kf_id)] = kobs
@@ -241,15 +263,26 @@ class SemanticStage:
         self.object_observations += len(objects)
         self.merges += len(update.merged)
         self._keep_thumbnail(int(kf_id), memo)
+        if self._recorder is not None and self.keyframes_labelled % self.config.rerun.map_every_n_keyframes == 0:
+            self._log_live_map()
         self.seconds["label"] += t1 - t0
         self.seconds["segment"] += t2 - t1
-        self.seconds["landmarks"] += t3 - t2
+        self.seconds["landmarks"] += t3 - t_lm
         self.seconds["thumbnails"] += time.perf_counter() - t3
         return len(objects)
 
+    def _fuse_live(self, kobs, poses) -> None:
+        """The live map follows the poses (the keyframes the last graph updates moved are
+        re-fused), then keyframe `kobs.kf_id`'s observation joins it at its pose."""
+        self._reanchor_live(poses, self.sc.label_reanchor_tolerance_m, "keyframe")
+        t0 = time.perf_counter()
+        self.live_map.add(kobs, poses[kobs.kf_id])
+        self.seconds["fuse"] += time.perf_counter() - t0
+
     def on_optimised(self, graph) -> None:
         """After an optimisation that moved poses (an accepted loop): re-anchor the landmarks to
-        the graph's poses and merge the duplicates that now coincide (map and graph)."""
+        the graph's poses and merge the duplicates that now coincide (map and graph); re-fuse the
+        keyframes of the live map that moved (`semantics.label_reanchor_tolerance_m`)."""
         if self.detector is None or self._lmap is None:
             return
         from slam.objects import reanchor_objects
@@ -258,6 +291,38 @@ class SemanticStage:
         self.merges += len(reanchor_objects(self._lmap, graph))
         self.reanchors += 1
         self.seconds["reanchor"] += time.perf_counter() - t0
+        if self._reanchor_live(graph.poses(), self.sc.label_reanchor_tolerance_m, "loop") and self._recorder is not None:
+            self._log_live_map()
+
+    def attach_recorder(self, recorder) -> None:
+        """Show the live map in a rerun recording (slam/rerun_log.py `RerunLogger`, or None):
+        every `rerun.map_every_n_keyframes` labelled keyframes and after every loop that moved it."""
+        self._recorder = recorder
+
+    def _reanchor_live(self, poses, tolerance_m: float, trigger: str) -> bool:
+        """Re-fuse the live map's keyframes that moved more than `tolerance_m`; an event in the
+        report when any did (`trigger`: keyframe, loop or final). Whether any did."""
+        t0 = time.perf_counter()
+        r = self.live_map.reanchor(poses, tolerance_m)
+        dt = time.perf_counter() - t0
+        self._reanchor_s += dt
+        self._reanchor_checks += 1
+        if r.keyframes_moved:
+            self.reanchor_events.append({
+                "frame_index": None if self._last_frame is None else self._last_frame[0],
+                "trigger": trigger,
+                "keyframes_moved": len(r.keyframes_moved),
+                "points_refused": int(r.points_refused),
+                "max_point_shift_m": round(r.max_point_shift_m, 6),
+                "ms": round(dt * 1e3, 3),
+            })
+        return bool(r.keyframes_moved)
+
+    def _log_live_map(self) -> None:
+        points, dists = self.live_map.map()
+        if len(points):
+            stamp_s = 0.0 if self._last_frame is None else self._last_frame[1]
+            self._recorder.log_map(stamp_s, points, class_ids=dists.argmax(axis=1))
 
     # --- the end -------------------------------------------------------------------------------
 
@@ -267,7 +332,6 @@ class SemanticStage:
         if self.detector is None:
             return {"enabled": False, "detector": self.detector_spec, "files": [],
                     "note": "semantics off (detector none): no landmarks.json, semantic_map.ply or thumbnails written"}
-        from semantics.labels import FusionCache, fuse
         from slam.export import export_semantics
         from slam.objects import reanchor_objects
 
@@ -282,7 +346,10 @@ class SemanticStage:
                     break
         poses = graph.poses()
         t1 = time.perf_counter()
-        points, dists = fuse(self.observations, poses, self.sc.label_voxel_size_m, FusionCache())
+        # at the final poses every keyframe that moved at all is re-fused: the map written is the
+        # one fused from scratch at those poses (semantics/live_map.py)
+        self._reanchor_live(poses, 0.0, "final")
+        points, dists = self.live_map.map()
         t2 = time.perf_counter()
         ground = None
         if self._lmap is not None and self._lmap.up is not None and self.config.landmarks.ground_from_map:
@@ -290,7 +357,7 @@ class SemanticStage:
 
             cams = np.array([np.asarray(T)[:3, 3] for T in poses.values()])
             ground = estimate_ground(points, self._lmap.up, cams, self.config.landmarks)
-            self._lmap.set_ground(ground.up, ground.floor_height_m, poses)
+            self._lmap.set_ground(ground.up, ground.floor_height_m, poses, graph.landmark_positions())
         if self._lmap is not None:
             landmarks = self._lmap.landmarks()
             unconfirmed = len(self._lmap.landmarks(confirmed_only=False)) - len(landmarks)
@@ -307,7 +374,6 @@ class SemanticStage:
         files = [lj.name, ply.name] + self._write_thumbnails(out)
         t4 = time.perf_counter()
         self.seconds["reanchor"] += t1 - t0
-        self.seconds["fuse"] += t2 - t1
         self.seconds["export"] += t3 - t_ground
         self.seconds["thumbnails"] += t4 - t3
         by_class: dict[str, int] = {}
@@ -339,6 +405,12 @@ class SemanticStage:
                 "tilt_from_up_axis_deg": round(ground.tilt_deg, 3),
                 "floor_height_m": None if ground.floor_height_m is None else round(ground.floor_height_m, 4),
                 "horizontal_points": ground.horizontal_points,
+            },
+            "reanchoring": {
+                "tolerance_m": self.sc.label_reanchor_tolerance_m,
+                "checks": self._reanchor_checks,
+                "events": self.reanchor_events,
+                "ms": round(self._reanchor_s * 1e3, 1),
             },
             "map_points": int(len(points)),
             "map_points_labelled": int(np.sum(point_classes < len(self.class_names))) if len(points) else 0,

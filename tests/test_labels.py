@@ -1,5 +1,5 @@
 """Per-point class distributions of §4.3: exact distributions on small arrays, voxelisation,
-fusion over keyframes with the pose cache, and one real 7-Scenes keyframe."""
+fusion over keyframes (from scratch; the live map: tests/test_live_map.py), and one real 7-Scenes keyframe."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ import pytest
 from slam.config import load_config
 from slam.types import CameraIntrinsics, Detections
 from semantics.labels import (
-    FusionCache,
     backproject_voxels,
     box_likelihood,
     fuse,
@@ -105,7 +104,7 @@ def test_voxel_downsampling_of_a_wall():
     assert len(backproject_voxels(depth, cam, 0.05, 1.0)[0]) == 0
 
 
-def test_fuse_multiplies_keyframes_and_recomputes_only_moved_poses():
+def test_fuse_multiplies_keyframes_in_shared_voxels():
     depth = np.full((4, 6), 1.01, np.float32)  # points 0.101 m apart, away from 4 cm voxel edges
     obs0 = _label(depth, _dets([[0, 0, 6, 4]], [0.8], [0]))
     obs1 = _label(depth, _dets(np.zeros((0, 4)), [], []))
@@ -113,22 +112,17 @@ def test_fuse_multiplies_keyframes_and_recomputes_only_moved_poses():
     T1 = np.eye(4)
     T1[0, 3] = 0.5  # keyframe 1 sits 0.5 m right of keyframe 0: its points land on keyframe 0's
     poses = {0: np.eye(4), 1: T1}
-    cache = FusionCache()
-    pts, dist = fuse({0: obs0, 1: obs1}, poses, voxel_size_m=0.04, cache=cache)
-    assert sorted(cache.recomputed) == [0, 1]
+    pts, dist = fuse({0: obs0, 1: obs1}, poses, voxel_size_m=0.04)
     assert pts.shape == (24, 3)
     fused = np.array([0.8, 0.2 / 3, 0.2 / 3, 0.2 / 3]) * (np.array([0.25, 0.25, 0.25, 0.275]) / 1.025)
     np.testing.assert_allclose(dist, np.tile(fused / fused.sum(), (24, 1)), rtol=1e-6)
     np.testing.assert_allclose(np.sort(pts[:, 0]), np.sort(obs0.points_cam[:, 0]))
-    # same poses: nothing recomputed, same map
-    pts2, dist2 = fuse([obs0, obs1], poses, 0.04, cache)
-    assert cache.recomputed == []
+    pts2, _ = fuse([obs0, obs1], poses, 0.04)  # a list of observations: the same map
     np.testing.assert_array_equal(pts2, pts)
-    # keyframe 1 moved (after an optimisation): only it is transformed again; the voxels split
+    # keyframe 1 moved (after an optimisation): the voxels split
     T1b = T1.copy()
     T1b[1, 3] = 0.33
-    pts3, dist3 = fuse({0: obs0, 1: obs1}, {0: np.eye(4), 1: T1b}, 0.04, cache)
-    assert cache.recomputed == [1]
+    pts3, dist3 = fuse({0: obs0, 1: obs1}, {0: np.eye(4), 1: T1b}, 0.04)
     assert pts3.shape == (48, 3)
     np.testing.assert_allclose(np.sort(dist3[:, 0]), [0.25 / 1.025] * 24 + [0.8] * 24, rtol=1e-6)
     with pytest.raises(ValueError, match="no pose"):

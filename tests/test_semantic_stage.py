@@ -94,11 +94,10 @@ def test_kitchen_landmarks_and_map_are_exported(kitchen_run):
     for lm in doc["landmarks"]:
         assert lm["keyframe_stamps_s"] == pytest.approx([k / 30.0 for k in lm["keyframes"]], abs=1e-6)
     assert report["landmarks"] == len(lms) and report["landmarks_by_class"]["table"] == 1
-    # every landmark in the file is a variable of the graph, near its exported centroid (the graph
-    # estimates it from bearing-range factors under a robust kernel, the map by the weighted mean)
+    # every landmark in the file is a variable of the graph, at its position there (one source)
     in_graph = graph.landmark_positions()
     for lm in lms:
-        assert lm.id in in_graph and np.linalg.norm(in_graph[lm.id] - lm.centroid_m) < 0.25, lm.id
+        assert lm.id in in_graph and np.linalg.norm(in_graph[lm.id] - lm.centroid_m) < 1e-5, lm.id
 
     smap = read_semantic_map_ply(out / "semantic_map.ply")
     names = list(smap.class_names)
@@ -146,22 +145,25 @@ def test_kitchen_stage_counts_tracking_and_thumbnails(kitchen_run):
     assert img.shape[1] == load_config().report.thumbnail_width_px
 
 
-def test_accepted_loop_reanchors_the_landmarks(kitchen_run, tmp_path):
-    """Frames 0-80 with odometry that drifts 2 cm per keyframe along camera x from keyframe 30 on;
-    a loop 80 -> 0 with the true relative pose is accepted, on_optimised re-anchors: every landmark
-    is then anchored at the graph's current poses, and the table moves towards where the
-    ground-truth run put it."""
+@pytest.fixture(scope="module")
+def drift_loop_run(kitchen_run, tmp_path_factory):
+    """Frames 0-80 with odometry that drifts 3 cm per keyframe along camera x from keyframe 20 on;
+    a loop 80 -> 0 with the true relative pose is accepted and on_optimised re-anchors (the state
+    right after it is kept: landmarks and live map), then the stage finishes. A rerun recording
+    is attached: the live map is logged every 4th keyframe and after the loop."""
+    from slam.rerun_log import RerunLogger
     from slam.types import LoopConstraint
 
-    _, _, _, _, _, poses_gt = kitchen_run
-    gt_stage = kitchen_run[0]
-    gt_table = next(lm for lm in gt_stage.landmark_map.landmarks() if lm.class_name == "table")
-    cfg = load_config()
+    poses_gt = kitchen_run[5]
+    cfg = load_config([], ["rerun.map_every_n_keyframes=4"])
     stage = SemanticStage(cfg, CAM, f"onnx:{MODEL}")
+    out = tmp_path_factory.mktemp("drift")
+    recorder = RerunLogger(cfg.rerun, stage.class_names).open(out / "live.rrd")
+    stage.attach_recorder(recorder)
     graph = PoseGraph(cfg.backend)
-    sigmas = np.array([0.01] * 3 + [0.03] * 3)
+    sigmas = np.array([0.01] * 3 + [0.06] * 3)  # rad, m: the drift fits the odometry's noise
     drift = np.eye(4)
-    drift[0, 3] = 0.02
+    drift[0, 3] = 0.03
     prev = None
     for i in range(81):
         frame, _ = _kitchen_frame(i)
@@ -172,30 +174,139 @@ def test_accepted_loop_reanchors_the_landmarks(kitchen_run, tmp_path):
             graph.add_keyframe(i, poses_gt[i], None)
         else:
             T_rel = np.linalg.inv(poses_gt[prev]) @ poses_gt[i]
-            graph.add_keyframe(i, poses_gt[i], OdometryEdge(prev, i, T_rel @ drift if i >= 30 else T_rel, sigmas))
+            graph.add_keyframe(i, poses_gt[i], OdometryEdge(prev, i, T_rel @ drift if i >= 20 else T_rel, sigmas))
         prev = i
         stage.on_keyframe(i, i, graph)
-    table_before = next(lm for lm in stage.landmark_map.landmarks() if lm.class_name == "table")
+    before = {
+        "table": next(lm for lm in stage.landmark_map.landmarks() if lm.class_name == "table"),
+        "poses": graph.poses(),
+        "map": tuple(np.array(a) for a in stage.live_map.map()),
+        "events": len(stage.reanchor_events),
+    }
     loop = LoopConstraint(80, 0, np.linalg.inv(poses_gt[0]) @ poses_gt[80], np.array([0.01] * 3 + [0.03] * 3), 0.5, 200)
     assert graph.add_loop(loop).accepted
     stage.on_optimised(graph)
-    assert stage.reanchors == 1 and stage.landmark_map.recomputed
-    stage.landmark_map.reanchor(graph.poses())
-    assert stage.landmark_map.recomputed == []  # already anchored at the optimised poses
-    poses = graph.poses()
-    for lm in stage.landmark_map.landmarks(confirmed_only=False):  # the information-weighted mean at the new poses
-        obs = stage.landmark_map.observations(lm.id)
-        infos = [poses[o.kf_id][:3, :3] @ np.diag(o.sigmas_cam**-2) @ poses[o.kf_id][:3, :3].T for o in obs]
-        cents = [poses[o.kf_id][:3, :3] @ o.centroid_cam + poses[o.kf_id][:3, 3] for o in obs]
-        expected = np.linalg.solve(np.sum(infos, axis=0), np.sum([I @ c for I, c in zip(infos, cents)], axis=0))
-        np.testing.assert_allclose(lm.centroid_m, expected, atol=1e-6)
-    table = stage.landmark_map.landmark(table_before.id)
+    after = {
+        "poses": graph.poses(),
+        "positions": graph.landmark_positions(),
+        "landmarks": stage.landmark_map.landmarks(confirmed_only=False),
+        "recomputed": list(stage.landmark_map.recomputed),
+        "map": tuple(np.array(a) for a in stage.live_map.map()),
+        "pose_used": {k: stage.live_map.pose_used(k) for k in stage.live_map.keyframe_ids},
+        "kf_points": {k: stage.live_map.keyframe_points_m(k) for k in stage.live_map.keyframe_ids},
+        "events": list(stage.reanchor_events),
+    }
+    recorder.close()
+    report = stage.finish(out, graph, {k: k / 30.0 for k in graph.keyframe_ids})
+    return stage, graph, before, after, report, out
+
+
+def test_accepted_loop_reanchors_the_landmarks(kitchen_run, drift_loop_run):
+    """After the loop, on_optimised re-anchored: every landmark is anchored at the graph's current
+    poses, its centroid is the graph's L(k) (the one source of landmark positions), and the table
+    moves towards where the ground-truth run put it."""
+    gt_table = next(lm for lm in kitchen_run[0].landmark_map.landmarks() if lm.class_name == "table")
+    stage, graph, before, after, report, _ = drift_loop_run
+    assert after["recomputed"]
+    held = [lm for lm in after["landmarks"] if lm.id in after["positions"]]
+    assert len(held) >= 5
+    for lm in held:
+        np.testing.assert_array_equal(lm.centroid_m, after["positions"][lm.id])
+    table_before = before["table"]
+    table = next(lm for lm in after["landmarks"] if lm.id == table_before.id)
     assert np.linalg.norm(table.centroid_m - table_before.centroid_m) > 0.003  # the loop moved it
     err_before = np.linalg.norm(table_before.centroid_m - gt_table.centroid_m)
     err_after = np.linalg.norm(table.centroid_m - gt_table.centroid_m)
     assert err_after < err_before, (err_before, err_after)  # towards the ground-truth run's table
-    report = stage.finish(tmp_path, graph, {k: k / 30.0 for k in graph.keyframe_ids})
     assert report["reanchors"] == 1 and report["landmarks_by_class"].get("table") == 1
+
+
+def test_loop_moves_the_live_map_with_its_keyframes(drift_loop_run):
+    """Mid-run, right after the loop (before finish): the keyframes the loop moved by more than
+    5 cm were re-fused at their new poses, their points in the live map within 1 mm of the new
+    pose applied to their keyframe-local points (voxels only they fill: the map's own point),
+    and the whole live map is the one fused from scratch at the poses it holds."""
+    from semantics.labels import fuse, voxel_keys
+    from semantics.live_map import pose_shift_m
+
+    stage, graph, before, after, _, _ = drift_loop_run
+    tol = stage.sc.label_reanchor_tolerance_m
+    ids = sorted(after["pose_used"])
+    shift = dict(zip(ids, pose_shift_m(np.stack([before["poses"][k] for k in ids]), np.stack([after["poses"][k] for k in ids]))))
+    far = [k for k in ids if shift[k] > 0.05]
+    assert len(far) >= 3 and min(far) <= 40, shift  # keyframes labelled long before the loop
+    loop_event = after["events"][-1]
+    assert loop_event["trigger"] == "loop" and loop_event["frame_index"] == 80
+    assert loop_event["keyframes_moved"] >= len(far) and loop_event["max_point_shift_m"] > 0.05
+    for k in ids:  # every keyframe is within the tolerance of its graph pose; the moved ones exactly there
+        assert pose_shift_m(after["pose_used"][k][None], after["poses"][k][None])[0] <= tol
+    voxel = stage.sc.label_voxel_size_m
+    pts, dist = after["map"]
+    at = {int(key): i for i, key in enumerate(voxel_keys(pts, voxel))}
+    checked = 0
+    for k in far:
+        T = after["poses"][k]
+        expected = stage.observations[k].points_cam @ T[:3, :3].T + T[:3, 3]
+        assert np.max(np.linalg.norm(after["kf_points"][k] - expected, axis=1)) < 1e-3
+        others = np.concatenate([voxel_keys(after["kf_points"][j], voxel) for j in ids if j != k])
+        keys = voxel_keys(expected, voxel)
+        own = ~np.isin(keys, others)
+        for key in np.unique(keys[own]):
+            assert np.linalg.norm(pts[at[int(key)]] - expected[keys == key].mean(axis=0)) < 1e-3
+            checked += 1
+        old = before["poses"][k]
+        old_pts = stage.observations[k].points_cam @ old[:3, :3].T + old[:3, 3]
+        assert np.min(np.linalg.norm(old_pts - expected, axis=1)) > 0.03  # they did move
+    assert checked > 100
+    ref_pts, ref_dist = fuse(stage.observations, after["pose_used"], voxel)
+    assert ref_pts.shape == pts.shape
+    assert np.max(np.linalg.norm(ref_pts - pts, axis=1)) < 1e-3 and np.max(np.abs(ref_dist - dist)) < 1e-6
+    assert len(before["map"][0]) != len(pts) or np.max(np.linalg.norm(before["map"][0] - pts, axis=1)) > 0.05
+
+
+def test_rerun_shows_the_live_map_during_the_run(drift_loop_run):
+    """The recording holds the live map of keyframes 4 and 8 (the 4th and 8th labelled) and the
+    one right after the loop, the last equal to the live map then."""
+    from rerun.chunk import RrdReader
+
+    _, _, _, after, _, out = drift_loop_run
+    rows = []
+    for ch in RrdReader(str(out / "live.rrd")).stream():
+        if ch.entity_path == "/world/map":
+            batch = ch.to_record_batch()
+            if "Points3D:positions" in batch.schema.names:
+                times = batch.column("time").to_pylist()
+                rows += list(zip(times, batch.column("Points3D:positions").to_pylist()))
+    assert len(rows) == 3
+    last = np.array(max(rows, key=lambda r: r[0])[1], np.float64)  # logged as float32
+    np.testing.assert_allclose(last, after["map"][0], atol=1e-5)
+
+
+def test_live_map_at_the_end_equals_fusion_from_scratch_at_the_final_poses(drift_loop_run):
+    """The map finish wrote (semantic_map.ply) is the live map, and it equals the keyframe
+    observations fused from scratch at the final poses: every point within 1 mm, distributions
+    within 1e-6; report.json's semantics.reanchoring lists the events and their total time."""
+    from semantics.labels import fuse
+    from slam.export import read_semantic_map_ply
+
+    stage, graph, _, _, report, out = drift_loop_run
+    pts, dist = stage.live_map.map()
+    ref_pts, ref_dist = fuse(stage.observations, graph.poses(), stage.sc.label_voxel_size_m)
+    assert pts.shape == ref_pts.shape and len(pts) > 1000
+    assert np.max(np.linalg.norm(pts - ref_pts, axis=1)) < 1e-3
+    assert np.max(np.abs(dist - ref_dist)) < 1e-6
+    smap = read_semantic_map_ply(out / "semantic_map.ply")
+    assert len(smap.points_m) == len(pts) == report["map_points"]
+    np.testing.assert_array_equal(smap.class_ids, dist.argmax(axis=1))
+    np.testing.assert_allclose(smap.points_m, pts, atol=1e-5)  # float32 in the file
+    r = report["reanchoring"]
+    assert r["tolerance_m"] == stage.sc.label_reanchor_tolerance_m and r["checks"] >= 9
+    triggers = [e["trigger"] for e in r["events"]]
+    assert "loop" in triggers
+    for e in r["events"]:
+        assert set(e) >= {"frame_index", "keyframes_moved", "points_refused", "max_point_shift_m", "ms"}
+        assert e["keyframes_moved"] > 0 and e["points_refused"] > 0
+    assert r["ms"] >= sum(e["ms"] for e in r["events"]) - 0.5
 
 
 def test_keyframe_of_a_frame_no_longer_held_is_counted_not_labelled(tmp_path):
