@@ -48,6 +48,7 @@ class _Contribution:
     counts: np.ndarray  # (U,) int64, its points per slot
     point_sums_m: np.ndarray  # (U, 3) sums of its world points per slot, m
     log_sums: np.ndarray  # (U, L) sums of its points' log-distributions per slot
+    log_p: np.ndarray  # (M, L) its points' log-distributions (computed once)
 
 
 def pose_shift_m(T_old: np.ndarray, T_new: np.ndarray) -> np.ndarray:
@@ -116,8 +117,10 @@ class LiveSemanticMap:
         contribution of that keyframe)."""
         if obs.distributions.shape[1:] != (self.n_labels,) and len(obs):
             raise ValueError(f"keyframe {obs.kf_id}: distributions over {obs.distributions.shape[1]} labels, map has {self.n_labels}")
+        old = self._contrib.get(int(obs.kf_id))
+        log_p = old.log_p if old is not None and old.obs is obs else None
         self.remove(obs.kf_id)
-        self._contrib[int(obs.kf_id)] = self._contribute(obs, np.array(T_world_cam, np.float64))
+        self._contrib[int(obs.kf_id)] = self._contribute(obs, np.array(T_world_cam, np.float64), log_p)
 
     def remove(self, kf_id: int) -> None:
         """Take keyframe `kf_id`'s contribution out of the map (nothing when it has none)."""
@@ -151,7 +154,7 @@ class LiveSemanticMap:
                 continue
             c = self._contrib[k]
             if len(c.obs):
-                delta = transform_points(T_new, c.obs.points_cam) - transform_points(c.T_world_cam, c.obs.points_cam)
+                delta = transform_points(T_new - c.T_world_cam, c.obs.points_cam)  # new point - old point
                 shift = max(shift, float(np.sqrt(np.max(np.einsum("ij,ij->i", delta, delta)))))
             points += len(c.obs)
             self.add(c.obs, T_new)
@@ -170,25 +173,27 @@ class LiveSemanticMap:
         self._index_slots = np.arange(len(live), dtype=np.int64)
         self._used = len(live)
         for k, c in list(self._contrib.items()):
-            self._contrib[k] = _Contribution(c.obs, c.T_world_cam, renumber[c.slots], c.counts, c.point_sums_m, c.log_sums)
+            self._contrib[k] = _Contribution(c.obs, c.T_world_cam, renumber[c.slots], c.counts, c.point_sums_m, c.log_sums, c.log_p)
 
     # --- internals ---------------------------------------------------------------------------
 
-    def _contribute(self, obs: KeyframeObservation, T: np.ndarray) -> _Contribution:
+    def _contribute(self, obs: KeyframeObservation, T: np.ndarray, log_p: np.ndarray | None) -> _Contribution:
         if len(obs) == 0:
-            return _Contribution(obs, T, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, self.n_labels)))
+            empty = np.zeros((0, self.n_labels))
+            return _Contribution(obs, T, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)), empty, empty)
+        log_p = np.log(obs.distributions) if log_p is None else log_p
         pts = transform_points(T, obs.points_cam)
         keys, inverse, counts = np.unique(voxel_keys(pts, self.voxel_size_m), return_inverse=True, return_counts=True)
         order = np.argsort(inverse.reshape(-1), kind="stable")
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         point_sums = np.add.reduceat(pts[order], starts, axis=0)
-        log_sums = np.add.reduceat(np.log(obs.distributions)[order], starts, axis=0)
+        log_sums = np.add.reduceat(log_p[order], starts, axis=0)
         slots = self._slots(keys)
         self._count[slots] += counts
         self._point_sum[slots] += point_sums
         self._log_sum[slots] += log_sums
         self._cached = None
-        return _Contribution(obs, T, slots, counts.astype(np.int64), point_sums, log_sums)
+        return _Contribution(obs, T, slots, counts.astype(np.int64), point_sums, log_sums, log_p)
 
     def _slots(self, keys: np.ndarray) -> np.ndarray:
         """The slots of sorted distinct voxel `keys`, new ones created (empty)."""

@@ -20,8 +20,9 @@ there), in metres, and both are written atomically (a temporary file, then a ren
           "class": "chair", "class_id": 0,
           "confidence": 0.91,                # [0, 1]: mean observation score x (1 - 0.5^n)
           "class_distribution": {"chair": 0.93, ..., "background": 0.01},   # sums to 1
-          "centroid_m": [x, y, z],           # world, m
-          "covariance_m2": [[...], [...], [...]],   # 3x3 of the centroid, world, m^2
+          "centroid_m": [x, y, z],           # world, m: the pose graph's optimised L(id)
+          "covariance_m2": [[...], [...], [...]],   # 3x3, world, m^2: of the observations'
+                                             # information-weighted mean centroid
           "box": {
             "centre_m": [x, y, z],           # world, m: centre of the oriented extent
             "size_m": [sx, sy, sz],          # m, along the columns of "rotation"
@@ -38,7 +39,8 @@ there), in metres, and both are written atomically (a temporary file, then a ren
 The box follows objects.json of the synthetic generator: a point p is inside when
 |R^T (p - centre)| <= size / 2 on every axis.
 
-`semantic_map.ply`: binary little-endian PLY, one vertex per map point with `float x, y, z`
+`semantic_map.ply` (the run's live semantic map, semantics/live_map.py, at the final poses):
+binary little-endian PLY, one vertex per map point with `float x, y, z`
 (m, world), `uchar red, green, blue` (the colour of the argmax class, `CLASS_COLOURS`),
 `uchar class` (argmax index into the classes, background = number of classes) and
 `float confidence` (the argmax probability). Header comments name the frame and every class:

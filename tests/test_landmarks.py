@@ -152,6 +152,31 @@ def test_reanchor_moves_landmarks_rigidly_and_keeps_two_objects_seen_together():
     assert sorted(lmap.recomputed) == [0, 1]
 
 
+def test_landmark_centroid_is_the_graphs_position_when_the_graph_holds_it():
+    """One source of landmark positions: with the graph's positions handed in, a landmark's
+    centroid is the graph's (not the weighted mean of its observations); a landmark the graph
+    does not hold keeps the weighted mean; a graph position that moved more than the tolerance
+    re-anchors the landmark (poses unchanged), one that moved less does not."""
+    cfg = _cfg(up_axis="-y", min_observations=1)
+    lmap = LandmarkMap(cfg.landmarks, ("chair", "table", "cup"))
+    poses = {0: np.eye(4), 1: _T(0.1, (0.2, 0.0, 0.0))}
+    chair, table = np.array([0.0, 0.0, 2.0]), np.array([1.0, 0.0, 2.5])
+    local = lambda k, c: (np.linalg.inv(poses[k]) @ np.append(c, 1))[:3]  # noqa: E731
+    lmap.update(0, [_box_obs(0, local(0, chair)), _box_obs(0, local(0, table), class_id=1)], poses)
+    mean = {lm.id: lm.centroid_m.copy() for lm in lmap.landmarks()}
+    graph_chair = chair + [0.01, -0.02, 0.015]  # the graph's L(0): not the mean of the observations
+    up = lmap.update(1, [_box_obs(1, local(1, chair)), _box_obs(1, local(1, table), class_id=1)], poses, {0: graph_chair})
+    assert up.assigned == (0, 1)
+    np.testing.assert_array_equal(lmap.landmark(0).centroid_m, graph_chair)
+    np.testing.assert_allclose(lmap.landmark(1).centroid_m, mean[1], atol=1e-9)  # not in the graph: the mean
+    assert np.linalg.norm(lmap.landmark(0).centroid_m - mean[0]) > 0.02
+    assert lmap.reanchor(poses, {0: graph_chair + [0.001, 0, 0]}) == [] and lmap.recomputed == []  # 1 mm < 2 mm
+    lmap.reanchor(poses, {0: graph_chair + [0.004, 0, 0], 1: table})
+    assert sorted(lmap.recomputed) == [0, 1]
+    np.testing.assert_allclose(lmap.landmark(0).centroid_m, graph_chair + [0.004, 0, 0])
+    np.testing.assert_array_equal(lmap.landmark(1).centroid_m, table)
+
+
 # --- landmarks in the pose graph --------------------------------------------------------------------
 
 

@@ -126,4 +126,9 @@ def test_run_with_detector_records_rerun_and_writes_semantics(redkitchen, tmp_pa
     counts = read_recording_counts(rrd)
     assert counts["/world/camera"] == 60
     assert counts["/world/keyframes"] == report["keyframes"]
-    assert counts.get("/world/landmarks", 0) == 1 and counts.get("/world/map", 0) == 1
+    assert counts.get("/world/landmarks", 0) == 1
+    # the live semantic map every rerun.map_every_n_keyframes labelled keyframes and after every
+    # loop that moved it, then the written semantic_map.ply at the end
+    sem = report["semantics"]
+    loops = sum(e["trigger"] == "loop" for e in sem["reanchoring"]["events"])
+    assert counts.get("/world/map", 0) == 1 + sem["keyframes_labelled"] // 10 + loops
