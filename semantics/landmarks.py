@@ -36,9 +36,12 @@ A landmark's position has one source of truth, the pose graph's variable L(k) (b
 factors to its keyframes, optimised with the poses; slam/objects.py passes the graph's
 positions in): its centroid is L(k) once the graph holds it. Before that (a landmark started in
 this update) and for a landmark the graph does not hold, the centroid is the
-information-weighted mean of its observations' world centroids, which is also L(k)'s initial
-guess. Its covariance is that mean's covariance (the association gate's; the graph's marginal
-would cost a Bayes-tree query per landmark and keyframe). Its oriented
+information-weighted mean of its observations' world centroids (`mean_centroid_m`), which is
+also L(k)'s initial guess. The association gate and the duplicate test compare observations
+with that mean and its covariance (`covariance_m2`): a mean and the covariance that belongs to
+it, where the graph's marginal covariance would cost a Bayes-tree query per landmark and
+keyframe, and where L(k) (robust bearing-range factors, a large object's partial views) can sit
+tens of centimetres from the mean of the centroids the gate tests against. Its oriented
 extent comes from the union of its observations' world points, voxelised at `map_voxel_size_m`;
 voxels included by fewer than `voxel_support_fraction` of the observations that the
 best-supported voxel has are dropped (what a box catches around its object changes with the
@@ -53,7 +56,7 @@ up axis by the map's true vertical (semantics/ground.py) and, with a floor, lets
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -208,14 +211,21 @@ class Landmark:
     class_name: str
     confidence: float  # mean observation score x (1 - 0.5^n), [0, 1]
     distribution: np.ndarray  # (C + 1,) mean class distribution, background last
-    centroid_m: np.ndarray  # (3,) world, information-weighted mean of the observation centroids
-    covariance_m2: np.ndarray  # (3, 3) world, covariance of that mean
+    centroid_m: np.ndarray  # (3,) world: the pose graph's L(id) (the mean below until the graph holds it)
+    covariance_m2: np.ndarray  # (3, 3) world, covariance of the mean below
     box_centre_m: np.ndarray  # (3,) world, centre of the oriented extent
     extent_m: np.ndarray  # (3,) box size along the columns of rotation
     rotation: np.ndarray  # (3, 3) world_from_box, columns = box axes (right-handed)
     yaw_rad: float  # rotation of the first box axis about the up axis (0 with up_axis none)
     n_observations: int
     keyframes: tuple[int, ...]
+    # (3,) world, information-weighted mean of the observation centroids: what the gate tests
+    # against (LandmarkMap always sets it; None: centroid_m)
+    mean_centroid_m: np.ndarray | None = None
+
+    @property
+    def gate_centroid_m(self) -> np.ndarray:
+        return self.centroid_m if self.mean_centroid_m is None else self.mean_centroid_m
 
 
 @dataclass(frozen=True)
@@ -369,18 +379,24 @@ class LandmarkMap:
         self, poses: Mapping[int, np.ndarray], positions: Mapping[int, np.ndarray] | None = None
     ) -> list[tuple[int, int]]:
         """Recompute the landmarks whose keyframes' poses changed (only those: a keyframe moved
-        when its origin or the point 1 m in front of it moved by more than `reanchor_tolerance_m`)
-        or whose position in `positions` (the graph's, by id) moved by more than that, then merge
-        the duplicates the new poses reveal. Returns the (kept id, dropped id) merges."""
+        when its origin or the point 1 m in front of it moved by more than `reanchor_tolerance_m`),
+        then merge the duplicates the new poses reveal; a landmark whose position in `positions`
+        (the graph's, by id) alone moved by more than that takes it. Returns the (kept id,
+        dropped id) merges."""
         positions = {} if positions is None else positions
         self.recomputed = []
         tol = self.config.reanchor_tolerance_m
         for tr in self._tracks.values():
-            p = positions.get(tr.id)
-            if (any(_moved(tr.poses_used.get(o.kf_id), poses[o.kf_id], tol) for o in tr.observations)
-                    or (p is not None and (tr.position_used is None or np.linalg.norm(p - tr.position_used) > tol))):
+            if any(_moved(tr.poses_used.get(o.kf_id), poses[o.kf_id], tol) for o in tr.observations):
                 self._recompute(tr, poses, positions)
                 self.recomputed.append(tr.id)
+                continue
+            p = positions.get(tr.id)
+            if p is not None and (tr.position_used is None or np.linalg.norm(p - tr.position_used) > tol):
+                # only the graph's estimate moved: the position follows (the gate's mean, the
+                # extent and the duplicate checks depend on the poses alone)
+                tr.value = replace(tr.value, centroid_m=np.array(p, np.float64))
+                tr.position_used = tr.value.centroid_m.copy()
         return self._merge_duplicates(poses, set(self.recomputed), positions)
 
     @property
@@ -450,11 +466,11 @@ class LandmarkMap:
             scores.append(o.score)
         info = np.sum(infos, axis=0)
         cov = np.linalg.inv(info)
+        mean = cov @ np.sum([I @ c for I, c in zip(infos, cents)], axis=0)
         graph_position = positions.get(tr.id)
-        if graph_position is not None:  # the one source of truth: the graph's L(id)
-            centroid = np.array(graph_position, np.float64)
-        else:  # not (yet) in the graph: the information-weighted mean (its initial guess there)
-            centroid = cov @ np.sum([I @ c for I, c in zip(infos, cents)], axis=0)
+        # the one source of landmark positions: the graph's L(id); not (yet) in the graph: the
+        # information-weighted mean (L(id)'s initial guess there)
+        centroid = mean if graph_position is None else np.array(graph_position, np.float64)
         world, inverse = voxel_means(np.concatenate(pts), self.config.map_voxel_size_m)
         if len(pts) > 1 and self.config.voxel_support_fraction > 0:
             # voxels that few of the observations include (the floor around a table, a wall
@@ -479,7 +495,7 @@ class LandmarkMap:
         tr.value = Landmark(
             tr.id, tr.class_id, name,
             float(np.mean(scores) * (1.0 - 0.5**n)), dist / dist.sum(), centroid, 0.5 * (cov + cov.T),
-            box_c, extent, R_box, yaw, n, kfs,
+            box_c, extent, R_box, yaw, n, kfs, mean,
         )
         tr.world_points = world
         tr.poses_used = {o.kf_id: np.array(poses[o.kf_id], np.float64) for o in tr.observations}
@@ -497,7 +513,7 @@ class LandmarkMap:
         the Mahalanobis distance squared when inside the gate (and the centroids closer than
         `max_association_distance_m`), else gate x (1 - overlap) when enough of the points lie in
         the landmark's box, else inf."""
-        d = c_w - lm.centroid_m
+        d = c_w - lm.gate_centroid_m
         if np.linalg.norm(d) <= self.config.max_association_distance_m:
             m2 = float(d @ np.linalg.solve(S + lm.covariance_m2, d))
             if m2 <= self._gate:
@@ -527,7 +543,7 @@ class LandmarkMap:
                 if np.linalg.norm(la.box_centre_m - lb.box_centre_m) > reach:
                     continue
                 small, big = (b, a) if len(b.world_points) <= len(a.world_points) else (a, b)
-                if not np.isfinite(self._match_cost(small.value.centroid_m, small.value.covariance_m2, small.world_points, big.value)):
+                if not np.isfinite(self._match_cost(small.value.gate_centroid_m, small.value.covariance_m2, small.world_points, big.value)):
                     continue
                 keep, drop = sorted((a, b), key=lambda tr: (-len(tr.observations), tr.id))
                 keep.observations.extend(drop.observations)
