@@ -183,9 +183,12 @@ class LiveSemanticMap:
             return _Contribution(obs, T, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)), empty, empty)
         log_p = np.log(obs.distributions) if log_p is None else log_p
         pts = transform_points(T, obs.points_cam)
-        keys, inverse, counts = np.unique(voxel_keys(pts, self.voxel_size_m), return_inverse=True, return_counts=True)
-        order = np.argsort(inverse.reshape(-1), kind="stable")
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        raw = voxel_keys(pts, self.voxel_size_m)
+        order = np.argsort(raw, kind="stable")  # one sort gives the distinct keys and the groups
+        ordered = raw[order]
+        starts = np.flatnonzero(np.concatenate([[True], ordered[1:] != ordered[:-1]]))
+        keys = ordered[starts]
+        counts = np.diff(np.append(starts, len(ordered)))
         point_sums = np.add.reduceat(pts[order], starts, axis=0)
         log_sums = np.add.reduceat(log_p[order], starts, axis=0)
         slots = self._slots(keys)
