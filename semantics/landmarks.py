@@ -380,9 +380,8 @@ class LandmarkMap:
     ) -> list[tuple[int, int]]:
         """Recompute the landmarks whose keyframes' poses changed (only those: a keyframe moved
         when its origin or the point 1 m in front of it moved by more than `reanchor_tolerance_m`),
-        then merge the duplicates the new poses reveal; a landmark whose position in `positions`
-        (the graph's, by id) alone moved by more than that takes it. Returns the (kept id,
-        dropped id) merges."""
+        then merge the duplicates the new poses reveal; every other landmark takes its position in
+        `positions` (the graph's, by id) as it is. Returns the (kept id, dropped id) merges."""
         positions = {} if positions is None else positions
         self.recomputed = []
         tol = self.config.reanchor_tolerance_m
@@ -392,9 +391,9 @@ class LandmarkMap:
                 self.recomputed.append(tr.id)
                 continue
             p = positions.get(tr.id)
-            if p is not None and (tr.position_used is None or np.linalg.norm(p - tr.position_used) > tol):
-                # only the graph's estimate moved: the position follows (the gate's mean, the
-                # extent and the duplicate checks depend on the poses alone)
+            if p is not None and (tr.position_used is None or not np.array_equal(p, tr.position_used)):
+                # only the graph's estimate moved: the position follows, exactly (the gate's mean,
+                # the extent and the duplicate checks depend on the poses alone)
                 tr.value = replace(tr.value, centroid_m=np.array(p, np.float64))
                 tr.position_used = tr.value.centroid_m.copy()
         return self._merge_duplicates(poses, set(self.recomputed), positions)

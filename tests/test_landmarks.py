@@ -156,8 +156,8 @@ def test_landmark_centroid_is_the_graphs_position_when_the_graph_holds_it():
     """One source of landmark positions: with the graph's positions handed in, a landmark's
     centroid is the graph's (not the weighted mean of its observations); a landmark the graph
     does not hold keeps the weighted mean; the gate keeps testing against the weighted mean
-    (`mean_centroid_m`). A graph position that moved more than the tolerance (poses unchanged)
-    becomes the centroid without recomputing the landmark; one that moved less is not taken."""
+    (`mean_centroid_m`). A graph position that moved (poses unchanged, even by less than the
+    re-anchoring tolerance) becomes the centroid as it is, without recomputing the landmark."""
     cfg = _cfg(up_axis="-y", min_observations=1)
     lmap = LandmarkMap(cfg.landmarks, ("chair", "table", "cup"))
     poses = {0: np.eye(4), 1: _T(0.1, (0.2, 0.0, 0.0))}
@@ -173,7 +173,7 @@ def test_landmark_centroid_is_the_graphs_position_when_the_graph_holds_it():
     assert np.linalg.norm(lmap.landmark(0).centroid_m - mean[0]) > 0.02
     np.testing.assert_allclose(lmap.landmark(0).mean_centroid_m, mean[0], atol=1e-9)  # both views agree
     assert lmap.reanchor(poses, {0: graph_chair + [0.001, 0, 0]}) == [] and lmap.recomputed == []  # 1 mm < 2 mm
-    np.testing.assert_array_equal(lmap.landmark(0).centroid_m, graph_chair)
+    np.testing.assert_array_equal(lmap.landmark(0).centroid_m, graph_chair + [0.001, 0, 0])
     assert lmap.reanchor(poses, {0: graph_chair + [0.004, 0, 0], 1: table}) == [] and lmap.recomputed == []
     np.testing.assert_allclose(lmap.landmark(0).centroid_m, graph_chair + [0.004, 0, 0])
     np.testing.assert_array_equal(lmap.landmark(1).centroid_m, table)
