@@ -32,8 +32,16 @@ two false landmarks (a chair on the desk and a picture on a lamp, confidence 0.3
 no true one (the least confident, a lamp, has 0.47); on 7-Scenes with YOLOX-nano the least
 confident object the tests count, the second screen, has 0.47.
 
-A landmark's centroid is the information-weighted mean of its observations' world centroids
-and its covariance that mean's covariance (what the pose graph's L(k) estimates). Its oriented
+A landmark's position has one source of truth, the pose graph's variable L(k) (bearing-range
+factors to its keyframes, optimised with the poses; slam/objects.py passes the graph's
+positions in): its centroid is L(k) once the graph holds it. Before that (a landmark started in
+this update) and for a landmark the graph does not hold, the centroid is the
+information-weighted mean of its observations' world centroids (`mean_centroid_m`), which is
+also L(k)'s initial guess. The association gate and the duplicate test compare observations
+with that mean and its covariance (`covariance_m2`): a mean and the covariance that belongs to
+it, where the graph's marginal covariance would cost a Bayes-tree query per landmark and
+keyframe, and where L(k) (robust bearing-range factors, a large object's partial views) can sit
+tens of centimetres from the mean of the centroids the gate tests against. Its oriented
 extent comes from the union of its observations' world points, voxelised at `map_voxel_size_m`;
 voxels included by fewer than `voxel_support_fraction` of the observations that the
 best-supported voxel has are dropped (what a box catches around its object changes with the
@@ -48,7 +56,7 @@ up axis by the map's true vertical (semantics/ground.py) and, with a floor, lets
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -203,14 +211,21 @@ class Landmark:
     class_name: str
     confidence: float  # mean observation score x (1 - 0.5^n), [0, 1]
     distribution: np.ndarray  # (C + 1,) mean class distribution, background last
-    centroid_m: np.ndarray  # (3,) world, information-weighted mean of the observation centroids
-    covariance_m2: np.ndarray  # (3, 3) world, covariance of that mean
+    centroid_m: np.ndarray  # (3,) world: the pose graph's L(id) (the mean below until the graph holds it)
+    covariance_m2: np.ndarray  # (3, 3) world, covariance of the mean below
     box_centre_m: np.ndarray  # (3,) world, centre of the oriented extent
     extent_m: np.ndarray  # (3,) box size along the columns of rotation
     rotation: np.ndarray  # (3, 3) world_from_box, columns = box axes (right-handed)
     yaw_rad: float  # rotation of the first box axis about the up axis (0 with up_axis none)
     n_observations: int
     keyframes: tuple[int, ...]
+    # (3,) world, information-weighted mean of the observation centroids: what the gate tests
+    # against (LandmarkMap always sets it; None: centroid_m)
+    mean_centroid_m: np.ndarray | None = None
+
+    @property
+    def gate_centroid_m(self) -> np.ndarray:
+        return self.centroid_m if self.mean_centroid_m is None else self.mean_centroid_m
 
 
 @dataclass(frozen=True)
@@ -231,6 +246,7 @@ class _Track:
     value: Landmark | None = None
     world_points: np.ndarray | None = None  # (P, 3) m, voxelised union of the observations' points
     poses_used: dict[int, np.ndarray] = field(default_factory=dict)  # kf -> T_world_cam used for `value`
+    position_used: np.ndarray | None = None  # the graph's L(id) `value` took its centroid from (None: none)
 
 
 def _moved(T_old: np.ndarray | None, T_new: np.ndarray, tolerance_m: float) -> bool:
@@ -313,11 +329,14 @@ class LandmarkMap:
     # --- building ----------------------------------------------------------------------------
 
     def update(
-        self, kf_id: int, observations: Sequence[ObjectObservation], poses: Mapping[int, np.ndarray]
+        self, kf_id: int, observations: Sequence[ObjectObservation], poses: Mapping[int, np.ndarray],
+        positions: Mapping[int, np.ndarray] | None = None,
     ) -> LandmarkUpdate:
         """Re-anchor to `poses` (T_world_cam by keyframe id; must hold `kf_id` and every keyframe
-        that saw a landmark), then associate the observations of keyframe `kf_id`."""
-        merged = list(self.reanchor(poses))
+        that saw a landmark) and `positions` (the graph's landmark positions, world m, by id:
+        the centroids of the landmarks it holds), then associate the observations of keyframe `kf_id`."""
+        positions = {} if positions is None else positions
+        merged = list(self.reanchor(poses, positions))
         T = np.asarray(poses[int(kf_id)], np.float64)
         R, t = T[:3, :3], T[:3, 3]
         obs = list(observations)
@@ -351,22 +370,33 @@ class LandmarkMap:
                 self._next_id += 1
             tr = self._tracks[assigned[i]]
             tr.observations.append(o)
-            self._recompute(tr, poses)
-        merged += self._merge_duplicates(poses, set(assigned))
+            self._recompute(tr, poses, positions)
+        merged += self._merge_duplicates(poses, set(assigned), positions)
         final = [self._resolve(a, merged) for a in assigned]
         return LandmarkUpdate(tuple(final), tuple(c for c in created if c in self._tracks), tuple(merged))
 
-    def reanchor(self, poses: Mapping[int, np.ndarray]) -> list[tuple[int, int]]:
+    def reanchor(
+        self, poses: Mapping[int, np.ndarray], positions: Mapping[int, np.ndarray] | None = None
+    ) -> list[tuple[int, int]]:
         """Recompute the landmarks whose keyframes' poses changed (only those: a keyframe moved
         when its origin or the point 1 m in front of it moved by more than `reanchor_tolerance_m`),
-        then merge the duplicates the new poses reveal. Returns the (kept id, dropped id) merges."""
+        then merge the duplicates the new poses reveal; every other landmark takes its position in
+        `positions` (the graph's, by id) as it is. Returns the (kept id, dropped id) merges."""
+        positions = {} if positions is None else positions
         self.recomputed = []
+        tol = self.config.reanchor_tolerance_m
         for tr in self._tracks.values():
-            tol = self.config.reanchor_tolerance_m
             if any(_moved(tr.poses_used.get(o.kf_id), poses[o.kf_id], tol) for o in tr.observations):
-                self._recompute(tr, poses)
+                self._recompute(tr, poses, positions)
                 self.recomputed.append(tr.id)
-        return self._merge_duplicates(poses, set(self.recomputed))
+                continue
+            p = positions.get(tr.id)
+            if p is not None and (tr.position_used is None or not np.array_equal(p, tr.position_used)):
+                # only the graph's estimate moved: the position follows, exactly (the gate's mean,
+                # the extent and the duplicate checks depend on the poses alone)
+                tr.value = replace(tr.value, centroid_m=np.array(p, np.float64))
+                tr.position_used = tr.value.centroid_m.copy()
+        return self._merge_duplicates(poses, set(self.recomputed), positions)
 
     @property
     def up(self) -> np.ndarray | None:
@@ -377,14 +407,17 @@ class LandmarkMap:
     def floor_height_m(self) -> float | None:
         return self._floor_m
 
-    def set_ground(self, up: np.ndarray, floor_height_m: float | None, poses: Mapping[int, np.ndarray]) -> None:
+    def set_ground(
+        self, up: np.ndarray, floor_height_m: float | None, poses: Mapping[int, np.ndarray],
+        positions: Mapping[int, np.ndarray] | None = None,
+    ) -> None:
         """Use the up vector `up` (semantics/ground.py) for the extents from now on and, with a
         floor, let boxes of `floor_classes` whose bottom is within `floor_snap_max_m` of it extend
-        down to it; every landmark is recomputed at `poses`."""
+        down to it; every landmark is recomputed at `poses` (and the graph's `positions`)."""
         self._up = np.asarray(up, np.float64) / np.linalg.norm(up)
         self._floor_m = None if floor_height_m is None else float(floor_height_m)
         for tr in self._tracks.values():
-            self._recompute(tr, poses)
+            self._recompute(tr, poses, positions or {})
 
     # --- reading -----------------------------------------------------------------------------
 
@@ -416,7 +449,7 @@ class LandmarkMap:
                 lm_id = keep
         return lm_id
 
-    def _recompute(self, tr: _Track, poses: Mapping[int, np.ndarray]) -> None:
+    def _recompute(self, tr: _Track, poses: Mapping[int, np.ndarray], positions: Mapping[int, np.ndarray]) -> None:
         cents, infos, pts, dists, scores = [], [], [], [], []
         n_obs = len(tr.observations)
         k_max = self.config.extent_max_observations
@@ -432,7 +465,11 @@ class LandmarkMap:
             scores.append(o.score)
         info = np.sum(infos, axis=0)
         cov = np.linalg.inv(info)
-        centroid = cov @ np.sum([I @ c for I, c in zip(infos, cents)], axis=0)
+        mean = cov @ np.sum([I @ c for I, c in zip(infos, cents)], axis=0)
+        graph_position = positions.get(tr.id)
+        # the one source of landmark positions: the graph's L(id); not (yet) in the graph: the
+        # information-weighted mean (L(id)'s initial guess there)
+        centroid = mean if graph_position is None else np.array(graph_position, np.float64)
         world, inverse = voxel_means(np.concatenate(pts), self.config.map_voxel_size_m)
         if len(pts) > 1 and self.config.voxel_support_fraction > 0:
             # voxels that few of the observations include (the floor around a table, a wall
@@ -457,10 +494,11 @@ class LandmarkMap:
         tr.value = Landmark(
             tr.id, tr.class_id, name,
             float(np.mean(scores) * (1.0 - 0.5**n)), dist / dist.sum(), centroid, 0.5 * (cov + cov.T),
-            box_c, extent, R_box, yaw, n, kfs,
+            box_c, extent, R_box, yaw, n, kfs, mean,
         )
         tr.world_points = world
         tr.poses_used = {o.kf_id: np.array(poses[o.kf_id], np.float64) for o in tr.observations}
+        tr.position_used = None if graph_position is None else centroid.copy()
 
     def _inside_fraction(self, points_m: np.ndarray, lm: Landmark) -> float:
         """Fraction of world points inside the landmark's box grown by `box_margin_m`."""
@@ -474,7 +512,7 @@ class LandmarkMap:
         the Mahalanobis distance squared when inside the gate (and the centroids closer than
         `max_association_distance_m`), else gate x (1 - overlap) when enough of the points lie in
         the landmark's box, else inf."""
-        d = c_w - lm.centroid_m
+        d = c_w - lm.gate_centroid_m
         if np.linalg.norm(d) <= self.config.max_association_distance_m:
             m2 = float(d @ np.linalg.solve(S + lm.covariance_m2, d))
             if m2 <= self._gate:
@@ -485,7 +523,9 @@ class LandmarkMap:
         frac = self._inside_fraction(points_w, lm)
         return self._gate * (1.0 - frac) if frac >= self.config.overlap_fraction else np.inf
 
-    def _merge_duplicates(self, poses: Mapping[int, np.ndarray], touched: set[int]) -> list[tuple[int, int]]:
+    def _merge_duplicates(
+        self, poses: Mapping[int, np.ndarray], touched: set[int], positions: Mapping[int, np.ndarray]
+    ) -> list[tuple[int, int]]:
         """Merge duplicate pairs with at least one landmark in `touched` (those that changed);
         the one with more observations (then the lower id) is kept and counts as changed."""
         merged: list[tuple[int, int]] = []
@@ -502,13 +542,13 @@ class LandmarkMap:
                 if np.linalg.norm(la.box_centre_m - lb.box_centre_m) > reach:
                     continue
                 small, big = (b, a) if len(b.world_points) <= len(a.world_points) else (a, b)
-                if not np.isfinite(self._match_cost(small.value.centroid_m, small.value.covariance_m2, small.world_points, big.value)):
+                if not np.isfinite(self._match_cost(small.value.gate_centroid_m, small.value.covariance_m2, small.world_points, big.value)):
                     continue
                 keep, drop = sorted((a, b), key=lambda tr: (-len(tr.observations), tr.id))
                 keep.observations.extend(drop.observations)
                 del self._tracks[drop.id]
                 touched.discard(drop.id)
-                self._recompute(keep, poses)
+                self._recompute(keep, poses, positions)
                 merged.append((keep.id, drop.id))
                 touched.add(keep.id)
                 break
