@@ -13,7 +13,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 from slam.config import LoopsConfig, RelocalisationConfig
-from slam.types import CameraIntrinsics, LoopConstraint
+from slam.types import CameraIntrinsics, LoopConstraint, StrEnum
 
 from frontend.bow import BowDatabase, Candidate, TemporalConsistency
 from frontend.features import FrameFeatures, match_descriptors
@@ -23,6 +23,21 @@ from frontend.vocabulary import OnlineVocabulary
 
 
 
+class VerificationReason(StrEnum):
+    """Why a geometric verification ended as it did (report.json loops.candidates[].result)."""
+
+    OK = "ok"  # passed: a loop constraint
+    MATCHES = "matches"  # fewer descriptor matches than `min_inliers`
+    PNP = "pnp"  # PnP RANSAC found no pose
+    INLIERS = "inliers"  # fewer PnP inliers than `min_inliers`
+    FRACTION = "fraction"  # inliers under `min_inlier_fraction` of the matches
+    DEPTH = "depth"  # the inliers' 3D points disagree
+    TRANSLATION = "translation"  # the relative pose moves more than `max_translation_m`
+    ROTATION = "rotation"  # it turns more than `max_rotation_deg`
+    WIDE = "wide"  # a wide turn without registered depth agreeing within the tighter bound
+    REVERSE = "reverse"  # the pose does not explain the matches the other way
+
+
 @dataclass(frozen=True)
 class Verification:
     """The outcome of verifying one candidate: a constraint when it passed, else the reason."""
@@ -30,7 +45,7 @@ class Verification:
     candidate: Candidate
     inliers: int
     constraint: LoopConstraint | None
-    reason: str  # "ok", "matches", "pnp", "inliers", "fraction", "depth", "translation", "rotation", "wide", "reverse"
+    reason: VerificationReason
 
 
 def _pnp_between(
@@ -93,12 +108,12 @@ def verify_loop(
     res, q_match, m_match = _pnp_between(match.features, query.features, config, K)
     n_matches = len(q_match)
     if res is None:
-        return Verification(candidate, 0, None, "matches" if n_matches < config.min_inliers else "pnp")
+        return Verification(candidate, 0, None, VerificationReason.MATCHES if n_matches < config.min_inliers else VerificationReason.PNP)
     n = res.num_inliers
     if n < config.min_inliers:
-        return Verification(candidate, n, None, "inliers")
+        return Verification(candidate, n, None, VerificationReason.INLIERS)
     if n < config.min_inlier_fraction * n_matches:
-        return Verification(candidate, n, None, "fraction")
+        return Verification(candidate, n, None, VerificationReason.FRACTION)
     # depth check: the inliers with depth in the query must land on the query's own 3D points
     q_in, m_in = q_match[res.inliers], m_match[res.inliers]
     with_depth = query.features.has_depth[q_in]
@@ -106,24 +121,24 @@ def verify_loop(
     if with_depth.sum() >= config.min_inliers:
         agree = depth_agreement(res.T_cam_ref, P_match, P_query, config.depth_agreement_ratio)
         if agree.mean() < config.min_depth_agreement:
-            return Verification(candidate, n, None, "depth")
+            return Verification(candidate, n, None, VerificationReason.DEPTH)
     T_match_query = invert(res.T_cam_ref)
     if np.linalg.norm(T_match_query[:3, 3]) > config.max_translation_m:
-        return Verification(candidate, n, None, "translation")
+        return Verification(candidate, n, None, VerificationReason.TRANSLATION)
     angle_deg = float(np.degrees(rotation_angle_rad(T_match_query)))
     if angle_deg > config.max_rotation_deg:
-        return Verification(candidate, n, None, "rotation")
+        return Verification(candidate, n, None, VerificationReason.ROTATION)
     if angle_deg > config.wide_rotation_deg and not (
         depth_registered
         and with_depth.sum() >= config.min_inliers
         and depth_agreement(res.T_cam_ref, P_match, P_query, config.wide_depth_agreement_ratio).mean() >= config.min_depth_agreement
     ):
-        return Verification(candidate, n, None, "wide")
+        return Verification(candidate, n, None, VerificationReason.WIDE)
     if not _reverse_supports(query.features, match.features, T_match_query, config, K):
-        return Verification(candidate, n, None, "reverse")
+        return Verification(candidate, n, None, VerificationReason.REVERSE)
     sigmas = sigmas_from_covariance(res.covariance, config.sigma_scale, config.min_sigma_rot_rad, config.min_sigma_trans_m)
     constraint = LoopConstraint(query.kf_id, match.kf_id, T_match_query, sigmas, candidate.score, n)
-    return Verification(candidate, n, constraint, "ok")
+    return Verification(candidate, n, constraint, VerificationReason.OK)
 
 
 class LoopDetector:

@@ -8,6 +8,7 @@ Conventions (DESIGN.md): OpenCV optical camera frame, poses are 4x4 `T_world_cam
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 
@@ -16,6 +17,14 @@ AXIS_VECTORS: dict[str, tuple[float, float, float]] = {
     "x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
     "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0),
 }
+
+
+class StrEnum(str, Enum):
+    """An enum whose members are their string values: they compare equal to, format as and
+    serialise to JSON as those strings (enum.StrEnum, which needs Python 3.11)."""
+
+    __str__ = str.__str__
+    __format__ = str.__format__
 
 
 @dataclass(frozen=True)

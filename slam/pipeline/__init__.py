@@ -39,12 +39,12 @@ import psutil
 
 from slam.config import BundleConfig, SlamConfig, dump_config
 from slam.errors import InputError
+from slam.pipeline.clock import STAGES, StageClock
+from slam.pipeline.records import LOOPS_CSV_HEADER
 from slam.sources.base import Source
 from slam.trajectory import poses_at, write_text_atomic, write_tum
 from slam.types import CameraIntrinsics, Trajectory
 
-LOOPS_CSV_HEADER = "query_stamp,match_stamp,score,inliers,accepted"
-STAGES = ("decode", "features", "odometry", "semantics", "backend", "loops", "output")
 STOP_EXIT_STATUS = {"SIGINT": 130, "SIGTERM": 143, "exception": 1}  # exit status of `slam run` per stop reason
 
 
@@ -89,10 +89,10 @@ class _StopOnSignal:
     results are written (stage "output") the first signal is only noted, the next aborts. Installed
     only in the main thread (signals reach no other); `restore` puts the previous handlers back."""
 
-    def __init__(self) -> None:
+    def __init__(self, clock: StageClock) -> None:
         self.signal_name: str | None = None  # "SIGINT" or "SIGTERM" once one arrived
         self.stage_at_signal: str | None = None
-        self.stage = "decode"  # the stage running now (the loop keeps it up to date)
+        self._clock = clock  # its stage is the one running now (the loop keeps it up to date)
         self._previous: dict[int, object] = {}
         self._noted_while_writing = False
 
@@ -105,6 +105,10 @@ class _StopOnSignal:
                     continue
                 self._previous[sig] = signal.SIG_DFL if previous is None else previous
         return self
+
+    @property
+    def stage(self) -> str:
+        return self._clock.stage
 
     def restore(self) -> None:
         for sig, previous in self._previous.items():
@@ -220,6 +224,13 @@ def _record_map(rec, out: Path, stamp_s: float, config: SlamConfig) -> None:
         )
 
 
+def _record_loop(rec, r, stamp_s: float, graph) -> None:
+    """A decided loop in the recording: the corrected keyframes when accepted."""
+    if r.accepted:
+        rec.update_keyframes(stamp_s, graph.poses())
+    rec.log_loop(stamp_s, r.query_kf, r.match_kf, r.accepted)
+
+
 def resolve_auto(config: SlamConfig, source: Source) -> SlamConfig:
     """The configuration with its source-dependent "auto" values decided (what config.yaml then
     records): `odometry.depth_residual` is on when the source's depth is registered to colour."""
@@ -276,6 +287,7 @@ def run_pipeline(
     rerun viewer."""
     from backend.graph import PoseGraph
     from slam.semantic_stage import SemanticStage
+    from slam.pipeline.loop_closing import LoopCloser
     from frontend.features import FeatureExtractor, colour_camera
     from frontend.covisibility import CovisibilityEdges
     from frontend.loops import LoopDetector
@@ -303,131 +315,22 @@ def run_pipeline(
     monitor = InputMonitor(config.input_checks)
     rec = _open_recording(config, rerun, rerun_spawn)
 
-    seconds = dict.fromkeys(STAGES, 0.0)
+    clock = StageClock()
+    seconds = clock.seconds
     stamps: list[float] = []
     frame_kf: list[int] = []
     frame_T_kf_cam: list[np.ndarray] = []
     methods: list[str] = []
     kf_stamps: dict[int, float] = {}
     kf_frames: dict[int, int] = {}
-    loop_records: list[tuple[float, float, float, int, dict]] = []  # stamps, score, inliers, decision
-    loop_decisions: list[dict] = []
-    loop_candidates: list[dict] = []  # every geometrically verified candidate, passed or not
-    verification_failures: dict[str, int] = {}
     loss = TrackingLoss(config.relocalisation, odometry, detector, graph)
     bar = _Progress(progress, len(source))
 
-    def offer(v, stamp_s: float):
-        """Record a verified candidate and offer its constraint to the graph; returns the
-        graph's decision (None when geometry failed)."""
-        loop_candidates.append(
-            {
-                "query_kf": v.candidate.query_kf,
-                "match_kf": v.candidate.match_kf,
-                "query_frame": kf_frames.get(v.candidate.query_kf),
-                "match_frame": kf_frames.get(v.candidate.match_kf),
-                "score": round(float(v.candidate.score), 4),
-                "inliers": int(v.inliers),
-                "result": v.reason,
-            }
-        )
-        if v.constraint is None:
-            verification_failures[v.reason] = verification_failures.get(v.reason, 0) + 1
-            return None
-        stopper.stage = "backend"
-        t7 = time.perf_counter()
-        decision = graph.add_loop(v.constraint)
-        seconds["backend"] += time.perf_counter() - t7
-        if decision.accepted:
-            loop_partner[v.constraint.query_kf] = v.constraint.match_kf
-            if reuse is not None:
-                reuse.invalidate()
-            stopper.stage = "semantics"
-            t_sem = time.perf_counter()
-            semantics.on_optimised(graph)
-            seconds["semantics"] += time.perf_counter() - t_sem
-        c = v.constraint
-        if rec is not None:
-            if decision.accepted:
-                rec.update_keyframes(stamp_s, graph.poses())
-            rec.log_loop(stamp_s, c.query_kf, c.match_kf, decision.accepted)
-        entry = {
-            "query_kf": c.query_kf,
-            "match_kf": c.match_kf,
-            "query_frame": kf_frames[c.query_kf],
-            "match_frame": kf_frames[c.match_kf],
-            "score": round(c.score, 4),
-            "inliers": c.inliers,
-            "accepted": bool(decision.accepted),
-            "reason": decision.reason,
-        }
-        if decision.merge_pending:
-            entry["merge_pending"] = True
-        if decision.confirms is not None:
-            # the held loop between the two segments is accepted with this one
-            for held in loop_decisions:
-                if (held["query_kf"], held["match_kf"]) == decision.confirms and held.get("merge_pending"):
-                    held.update(accepted=True, merge_pending=False,
-                                reason=f"{decision.reason} (confirmed by the loop {c.query_kf}->{c.match_kf})")
-        loop_decisions.append(entry)
-        loop_records.append((kf_stamps[c.query_kf], kf_stamps[c.match_kf], float(c.score), int(c.inliers), entry))
-        return decision
-
-    loop_partner: dict[int, int] = {}  # query keyframe -> match keyframe of its last accepted loop
-
-    def verify_and_offer(query_kf: int, match_kf: int, stamp_s: float) -> bool:
-        """Verify two keyframes directly (no bag-of-words candidate) and offer the result to the
-        graph; whether it was accepted."""
-        stopper.stage = "loops"
-        t = time.perf_counter()
-        v = detector.verify_pair(query_kf, match_kf)
-        seconds["loops"] += time.perf_counter() - t
-        d = offer(v, stamp_s)
-        return d is not None and d.accepted
-
-    def expand_loop(kf_id: int, stamp_s: float, tried: set[int]) -> None:
-        """The keyframe before `kf_id` closed a loop to m and `kf_id`'s own candidates did not:
-        verify it against m's neighbours (`loops.expand_neighbours` each side, m's segment,
-        nearest first, none tried already) and offer them until one is accepted. A revisit goes
-        on where the last loop left it, also where the bag of words ranks look-alikes higher."""
-        n = config.loops.expand_neighbours
-        prev = kf_id - 1
-        if n <= 0 or prev not in loop_partner or not graph.has_keyframe(prev):
-            return
-        segment = graph.segment_of(kf_id)
-        m = loop_partner[prev]
-        if graph.segment_of(prev) != segment or graph.segment_of(m) != segment:
-            return
-        near = [
-            k for k in graph.keyframe_ids
-            if abs(k - m) <= n and k not in tried and k != kf_id and graph.segment_of(k) == segment
-            and kf_stamps[kf_id] - kf_stamps[k] >= config.loops.exclude_recent_s
-        ]
-        for k in sorted(near, key=lambda k: abs(k - m)):
-            if verify_and_offer(kf_id, k, stamp_s):
-                return
-
-    def confirm_merge(held, stamp_s: float, query_kfs: list[int] | None = None) -> None:
-        """A loop between two map segments waits for a second one: verify the neighbours of
-        its two keyframes against each other (`relocalisation.merge_neighbours` on each side,
-        within each one's segment) and offer those that pass, until the merge is accepted.
-        `query_kfs` replaces the query's neighbours (a new keyframe of the query's segment: while
-        the merge is pending each one is tried against the match's neighbours too, since the
-        bag of words may rank look-alike places above them)."""
-        n = config.relocalisation.merge_neighbours
-        q, m = held.query_kf, held.match_kf
-        ids = graph.keyframe_ids
-        if query_kfs is None:
-            near_q = [k for k in ids if 0 < abs(k - q) <= n and graph.segment_of(k) == graph.segment_of(q)]
-        else:
-            near_q = query_kfs
-        near_m = [k for k in ids if abs(k - m) <= n and graph.segment_of(k) == graph.segment_of(m)]
-        for q2 in sorted(near_q, key=lambda k: abs(k - q)):
-            for m2 in sorted(near_m, key=lambda k: abs(k - m)):
-                if graph.segment_of(q2) == graph.segment_of(m2):
-                    return  # merged meanwhile
-                if verify_and_offer(q2, m2, stamp_s):
-                    return
+    closer = LoopCloser(
+        detector, graph, config.loops, config.relocalisation, reuse=reuse, clock=clock,
+        after_correction=[("semantics", semantics.on_optimised)],
+        on_decided=None if rec is None else (lambda r, stamp_s: _record_loop(rec, r, stamp_s, graph)),
+    )
 
     t_start = time.perf_counter()
     cpu_start = time.process_time()
@@ -437,13 +340,13 @@ def run_pipeline(
     frames_done, last_frame = 0, None
     under_way: tuple[int, float] | None = None  # (index, stamp) of the last frame whose results were recorded
     stop: tuple[str, BaseException | None] | None = None  # (reason, exception) of an early stop
-    stopper = _StopOnSignal().install()
+    stopper = _StopOnSignal(clock).install()
     try:
         while True:
             if stopper.signal_name is not None:
                 stop = (stopper.signal_name, None)
                 break
-            stopper.stage = "decode"
+            clock.stage = "decode"
             t0 = time.perf_counter()
             try:
                 frame = next(frames)
@@ -454,17 +357,17 @@ def run_pipeline(
                 seconds["decode"] += time.perf_counter() - t0
                 continue
             t1 = time.perf_counter()
-            stopper.stage = "features"
+            clock.stage = "features"
             feats = extractor.extract(frame.rgb, frame.depth_m)
             t2 = time.perf_counter()
-            stopper.stage = "odometry"
+            clock.stage = "odometry"
             track = odometry.track(frame, feats, depth_trusted=check.depth_trusted)
             track = loss.on_frame(frame, feats, track, kf_frames)  # relocalised or a new segment when lost
             t3 = time.perf_counter()
             seconds["decode"] += t1 - t0
             seconds["features"] += t2 - t1
             seconds["odometry"] += t3 - t2
-            stopper.stage = "semantics"
+            clock.stage = "semantics"
             tracked = semantics.on_frame(frame, [kf.frame_index for kf in track.new_keyframes])
             seconds["semantics"] += time.perf_counter() - t3
             stamps.append(frame.stamp_s)
@@ -474,7 +377,7 @@ def run_pipeline(
             under_way = (int(frame.index), float(frame.stamp_s))
             edges = {e.to_kf: e for e in track.edges}
             for kf in track.new_keyframes:
-                stopper.stage = "backend"
+                clock.stage = "backend"
                 t4 = time.perf_counter()
                 edge = edges.get(kf.kf_id)
                 new_segment = track.method == "segment" and kf.kf_id == track.kf_id
@@ -491,38 +394,18 @@ def run_pipeline(
                 kf_frames[kf.kf_id] = kf.frame_index
                 window_poses = {k: graph.pose(k) for k in (*covisibility.recent_kf_ids, kf.kf_id) if graph.has_keyframe(k)}
                 graph.add_edges(covisibility.process(kf, window_poses))
-                stopper.stage = "semantics"
+                clock.stage = "semantics"
                 t_sem = time.perf_counter()
                 seconds["backend"] += t_sem - t4
                 semantics.on_keyframe(kf.kf_id, kf.frame_index, graph)
                 seconds["semantics"] += time.perf_counter() - t_sem
                 if rec is not None:
                     rec.log_keyframe(kf.kf_id, kf.stamp_s, graph.pose(kf.kf_id))
-                stopper.stage = "loops"
-                t5 = time.perf_counter()
-                other_segments = frozenset()
-                if graph.num_segments > 1:  # keyframes of the other segments may be candidates though recent
-                    segment = graph.segment_of(kf.kf_id)
-                    other_segments = frozenset(k for k in graph.keyframe_ids if graph.segment_of(k) != segment)
-                verifications = detector.process(kf, other_segments)
-                if reuse is not None:
-                    reuse.add(kf.kf_id)
-                t6 = time.perf_counter()
-                seconds["loops"] += t6 - t5
-                for v in verifications:
-                    decision = offer(v, frame.stamp_s)
-                    if decision is not None and decision.merge_pending:
-                        confirm_merge(decision, frame.stamp_s)
-                if kf.kf_id not in loop_partner:
-                    expand_loop(kf.kf_id, frame.stamp_s, {v.candidate.match_kf for v in verifications})
-                for held in graph.pending_merge_loops():
-                    segment = graph.segment_of(kf.kf_id)
-                    if held.query_kf != kf.kf_id and graph.segment_of(held.query_kf) == segment != graph.segment_of(held.match_kf):
-                        confirm_merge(held, frame.stamp_s, [kf.kf_id])
+                closer.on_keyframe(kf, frame.stamp_s)
             if track.reuse_edge is not None:  # switched to an earlier keyframe (frontend/reuse.py)
                 e = track.reuse_edge
                 if not graph.has_edge(e.from_kf, e.to_kf):
-                    stopper.stage = "backend"
+                    clock.stage = "backend"
                     t8 = time.perf_counter()
                     reuse_edges += graph.add_edges([e])
                     seconds["backend"] += time.perf_counter() - t8
@@ -574,7 +457,7 @@ def run_pipeline(
                 stopped.setdefault("write_errors", []).append(f"{name}: {_one_line(exc)}")
                 return default
 
-        stopper.stage = "output"
+        clock.stage = "output"
         if config.backend.final_optimisation:
             t_b = time.perf_counter()
             step("final optimisation", graph.optimise)
@@ -603,10 +486,7 @@ def run_pipeline(
             out / "keyframes.tum",
             Trajectory(np.array([kf_stamps[k] for k in kf_ids]), np.array([kf_poses[k] for k in kf_ids]).reshape(-1, 4, 4)),
         ))
-        loop_rows = [
-            f"{qs:.6f},{ms:.6f},{score:.6f},{inliers},{'true' if entry['accepted'] else 'false'}"
-            for qs, ms, score, inliers, entry in loop_records
-        ]
+        loop_rows = [r.csv_row() for r in closer.records if r.verified]
         step("loops.csv", lambda: write_text_atomic(out / "loops.csv", "\n".join([LOOPS_CSV_HEADER, *loop_rows]) + "\n"))
         step("graph.g2o", lambda: graph.write_g2o(out / "graph.g2o"))
         gt = source.ground_truth
@@ -656,16 +536,7 @@ def run_pipeline(
                 "failures": dict(covisibility.failures),
             },
             "bundle_adjustment": bundle_report,
-            "loops": {
-                "queries": detector.queries,
-                "candidates_verified": detector.candidates,
-                "geometric_failures": verification_failures,
-                "verified": len(loop_rows),
-                "accepted": graph.num_loops_accepted,
-                "rejected": graph.num_loops_rejected,
-                "decisions": loop_decisions,
-                "candidates": loop_candidates,
-            },
+            "loops": closer.report(),
             "graph_error": step("graph error", graph.total_error),
             "semantics": semantics_report,
             "stage_ms": {k: round(v * 1e3, 1) for k, v in seconds.items()},

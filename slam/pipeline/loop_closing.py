@@ -1,0 +1,210 @@
+"""Loop closing, in one place: candidate -> geometric verification -> graph gate -> expansion and
+merge confirmation -> segment merge -> after-correction hooks.
+
+`LoopCloser.on_keyframe(kf)` runs it for each new keyframe (already in the pose graph):
+1. candidates: the bag-of-words detector (frontend/loops.py `LoopDetector.process`) proposes
+   earlier keyframes; keyframes of other map segments may be candidates although recent;
+2. geometric verification, in the detector (`verify_loop`): a `LoopConstraint` or a reason;
+3. the graph gate (backend/graph.py `PoseGraph.add_loop`): innovation and trial optimisation, or,
+   for a loop between two map segments, a held merge proposal;
+4. expansion: when the previous keyframe closed a loop to m and this one's candidates did not,
+   this keyframe is verified against m's neighbours (`loops.expand_neighbours`), nearest first,
+   until one is accepted (a revisit goes on where the last loop left it);
+   merge confirmation: a loop held between two segments waits for a second one; the neighbours
+   of its two keyframes are verified against each other (`relocalisation.merge_neighbours`), and
+   while it is pending every new keyframe of the query's segment is tried against the match's
+   neighbours;
+5. segment merge: the graph moves the newer segment onto the older one when a second loop agrees;
+6. after every accepted loop (the graph moved): map reuse re-reads the poses
+   (frontend/reuse.py `invalidate`) and the after-correction hooks run (the semantics stage's
+   re-anchoring, `SemanticStage.on_optimised`).
+
+Every verified candidate leaves a `LoopRecord` (slam/pipeline/records.py) in `records`, in the
+order verified; loops.csv and report.json's "loops" section are written from them.
+
+The closer needs only the detector's and the graph's methods (duck-typed), so tests drive it
+with a real `LoopDetector` and `PoseGraph` and no run.
+"""
+
+from __future__ import annotations
+
+from contextlib import nullcontext
+from typing import Callable, Sequence
+
+from slam.config import LoopsConfig, RelocalisationConfig
+from slam.pipeline.records import LoopRecord, LoopSource
+
+# an after-correction hook: (stage its time is counted under, callable taking the graph)
+CorrectionHook = tuple[str, Callable[[object], None]]
+
+
+class LoopCloser:
+    """Owns loop closing for a run (module docstring). `clock`, when given, is a
+    `slam.pipeline.clock.StageClock`: the closer's work is timed under "loops" (detection and
+    verification) and "backend" (the graph), each hook under its own stage."""
+
+    def __init__(
+        self, detector, graph, loops: LoopsConfig, relocalisation: RelocalisationConfig, *,
+        reuse=None, after_correction: Sequence[CorrectionHook] = (), on_decided: Callable[[LoopRecord, float], None] | None = None,
+        clock=None,
+    ) -> None:
+        self.detector = detector
+        self.graph = graph
+        self.loops = loops
+        self.relocalisation = relocalisation
+        self.reuse = reuse
+        self.after_correction = list(after_correction)
+        self.on_decided = on_decided  # called for each verified candidate with the graph's decision (rerun)
+        self.clock = clock
+        self.records: list[LoopRecord] = []
+        self.geometric_failures: dict[str, int] = {}  # by verification reason
+        self.partner: dict[int, int] = {}  # query keyframe -> match keyframe of its last accepted loop
+
+    # --- the steps -----------------------------------------------------------------------------
+
+    def on_keyframe(self, kf, stamp_s: float) -> list[LoopRecord]:
+        """Close loops for `kf` (a frontend Keyframe already in the graph); `stamp_s` is the
+        stamp of the frame under way (for the recording). Returns the records it added."""
+        first = len(self.records)
+        graph = self.graph
+        with self._stage("loops"):
+            other_segments = frozenset()
+            if graph.num_segments > 1:  # keyframes of the other segments may be candidates though recent
+                segment = graph.segment_of(kf.kf_id)
+                other_segments = frozenset(k for k in graph.keyframe_ids if graph.segment_of(k) != segment)
+            verifications = self.detector.process(kf, other_segments)
+            if self.reuse is not None:  # map reuse searches the same keyframe store
+                self.reuse.add(kf.kf_id)
+        for v in verifications:
+            decision = self.offer(v, stamp_s)
+            if decision is not None and decision.merge_pending:
+                self.confirm_merge(decision, stamp_s)
+        if kf.kf_id not in self.partner:
+            self.expand(kf.kf_id, stamp_s, {v.candidate.match_kf for v in verifications})
+        for held in graph.pending_merge_loops():
+            segment = graph.segment_of(kf.kf_id)
+            if held.query_kf != kf.kf_id and graph.segment_of(held.query_kf) == segment != graph.segment_of(held.match_kf):
+                self.confirm_merge(held, stamp_s, [kf.kf_id])
+        return self.records[first:]
+
+    def offer(self, v, stamp_s: float, source: LoopSource = LoopSource.BOW):
+        """Record a verification and offer its constraint to the graph; the graph's decision
+        (None when geometry failed). An accepted loop runs the after-correction hooks."""
+        record = self._record(v, source)
+        self.records.append(record)
+        if v.constraint is None:
+            self.geometric_failures[v.reason] = self.geometric_failures.get(v.reason, 0) + 1
+            return None
+        with self._stage("backend"):
+            decision = self.graph.add_loop(v.constraint)
+        record.decision, record.accepted, record.reason = decision, bool(decision.accepted), decision.reason
+        if decision.merge_pending:
+            record.merge_pending = True
+        if decision.accepted:
+            self.partner[v.constraint.query_kf] = v.constraint.match_kf
+            self._after_correction()
+        if decision.confirms is not None:  # the held loop between the two segments is accepted with this one
+            c = v.constraint
+            for held in self.records:
+                if (held.query_kf, held.match_kf) == decision.confirms and held.merge_pending:
+                    held.confirm(f"{decision.reason} (confirmed by the loop {c.query_kf}->{c.match_kf})")
+        if self.on_decided is not None:
+            self.on_decided(record, stamp_s)
+        return decision
+
+    def verify_and_offer(self, query_kf: int, match_kf: int, stamp_s: float, source: LoopSource) -> bool:
+        """Verify two keyframes directly (no bag-of-words candidate) and offer the result to the
+        graph; whether it was accepted."""
+        with self._stage("loops"):
+            v = self.detector.verify_pair(query_kf, match_kf)
+        d = self.offer(v, stamp_s, source)
+        return d is not None and d.accepted
+
+    def expand(self, kf_id: int, stamp_s: float, tried: set[int]) -> None:
+        """The keyframe before `kf_id` closed a loop to m and `kf_id`'s own candidates did not:
+        verify it against m's neighbours (`loops.expand_neighbours` each side, m's segment,
+        nearest first, none tried already) and offer them until one is accepted."""
+        n, graph = self.loops.expand_neighbours, self.graph
+        prev = kf_id - 1
+        if n <= 0 or prev not in self.partner or not graph.has_keyframe(prev):
+            return
+        segment = graph.segment_of(kf_id)
+        m = self.partner[prev]
+        if graph.segment_of(prev) != segment or graph.segment_of(m) != segment:
+            return
+        stamp = self._stamp_s
+        near = [
+            k for k in graph.keyframe_ids
+            if abs(k - m) <= n and k not in tried and k != kf_id and graph.segment_of(k) == segment
+            and stamp(kf_id) - stamp(k) >= self.loops.exclude_recent_s
+        ]
+        for k in sorted(near, key=lambda k: abs(k - m)):
+            if self.verify_and_offer(kf_id, k, stamp_s, LoopSource.EXPANSION):
+                return
+
+    def confirm_merge(self, held, stamp_s: float, query_kfs: list[int] | None = None) -> None:
+        """A loop between two map segments waits for a second one: verify the neighbours of
+        its two keyframes against each other (`relocalisation.merge_neighbours` on each side,
+        within each one's segment) and offer those that pass, until the merge is accepted.
+        `query_kfs` replaces the query's neighbours (a new keyframe of the query's segment: while
+        the merge is pending each one is tried against the match's neighbours too, since the
+        bag of words may rank look-alike places above them)."""
+        n, graph = self.relocalisation.merge_neighbours, self.graph
+        q, m = held.query_kf, held.match_kf
+        ids = graph.keyframe_ids
+        if query_kfs is None:
+            near_q = [k for k in ids if 0 < abs(k - q) <= n and graph.segment_of(k) == graph.segment_of(q)]
+        else:
+            near_q = query_kfs
+        near_m = [k for k in ids if abs(k - m) <= n and graph.segment_of(k) == graph.segment_of(m)]
+        for q2 in sorted(near_q, key=lambda k: abs(k - q)):
+            for m2 in sorted(near_m, key=lambda k: abs(k - m)):
+                if graph.segment_of(q2) == graph.segment_of(m2):
+                    return  # merged meanwhile
+                if self.verify_and_offer(q2, m2, stamp_s, LoopSource.MERGE):
+                    return
+
+    # --- what it did -----------------------------------------------------------------------------
+
+    @property
+    def accepted(self) -> int:
+        return self.graph.num_loops_accepted
+
+    @property
+    def rejected(self) -> int:
+        return self.graph.num_loops_rejected
+
+    def report(self) -> dict:
+        """report.json's "loops" section."""
+        verified = [r for r in self.records if r.verified]
+        return {
+            "queries": self.detector.queries,
+            "candidates_verified": self.detector.candidates,
+            "geometric_failures": self.geometric_failures,
+            "verified": len(verified),
+            "accepted": self.graph.num_loops_accepted,
+            "rejected": self.graph.num_loops_rejected,
+            "decisions": [r.decision_entry() for r in verified],
+            "candidates": [r.candidate_entry() for r in self.records],
+        }
+
+    # --- helpers ---------------------------------------------------------------------------------
+
+    def _after_correction(self) -> None:
+        if self.reuse is not None:
+            self.reuse.invalidate()
+        for stage, hook in self.after_correction:
+            with self._stage(stage):
+                hook(self.graph)
+
+    def _record(self, v, source: LoopSource) -> LoopRecord:
+        q, m = v.candidate.query_kf, v.candidate.match_kf
+        kq, km = self.detector.keyframe(q), self.detector.keyframe(m)
+        return LoopRecord(q, m, kq.frame_index, km.frame_index, kq.stamp_s, km.stamp_s,
+                          v.candidate.score, int(v.inliers), v.reason, source)
+
+    def _stamp_s(self, kf_id: int) -> float:
+        return self.detector.keyframe(kf_id).stamp_s
+
+    def _stage(self, name: str):
+        return nullcontext() if self.clock is None else self.clock(name)
