@@ -185,15 +185,12 @@ def test_an_exception_mid_run_writes_everything_and_is_raised(redkitchen, tmp_pa
 
 def test_the_frame_under_way_is_kept_only_with_its_keyframe_in_the_graph():
     """The rule the stop applies to a frame stopped half way (slam.pipeline.keep_frame_under_way):
-    kept when all its per-frame results were recorded and its keyframe is in the graph."""
+    kept when its record was written and its keyframe is in the graph."""
     from slam.pipeline import keep_frame_under_way
+    from slam.pipeline.records import FrameRecord
 
     in_graph = {0, 1, 2}.__contains__
-    done = [[0.0, 0.1], [0, 1], [np.eye(4), np.eye(4)], ["pnp", "pnp"]]
-    under_way_kf2 = [v + [w] for v, w in zip(done, (0.2, 2, np.eye(4), "pnp"))]
-    assert keep_frame_under_way(2, under_way_kf2, in_graph)  # its new keyframe 2 is in the graph
-    under_way_kf3 = [v + [w] for v, w in zip(done, (0.2, 3, np.eye(4), "pnp"))]
-    assert not keep_frame_under_way(2, under_way_kf3, in_graph)  # keyframe 3 never reached the graph
-    half = [done[0] + [0.2], done[1] + [2], done[2], done[3]]  # stopped between the appends
-    assert not keep_frame_under_way(2, half, in_graph)
+    done = [FrameRecord(0, 0.0, 0, np.eye(4), "pnp"), FrameRecord(1, 0.1, 1, np.eye(4), "pnp")]
+    assert keep_frame_under_way(2, done + [FrameRecord(2, 0.2, 2, np.eye(4), "pnp")], in_graph)  # its new keyframe 2 is in the graph
+    assert not keep_frame_under_way(2, done + [FrameRecord(2, 0.2, 3, np.eye(4), "pnp")], in_graph)  # keyframe 3 never reached the graph
     assert not keep_frame_under_way(2, done, in_graph)  # no frame under way (decode, or the end)

@@ -25,8 +25,13 @@ class StageClock:
         yield
         self.seconds[stage] += time.perf_counter() - t0
 
-    def add(self, stage: str, seconds: float) -> None:
-        self.seconds[stage] += seconds
+    @contextmanager
+    def counting(self, stage: str) -> Iterator[None]:
+        """Time the block under `stage` without making it current (the outputs, written under
+        "output", count their optimisation under "backend")."""
+        t0 = time.perf_counter()
+        yield
+        self.seconds[stage] += time.perf_counter() - t0
 
     def stage_ms(self) -> dict[str, float]:
         return {k: round(v * 1e3, 1) for k, v in self.seconds.items()}

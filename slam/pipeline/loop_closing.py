@@ -46,7 +46,7 @@ class LoopCloser:
     def __init__(
         self, detector, graph, loops: LoopsConfig, relocalisation: RelocalisationConfig, *,
         reuse=None, after_correction: Sequence[CorrectionHook] = (), on_decided: Callable[[LoopRecord, float], None] | None = None,
-        clock=None,
+        clock=None, records: list[LoopRecord] | None = None,
     ) -> None:
         self.detector = detector
         self.graph = graph
@@ -56,7 +56,7 @@ class LoopCloser:
         self.after_correction = list(after_correction)
         self.on_decided = on_decided  # called for each verified candidate with the graph's decision (rerun)
         self.clock = clock
-        self.records: list[LoopRecord] = []
+        self.records: list[LoopRecord] = [] if records is None else records  # appended to, in the order verified
         self.geometric_failures: dict[str, int] = {}  # by verification reason
         self.partner: dict[int, int] = {}  # query keyframe -> match keyframe of its last accepted loop
 

@@ -112,20 +112,21 @@ class RunRecords:
 
     frames: list[FrameRecord] = field(default_factory=list)
     keyframes: dict[int, KeyframeRecord] = field(default_factory=dict)
-    loops: list[LoopRecord] = field(default_factory=list)
+    loops: list[LoopRecord] = field(default_factory=list)  # appended by the LoopCloser, in the order verified
     reuse_edges: int = 0  # reuse edges that entered the graph (a keyframe pair without a factor yet)
+    # the keyframes' stamps and frame indices, by keyframe id (kept with `keyframes`)
+    keyframe_stamps_s: dict[int, float] = field(default_factory=dict)
+    keyframe_frames: dict[int, int] = field(default_factory=dict)
 
-    @property
-    def keyframe_stamps_s(self) -> dict[int, float]:
-        return {k: r.stamp_s for k, r in self.keyframes.items()}
-
-    @property
-    def keyframe_frames(self) -> dict[int, int]:
-        return {k: r.frame_index for k, r in self.keyframes.items()}
+    def add_keyframe(self, kf_id: int, frame_index: int, stamp_s: float) -> None:
+        self.keyframes[kf_id] = KeyframeRecord(kf_id, frame_index, stamp_s)
+        self.keyframe_stamps_s[kf_id] = stamp_s
+        self.keyframe_frames[kf_id] = frame_index
 
     def frames_by(self, method: str) -> list[int]:
         """Positions (in `frames`) of the frames tracked by `method`."""
         return [i for i, f in enumerate(self.frames) if f.method == method]
 
-    def verified_loops(self) -> list[LoopRecord]:
-        return [r for r in self.loops if r.verified]
+    def method_counts(self) -> dict[str, int]:
+        """Frames by tracking method, every method listed."""
+        return {m.value: sum(f.method == m for f in self.frames) for m in TrackMethod}

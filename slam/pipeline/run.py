@@ -1,0 +1,107 @@
+"""`run_pipeline`: the loop over a source's frames, each through the named steps
+(slam/pipeline/steps.py), then every output written (slam/pipeline/outputs.py)."""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+from slam.config import SlamConfig, dump_config
+from slam.errors import InputError
+from slam.pipeline.outputs import write_outputs
+from slam.pipeline.recording import Progress, open_recording
+from slam.pipeline.steps import Stages, next_frame, process_frame
+from slam.pipeline.stop import RunStopped, StopOnSignal, Terminated, keep_frame_under_way, stopped_section
+from slam.sources.base import Source
+from slam.sources.prefetch import Prefetched, prefetched
+from slam.trajectory import write_text_atomic
+
+
+def prepare_out_dir(out: Path, overwrite: bool) -> Path:
+    """Create the results folder; refuse a non-empty one unless `overwrite`."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "exists and is not a folder")
+    if out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise InputError(out, "results folder is not empty (use --overwrite to replace it)")
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def resolve_auto(config: SlamConfig, source: Source) -> SlamConfig:
+    """The configuration with its source-dependent "auto" values decided (what config.yaml then
+    records): `odometry.depth_residual` is on when the source's depth is registered to colour."""
+    if config.odometry.depth_residual == "auto":
+        odometry = config.odometry.model_copy(update={"depth_residual": bool(source.depth_registered)})
+        config = config.model_copy(update={"odometry": odometry})
+    return config
+
+
+def _frame_loop(st: Stages, frames, stopper: StopOnSignal, bar: Progress) -> tuple[tuple | None, int]:
+    """Every frame through the steps until the input ends or a stop: (the stop as (reason,
+    exception or None), None at the end; the frames fully processed)."""
+    done = 0
+    try:
+        while stopper.signal_name is None:
+            frame, check = next_frame(st, frames)
+            if frame is None:
+                return None, done
+            if check.skip:  # a duplicate or out-of-order stamp: reported, not processed
+                continue
+            process_frame(st, frame, check)
+            bar.advance(f"kf {len(st.records.keyframes)}  loops {st.graph.num_loops_accepted}  {st.records.frames[-1].method}")
+            done += 1
+        return (stopper.signal_name, None), done
+    except KeyboardInterrupt as exc:  # a second Ctrl-C, or SIGINT with another handler in charge
+        return ("SIGINT", exc), done
+    except Terminated as exc:
+        return ("SIGTERM", exc), done
+    except Exception as exc:  # a stage or the source failed: write what there is, then say why
+        return ("exception", exc), done
+    finally:
+        bar.close()
+        if isinstance(frames, Prefetched):
+            frames.close()
+
+
+def run_pipeline(
+    source: Source,
+    config: SlamConfig,
+    out: Path,
+    *,
+    overwrite: bool = False,
+    progress: bool = False,
+    rerun: Path | None = None,
+    rerun_spawn: bool = False,
+) -> str:
+    """Run SLAM over `source`, write the results folder `out` (with report.html), return a
+    one-line summary. `rerun` records the run to an .rrd file; `rerun_spawn` streams it to a
+    rerun viewer. A run stopped early writes the same for the frames done, then raises
+    `RunStopped` (slam/pipeline/stop.py)."""
+    from slam.semantic_stage import SemanticStage
+
+    config = resolve_auto(config, source)
+    # detector from semantics.detector (`--detector`); a bad spec fails before anything is written
+    semantics = SemanticStage(config, source.camera, None)
+    out = prepare_out_dir(out, overwrite)
+    write_text_atomic(out / "config.yaml", dump_config(config))
+    st = Stages.build(source, config, semantics, open_recording(config, rerun, rerun_spawn))
+    started = (time.perf_counter(), time.process_time())
+    frames = prefetched(iter(source), config.source.prefetch_frames)
+    stopper = StopOnSignal(st.clock).install()
+    try:
+        stop, done = _frame_loop(st, frames, stopper, Progress(progress, len(source)))
+        # a stop mid-frame keeps the frame under way only when it is whole (keep_frame_under_way)
+        kept = keep_frame_under_way(done, st.records.frames, st.graph.has_keyframe)
+        del st.records.frames[done + kept:]
+        last = st.records.frames[-1] if st.records.frames else None
+        stopped = stopped_section(stop, stopper, kept, last)
+        summary = write_outputs(st, out, stopped, started)
+    finally:
+        stopper.restore()
+    if stop is not None:
+        raise RunStopped(summary, stopped, out) from stop[1]
+    return summary

@@ -1,0 +1,180 @@
+"""The named steps of a run, over the stage objects of one run (`Stages`).
+
+Per frame: `tracking` (features, odometry, tracking loss: slam/tracking_loss.py), the semantics
+stage's `on_frame`, then for every keyframe the odometry decided on (`TrackResult.new_keyframes`)
+`keyframe` (into the pose graph with its odometry edge, plus covisibility edges), the semantics
+stage's `on_keyframe` and loop closing (slam/pipeline/loop_closing.py); then `reuse_edge` when
+the odometry switched to an earlier keyframe. At the end `optimisation`: the final batch
+optimisation and bundle adjustment. Each step times itself on the run's `StageClock`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from backend.graph import PoseGraph
+from frontend.covisibility import CovisibilityEdges
+from frontend.features import FeatureExtractor, colour_camera
+from frontend.loops import LoopDetector
+from frontend.odometry import VisualOdometry
+from frontend.reuse import KeyframeReuse
+from frontend.tracks import build_tracks
+from slam.config import BundleConfig, SlamConfig
+from slam.input_checks import InputMonitor
+from slam.tracking_loss import TrackingLoss
+from slam.pipeline.clock import StageClock
+from slam.pipeline.loop_closing import LoopCloser
+from slam.pipeline.recording import record_frame, record_loop
+from slam.pipeline.records import FrameRecord, RunRecords, TrackMethod
+from slam.pipeline.stop import one_line
+from slam.sources.base import Source
+from slam.types import CameraIntrinsics
+
+
+@dataclass
+class Stages:
+    """The stage objects of one run, built from its configuration and source (`build`)."""
+
+    config: SlamConfig
+    source: Source
+    colour: CameraIntrinsics  # the colour camera (frontend.features.colour_camera)
+    extractor: object  # frontend.features.FeatureExtractor
+    odometry: object  # frontend.odometry.VisualOdometry
+    detector: object  # frontend.loops.LoopDetector
+    covisibility: object  # frontend.covisibility.CovisibilityEdges
+    graph: object  # backend.graph.PoseGraph
+    reuse: object | None  # frontend.reuse.KeyframeReuse
+    monitor: object  # slam.input_checks.InputMonitor
+    loss: object  # slam.tracking_loss.TrackingLoss
+    semantics: object  # slam.semantic_stage.SemanticStage
+    closer: LoopCloser
+    clock: StageClock
+    records: RunRecords
+    recording: object | None  # slam.rerun_log.RerunLogger
+
+    @classmethod
+    def build(cls, source: Source, config: SlamConfig, semantics, recording=None) -> "Stages":
+        camera = source.camera
+        colour = colour_camera(camera, config.features)
+        odometry = VisualOdometry(config.odometry, config.keyframes, colour, depth_camera=camera)
+        detector = LoopDetector(config.loops, colour, source.depth_registered)
+        graph = PoseGraph(config.backend)
+        reuse = KeyframeReuse(config.keyframes, graph, detector) if config.keyframes.reuse else None
+        odometry.reuse = reuse
+        clock, records = StageClock(), RunRecords()
+        closer = LoopCloser(
+            detector, graph, config.loops, config.relocalisation, reuse=reuse, clock=clock, records=records.loops,
+            after_correction=[("semantics", semantics.on_optimised)],
+            on_decided=None if recording is None else (lambda r, stamp_s: record_loop(recording, r, stamp_s, graph)),
+        )
+        return cls(
+            config, source, colour, FeatureExtractor(config.features, camera), odometry, detector,
+            CovisibilityEdges(config.covisibility, colour), graph, reuse, InputMonitor(config.input_checks),
+            TrackingLoss(config.relocalisation, odometry, detector, graph), semantics, closer, clock, records, recording,
+        )
+
+
+def next_frame(st: Stages, frames):
+    """The next frame to process and its input check, (None, None) at the end of the input;
+    a frame the input checks skip (a duplicate or out-of-order stamp) comes with `check.skip`."""
+    with st.clock("decode"):
+        try:
+            frame = next(frames)
+        except StopIteration:
+            return None, None
+        return frame, st.monitor.check(frame)
+
+
+def tracking(st: Stages, frame, check):
+    """Features, odometry against the current keyframe, and the tracking-loss restart
+    (relocalised or a new segment when lost): the frame's `TrackResult`."""
+    with st.clock("features"):
+        feats = st.extractor.extract(frame.rgb, frame.depth_m)
+    with st.clock("odometry"):
+        track = st.odometry.track(frame, feats, depth_trusted=check.depth_trusted)
+        return st.loss.on_frame(frame, feats, track, st.records.keyframe_frames)
+
+
+def keyframe(st: Stages, kf, track, edge) -> None:
+    """A keyframe the odometry decided on enters the pose graph: with its odometry `edge` (None
+    for the first keyframe and the first of a new map segment), then the covisibility edges of
+    the recent window."""
+    graph = st.graph
+    with st.clock("backend"):
+        new_segment = track.method == TrackMethod.SEGMENT and kf.kf_id == track.kf_id
+        lost_from = max_offset_m = None
+        if edge is not None:
+            guess = graph.pose(edge.from_kf) @ edge.T_from_to
+        elif new_segment:  # where tracking was lost, and how far the camera can be from there
+            start = st.loss.segment_start
+            guess, lost_from, max_offset_m = start["guess"], start["lost_from"], start["max_offset_m"]
+        else:
+            guess = np.eye(4)
+        graph.add_keyframe(kf.kf_id, guess, edge, new_segment=new_segment, lost_from=lost_from, max_offset_m=max_offset_m)
+        st.records.add_keyframe(kf.kf_id, kf.frame_index, kf.stamp_s)
+        window_poses = {k: graph.pose(k) for k in (*st.covisibility.recent_kf_ids, kf.kf_id) if graph.has_keyframe(k)}
+        graph.add_edges(st.covisibility.process(kf, window_poses))
+
+
+def reuse_edge(st: Stages, track) -> None:
+    """The odometry switched to an earlier keyframe (frontend/reuse.py): the relative pose
+    joins the two keyframes in the graph unless a factor already does."""
+    e = track.reuse_edge
+    if e is None or st.graph.has_edge(e.from_kf, e.to_kf):
+        return
+    with st.clock("backend"):
+        st.records.reuse_edges += st.graph.add_edges([e])
+
+
+def process_frame(st: Stages, frame, check) -> None:
+    """One frame through every step; its `FrameRecord` is written once it is tracked."""
+    track = tracking(st, frame, check)
+    with st.clock("semantics"):
+        tracked = st.semantics.on_frame(frame, [kf.frame_index for kf in track.new_keyframes])
+    st.records.frames.append(FrameRecord(int(frame.index), frame.stamp_s, track.kf_id, track.T_kf_cam, track.method))
+    edges = {e.to_kf: e for e in track.edges}
+    for kf in track.new_keyframes:
+        keyframe(st, kf, track, edges.get(kf.kf_id))
+        with st.clock("semantics"):
+            st.semantics.on_keyframe(kf.kf_id, kf.frame_index, st.graph)
+        if st.recording is not None:
+            st.recording.log_keyframe(kf.kf_id, kf.stamp_s, st.graph.pose(kf.kf_id))
+        st.closer.on_keyframe(kf, frame.stamp_s)
+    reuse_edge(st, track)
+    if st.recording is not None and track.T_kf_cam is not None:
+        record_frame(st.recording, frame, tracked, st.graph.pose(track.kf_id) @ track.T_kf_cam)
+
+
+def bundle_adjust(graph, keyframes, colour: CameraIntrinsics, config: BundleConfig, depth_registered: bool) -> dict:
+    """The final bundle adjustment: point tracks over the graph's keyframe pairs
+    (frontend.tracks), then keyframes and points optimised with the pose graph; its report."""
+    n = len(graph.keyframe_ids)
+    if n > config.max_keyframes:
+        return {"enabled": True, "skipped": f"{n} keyframes, over bundle.max_keyframes ({config.max_keyframes})"}
+    t0 = time.perf_counter()
+    tracks = build_tracks(keyframes, graph.poses(), graph.edge_pairs(), config, colour)
+    t1 = time.perf_counter()
+    try:
+        out = graph.bundle_adjust(tracks, colour, config, depth_registered)
+    except RuntimeError as exc:  # GTSAM: an indeterminate system; the pose graph's estimate stays
+        out = {"failed": one_line(exc)}
+    return {"enabled": True, "tracks": tracks.num_tracks, "observations": len(tracks), **out,
+            "tracks_ms": round(1000 * (t1 - t0), 1), "optimise_ms": round(1000 * (time.perf_counter() - t1), 1)}
+
+
+def optimisation(st: Stages, attempt) -> dict:
+    """The run's end: the final batch optimisation (`backend.final_optimisation`) and bundle
+    adjustment (`bundle.enabled`), each through `attempt(name, fn, default)` (the writer's: a
+    failure is reported, not raised); the bundle adjustment's report."""
+    config = st.config
+    if config.backend.final_optimisation:
+        with st.clock.counting("backend"):
+            attempt("final optimisation", st.graph.optimise)
+    if not config.bundle.enabled:
+        return {"enabled": False}
+    with st.clock.counting("backend"):
+        return attempt("bundle adjustment", lambda: bundle_adjust(
+            st.graph, st.detector.keyframes, st.colour, config.bundle, st.source.depth_registered), {"enabled": False})

@@ -1,0 +1,137 @@
+"""Stopping a run early: signals, the frame under way, report.json's "stopped" section.
+
+SIGINT/SIGTERM ask the run to stop at the next frame boundary, so no frame is left half
+processed; a second signal stops at once. Either way every output is still written for the
+frames processed, and `run_pipeline` then raises `RunStopped` (the CLI turns it into exit status
+130, 143, 2 or 1).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Callable, Sequence
+
+from slam.errors import InputError
+from slam.pipeline.records import FrameRecord
+
+STOP_EXIT_STATUS = {"SIGINT": 130, "SIGTERM": 143, "exception": 1}  # exit status of `slam run` per stop reason
+
+
+class Terminated(BaseException):
+    """A second SIGTERM during a run: stop at once (the first one stops at the next frame boundary)."""
+
+
+class RunStopped(Exception):
+    """The run stopped before the end of its input; raised by `run_pipeline` after everything
+    estimated so far was written. `stopped` is report.json's "stopped" section (reason "SIGINT",
+    "SIGTERM" or "exception", frame_index, stamp_s, stage, message); an exception's cause is
+    chained as `__cause__`."""
+
+    def __init__(self, summary: str, stopped: dict, out: Path) -> None:
+        self.summary = summary
+        self.stopped = stopped
+        self.out = Path(out)
+        self.reason: str = stopped["reason"]
+        self.frame_index: int | None = stopped["frame_index"]
+        super().__init__(self.line())
+
+    def line(self) -> str:
+        where = "before the first frame" if self.frame_index is None else f"at frame {self.frame_index}"
+        return f"stopped {where} ({self.reason}): outputs written to {self.out}"
+
+    @property
+    def exit_status(self) -> int:
+        """130 (SIGINT), 143 (SIGTERM), 2 (bad input met mid-run), 1 (any other exception)."""
+        if self.reason == "exception" and isinstance(self.__cause__, InputError):
+            return 2
+        return STOP_EXIT_STATUS[self.reason]
+
+
+def one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+class StopOnSignal:
+    """SIGINT/SIGTERM during a run ask it to stop at the next frame boundary, so no frame is left
+    half processed; a second signal stops at once (KeyboardInterrupt / Terminated). While the
+    results are written (stage "output") the first signal is only noted, the next aborts. Installed
+    only in the main thread (signals reach no other); `restore` puts the previous handlers back.
+    The stage running now is the `clock`'s (slam/pipeline/clock.py)."""
+
+    def __init__(self, clock) -> None:
+        self.signal_name: str | None = None  # "SIGINT" or "SIGTERM" once one arrived
+        self.stage_at_signal: str | None = None
+        self._clock = clock
+        self._previous: dict[int, object] = {}
+        self._noted_while_writing = False
+
+    @property
+    def stage(self) -> str:
+        return self._clock.stage
+
+    def install(self) -> "StopOnSignal":
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                try:
+                    previous = signal.signal(sig, self._handle)
+                except (ValueError, OSError):
+                    continue
+                self._previous[sig] = signal.SIG_DFL if previous is None else previous
+        return self
+
+    def restore(self) -> None:
+        for sig, previous in self._previous.items():
+            signal.signal(sig, previous)
+        self._previous.clear()
+
+    def _handle(self, signum: int, _frame) -> None:
+        name = "SIGINT" if signum == signal.SIGINT else "SIGTERM"
+        if self.stage == "output":
+            if not self._noted_while_writing:
+                self._noted_while_writing = True
+                print(f"{name}: writing the results, please wait (again to abort)", file=sys.stderr)
+                return
+        elif self.signal_name is None:
+            self.signal_name, self.stage_at_signal = name, self.stage
+            print(f"{name}: stopping after this frame and writing the results (again to stop at once)", file=sys.stderr)
+            return
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise Terminated
+
+
+def keep_frame_under_way(frames_done: int, frames: Sequence[FrameRecord], in_graph: Callable[[int], bool]) -> bool:
+    """After a stop: whether the frame under way (one past the `frames_done` finished ones) is
+    kept. A frame stopped half way (a second signal, an exception) is kept when its record was
+    written (`frames` has one more than `frames_done`) and the keyframe it is tracked against is
+    in the graph: that keyframe may be the frame itself, and keyframes.tum never lists a
+    keyframe whose frame trajectory.tum lacks. Only its remaining stages (loops, ...) are skipped
+    then. Otherwise it leaves nothing behind."""
+    if len(frames) != frames_done + 1:
+        return False
+    return bool(in_graph(frames[-1].kf_id))
+
+
+def stopped_section(stop: tuple[str, BaseException | None] | None, stopper: StopOnSignal, kept_under_way: bool,
+                    last: FrameRecord | None) -> dict:
+    """report.json's "stopped": `stop` is (reason, exception or None) of an early stop, None at
+    the end of the input; `last` the last frame kept."""
+    if stop is None or stop[1] is None:
+        message = ""
+    elif stopper.signal_name is not None and isinstance(stop[1], (KeyboardInterrupt, Terminated)):
+        message = f"a second {stop[0]}: stopped at once, " + (
+            "the rest of the frame under way skipped" if kept_under_way else "the frame under way dropped")
+    else:
+        message = one_line(stop[1])
+    return {
+        "completed": stop is None,
+        "reason": "end of input" if stop is None else stop[0],
+        "message": message,
+        "frame_index": None if last is None else int(last.frame_index),
+        "stamp_s": None if last is None else float(last.stamp_s),
+        "stage": None if stop is None else (stopper.stage_at_signal if stop[1] is None else stopper.stage),
+    }
