@@ -105,50 +105,54 @@ def _read_poses(path: Path):
     return read_tum(path)
 
 
-def build_report(run_dir: Path, config: SlamConfig | None = None) -> tuple[str, ReportContent]:
-    """The page's HTML and what went into it (write_report writes it)."""
-    from slam.evaluation.report import evaluate_run_loops, read_loops_csv, write_pr_curve_png
+@dataclass
+class _Run:
+    """What the page is drawn from: the run's files and the evaluations they allow."""
+
+    run_dir: Path
+    cfg: SlamConfig
+    report: dict
+    est: Any  # Trajectory or None: trajectory.tum
+    keyframes: Any  # keyframes.tum
+    gt: Any  # groundtruth.tum
+    candidates: Any  # loops.csv (LoopCandidates) or None
+    metrics: Any = None  # TrajectoryMetrics or None
+    metrics_problem: str | None = None
+    loop_eval: Any = None
+    loop_problem: str = "needs loops.csv, keyframes.tum and ground truth"
+
+    def to_gt(self, T: np.ndarray) -> np.ndarray:
+        """The run's world mapped into the ground truth's (identity without ground truth)."""
+        S = self.metrics.T_gt_est if self.metrics is not None else np.eye(4)
+        return S @ T
+
+
+def _read_run(run_dir: Path, cfg: SlamConfig) -> _Run:
+    from slam.evaluation.report import evaluate_run_loops, read_loops_csv
     from slam.evaluation.trajectory import evaluate_trajectory
 
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise InputError(run_dir, "run folder does not exist")
-    cfg = config if config is not None else run_config(run_dir)
-    rc, ev_cfg = cfg.report, cfg.evaluation
-    dpi = rc.dpi
-    report = read_report_json(run_dir)
-    content = ReportContent()
-    sections: list[_Section] = []
-
-    traj_path, kf_path, gt_path, loops_path = (run_dir / n for n in ("trajectory.tum", "keyframes.tum", "groundtruth.tum", "loops.csv"))
-    est, keyframes, gt = (_read_poses(p) for p in (traj_path, kf_path, gt_path))
-    candidates = read_loops_csv(loops_path) if loops_path.exists() else None
-
-    metrics = None
-    metrics_problem = None
+    ev_cfg = cfg.evaluation
+    est, keyframes, gt = (_read_poses(run_dir / n) for n in ("trajectory.tum", "keyframes.tum", "groundtruth.tum"))
+    loops_path = run_dir / "loops.csv"
+    run = _Run(run_dir, cfg, read_report_json(run_dir), est, keyframes, gt,
+               read_loops_csv(loops_path) if loops_path.exists() else None)
     if est is not None and gt is not None:
         try:
-            metrics = evaluate_trajectory(
+            run.metrics = evaluate_trajectory(
                 est, gt, ev_cfg.association_max_dt_s, rpe_delta_frames=ev_cfg.rpe_delta_frames, rpe_delta_s=ev_cfg.rpe_delta_s
             )
         except ValueError as exc:
-            metrics_problem = str(exc)
-
-    loop_eval = None
-    loop_problem = "needs loops.csv, keyframes.tum and ground truth"
-    if candidates is not None and keyframes is not None and gt is not None:
+            run.metrics_problem = str(exc)
+    if run.candidates is not None and keyframes is not None and gt is not None:
         try:
-            loop_eval = evaluate_run_loops(run_dir, ev_cfg)
+            run.loop_eval = evaluate_run_loops(run_dir, ev_cfg)
         except ValueError as exc:  # the evaluation cannot score this run: say so, draw the rest
-            loop_problem = f"loop evaluation failed: {exc}"
+            run.loop_problem = f"loop evaluation failed: {exc}"
+    return run
 
-    # T_gt_est maps the run's world into the ground truth's (identity without ground truth)
-    S = metrics.T_gt_est if metrics is not None else np.eye(4)
 
-    def to_gt(T: np.ndarray) -> np.ndarray:
-        return S @ T
-
-    # --- summary -------------------------------------------------------------------------
+def _summary_rows(run: _Run) -> list[tuple[str, str]]:
+    report, est, keyframes, metrics, candidates = run.report, run.est, run.keyframes, run.metrics, run.candidates
     frames = report.get("frames", len(est) if est is not None else None)
     if candidates is not None:  # loops.csv holds every verified candidate and the decision
         acc, rej = int(candidates.accepted.sum()), int((~candidates.accepted).sum())
@@ -165,11 +169,17 @@ def build_report(run_dir: Path, config: SlamConfig | None = None) -> tuple[str, 
             (f"RPE over {metrics.rpe_delta_frames} frame(s)", f"{1000 * metrics.rpe_trans_rmse_m:.2f} mm, {metrics.rpe_rot_rmse_deg:.3f} deg RMSE"),
         ]
     else:
-        rows.append(("ATE RMSE", "no ground truth" if gt is None else f"not computed: {metrics_problem or 'no trajectory'}"))
+        rows.append(("ATE RMSE", "no ground truth" if run.gt is None else f"not computed: {run.metrics_problem or 'no trajectory'}"))
     loops_txt = f"{_fmt(acc)} accepted, {_fmt(rej)} rejected"
-    if loop_eval is not None:
-        loops_txt += f" ({loop_eval.true_positives} of the accepted true, {loop_eval.loop_queries} loop queries in the ground truth)"
+    if run.loop_eval is not None:
+        loops_txt += f" ({run.loop_eval.true_positives} of the accepted true, {run.loop_eval.loop_queries} loop queries in the ground truth)"
     rows.append(("loops", loops_txt))
+    return rows + _run_rows(report)
+
+
+def _run_rows(report: dict) -> list[tuple[str, str]]:
+    """Summary rows from report.json alone: speed, memory, odometry, tracking, input checks."""
+    rows = []
     fps = report.get("frames_per_second")
     rows.append(("frames per second", _fmt(float(fps) if fps is not None else None)))
     if report.get("seconds") is not None:
@@ -190,13 +200,21 @@ def build_report(run_dir: Path, config: SlamConfig | None = None) -> tuple[str, 
         rows.append(("input checks", "; ".join(f"{k} ({v.get('frames')} frames)" for k, v in checks.items() if isinstance(v, dict))))
     if report.get("problems"):
         rows.append(("problems", "; ".join(map(str, report["problems"]))))
-    content.summary = rows
+    return rows
 
-    # --- trajectory ------------------------------------------------------------------------
+
+def _skipped(title: str, why: str, content: ReportContent) -> _Section:
+    content.skipped[title] = why
+    return _Section(title, _note(why))
+
+
+def _trajectory_sections(run: _Run, content: ReportContent) -> list[_Section]:
+    est, gt, metrics, dpi = run.est, run.gt, run.metrics, run.cfg.report.dpi
+    out = []
     title = "Trajectory"
     if est is None:
-        sections.append(_Section(title, _note("no trajectory.tum in the run folder")))
         content.skipped[title] = "no trajectory.tum"
+        out.append(_Section(title, _note("no trajectory.tum in the run folder")))
     else:
         if metrics is not None:
             basis = plots.top_down_basis(gt.T_world_cam)
@@ -205,24 +223,25 @@ def build_report(run_dir: Path, config: SlamConfig | None = None) -> tuple[str, 
         else:
             basis = plots.top_down_basis(est.T_world_cam)
             png = plots.trajectory_png(est.positions_m, None, basis, dpi, title="trajectory (top-down, no ground truth)")
-        sections.append(_Section(title, _img(png, "top-down trajectory"), 1))
-
+        out.append(_Section(title, _img(png, "top-down trajectory"), 1))
     title = "Translation error over time"
     if metrics is not None:
-        sections.append(_Section(title, _img(plots.error_png(metrics.aligned.stamps_s, metrics.ate_errors_m, dpi), "translation error"), 1))
+        out.append(_Section(title, _img(plots.error_png(metrics.aligned.stamps_s, metrics.ate_errors_m, dpi), "translation error"), 1))
     else:
-        why = "no ground truth in the run" if gt is None else (metrics_problem or "no trajectory")
-        sections.append(_Section(title, _note(why)))
-        content.skipped[title] = why
+        out.append(_skipped(title, "no ground truth in the run" if gt is None else (run.metrics_problem or "no trajectory"), content))
+    return out
 
-    # --- loops -----------------------------------------------------------------------------
+
+def _loop_sections(run: _Run, content: ReportContent) -> list[_Section]:
+    from slam.evaluation.report import format_loop_evaluation, write_pr_curve_png
+
+    candidates, keyframes, gt, loop_eval, dpi = run.candidates, run.keyframes, run.gt, run.loop_eval, run.cfg.report.dpi
+    out = []
     title = "Loop closures"
     if candidates is None or keyframes is None:
-        why = "no loops.csv / keyframes.tum in the run folder"
-        sections.append(_Section(title, _note(why)))
-        content.skipped[title] = why
+        out.append(_skipped(title, "no loops.csv / keyframes.tum in the run folder", content))
     else:
-        tol = ev_cfg.association_max_dt_s
+        tol = run.cfg.evaluation.association_max_dt_s
         mq, Tq = poses_at(keyframes, candidates.query_stamps_s, tol)
         mm, Tm = poses_at(keyframes, candidates.match_stamps_s, tol)
         Q = np.full((len(candidates), 4, 4), np.nan)
@@ -230,12 +249,12 @@ def build_report(run_dir: Path, config: SlamConfig | None = None) -> tuple[str, 
         Q[mq], M[mm] = Tq, Tm
         ok = mq & mm
         seg = plots.LoopSegments(
-            query_m=(to_gt(Q[ok]) if ok.any() else Q[ok])[:, :3, 3],
-            match_m=(to_gt(M[ok]) if ok.any() else M[ok])[:, :3, 3],
+            query_m=(run.to_gt(Q[ok]) if ok.any() else Q[ok])[:, :3, 3],
+            match_m=(run.to_gt(M[ok]) if ok.any() else M[ok])[:, :3, 3],
             accepted=candidates.accepted[ok],
             is_true=loop_eval.is_true[ok] if loop_eval is not None else None,
         )
-        kf_pos = to_gt(keyframes.T_world_cam)[:, :3, 3]
+        kf_pos = run.to_gt(keyframes.T_world_cam)[:, :3, 3]
         basis = plots.top_down_basis(gt.T_world_cam if gt is not None else keyframes.T_world_cam)
         png = plots.trajectory_png(
             kf_pos, gt.positions_m if gt is not None else None, basis, dpi, loops=seg, est_label="keyframes",
@@ -244,83 +263,74 @@ def build_report(run_dir: Path, config: SlamConfig | None = None) -> tuple[str, 
         body = _img(png, "loop closures")
         if len(candidates) == 0:
             body += _note("the run verified no loop candidate (loops.csv has no rows)")
-        sections.append(_Section(title, body, 1))
-
+        out.append(_Section(title, body, 1))
     title = "Loop closure precision / recall"
     if loop_eval is None:
-        why = loop_problem
-        sections.append(_Section(title, _note(why)))
-        content.skipped[title] = why
+        out.append(_skipped(title, run.loop_problem, content))
     else:
-        from slam.evaluation.report import format_loop_evaluation
-
         with tempfile.TemporaryDirectory() as tmp:
             p = Path(tmp) / "pr.png"
             write_pr_curve_png(loop_eval, p)
             png = p.read_bytes()
         body = _img(png, "PR curve") + f"<pre>{html.escape(format_loop_evaluation(loop_eval))}</pre>"
-        sections.append(_Section(title, body, 1))
+        out.append(_Section(title, body, 1))
+    return out
 
-    # --- stage times -----------------------------------------------------------------------
+
+def _stage_section(run: _Run, content: ReportContent) -> _Section:
     title = "Time per frame by stage"
-    stage = report.get("stage_ms_per_frame")
+    stage = run.report.get("stage_ms_per_frame")
     if isinstance(stage, dict) and stage and all(isinstance(v, (int, float)) for v in stage.values()):
-        body = _img(plots.stage_times_png({k: float(v) for k, v in stage.items()}, dpi), "stage times")
-        sections.append(_Section(title, body, 1))
-    else:
-        why = "report.json has no stage_ms_per_frame"
-        sections.append(_Section(title, _note(why)))
-        content.skipped[title] = why
+        body = _img(plots.stage_times_png({k: float(v) for k, v in stage.items()}, run.cfg.report.dpi), "stage times")
+        return _Section(title, body, 1)
+    return _skipped(title, "report.json has no stage_ms_per_frame", content)
 
-    # --- semantic map ----------------------------------------------------------------------
+
+def _semantic_section(run: _Run, content: ReportContent) -> _Section:
+    from slam.report.files import SemanticMap
+
     title = "Semantic map"
-    class_names = tuple(cfg.semantics.classes)
-    smap = read_semantic_map(run_dir)
-    landmarks = read_landmarks(run_dir, class_names)
+    rc = run.cfg.report
+    class_names = tuple(run.cfg.semantics.classes)
+    smap = read_semantic_map(run.run_dir)
+    landmarks = read_landmarks(run.run_dir, class_names)
     if smap is None and not landmarks:
-        why = "no semantic_map.ply / landmarks.json in the run folder (run with a detector)"
-        sections.append(_Section(title, _note(why)))
-        content.skipped[title] = why
-    else:
-        from slam.report.files import SemanticMap
+        return _skipped(title, "no semantic_map.ply / landmarks.json in the run folder (run with a detector)", content)
+    if smap is None:
+        smap = SemanticMap(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), None, None)
+    cam_T = run.est.T_world_cam if run.est is not None else np.zeros((0, 4, 4))
+    basis = plots.top_down_basis(cam_T if len(cam_T) else np.eye(4)[None], smap.points_m if len(smap) else None)
+    png = plots.semantic_map_png(smap, landmarks, class_names, basis, rc.dpi,
+                                 trajectory_m=cam_T[:, :3, 3] if len(cam_T) else None, max_points=rc.max_map_points)
+    body = _img(png, "semantic map")
+    if landmarks:
+        lrows = "".join(
+            f"<tr><td>{html.escape(lm.id)}</td><td>{html.escape(lm.label)}</td><td>{_fmt(lm.confidence)}</td>"
+            f"<td>{' '.join(f'{v:.2f}' for v in lm.centroid_m)}</td>"
+            f"<td>{'-' if lm.extent_m is None else ' '.join(f'{v:.2f}' for v in lm.extent_m)}</td></tr>"
+            for lm in landmarks
+        )
+        body += ("<table><tr><th>id</th><th>class</th><th>confidence</th><th>centroid, m</th><th>extent, m</th></tr>"
+                 + lrows + "</table>")
+    return _Section(title, body, 1)
 
-        if smap is None:
-            smap = SemanticMap(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), None, None)
-        cam_T = est.T_world_cam if est is not None else np.zeros((0, 4, 4))
-        basis = plots.top_down_basis(cam_T if len(cam_T) else np.eye(4)[None], smap.points_m if len(smap) else None)
-        png = plots.semantic_map_png(smap, landmarks, class_names, basis, dpi,
-                                     trajectory_m=cam_T[:, :3, 3] if len(cam_T) else None, max_points=rc.max_map_points)
-        body = _img(png, "semantic map")
-        if landmarks:
-            lrows = "".join(
-                f"<tr><td>{html.escape(lm.id)}</td><td>{html.escape(lm.label)}</td><td>{_fmt(lm.confidence)}</td>"
-                f"<td>{' '.join(f'{v:.2f}' for v in lm.centroid_m)}</td>"
-                f"<td>{'-' if lm.extent_m is None else ' '.join(f'{v:.2f}' for v in lm.extent_m)}</td></tr>"
-                for lm in landmarks
-            )
-            body += ("<table><tr><th>id</th><th>class</th><th>confidence</th><th>centroid, m</th><th>extent, m</th></tr>"
-                     + lrows + "</table>")
-        sections.append(_Section(title, body, 1))
 
-    # --- keyframe strip --------------------------------------------------------------------
+def _keyframe_strip(run: _Run, content: ReportContent) -> _Section:
     title = "Keyframes with tracked boxes"
-    thumbs = thumbnail_paths(run_dir)
+    rc = run.cfg.report
+    thumbs = thumbnail_paths(run.run_dir)
     if not thumbs or rc.max_thumbnails == 0:
-        why = "no keyframe thumbnails in the run folder (thumbnails/)"
-        sections.append(_Section(title, _note(why)))
-        content.skipped[title] = why
-    else:
-        pick = thumbs if len(thumbs) <= rc.max_thumbnails else [thumbs[i] for i in np.linspace(0, len(thumbs) - 1, rc.max_thumbnails).astype(int)]
-        figs = []
-        for p in pick:
-            mime = "image/png" if p.suffix.lower() == ".png" else "image/jpeg"
-            figs.append(f"<figure>{_img(p.read_bytes(), p.stem, mime, 'thumb', rc.thumbnail_width_px)}<figcaption>t = {html.escape(_stamp_text(p.stem))} s</figcaption></figure>")
-        body = f'<div class="strip">{"".join(figs)}</div><p class="muted">{len(pick)} of {len(thumbs)} keyframes</p>'
-        sections.append(_Section(title, body, len(pick)))
+        return _skipped(title, "no keyframe thumbnails in the run folder (thumbnails/)", content)
+    pick = thumbs if len(thumbs) <= rc.max_thumbnails else [thumbs[i] for i in np.linspace(0, len(thumbs) - 1, rc.max_thumbnails).astype(int)]
+    figs = []
+    for p in pick:
+        mime = "image/png" if p.suffix.lower() == ".png" else "image/jpeg"
+        figs.append(f"<figure>{_img(p.read_bytes(), p.stem, mime, 'thumb', rc.thumbnail_width_px)}<figcaption>t = {html.escape(_stamp_text(p.stem))} s</figcaption></figure>")
+    body = f'<div class="strip">{"".join(figs)}</div><p class="muted">{len(pick)} of {len(thumbs)} keyframes</p>'
+    return _Section(title, body, len(pick))
 
-    # --- page ------------------------------------------------------------------------------
-    content.sections = [s.title for s in sections]
-    content.images = sum(s.images for s in sections)
+
+def _page(run_dir: Path, rows: list[tuple[str, str]], sections: list[_Section], content: ReportContent) -> str:
     name = html.escape(run_dir.resolve().name)
     parts = [
         "<!DOCTYPE html>",
@@ -337,7 +347,24 @@ def build_report(run_dir: Path, config: SlamConfig | None = None) -> tuple[str, 
         parts.append(s.body)
     parts.append(f'<script type="application/json" id="report-data">{html.escape(json.dumps({"images": content.images, "sections": content.sections}))}</script>')
     parts.append("</body></html>")
-    return "\n".join(parts) + "\n", content
+    return "\n".join(parts) + "\n"
+
+
+def build_report(run_dir: Path, config: SlamConfig | None = None) -> tuple[str, ReportContent]:
+    """The page's HTML and what went into it (write_report writes it)."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputError(run_dir, "run folder does not exist")
+    run = _read_run(run_dir, config if config is not None else run_config(run_dir))
+    content = ReportContent()
+    content.summary = _summary_rows(run)
+    sections = [
+        *_trajectory_sections(run, content), *_loop_sections(run, content), _stage_section(run, content),
+        _semantic_section(run, content), _keyframe_strip(run, content),
+    ]
+    content.sections = [s.title for s in sections]
+    content.images = sum(s.images for s in sections)
+    return _page(run_dir, content.summary, sections, content), content
 
 
 def write_report(run_dir: Path, config: SlamConfig | None = None) -> Path:

@@ -34,6 +34,112 @@ def _remove(path: Path) -> None:
         path.unlink()
 
 
+class _Messages:
+    """The messages of one bag, serialised: its type store, ROS1 or ROS2, the camera's info."""
+
+    def __init__(self, ros1: bool, camera, compressed: bool, rgb_format: str) -> None:
+        from rosbags.typesys import Stores, get_typestore
+
+        self.ros1, self.compressed, self.rgb_format = ros1, compressed, rgb_format
+        self.ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+        self.serialize = self.ts.serialize_ros1 if ros1 else self.ts.serialize_cdr
+        self.T = self.ts.types
+        self.img_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
+        self.camera = camera
+        cam = camera
+        K = np.array([cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1], dtype=np.float64)
+        P = np.array([cam.fx, 0, cam.cx, 0, 0, cam.fy, cam.cy, 0, 0, 0, 1, 0], dtype=np.float64)
+        R = np.eye(3).reshape(-1)
+        D = np.zeros(5)
+        self._cal = {"D": D, "K": K, "R": R, "P": P} if ros1 else {"d": D, "k": K, "r": R, "p": P}
+
+    def header(self, stamp_s: float, frame_id: str):
+        Time, Header = self.T["builtin_interfaces/msg/Time"], self.T["std_msgs/msg/Header"]
+        sec = int(np.floor(stamp_s))
+        nsec = min(int(round((stamp_s - sec) * 1e9)), 999_999_999)
+        if self.ros1:
+            return Header(seq=0, stamp=Time(sec=sec, nanosec=nsec), frame_id=frame_id)
+        return Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=frame_id)
+
+    def images(self, frame) -> tuple[bytes, bytes]:
+        """The frame's colour and depth messages (raw or compressed)."""
+        T = self.T
+        h = self.header(frame.stamp_s, CAMERA_FRAME)
+        depth_mm = depth_m_to_mm(frame.depth_m)
+        H, W = frame.depth_m.shape
+        if self.compressed:
+            CImage = T["sensor_msgs/msg/CompressedImage"]
+            m_rgb = CImage(header=h, format=f"rgb8; {self.rgb_format} compressed bgr8",
+                           data=np.frombuffer(encode_colour(frame.rgb, self.rgb_format), dtype=np.uint8))
+            m_depth = CImage(header=h, format="16UC1; compressedDepth png",
+                             data=np.frombuffer(encode_compressed_depth_png(depth_mm), dtype=np.uint8))
+        else:
+            Image = T["sensor_msgs/msg/Image"]
+            m_rgb = Image(header=h, height=H, width=W, encoding="rgb8", is_bigendian=0, step=W * 3,
+                          data=np.ascontiguousarray(frame.rgb).reshape(-1))
+            m_depth = Image(header=h, height=H, width=W, encoding="16UC1", is_bigendian=0, step=W * 2,
+                            data=depth_mm.view(np.uint8).reshape(-1))
+        return self.serialize(m_rgb, self.img_type), self.serialize(m_depth, self.img_type)
+
+    def camera_info(self, stamp_s: float) -> bytes:
+        T, cam = self.T, self.camera
+        Info, Roi = T["sensor_msgs/msg/CameraInfo"], T["sensor_msgs/msg/RegionOfInterest"]
+        m_info = Info(header=self.header(stamp_s, CAMERA_FRAME), height=cam.height, width=cam.width,
+                      distortion_model="plumb_bob", binning_x=0, binning_y=0,
+                      roi=Roi(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False), **self._cal)
+        return self.serialize(m_info, "sensor_msgs/msg/CameraInfo")
+
+    def pose(self, stamp_s: float, T_world_cam: np.ndarray) -> bytes:
+        T = self.T
+        Pose, Point, Quat = T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
+        r = pose_to_tum_row(T_world_cam)
+        m_gt = T["geometry_msgs/msg/PoseStamped"](header=self.header(stamp_s, "world"), pose=Pose(
+            position=Point(x=r[0], y=r[1], z=r[2]), orientation=Quat(x=r[3], y=r[4], z=r[5], w=r[6])))
+        return self.serialize(m_gt, "geometry_msgs/msg/PoseStamped")
+
+
+def _open_writer(tmp: Path, ros1: bool, storage: str):
+    if ros1:
+        from rosbags.rosbag1 import Writer
+
+        return Writer(tmp)
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    return Writer(tmp, version=9, storage_plugin=plugin)
+
+
+def _write_frames(writer, msgs: _Messages, source: Source, damage) -> int:
+    """Every frame of `source` into the open `writer`; returns how many."""
+    ts, compressed = msgs.ts, msgs.compressed
+    gt = source.ground_truth
+    rgb_topic = RGB_TOPIC + ("/compressed" if compressed else "")
+    # the depth topic says whether depth is registered to colour, as ROS drivers name it
+    depth_topic = (DEPTH_TOPIC if source.depth_registered else UNREGISTERED_DEPTH_TOPIC) + ("/compressedDepth" if compressed else "")
+    c_rgb = writer.add_connection(rgb_topic, msgs.img_type, typestore=ts)
+    c_depth = writer.add_connection(depth_topic, msgs.img_type, typestore=ts)
+    c_info = writer.add_connection(INFO_TOPIC, "sensor_msgs/msg/CameraInfo", typestore=ts)
+    c_gt = writer.add_connection(GT_TOPIC, "geometry_msgs/msg/PoseStamped", typestore=ts) if gt is not None else None
+    count = 0
+    last_ns = -1
+    for frame in source:
+        # Log time as a recorder writes it: always increasing, even where header stamps are not.
+        stamp_ns = max(int(round(frame.stamp_s * 1e9)), last_ns + 1)
+        last_ns = stamp_ns
+        raw_rgb, raw_depth = msgs.images(frame)
+        if damage is not None:
+            raw_rgb, raw_depth = damage(count, bytes(raw_rgb)), damage(count, bytes(raw_depth))
+        writer.write(c_rgb, stamp_ns, raw_rgb)
+        writer.write(c_depth, stamp_ns, raw_depth)
+        writer.write(c_info, stamp_ns, msgs.camera_info(frame.stamp_s))
+        if c_gt is not None:
+            mask, poses = poses_at(gt, np.array([frame.stamp_s]), 0.02)
+            if mask[0]:
+                writer.write(c_gt, stamp_ns, msgs.pose(frame.stamp_s, poses[0]))
+        count += 1
+    return count
+
+
 def write_bag(
     source: Source,
     out: str | Path,
@@ -48,8 +154,6 @@ def write_bag(
     """Write `source` to `out` (a .bag file for ros1; a bag folder for ros2). Returns frames written.
     `damage(frame_index, serialised_message)`, used by `slam perturb`, may alter the bytes of
     each image message before it is written."""
-    from rosbags.typesys import Stores, get_typestore
-
     out = Path(out)
     if format not in ("ros1", "ros2"):
         raise InputError(out, f"bag format must be ros1 or ros2, got {format}")
@@ -63,85 +167,11 @@ def write_bag(
     tmp = out.with_name(f".{out.name}.partial{os.getpid()}")
     _remove(tmp)
     ros1 = format == "ros1"
-    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-    serialize = ts.serialize_ros1 if ros1 else ts.serialize_cdr
-    T = ts.types
-    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-
-    def header(stamp_s: float, frame_id: str):
-        sec = int(np.floor(stamp_s))
-        nsec = min(int(round((stamp_s - sec) * 1e9)), 999_999_999)
-        if ros1:
-            return Header(seq=0, stamp=Time(sec=sec, nanosec=nsec), frame_id=frame_id)
-        return Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=frame_id)
-
-    if ros1:
-        from rosbags.rosbag1 import Writer
-
-        writer = Writer(tmp)
-    else:
-        from rosbags.rosbag2 import StoragePlugin, Writer
-
-        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-        writer = Writer(tmp, version=9, storage_plugin=plugin)
-
-    cam = source.camera
-    gt = source.ground_truth
-    count = 0
+    msgs = _Messages(ros1, source.camera, compressed, rgb_format)
+    writer = _open_writer(tmp, ros1, storage)
     try:
         writer.open()
-        img_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
-        rgb_topic = RGB_TOPIC + ("/compressed" if compressed else "")
-        # the depth topic says whether depth is registered to colour, as ROS drivers name it
-        depth_topic = (DEPTH_TOPIC if source.depth_registered else UNREGISTERED_DEPTH_TOPIC) + ("/compressedDepth" if compressed else "")
-        c_rgb = writer.add_connection(rgb_topic, img_type, typestore=ts)
-        c_depth = writer.add_connection(depth_topic, img_type, typestore=ts)
-        c_info = writer.add_connection(INFO_TOPIC, "sensor_msgs/msg/CameraInfo", typestore=ts)
-        c_gt = writer.add_connection(GT_TOPIC, "geometry_msgs/msg/PoseStamped", typestore=ts) if gt is not None else None
-        Image, CImage, Info = T["sensor_msgs/msg/Image"], T["sensor_msgs/msg/CompressedImage"], T["sensor_msgs/msg/CameraInfo"]
-        Roi = T["sensor_msgs/msg/RegionOfInterest"]
-        K = np.array([cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1], dtype=np.float64)
-        P = np.array([cam.fx, 0, cam.cx, 0, 0, cam.fy, cam.cy, 0, 0, 0, 1, 0], dtype=np.float64)
-        R = np.eye(3).reshape(-1)
-        D = np.zeros(5)
-        cal = {"D": D, "K": K, "R": R, "P": P} if ros1 else {"d": D, "k": K, "r": R, "p": P}
-        Pose, Point, Quat = T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
-        PoseStamped = T["geometry_msgs/msg/PoseStamped"]
-        last_ns = -1
-        for frame in source:
-            # Log time as a recorder writes it: always increasing, even where header stamps are not.
-            stamp_ns = max(int(round(frame.stamp_s * 1e9)), last_ns + 1)
-            last_ns = stamp_ns
-            h = header(frame.stamp_s, CAMERA_FRAME)
-            depth_mm = depth_m_to_mm(frame.depth_m)
-            H, W = frame.depth_m.shape
-            if compressed:
-                m_rgb = CImage(header=h, format=f"rgb8; {rgb_format} compressed bgr8",
-                               data=np.frombuffer(encode_colour(frame.rgb, rgb_format), dtype=np.uint8))
-                m_depth = CImage(header=h, format="16UC1; compressedDepth png",
-                                 data=np.frombuffer(encode_compressed_depth_png(depth_mm), dtype=np.uint8))
-            else:
-                m_rgb = Image(header=h, height=H, width=W, encoding="rgb8", is_bigendian=0, step=W * 3,
-                              data=np.ascontiguousarray(frame.rgb).reshape(-1))
-                m_depth = Image(header=h, height=H, width=W, encoding="16UC1", is_bigendian=0, step=W * 2,
-                                data=depth_mm.view(np.uint8).reshape(-1))
-            m_info = Info(header=h, height=cam.height, width=cam.width, distortion_model="plumb_bob",
-                          binning_x=0, binning_y=0,
-                          roi=Roi(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False), **cal)
-            raw_rgb, raw_depth = serialize(m_rgb, img_type), serialize(m_depth, img_type)
-            if damage is not None:
-                raw_rgb, raw_depth = damage(count, bytes(raw_rgb)), damage(count, bytes(raw_depth))
-            writer.write(c_rgb, stamp_ns, raw_rgb)
-            writer.write(c_depth, stamp_ns, raw_depth)
-            writer.write(c_info, stamp_ns, serialize(m_info, "sensor_msgs/msg/CameraInfo"))
-            if c_gt is not None:
-                mask, poses = poses_at(gt, np.array([frame.stamp_s]), 0.02)
-                if mask[0]:
-                    r = pose_to_tum_row(poses[0])
-                    m_gt = PoseStamped(header=header(frame.stamp_s, "world"), pose=Pose(
-                        position=Point(x=r[0], y=r[1], z=r[2]), orientation=Quat(x=r[3], y=r[4], z=r[5], w=r[6])))
-                    writer.write(c_gt, stamp_ns, serialize(m_gt, "geometry_msgs/msg/PoseStamped"))
-            count += 1
+        count = _write_frames(writer, msgs, source, damage)
         writer.close()
     except BaseException:
         try:
