@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from backend.graph import PoseGraph
+from backend.graph import LoopVerdict, PoseGraph
 from frontend.features import FrameFeatures
 from frontend.loops import LoopDetector, VerificationReason
 from frontend.odometry import Keyframe
@@ -102,6 +102,9 @@ def test_loop_closer_closes_the_circle_and_records_every_verified_candidate():
     for r in accepted:
         assert r.query_kf >= KF_PER_LAP - 2 and abs((r.query_kf - r.match_kf) - KF_PER_LAP) <= 3
         assert r.verification == VerificationReason.OK and r.decision.accepted and r.query_frame == 10 * r.query_kf
+    # the first loop had to pass the full gate (the drift was there); later ones fit the corrected estimate
+    assert accepted[0].decision.verdict == LoopVerdict.CONSISTENT
+    assert {r.decision.verdict for r in accepted[1:]} <= {LoopVerdict.FITS_ESTIMATE, LoopVerdict.CONSISTENT}
     # the hooks: one correction per accepted loop, in order; each verified candidate reported once
     assert corrections == list(range(1, len(accepted) + 1))
     assert [(q, a) for q, a, _ in decided] == [(r.query_kf, r.accepted) for r in records if r.verified]
@@ -174,5 +177,6 @@ def test_loop_closer_merges_a_new_segment_with_two_agreeing_loops():
     assert graph.num_segments == 1 and len(graph.merges) == 1
     held = [r for r in closer.records if r.merge_pending is not None]
     assert held and all(r.accepted and r.merge_pending is False for r in held)  # confirmed, not pending
-    assert "confirmed by the loop" in held[0].reason
+    assert "confirmed by the loop" in held[0].reason and held[0].decision.verdict == LoopVerdict.MERGE_PENDING
+    assert [r.decision.verdict for r in closer.records if r.verified].count(LoopVerdict.MERGED) == 1
     assert _position_error_m(graph, truth, start + 7) < 0.05  # the 2.2 m offset is gone
