@@ -25,6 +25,7 @@ class StrEnum(str, Enum):
 
     __str__ = str.__str__
     __format__ = str.__format__
+    __hash__ = str.__hash__  # a member is found under its string in a dict, and the other way round
 
 
 @dataclass(frozen=True)

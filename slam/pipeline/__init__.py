@@ -30,9 +30,9 @@ from slam.pipeline.clock import STAGES
 from slam.pipeline.records import LOOPS_CSV_HEADER
 from slam.pipeline.run import prepare_out_dir, resolve_auto, run_pipeline
 from slam.pipeline.steps import bundle_adjust
-from slam.pipeline.stop import STOP_EXIT_STATUS, RunStopped, Terminated, keep_frame_under_way
+from slam.pipeline.stop import STOP_EXIT_STATUS, RunStopped, StopReason, Terminated, keep_frame_under_way
 
 __all__ = [
-    "LOOPS_CSV_HEADER", "STAGES", "STOP_EXIT_STATUS", "RunStopped", "Terminated", "bundle_adjust",
+    "LOOPS_CSV_HEADER", "STAGES", "STOP_EXIT_STATUS", "RunStopped", "StopReason", "Terminated", "bundle_adjust",
     "keep_frame_under_way", "prepare_out_dir", "resolve_auto", "run_pipeline",
 ]

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from backend.loop_gate import LoopDecision
 from slam.types import StrEnum
 
 LOOPS_CSV_HEADER = "query_stamp,match_stamp,score,inliers,accepted"
@@ -71,7 +72,7 @@ class LoopRecord:
     inliers: int
     verification: str  # frontend/loops.py VerificationReason
     source: LoopSource = LoopSource.BOW
-    decision: object | None = None  # backend/graph.py LoopDecision
+    decision: LoopDecision | None = None  # the graph's (None when geometry failed)
     accepted: bool = False
     reason: str = ""
     merge_pending: bool | None = None  # None: never held; True while held; False once confirmed

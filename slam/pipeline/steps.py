@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -33,6 +34,10 @@ from slam.pipeline.stop import one_line
 from slam.sources.base import Source
 from slam.types import CameraIntrinsics
 
+if TYPE_CHECKING:
+    from slam.rerun_log import RerunLogger
+    from slam.semantic_stage import SemanticStage
+
 
 @dataclass
 class Stages:
@@ -41,22 +46,22 @@ class Stages:
     config: SlamConfig
     source: Source
     colour: CameraIntrinsics  # the colour camera (frontend.features.colour_camera)
-    extractor: object  # frontend.features.FeatureExtractor
-    odometry: object  # frontend.odometry.VisualOdometry
-    detector: object  # frontend.loops.LoopDetector
-    covisibility: object  # frontend.covisibility.CovisibilityEdges
-    graph: object  # backend.graph.PoseGraph
-    reuse: object | None  # frontend.reuse.KeyframeReuse
-    monitor: object  # slam.input_checks.InputMonitor
-    loss: object  # slam.tracking_loss.TrackingLoss
-    semantics: object  # slam.semantic_stage.SemanticStage
+    extractor: FeatureExtractor
+    odometry: VisualOdometry
+    detector: LoopDetector
+    covisibility: CovisibilityEdges
+    graph: PoseGraph
+    reuse: KeyframeReuse | None  # map reuse (keyframes.reuse)
+    monitor: InputMonitor
+    loss: TrackingLoss
+    semantics: SemanticStage
     closer: LoopCloser
     clock: StageClock
     records: RunRecords
-    recording: object | None  # slam.rerun_log.RerunLogger
+    recording: RerunLogger | None  # --rerun / --rerun-spawn
 
     @classmethod
-    def build(cls, source: Source, config: SlamConfig, semantics, recording=None) -> "Stages":
+    def build(cls, source: Source, config: SlamConfig, semantics: SemanticStage, recording: RerunLogger | None = None) -> "Stages":
         camera = source.camera
         colour = colour_camera(camera, config.features)
         odometry = VisualOdometry(config.odometry, config.keyframes, colour, depth_camera=camera)

@@ -16,8 +16,19 @@ from typing import Callable, Sequence
 
 from slam.errors import InputError
 from slam.pipeline.records import FrameRecord
+from slam.types import StrEnum
 
-STOP_EXIT_STATUS = {"SIGINT": 130, "SIGTERM": 143, "exception": 1}  # exit status of `slam run` per stop reason
+
+class StopReason(StrEnum):
+    """Why a run ended (report.json stopped.reason)."""
+
+    END = "end of input"
+    SIGINT = "SIGINT"
+    SIGTERM = "SIGTERM"
+    EXCEPTION = "exception"  # a stage or the source failed
+
+
+STOP_EXIT_STATUS = {StopReason.SIGINT: 130, StopReason.SIGTERM: 143, StopReason.EXCEPTION: 1}  # exit status of `slam run`
 
 
 class Terminated(BaseException):
@@ -45,7 +56,7 @@ class RunStopped(Exception):
     @property
     def exit_status(self) -> int:
         """130 (SIGINT), 143 (SIGTERM), 2 (bad input met mid-run), 1 (any other exception)."""
-        if self.reason == "exception" and isinstance(self.__cause__, InputError):
+        if self.reason == StopReason.EXCEPTION and isinstance(self.__cause__, InputError):
             return 2
         return STOP_EXIT_STATUS[self.reason]
 
@@ -63,7 +74,7 @@ class StopOnSignal:
     The stage running now is the `clock`'s (slam/pipeline/clock.py)."""
 
     def __init__(self, clock) -> None:
-        self.signal_name: str | None = None  # "SIGINT" or "SIGTERM" once one arrived
+        self.signal_name: StopReason | None = None  # SIGINT or SIGTERM once one arrived
         self.stage_at_signal: str | None = None
         self._clock = clock
         self._previous: dict[int, object] = {}
@@ -89,7 +100,7 @@ class StopOnSignal:
         self._previous.clear()
 
     def _handle(self, signum: int, _frame) -> None:
-        name = "SIGINT" if signum == signal.SIGINT else "SIGTERM"
+        name = StopReason.SIGINT if signum == signal.SIGINT else StopReason.SIGTERM
         if self.stage == "output":
             if not self._noted_while_writing:
                 self._noted_while_writing = True
@@ -129,7 +140,7 @@ def stopped_section(stop: tuple[str, BaseException | None] | None, stopper: Stop
         message = one_line(stop[1])
     return {
         "completed": stop is None,
-        "reason": "end of input" if stop is None else stop[0],
+        "reason": StopReason.END if stop is None else stop[0],
         "message": message,
         "frame_index": None if last is None else int(last.frame_index),
         "stamp_s": None if last is None else float(last.stamp_s),
