@@ -16,16 +16,19 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from backend.graph import PoseGraph
-from frontend.covisibility import CovisibilityEdges
-from frontend.features import FeatureExtractor, colour_camera
-from frontend.loops import LoopDetector
-from frontend.odometry import VisualOdometry
-from frontend.reuse import KeyframeReuse
-from frontend.tracks import build_tracks
+# the stage modules load with the pipeline (a run's first frame does not wait for them); their
+# classes are looked up when a run builds its stages, so a profiler may wrap them first
+# (benchmarks/long_run.py)
+import backend.graph  # noqa: F401
+import frontend.covisibility  # noqa: F401
+import frontend.features  # noqa: F401
+import frontend.loops  # noqa: F401
+import frontend.odometry  # noqa: F401
+import frontend.reuse  # noqa: F401
+import frontend.tracks  # noqa: F401
+import slam.input_checks  # noqa: F401
+import slam.tracking_loss  # noqa: F401
 from slam.config import BundleConfig, SlamConfig
-from slam.input_checks import InputMonitor
-from slam.tracking_loss import TrackingLoss
 from slam.pipeline.clock import StageClock
 from slam.pipeline.loop_closing import LoopCloser
 from slam.pipeline.recording import record_frame, record_loop
@@ -35,6 +38,14 @@ from slam.sources.base import Source
 from slam.types import CameraIntrinsics
 
 if TYPE_CHECKING:
+    from backend.graph import PoseGraph
+    from frontend.covisibility import CovisibilityEdges
+    from frontend.features import FeatureExtractor
+    from frontend.loops import LoopDetector
+    from frontend.odometry import VisualOdometry
+    from frontend.reuse import KeyframeReuse
+    from slam.input_checks import InputMonitor
+    from slam.tracking_loss import TrackingLoss
     from slam.rerun_log import RerunLogger
     from slam.semantic_stage import SemanticStage
 
@@ -62,6 +73,15 @@ class Stages:
 
     @classmethod
     def build(cls, source: Source, config: SlamConfig, semantics: SemanticStage, recording: RerunLogger | None = None) -> "Stages":
+        from backend.graph import PoseGraph
+        from frontend.covisibility import CovisibilityEdges
+        from frontend.features import FeatureExtractor, colour_camera
+        from frontend.loops import LoopDetector
+        from frontend.odometry import VisualOdometry
+        from frontend.reuse import KeyframeReuse
+        from slam.input_checks import InputMonitor
+        from slam.tracking_loss import TrackingLoss
+
         camera = source.camera
         colour = colour_camera(camera, config.features)
         odometry = VisualOdometry(config.odometry, config.keyframes, colour, depth_camera=camera)
@@ -156,6 +176,8 @@ def process_frame(st: Stages, frame, check) -> None:
 def bundle_adjust(graph, keyframes, colour: CameraIntrinsics, config: BundleConfig, depth_registered: bool) -> dict:
     """The final bundle adjustment: point tracks over the graph's keyframe pairs
     (frontend.tracks), then keyframes and points optimised with the pose graph; its report."""
+    from frontend.tracks import build_tracks
+
     n = len(graph.keyframe_ids)
     if n > config.max_keyframes:
         return {"enabled": True, "skipped": f"{n} keyframes, over bundle.max_keyframes ({config.max_keyframes})"}
