@@ -13,7 +13,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 from slam.config import LoopsConfig, RelocalisationConfig
-from slam.types import CameraIntrinsics, LoopConstraint
+from slam.types import CameraIntrinsics, LoopConstraint, StrEnum
 
 from frontend.bow import BowDatabase, Candidate, TemporalConsistency
 from frontend.features import FrameFeatures, match_by_projection, match_descriptors
@@ -23,6 +23,21 @@ from frontend.vocabulary import OnlineVocabulary
 
 
 
+class VerificationReason(StrEnum):
+    """Why a geometric verification ended as it did (report.json loops.candidates[].result)."""
+
+    OK = "ok"  # passed: a loop constraint
+    MATCHES = "matches"  # fewer descriptor matches than `min_inliers`
+    PNP = "pnp"  # PnP RANSAC found no pose
+    INLIERS = "inliers"  # fewer PnP inliers than `min_inliers`
+    FRACTION = "fraction"  # inliers under `min_inlier_fraction` of the matches
+    DEPTH = "depth"  # the inliers' 3D points disagree
+    TRANSLATION = "translation"  # the relative pose moves more than `max_translation_m`
+    ROTATION = "rotation"  # it turns more than `max_rotation_deg`
+    WIDE = "wide"  # a wide turn without registered depth agreeing within the tighter bound
+    REVERSE = "reverse"  # the pose does not explain the matches the other way
+
+
 @dataclass(frozen=True)
 class Verification:
     """The outcome of verifying one candidate: a constraint when it passed, else the reason."""
@@ -30,7 +45,7 @@ class Verification:
     candidate: Candidate
     inliers: int
     constraint: LoopConstraint | None
-    reason: str  # "ok", "matches", "pnp", "inliers", "fraction", "depth", "translation", "rotation", "wide", "reverse"
+    reason: VerificationReason
 
 
 def _pnp_between(
@@ -148,12 +163,12 @@ def verify_loop(
         res, q_match, m_match = _guided_between(match.features, query.features, invert(guided[0]), config, K, guided[1])
     n_matches = len(q_match)
     if res is None:
-        return Verification(candidate, 0, None, "matches" if n_matches < config.min_inliers else "pnp")
+        return Verification(candidate, 0, None, VerificationReason.MATCHES if n_matches < config.min_inliers else VerificationReason.PNP)
     n = res.num_inliers
     if n < config.min_inliers:
-        return Verification(candidate, n, None, "inliers")
+        return Verification(candidate, n, None, VerificationReason.INLIERS)
     if n < config.min_inlier_fraction * n_matches:
-        return Verification(candidate, n, None, "fraction")
+        return Verification(candidate, n, None, VerificationReason.FRACTION)
     # depth check: the inliers with depth in the query must land on the query's own 3D points
     q_in, m_in = q_match[res.inliers], m_match[res.inliers]
     with_depth = query.features.has_depth[q_in]
@@ -161,28 +176,28 @@ def verify_loop(
     if with_depth.sum() >= config.min_inliers:
         agree = depth_agreement(res.T_cam_ref, P_match, P_query, config.depth_agreement_ratio)
         if agree.mean() < config.min_depth_agreement:
-            return Verification(candidate, n, None, "depth")
+            return Verification(candidate, n, None, VerificationReason.DEPTH)
     T_match_query = invert(res.T_cam_ref)
     if np.linalg.norm(T_match_query[:3, 3]) > config.max_translation_m:
-        return Verification(candidate, n, None, "translation")
+        return Verification(candidate, n, None, VerificationReason.TRANSLATION)
     angle_deg = float(np.degrees(rotation_angle_rad(T_match_query)))
     if angle_deg > config.max_rotation_deg:
-        return Verification(candidate, n, None, "rotation")
+        return Verification(candidate, n, None, VerificationReason.ROTATION)
     if angle_deg > config.wide_rotation_deg and not (
         depth_registered
         and with_depth.sum() >= config.min_inliers
         and depth_agreement(res.T_cam_ref, P_match, P_query, config.wide_depth_agreement_ratio).mean() >= config.min_depth_agreement
     ):
-        return Verification(candidate, n, None, "wide")
+        return Verification(candidate, n, None, VerificationReason.WIDE)
     if guided is None:
         reverse_ok = _reverse_supports(query.features, match.features, T_match_query, config, K)
     else:
         reverse_ok = _reverse_by_projection(query.features, match.features, T_match_query, config, K, guided[1])
     if not reverse_ok:
-        return Verification(candidate, n, None, "reverse")
+        return Verification(candidate, n, None, VerificationReason.REVERSE)
     sigmas = sigmas_from_covariance(res.covariance, config.sigma_scale, config.min_sigma_rot_rad, config.min_sigma_trans_m)
     constraint = LoopConstraint(query.kf_id, match.kf_id, T_match_query, sigmas, candidate.score, n)
-    return Verification(candidate, n, constraint, "ok")
+    return Verification(candidate, n, constraint, VerificationReason.OK)
 
 
 class LoopDetector:
@@ -192,6 +207,7 @@ class LoopDetector:
         """`depth_registered`: the source's depth is registered to colour (`verify_loop`)."""
         self.config = config
         self.K = camera.K
+        self.image_size = (camera.width, camera.height)  # px, for matching by projection
         self.depth_registered = depth_registered
         self.vocabulary = OnlineVocabulary(
             config.word_radius_bits,
@@ -293,14 +309,14 @@ class LoopDetector:
         cand = Candidate(query_kf, match_kf, 0.0, 0.0, (match_kf, match_kf))
         return verify_loop(self._keyframes[query_kf], self._keyframes[match_kf], cand, self.config, self.K, self.depth_registered)
 
-    def verify_pair_guided(self, query_kf: int, match_kf: int, T_match_query_pred: np.ndarray, size: tuple[int, int]) -> Verification:
+    def verify_pair_guided(self, query_kf: int, match_kf: int, T_match_query_pred: np.ndarray) -> Verification:
         """`verify_pair` from a predicted pose of the query in the match (`verify_loop`'s
         `guided`): for a keyframe next to an accepted loop, whose pose the loop already tells."""
         self.candidates += 1
         cand = Candidate(query_kf, match_kf, 0.0, 0.0, (match_kf, match_kf))
         return verify_loop(
             self._keyframes[query_kf], self._keyframes[match_kf], cand, self.config, self.K, self.depth_registered,
-            guided=(T_match_query_pred, size),
+            guided=(T_match_query_pred, self.image_size),
         )
 
     def keyframe(self, kf_id: int) -> Keyframe:
