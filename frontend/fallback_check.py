@@ -14,7 +14,10 @@ own objective:
   grey values at both ends compared by zero-mean normalised cross-correlation, on images shrunk
   by `fallback_image_scale` and smoothed, so that blur, noise and a change of exposure keep a
   right pose above `fallback_min_ncc` while another place's texture falls to about zero; `overlap`
-  is the fraction of the keyframe's sampled pixels that land in the frame.
+  is the fraction of the keyframe's sampled pixels that land in the frame. Measured on the
+  synthetic walks: right poses 0.88-1.0 where the view has texture, down to 0.66 in the
+  texture-poor doorway of the twin-room walk where PnP fails and ICP carries 20 frames; the wrong
+  poses after kidnaps 0.33-0.36 (and up to 0.65 only where their fitness is below 0.4).
 
 A pose that fails either is no pose: the frame is lost and the pipeline relocalises it or starts
 a new map segment (frontend/odometry.py, slam/tracking_loss.py).

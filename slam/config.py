@@ -438,7 +438,7 @@ class OdometryConfig(_Section):
     fallback_fitness_distance_m: float = Field(0.05, gt=0.0, description="fallback check: a frame depth point within this of the keyframe's cloud fits, m")
     fallback_min_fitness: float = Field(0.4, ge=0.0, le=1.0, description="fallback check: fewest frame depth points that fit the keyframe's cloud at the fallback pose (ICP, or PnP after a promotion), fraction")
     fallback_min_overlap: float = Field(0.3, ge=0.0, le=1.0, description="fallback check: fewest keyframe pixels that land in the frame at the fallback pose (ICP, or PnP after a promotion), fraction")
-    fallback_min_ncc: float = Field(0.8, ge=-1.0, le=1.0, description="fallback check: lowest grey-value correlation between keyframe and frame at the fallback pose, -1..1")
+    fallback_min_ncc: float = Field(0.5, ge=-1.0, le=1.0, description="fallback check: lowest grey-value correlation between keyframe and frame at the fallback pose, -1..1")
     fallback_image_scale: float = Field(0.25, gt=0.0, le=1.0, description="fallback check: images shrunk by this for the photometric check, factor")
     max_jump_m: float = Field(0.3, gt=0.0, description="a tracked pose farther than this from the motion prior is a jump: the frame is lost, m")
     max_jump_deg: float = Field(30.0, gt=0.0, description="a tracked pose turned more than this from the motion prior is a jump: the frame is lost, deg")

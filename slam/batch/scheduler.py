@@ -28,6 +28,7 @@ from typing import Any, Callable, Sequence
 from slam.batch.manifest import BatchItem
 from slam.batch.rows import COMPLETE, read_summary_csv, run_finished, run_row
 from slam.batch.summary import write_summary
+from slam.pipeline.recording import Progress
 from slam.batch.task import run_item
 from slam.errors import InputError
 
@@ -101,28 +102,6 @@ def _failed_row(item: BatchItem, exc: BaseException, max_retries: int) -> dict:
     if isinstance(exc, (rex.WorkerCrashedError, rex.OutOfMemoryError, rex.NodeDiedError)):
         return {**row, "error": f"the worker died in each of {max_retries + 1} attempts ({type(exc).__name__})"}
     return {**row, "error": f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}"}
-
-
-class _Bar:
-    """A rich progress bar over sequences on a terminal, nothing otherwise."""
-
-    def __init__(self, enabled: bool, total: int) -> None:
-        self._p = None
-        if enabled and total:
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-            self._p = Progress(TextColumn("[bold]slam batch"), BarColumn(), MofNCompleteColumn(),
-                               TextColumn("{task.fields[info]}"), TimeElapsedColumn(), transient=False)
-            self._p.start()
-            self._task = self._p.add_task("runs", total=total, info="")
-
-    def advance(self, info: str) -> None:
-        if self._p is not None:
-            self._p.update(self._task, advance=1, info=info)
-
-    def close(self) -> None:
-        if self._p is not None:
-            self._p.stop()
 
 
 def _collect(refs: dict, items: dict[Any, BatchItem], rows: dict[str, dict], max_retries: int,
@@ -207,7 +186,7 @@ def run_batch(
             todo.append(it)
     if resume:
         echo(f"resume: {len(items) - len(todo)} of {len(items)} sequences finished already, {len(todo)} to run")
-    bar = _Bar(progress, len(todo))
+    bar = Progress(progress and bool(todo), len(todo), label="slam batch", elapsed=True)
 
     def on_row(row: dict) -> None:
         done = sum(1 for r in rows.values() if r.get("resumed") != "yes")

@@ -10,23 +10,24 @@ from slam.config import SlamConfig
 
 
 class Progress:
-    """A rich progress bar on a terminal, nothing otherwise."""
+    """A rich progress bar on a terminal, nothing otherwise: `slam run`'s over frames (time
+    remaining), `slam batch`'s over runs (`label`, `elapsed`: time elapsed)."""
 
-    def __init__(self, enabled: bool, total: int) -> None:
+    def __init__(self, enabled: bool, total: int, label: str = "slam run", elapsed: bool = False) -> None:
         self._p = None
         if enabled:
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress as RichProgress, TextColumn, TimeRemainingColumn
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress as RichProgress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
             self._p = RichProgress(
-                TextColumn("[bold]slam run"),
+                TextColumn(f"[bold]{label}"),
                 BarColumn(),
                 MofNCompleteColumn(),
                 TextColumn("{task.fields[info]}"),
-                TimeRemainingColumn(),
+                TimeElapsedColumn() if elapsed else TimeRemainingColumn(),
                 transient=False,
             )
             self._p.start()
-            self._task = self._p.add_task("frames", total=total or None, info="")
+            self._task = self._p.add_task("items", total=total or None, info="")
 
     def advance(self, info: str) -> None:
         if self._p is not None:
