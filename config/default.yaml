@@ -71,6 +71,8 @@ odometry:
   fallback_min_fitness: 0.4  # fallback check: fewest frame depth points that fit the keyframe's cloud at the fallback pose, fraction
   fallback_min_overlap: 0.3  # fallback check: fewest keyframe pixels that land in the frame at the fallback pose, fraction
   fallback_min_ncc: 0.5      # fallback check: lowest grey-value correlation between keyframe and frame at the fallback pose, -1..1
+  fallback_min_gradient: 2.0 # fallback check: only keyframe pixels with at least this grey gradient (shrunk image) enter the correlation, grey levels/px
+  fallback_min_textured_px: 100  # fallback check: fewer textured pixels than this in the frame and the correlation abstains (geometry decides), count
   fallback_image_scale: 0.25 # fallback check: images shrunk by this for the photometric check, factor
   max_jump_m: 0.3            # a tracked pose farther than this from the motion prior is a jump (lost), m
   max_jump_deg: 30.0         # a tracked pose turned more than this from the motion prior is a jump (lost), deg

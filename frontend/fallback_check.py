@@ -10,14 +10,17 @@ own objective:
 * geometry, `fitness`: the fraction of the frame's depth points that lie, at that pose, within
   `fallback_fitness_distance_m` of a point of the keyframe's depth cloud (points the keyframe
   could not see count against it, so a view that left the keyframe fails as it should);
-* photometry, `ncc`: the keyframe's depth pixels are carried into the frame with the pose and the
+* photometry, `ncc`: the keyframe's textured depth pixels (grey gradient at least
+  `fallback_min_gradient`) are carried into the frame with the pose and the
   grey values at both ends compared by zero-mean normalised cross-correlation, on images shrunk
   by `fallback_image_scale` and smoothed, so that blur, noise and a change of exposure keep a
   right pose above `fallback_min_ncc` while another place's texture falls to about zero; `overlap`
   is the fraction of the keyframe's sampled pixels that land in the frame. Measured on the
   synthetic walks: right poses 0.88-1.0 where the view has texture, down to 0.66 in the
   texture-poor doorway of the twin-room walk where PnP fails and ICP carries 20 frames; the wrong
-  poses after kidnaps 0.33-0.36 (and up to 0.65 only where their fitness is below 0.4).
+  poses after kidnaps 0.33-0.36 (and up to 0.65 only where their fitness is below 0.4). A view
+  with fewer than `fallback_min_textured_px` textured pixels in the frame (a bare wall) cannot be
+  judged by its grey values: there the geometry decides alone.
 
 A pose that fails either is no pose: the frame is lost and the pipeline relocalises it or starts
 a new map segment (frontend/odometry.py, slam/tracking_loss.py).
@@ -43,8 +46,8 @@ class FallbackCheck:
     """What the checks measured for one fallback pose."""
 
     fitness: float  # fraction of the frame's depth points near the keyframe's cloud at the pose
-    overlap: float  # fraction of the keyframe's sampled pixels that land inside the frame
-    ncc: float  # zero-mean normalised cross-correlation of the smoothed grey values, -1..1
+    overlap: float  # fraction of the keyframe's textured pixels that land inside the frame
+    ncc: float  # zero-mean normalised cross-correlation of the smoothed grey values, -1..1 (NaN: too little texture to tell)
     passed: bool
 
     @property
@@ -93,7 +96,10 @@ class FallbackChecker:
         self._tree = cKDTree(kf_cloud_m) if len(kf_cloud_m) else None
         self._kf_grey = small_grey(kf_rgb, c.fallback_image_scale)
         depth_small = cv2.resize(kf_depth_m, (cam.width, cam.height), interpolation=cv2.INTER_NEAREST)
-        v, u = np.nonzero(depth_small > 0)
+        gx = cv2.Sobel(self._kf_grey, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+        gy = cv2.Sobel(self._kf_grey, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+        textured = np.hypot(gx, gy) >= c.fallback_min_gradient  # grey levels per px of the small image
+        v, u = np.nonzero((depth_small > 0) & textured)
         z = depth_small[v, u].astype(np.float64)
         self._kf_points_m = np.stack([(u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z], axis=1)
         self._kf_values = self._kf_grey[v, u]
@@ -119,20 +125,21 @@ class FallbackChecker:
             dist, _ = self._tree.query(P_kf, distance_upper_bound=c.fallback_fitness_distance_m)
             fitness = float(np.mean(np.isfinite(dist)))
         overlap, score = self._photometric(small_grey(rgb, c.fallback_image_scale), invert(T_kf_cam))
-        passed = fitness >= c.fallback_min_fitness and overlap >= c.fallback_min_overlap and score >= c.fallback_min_ncc
+        photometric_ok = bool(np.isnan(score)) or (overlap >= c.fallback_min_overlap and score >= c.fallback_min_ncc)
+        passed = fitness >= c.fallback_min_fitness and photometric_ok
         return FallbackCheck(fitness, overlap, score, passed)
 
     def _photometric(self, grey: np.ndarray, T_cam_kf: np.ndarray) -> tuple[float, float]:
         cam = self.small_camera
         P = self._kf_points_m @ T_cam_kf[:3, :3].T + T_cam_kf[:3, 3]
         if len(P) == 0:
-            return 0.0, 0.0
+            return 0.0, float("nan")
         z = np.where(P[:, 2] > 1e-6, P[:, 2], np.nan)
         u = cam.fx * P[:, 0] / z + cam.cx
         v = cam.fy * P[:, 1] / z + cam.cy
         inside = (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)  # NaN compares False
         overlap = float(np.mean(inside))
-        if inside.sum() < 16:
-            return overlap, 0.0
+        if inside.sum() < self.config.fallback_min_textured_px:
+            return overlap, float("nan")  # too little texture to tell: photometry abstains
         ui, vi = np.rint(u[inside]).astype(int), np.rint(v[inside]).astype(int)
         return overlap, ncc(self._kf_values[inside], grey[vi, ui])

@@ -439,6 +439,8 @@ class OdometryConfig(_Section):
     fallback_min_fitness: float = Field(0.4, ge=0.0, le=1.0, description="fallback check: fewest frame depth points that fit the keyframe's cloud at the fallback pose (ICP, or PnP after a promotion), fraction")
     fallback_min_overlap: float = Field(0.3, ge=0.0, le=1.0, description="fallback check: fewest keyframe pixels that land in the frame at the fallback pose (ICP, or PnP after a promotion), fraction")
     fallback_min_ncc: float = Field(0.5, ge=-1.0, le=1.0, description="fallback check: lowest grey-value correlation between keyframe and frame at the fallback pose, -1..1")
+    fallback_min_gradient: float = Field(2.0, ge=0.0, description="fallback check: only keyframe pixels with at least this grey gradient (shrunk image) enter the correlation, grey levels/px")
+    fallback_min_textured_px: int = Field(100, ge=1, description="fallback check: fewer textured pixels than this in the frame and the correlation abstains (geometry decides), count")
     fallback_image_scale: float = Field(0.25, gt=0.0, le=1.0, description="fallback check: images shrunk by this for the photometric check, factor")
     max_jump_m: float = Field(0.3, gt=0.0, description="a tracked pose farther than this from the motion prior is a jump: the frame is lost, m")
     max_jump_deg: float = Field(30.0, gt=0.0, description="a tracked pose turned more than this from the motion prior is a jump: the frame is lost, deg")

@@ -101,11 +101,14 @@ def test_loops_between_twin_rooms_are_all_rejected(twin_run):
     verified_between = [c for c in between if c["result"] == "ok"]
     assert len(verified_between) >= 3
     assert not any(is_true(c["query_frame"], c["match_frame"]) for c in between)
-    # ... and the graph's consistency check rejects each of them (odometry says the other room)
+    # ... and the graph's consistency check rejects each of them: odometry says the other room
+    # (the innovation gate), or, where tracking was lost between the rooms (in the texture-poor
+    # doorway the fallback checks refuse an ICP pose whose grey values disagree), the second room
+    # is a segment of its own and the merge gate refuses them (they disagree with one another)
     decisions = {(d["query_frame"], d["match_frame"]): d for d in loops["decisions"]}
     for c in verified_between:
         d = decisions[(c["query_frame"], c["match_frame"])]
-        assert not d["accepted"] and d["reason"].startswith("innovation"), d
+        assert not d["accepted"] and (d["reason"].startswith("innovation") or d["reason"].startswith("merge of segments")), d
     # (c) precision 100 %: every accepted loop is true
     accepted = [d for d in loops["decisions"] if d["accepted"]]
     assert all(is_true(d["query_frame"], d["match_frame"]) for d in accepted), accepted
