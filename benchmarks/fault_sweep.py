@@ -141,6 +141,23 @@ def table(rows: list[list[str]]) -> str:
     return "\n".join(md + ["| " + " | ".join(r) + " |" for r in rows])
 
 
+def _write(args, rows: list[list[str]], failed: list[str], results: dict, t_start: float) -> str:
+    """results.json and (with --section) the markdown section, for the cases run so far."""
+    text = table(rows) + f"\n\n{len(rows) - len(failed)} of {len(rows)} cases pass.\n"
+    (args.out / "results.json").write_text(json.dumps(results, indent=2, default=str) + "\n")
+    if args.section:
+        from markdown_section import write_section
+
+        cmd = "nice -n 10 python " + " ".join(shlex.quote(a) for a in sys.argv)
+        head = (f"## Fault sweep: `benchmarks/fault_sweep.py`\n\n- Measured: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on "
+                f"{cpu_model()}, {len(os.sched_getaffinity(0))} CPUs, {(time.time() - t_start) / 60:.0f} min "
+                f"(load average {os.getloadavg()[0]:.1f} at the end)\n- Command: `{cmd}`\n- Pass: exit 0, no false loop, "
+                f"no more duplicate landmarks than the clean run, ATE of the estimated frames <= {ATE_FACTOR:g} x clean and "
+                f"< {100 * ATE_MAX_M:g} cm, every frame without a pose in `tracking.lost_frames`.\n\n")  # fmt: skip
+        write_section(args.section, "fault_sweep.py", head + text)
+    return text
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "bench-fault-sweep")
@@ -186,20 +203,9 @@ def main() -> int:
             if bad:
                 failed.append(f"seed {seed} {spec}: {', '.join(bad)}")
             print(" | ".join(rows[-1]), flush=True)
-    passed = len(rows) - len(failed)
-    text = table(rows) + f"\n\n{passed} of {len(rows)} cases pass.\n"
-    (args.out / "results.json").write_text(json.dumps(results, indent=2, default=str) + "\n")
+            _write(args, rows, failed, results, t_start)  # after each case: a stopped sweep keeps its table
+    text = _write(args, rows, failed, results, t_start)
     print(text)
-    if args.section:
-        from markdown_section import write_section
-
-        cmd = "nice -n 10 python " + " ".join(shlex.quote(a) for a in sys.argv)
-        head = (f"## Fault sweep: `benchmarks/fault_sweep.py`\n\n- Measured: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on "
-                f"{cpu_model()}, {len(os.sched_getaffinity(0))} CPUs, {(time.time() - t_start) / 60:.0f} min "
-                f"(load average {os.getloadavg()[0]:.1f} at the end)\n- Command: `{cmd}`\n- Pass: exit 0, no false loop, "
-                f"no more duplicate landmarks than the clean run, ATE of the estimated frames <= {ATE_FACTOR:g} x clean and "
-                f"< {100 * ATE_MAX_M:g} cm, every frame without a pose in `tracking.lost_frames`.\n\n")  # fmt: skip
-        write_section(args.section, "fault_sweep.py", head + text)
     if failed:
         print("FAILED: " + "; ".join(failed))
         return 1
