@@ -12,6 +12,8 @@ raised after a complete run).
 
 from __future__ import annotations
 
+import math
+
 import json
 import resource
 import time
@@ -108,7 +110,8 @@ def odometry_section(st: Stages) -> dict:
         "icp_rejected": stats.icp_rejected,
         "fallback_rejected": dict(stats.fallback_rejected),
         "fallback_checks": [
-            {"frame_index": i, "kind": kind, "fitness": round(c.fitness, 3), "overlap": round(c.overlap, 3), "ncc": round(c.ncc, 3), "passed": c.passed}
+            {"frame_index": i, "kind": kind, "fitness": round(c.fitness, 3), "overlap": round(c.overlap, 3),
+             "ncc": None if math.isnan(c.ncc) else round(c.ncc, 3), "passed": c.passed}  # ncc None: too little texture to tell
             for i, kind, c in st.odometry.fallback_checks
         ],
         "reuse": None if reuse is None else {
