@@ -315,6 +315,7 @@ landmarks:
   ground_min_camera_height_m: 0.3  # the floor lies at least this far below every keyframe camera, m
   floor_classes: [chair, table, sofa, bed, dresser, night stand, garbage bin, refrigerator, toilet, oven]  # boxes extend down to the floor (not tall ones: their tops are often out of view)
   floor_snap_max_m: 0.8          # ... when their bottom is at most this far above (or below) it (a table top seen without legs), m
+  floor_band_m: 0.05             # with a floor: points at most this far above it are the floor, not the object (left out of the extent; a box that reached into the band extends to the floor when its bottom is within 2 x this), m
   reanchor_tolerance_m: 0.002    # recompute a landmark when a keyframe of it moved more than this, m
   extent_max_observations: 20    # extent from at most this many observations, spread over the history
   map_voxel_size_m: 0.03         # landmark world points voxelised at this size for the extent, m

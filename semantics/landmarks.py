@@ -17,7 +17,9 @@ axis, plus a partial-view term proportional to the observed extent on every axis
 
 Association (`LandmarkMap.update`): an observation, moved into the world by its keyframe's
 pose, joins a landmark of the same class when the Mahalanobis distance of the centroids under
-the sum of both covariances is inside the chi-square (3 dof) `gate_probability` quantile and
+the sum of both covariances and a partial-view term (`view_sigma_fraction` of the landmark's
+largest extent: the offset of one-sided views from the object's centre, which the mean of
+several views of the same side keeps) is inside the chi-square (3 dof) `gate_probability` quantile and
 the distance under `max_association_distance_m` — or, for partial views of large objects, when
 at least `overlap_fraction` of its points lie inside the landmark's oriented box grown by
 `box_margin_m`. The observations of one keyframe are assigned jointly (Hungarian, at most one
@@ -50,8 +52,12 @@ its history, enter the extent (its cost stays bounded): PCA in the plane orthogo
 none`), spanning the `extent_percentile` .. 100 - p percentiles on each axis. Its class
 distribution is the mean of its observations' distributions, its confidence the mean
 observation score times 1 - 0.5^n (n observations). At the end of a run `set_ground` replaces the
-up axis by the map's true vertical (semantics/ground.py) and, with a floor, lets the boxes of
-`floor_classes` whose bottom is within `floor_snap_max_m` of it reach down to it.
+up axis by the map's true vertical (semantics/ground.py) and, with a floor, leaves the points
+within `floor_band_m` of it out of the extents (the floor in front of a sofa, a door or a
+bookshelf, which the lower part of its box catches at the object's depth: it moved their box
+centres 10-20 cm towards the camera on the demo house) and lets the boxes of `floor_classes`
+whose bottom is within `floor_snap_max_m` of it, and the other boxes that reached into the band,
+reach down to it.
 """
 
 from __future__ import annotations
@@ -480,10 +486,14 @@ class LandmarkMap:
             keep = support >= self.config.voxel_support_fraction * support.max()
             if keep.sum() >= 3:
                 world = world[keep]
+        world, on_floor = self._off_floor(world)
         box_c, extent, R_box = _oriented_extent(world, self._up, self.config.extent_percentile)
         name = self.class_names[tr.class_id] if tr.class_id < len(self.class_names) else str(tr.class_id)
-        if self._floor_m is not None and self._up is not None and name in self._floor_classes:
-            box_c, extent = _rest_on_floor(box_c, extent, R_box[:, 2], self._floor_m, self.config.floor_snap_max_m)
+        if self._floor_m is not None and self._up is not None:
+            if name in self._floor_classes:
+                box_c, extent = _rest_on_floor(box_c, extent, R_box[:, 2], self._floor_m, self.config.floor_snap_max_m)
+            elif on_floor:
+                box_c, extent = _rest_on_floor(box_c, extent, R_box[:, 2], self._floor_m, 2 * self.config.floor_band_m)
         yaw = 0.0
         if self._up is not None:
             e1, e2 = _horizontal_basis(self._up / np.linalg.norm(self._up))
@@ -500,6 +510,26 @@ class LandmarkMap:
         tr.poses_used = {o.kf_id: np.array(poses[o.kf_id], np.float64) for o in tr.observations}
         tr.position_used = None if graph_position is None else centroid.copy()
 
+    def _view_bias_m2(self, lm: Landmark) -> np.ndarray:
+        """(3, 3) m^2: what the mean of a landmark's observation centroids keeps of their
+        partial-view offsets (each one-sided view's centroid sits off the object's centre by a
+        part of its size, the same part again when the next keyframe sees the same side):
+        `view_sigma_fraction` of its largest extent on every axis, not divided by the views."""
+        s = self.config.view_sigma_fraction * float(np.max(lm.extent_m))
+        return np.eye(3) * s * s
+
+    def _off_floor(self, world: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The world points more than `floor_band_m` above the floor (all without a floor, or when
+        fewer than 3 are left) and whether any were in the band: the floor in front of a sofa or
+        under a desk, which a box's lower part catches at the object's depth, is not the object."""
+        band = self.config.floor_band_m
+        if self._floor_m is None or self._up is None or band <= 0 or len(world) == 0:
+            return world, False
+        above = world @ (self._up / np.linalg.norm(self._up)) - self._floor_m > band
+        if above.sum() < 3:
+            return world, False
+        return world[above], bool(not above.all())
+
     def _inside_fraction(self, points_m: np.ndarray, lm: Landmark) -> float:
         """Fraction of world points inside the landmark's box grown by `box_margin_m`."""
         if len(points_m) == 0:
@@ -514,7 +544,7 @@ class LandmarkMap:
         the landmark's box, else inf."""
         d = c_w - lm.gate_centroid_m
         if np.linalg.norm(d) <= self.config.max_association_distance_m:
-            m2 = float(d @ np.linalg.solve(S + lm.covariance_m2, d))
+            m2 = float(d @ np.linalg.solve(S + lm.covariance_m2 + self._view_bias_m2(lm), d))
             if m2 <= self._gate:
                 return m2
         reach = np.linalg.norm(lm.extent_m) / 2 + self.config.box_margin_m + self.config.max_association_distance_m

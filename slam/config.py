@@ -374,6 +374,9 @@ class LandmarksConfig(_Section):
     floor_snap_max_m: float = Field(
         0.8, ge=0, description="a floor-class box extends to the floor when its bottom is at most this far above it (or below it), m"
     )
+    floor_band_m: float = Field(
+        0.05, ge=0, description="with a floor: a landmark's points at most this far above it are the floor in front of or under the object, not the object: left out of its extent, and a box that reached down into the band extends to the floor when its bottom is then within 2 x this of it (0: off), m"
+    )
     reanchor_tolerance_m: float = Field(
         0.002, ge=0, description="re-anchoring recomputes a landmark when one of its keyframes (origin or the point 1 m in front) moved more than this, m"
     )

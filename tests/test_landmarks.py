@@ -397,3 +397,50 @@ def test_loop_closure_merges_the_objects_seen_again():
         assert err.min() < 0.08 and lm.class_id == sorted(visible)[int(np.argmin(err))] % 3
     for lm_id, p in graph.landmark_positions().items():
         assert np.linalg.norm(p - lmap.landmark(lm_id).centroid_m) < 0.05
+
+
+def test_the_far_side_of_an_object_joins_its_landmark_and_a_neighbour_does_not():
+    """Three keyframes see the front of a 0.3 m object (their centroids agree: the landmark's
+    mean is tight), a fourth its back 0.2 m deeper: the partial-view offset does not average out
+    over the views, so the back joins the landmark; a same-class object 0.5 m away does not."""
+    cfg = _cfg(min_observations=1)
+    lmap = LandmarkMap(cfg.landmarks, ("lamp", "chair", "table"))
+    poses = {k: np.eye(4) for k in range(5)}
+    for k in range(3):
+        assert lmap.update(k, [_box_obs(k, (0.0, 0.0, 2.0), size=(0.3, 0.3, 0.02), sigma=0.045)], poses).assigned == (0,)
+    back = lmap.update(3, [_box_obs(3, (0.0, 0.0, 2.2), size=(0.3, 0.3, 0.02), sigma=0.045)], poses)
+    assert back.assigned == (0,) and back.created == ()
+    other = lmap.update(4, [_box_obs(4, (0.5, 0.0, 2.1), size=(0.3, 0.3, 0.02), sigma=0.045)], poses)
+    assert other.created == (1,)
+    assert [lm.n_observations for lm in lmap.landmarks()] == [4, 1]
+
+
+def _floor_standing_obs(kf_id: int, floor_in_front_m: float) -> ObjectObservation:
+    """A 0.4 m cube standing on the floor (z = 0, up z; world = camera frame) with a strip of
+    floor points in front of it (-y) reaching `floor_in_front_m` out, as a box's lower part catches."""
+    g = (np.arange(8) + 0.5) / 8
+    cube = np.stack(np.meshgrid(g, g, g), axis=-1).reshape(-1, 3) * 0.4 + np.array([-0.2, -0.2, 0.06])
+    gx, gy = np.meshgrid(np.linspace(-0.2, 0.2, 8), np.linspace(-0.2 - floor_in_front_m, -0.2, 16))
+    floor = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, 0.01)], axis=1)
+    pts = np.concatenate([cube, floor])
+    dist = np.array([0.7, 0.1, 0.1, 0.1])
+    return ObjectObservation(kf_id, 0, 0.9, -1, np.zeros(4), pts, pts.mean(axis=0), dist, np.full(3, 0.03))
+
+
+@pytest.mark.parametrize("band_m", [0.0, 0.05])
+def test_floor_in_front_of_an_object_is_not_part_of_its_box(band_m):
+    """With the floor known, points within `floor_band_m` of it are left out of the extent and the
+    box (of a class that is no floor class) that reached into the band extends to the floor: the
+    box centre is the cube's; without the band the floor strip drags it 15 cm forward."""
+    cfg = _cfg(up_axis="z", min_observations=1, floor_band_m=band_m, map_voxel_size_m=0.03)
+    lmap = LandmarkMap(cfg.landmarks, ("box", "chair", "table"))
+    poses = {k: np.eye(4) for k in range(3)}
+    for k in range(3):
+        lmap.update(k, [_floor_standing_obs(k, 0.6)], poses)
+    lmap.set_ground(np.array([0.0, 0.0, 1.0]), 0.0, poses)
+    (lm,) = lmap.landmarks()
+    centre_error_m = np.linalg.norm(lm.box_centre_m - np.array([0.0, 0.0, 0.2]))
+    if band_m > 0:
+        assert centre_error_m < 0.04 and lm.box_centre_m[2] - lm.extent_m[2] / 2 == pytest.approx(0.0)
+    else:
+        assert centre_error_m > 0.15
