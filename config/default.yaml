@@ -307,6 +307,7 @@ landmarks:
   min_confidence: 0.4            # landmarks less confident than this are not confirmed/exported, ratio
   up_axis: z                     # world up axis for ground-plane extents: x y z -x -y -z none (3D PCA)
   extent_percentile: 1.0         # extents span percentiles p .. 100-p along each axis, %
+  box_support_fraction: 0.5      # extent uses voxels that >= this fraction of the observations whose image holds them have in their box (0: off)
   ground_from_map: true          # at the end: up and floor from the map's horizontal surfaces (semantics/ground.py), -
   ground_normal_radius_m: 0.15   # map point normals from the 16 nearest neighbours, all within this radius, m
   ground_cone_deg: [45.0, 30.0, 20.0, 10.0, 5.0]  # up = mean of the normals within each angle of the last estimate in turn, deg

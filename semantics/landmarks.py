@@ -47,7 +47,10 @@ tens of centimetres from the mean of the centroids the gate tests against. Its o
 extent comes from the union of its observations' world points, voxelised at `map_voxel_size_m`;
 voxels included by fewer than `voxel_support_fraction` of the observations that the
 best-supported voxel has are dropped (what a box catches around its object changes with the
-view, the object stays); at most `extent_max_observations` observations, spread evenly over
+view, the object stays), and so are the voxels that fewer than `box_support_fraction` of the
+observations whose image holds them have inside their box (`_box_support`: a point of the
+object is in the box of every view that sees it, the wall beside a picture only in the oblique
+views whose box reaches past it — observations carry their keyframe's camera for this); at most `extent_max_observations` observations, spread evenly over
 its history, enter the extent (its cost stays bounded): PCA in the plane orthogonal to `up_axis` (or 3D PCA with `up_axis:
 none`), spanning the `extent_percentile` .. 100 - p percentiles on each axis. Its class
 distribution is the mean of its observations' distributions, its confidence the mean
@@ -95,6 +98,7 @@ class ObjectObservation:
     centroid_cam: np.ndarray  # (3,) m, mean of points_cam
     distribution: np.ndarray  # (C + 1,) mean class distribution of the points, background last
     sigmas_cam: np.ndarray  # (3,) m, 1-sigma of the centroid along camera x, y, z
+    camera: CameraIntrinsics | None = None  # the keyframe's camera (None: the box cannot carve the extent)
 
     @property
     def covariance_cam(self) -> np.ndarray:
@@ -199,7 +203,7 @@ def segment_objects(
         out.append(
             ObjectObservation(
                 int(observation.kf_id), cls, score, track, np.asarray(box, np.float64), p, c,
-                d / d.sum(), _centroid_sigmas(p, c, config),
+                d / d.sum(), _centroid_sigmas(p, c, config), camera,
             )
         )
     return out
@@ -302,6 +306,32 @@ def _oriented_extent(points: np.ndarray, up: np.ndarray | None, percentile: floa
     lo = np.percentile(local, percentile, axis=0)
     hi = np.percentile(local, 100 - percentile, axis=0)
     return mean + R @ ((lo + hi) / 2), hi - lo, R
+
+
+def _box_support(world_m: np.ndarray, observations: Sequence[ObjectObservation], poses: Mapping[int, np.ndarray]) -> np.ndarray:
+    """(P,) per world point: the fraction of the observations (with a camera) whose image it
+    falls in that have it inside their box (the box grown to the observation's own points, which
+    a same-object merge can take from a second box); 1 where no image holds it. A point of the
+    object is in the box of every view that sees it; the wall beside a picture or behind a chair
+    only in the views whose box reaches past the object (an oblique one)."""
+    seen = np.zeros(len(world_m))
+    boxed = np.zeros(len(world_m))
+    for o in observations:
+        cam = o.camera
+        if cam is None:
+            continue
+        T = np.asarray(poses[o.kf_id], np.float64)
+        p = (world_m - T[:3, 3]) @ T[:3, :3]  # camera frame
+        z = np.maximum(p[:, 2], 1e-9)
+        u, v = cam.fx * p[:, 0] / z + cam.cx, cam.fy * p[:, 1] / z + cam.cy
+        in_image = (p[:, 2] > 1e-6) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+        own = o.points_cam
+        uo, vo = cam.fx * own[:, 0] / own[:, 2] + cam.cx, cam.fy * own[:, 1] / own[:, 2] + cam.cy
+        x1, y1 = min(o.box_xyxy[0], uo.min()), min(o.box_xyxy[1], vo.min())
+        x2, y2 = max(o.box_xyxy[2], uo.max()), max(o.box_xyxy[3], vo.max())
+        seen += in_image
+        boxed += in_image & (u >= x1) & (u <= x2) & (v >= y1) & (v <= y2)
+    return np.where(seen > 0, boxed / np.maximum(seen, 1), 1.0)
 
 
 def _rest_on_floor(
@@ -460,6 +490,7 @@ class LandmarkMap:
         n_obs = len(tr.observations)
         k_max = self.config.extent_max_observations
         for_extent = set(np.unique(np.linspace(0, n_obs - 1, min(n_obs, k_max)).round().astype(int)).tolist())
+        extent_obs = [o for k, o in enumerate(tr.observations) if k in for_extent]
         for k, o in enumerate(tr.observations):
             T = np.asarray(poses[o.kf_id], np.float64)
             R, t = T[:3, :3], T[:3, 3]
@@ -484,6 +515,8 @@ class LandmarkMap:
             pairs = np.unique(inverse.astype(np.int64) * len(pts) + owner)  # (voxel, observation) once
             support = np.bincount(pairs // len(pts), minlength=len(world))
             keep = support >= self.config.voxel_support_fraction * support.max()
+            if self.config.box_support_fraction > 0:
+                keep &= _box_support(world, extent_obs, poses) >= self.config.box_support_fraction
             if keep.sum() >= 3:
                 world = world[keep]
         world, on_floor = self._off_floor(world)

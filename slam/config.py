@@ -354,6 +354,9 @@ class LandmarksConfig(_Section):
     voxel_support_fraction: float = Field(
         0.3, ge=0, le=1, description="a landmark's extent uses the voxels included by at least this fraction of the best-supported voxel's observations, -"
     )
+    box_support_fraction: float = Field(
+        0.5, ge=0, le=1, description="a landmark's extent uses the voxels that at least this fraction of its extent observations whose image holds them have inside their box (the wall beside a picture that an oblique view's box catches; 0: off), -"
+    )
     ground_from_map: bool = Field(
         True, description="at the end of a run the up direction and the floor come from the map's horizontal surfaces (semantics/ground.py); extents then use that up, -"
     )

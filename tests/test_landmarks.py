@@ -444,3 +444,31 @@ def test_floor_in_front_of_an_object_is_not_part_of_its_box(band_m):
         assert centre_error_m < 0.04 and lm.box_centre_m[2] - lm.extent_m[2] / 2 == pytest.approx(0.0)
     else:
         assert centre_error_m > 0.15
+
+
+def _wall_obs(kf_id: int, x_max_m: float) -> ObjectObservation:
+    """Points of a wall at 2 m depth from x = -0.3 m to `x_max_m` (a 0.6 m picture from -0.3 to
+    0.3 m, then bare wall), 0.4 m high, with the box those points project to in CAM."""
+    gx, gy = np.meshgrid(np.arange(-0.3, x_max_m + 1e-9, 0.01), np.arange(-0.2, 0.2 + 1e-9, 0.01))
+    pts = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, 2.0)], axis=1)
+    u, v = CAM.fx * pts[:, 0] / 2.0 + CAM.cx, CAM.fy * pts[:, 1] / 2.0 + CAM.cy
+    box = np.array([u.min(), v.min(), u.max(), v.max()])
+    dist = np.array([0.7, 0.1, 0.1, 0.1])
+    return ObjectObservation(kf_id, 0, 0.9, -1, box, pts, pts.mean(axis=0), dist, np.full(3, 0.03), CAM)
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.5])
+def test_wall_beside_a_picture_that_one_box_catches_is_not_its_extent(fraction):
+    """Three views of a picture; the third one's box reaches 0.3 m past it onto the wall. The wall
+    strip is in every view's image but in one box: with `box_support_fraction` 0.5 it is left out
+    of the extent (0.6 m wide, centred on the picture); without, the box is 0.9 m wide."""
+    cfg = _cfg(up_axis="-y", min_observations=1, box_support_fraction=fraction)
+    lmap = LandmarkMap(cfg.landmarks, ("picture", "chair", "table"))
+    poses = {k: np.eye(4) for k in range(3)}
+    for k in range(3):
+        lmap.update(k, [_wall_obs(k, 0.6 if k == 2 else 0.3)], poses)
+    (lm,) = lmap.landmarks()
+    if fraction > 0:
+        assert lm.extent_m[0] == pytest.approx(0.6, abs=0.04) and abs(lm.box_centre_m[0]) < 0.02
+    else:
+        assert lm.extent_m[0] > 0.8 and lm.box_centre_m[0] > 0.1
