@@ -17,7 +17,9 @@ axis, plus a partial-view term proportional to the observed extent on every axis
 
 Association (`LandmarkMap.update`): an observation, moved into the world by its keyframe's
 pose, joins a landmark of the same class when the Mahalanobis distance of the centroids under
-the sum of both covariances is inside the chi-square (3 dof) `gate_probability` quantile and
+the sum of both covariances and a partial-view term (`view_sigma_fraction` of the landmark's
+largest extent: the offset of one-sided views from the object's centre, which the mean of
+several views of the same side keeps) is inside the chi-square (3 dof) `gate_probability` quantile and
 the distance under `max_association_distance_m` — or, for partial views of large objects, when
 at least `overlap_fraction` of its points lie inside the landmark's oriented box grown by
 `box_margin_m`. The observations of one keyframe are assigned jointly (Hungarian, at most one
@@ -45,13 +47,20 @@ tens of centimetres from the mean of the centroids the gate tests against. Its o
 extent comes from the union of its observations' world points, voxelised at `map_voxel_size_m`;
 voxels included by fewer than `voxel_support_fraction` of the observations that the
 best-supported voxel has are dropped (what a box catches around its object changes with the
-view, the object stays); at most `extent_max_observations` observations, spread evenly over
+view, the object stays), and so are the voxels that fewer than `box_support_fraction` of the
+observations whose image holds them have inside their box (`_box_support`: a point of the
+object is in the box of every view that sees it, the wall beside a picture only in the oblique
+views whose box reaches past it — observations carry their keyframe's camera for this); at most `extent_max_observations` observations, spread evenly over
 its history, enter the extent (its cost stays bounded): PCA in the plane orthogonal to `up_axis` (or 3D PCA with `up_axis:
 none`), spanning the `extent_percentile` .. 100 - p percentiles on each axis. Its class
 distribution is the mean of its observations' distributions, its confidence the mean
 observation score times 1 - 0.5^n (n observations). At the end of a run `set_ground` replaces the
-up axis by the map's true vertical (semantics/ground.py) and, with a floor, lets the boxes of
-`floor_classes` whose bottom is within `floor_snap_max_m` of it reach down to it.
+up axis by the map's true vertical (semantics/ground.py) and, with a floor, leaves the points
+within `floor_band_m` of it out of the extents (the floor in front of a sofa, a door or a
+bookshelf, which the lower part of its box catches at the object's depth: it moved their box
+centres 10-20 cm towards the camera on the demo house) and lets the boxes of `floor_classes`
+whose bottom is within `floor_snap_max_m` of it, and the other boxes that reached into the band,
+reach down to it.
 """
 
 from __future__ import annotations
@@ -89,6 +98,7 @@ class ObjectObservation:
     centroid_cam: np.ndarray  # (3,) m, mean of points_cam
     distribution: np.ndarray  # (C + 1,) mean class distribution of the points, background last
     sigmas_cam: np.ndarray  # (3,) m, 1-sigma of the centroid along camera x, y, z
+    camera: CameraIntrinsics | None = None  # the keyframe's camera (None: the box cannot carve the extent)
 
     @property
     def covariance_cam(self) -> np.ndarray:
@@ -193,7 +203,7 @@ def segment_objects(
         out.append(
             ObjectObservation(
                 int(observation.kf_id), cls, score, track, np.asarray(box, np.float64), p, c,
-                d / d.sum(), _centroid_sigmas(p, c, config),
+                d / d.sum(), _centroid_sigmas(p, c, config), camera,
             )
         )
     return out
@@ -296,6 +306,32 @@ def _oriented_extent(points: np.ndarray, up: np.ndarray | None, percentile: floa
     lo = np.percentile(local, percentile, axis=0)
     hi = np.percentile(local, 100 - percentile, axis=0)
     return mean + R @ ((lo + hi) / 2), hi - lo, R
+
+
+def _box_support(world_m: np.ndarray, observations: Sequence[ObjectObservation], poses: Mapping[int, np.ndarray]) -> np.ndarray:
+    """(P,) per world point: the fraction of the observations (with a camera) whose image it
+    falls in that have it inside their box (the box grown to the observation's own points, which
+    a same-object merge can take from a second box); 1 where no image holds it. A point of the
+    object is in the box of every view that sees it; the wall beside a picture or behind a chair
+    only in the views whose box reaches past the object (an oblique one)."""
+    seen = np.zeros(len(world_m))
+    boxed = np.zeros(len(world_m))
+    for o in observations:
+        cam = o.camera
+        if cam is None:
+            continue
+        T = np.asarray(poses[o.kf_id], np.float64)
+        p = (world_m - T[:3, 3]) @ T[:3, :3]  # camera frame
+        z = np.maximum(p[:, 2], 1e-9)
+        u, v = cam.fx * p[:, 0] / z + cam.cx, cam.fy * p[:, 1] / z + cam.cy
+        in_image = (p[:, 2] > 1e-6) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+        own = o.points_cam
+        uo, vo = cam.fx * own[:, 0] / own[:, 2] + cam.cx, cam.fy * own[:, 1] / own[:, 2] + cam.cy
+        x1, y1 = min(o.box_xyxy[0], uo.min()), min(o.box_xyxy[1], vo.min())
+        x2, y2 = max(o.box_xyxy[2], uo.max()), max(o.box_xyxy[3], vo.max())
+        seen += in_image
+        boxed += in_image & (u >= x1) & (u <= x2) & (v >= y1) & (v <= y2)
+    return np.where(seen > 0, boxed / np.maximum(seen, 1), 1.0)
 
 
 def _rest_on_floor(
@@ -454,6 +490,7 @@ class LandmarkMap:
         n_obs = len(tr.observations)
         k_max = self.config.extent_max_observations
         for_extent = set(np.unique(np.linspace(0, n_obs - 1, min(n_obs, k_max)).round().astype(int)).tolist())
+        extent_obs = [o for k, o in enumerate(tr.observations) if k in for_extent]
         for k, o in enumerate(tr.observations):
             T = np.asarray(poses[o.kf_id], np.float64)
             R, t = T[:3, :3], T[:3, 3]
@@ -478,12 +515,18 @@ class LandmarkMap:
             pairs = np.unique(inverse.astype(np.int64) * len(pts) + owner)  # (voxel, observation) once
             support = np.bincount(pairs // len(pts), minlength=len(world))
             keep = support >= self.config.voxel_support_fraction * support.max()
+            if self.config.box_support_fraction > 0:
+                keep &= _box_support(world, extent_obs, poses) >= self.config.box_support_fraction
             if keep.sum() >= 3:
                 world = world[keep]
+        world, on_floor = self._off_floor(world)
         box_c, extent, R_box = _oriented_extent(world, self._up, self.config.extent_percentile)
         name = self.class_names[tr.class_id] if tr.class_id < len(self.class_names) else str(tr.class_id)
-        if self._floor_m is not None and self._up is not None and name in self._floor_classes:
-            box_c, extent = _rest_on_floor(box_c, extent, R_box[:, 2], self._floor_m, self.config.floor_snap_max_m)
+        if self._floor_m is not None and self._up is not None:
+            if name in self._floor_classes:
+                box_c, extent = _rest_on_floor(box_c, extent, R_box[:, 2], self._floor_m, self.config.floor_snap_max_m)
+            elif on_floor:
+                box_c, extent = _rest_on_floor(box_c, extent, R_box[:, 2], self._floor_m, 2 * self.config.floor_band_m)
         yaw = 0.0
         if self._up is not None:
             e1, e2 = _horizontal_basis(self._up / np.linalg.norm(self._up))
@@ -500,6 +543,26 @@ class LandmarkMap:
         tr.poses_used = {o.kf_id: np.array(poses[o.kf_id], np.float64) for o in tr.observations}
         tr.position_used = None if graph_position is None else centroid.copy()
 
+    def _view_bias_m2(self, lm: Landmark) -> np.ndarray:
+        """(3, 3) m^2: what the mean of a landmark's observation centroids keeps of their
+        partial-view offsets (each one-sided view's centroid sits off the object's centre by a
+        part of its size, the same part again when the next keyframe sees the same side):
+        `view_sigma_fraction` of its largest extent on every axis, not divided by the views."""
+        s = self.config.view_sigma_fraction * float(np.max(lm.extent_m))
+        return np.eye(3) * s * s
+
+    def _off_floor(self, world: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The world points more than `floor_band_m` above the floor (all without a floor, or when
+        fewer than 3 are left) and whether any were in the band: the floor in front of a sofa or
+        under a desk, which a box's lower part catches at the object's depth, is not the object."""
+        band = self.config.floor_band_m
+        if self._floor_m is None or self._up is None or band <= 0 or len(world) == 0:
+            return world, False
+        above = world @ (self._up / np.linalg.norm(self._up)) - self._floor_m > band
+        if above.sum() < 3:
+            return world, False
+        return world[above], bool(not above.all())
+
     def _inside_fraction(self, points_m: np.ndarray, lm: Landmark) -> float:
         """Fraction of world points inside the landmark's box grown by `box_margin_m`."""
         if len(points_m) == 0:
@@ -514,7 +577,7 @@ class LandmarkMap:
         the landmark's box, else inf."""
         d = c_w - lm.gate_centroid_m
         if np.linalg.norm(d) <= self.config.max_association_distance_m:
-            m2 = float(d @ np.linalg.solve(S + lm.covariance_m2, d))
+            m2 = float(d @ np.linalg.solve(S + lm.covariance_m2 + self._view_bias_m2(lm), d))
             if m2 <= self._gate:
                 return m2
         reach = np.linalg.norm(lm.extent_m) / 2 + self.config.box_margin_m + self.config.max_association_distance_m
