@@ -3,9 +3,13 @@
     python benchmarks/redkitchen.py [--out runs/bench-redkitchen] [--set key=value ...]
 
 Runs the same code as `slam run --dataset ../shared/data/7scenes-redkitchen --detector none`
-in-process, then evaluates the trajectory (ATE RMSE after SE(3) alignment, as `evo_ape -a`) and
-the loops (true when the ground-truth poses are within 0.75 m and 45 deg). Targets: ATE <= 3.0 cm,
-the closing loop (frames ~960-999 back to 0-50) accepted, no false loop accepted, >= 30 frames/s
+in-process, then evaluates the trajectory against both pseudo ground truths of these frames
+(ATE RMSE after SE(3) alignment, as `evo_ape -a`, after Sim(3) with its scale, and RPE): the
+KinectFusion poses (the run's groundtruth.tum) and the COLMAP SfM poses `pgt-sfm.tum` of
+Brachmann et al. (ICCV 2021, see the data folder's README), and the loops (true when the
+KinectFusion poses are within 0.75 m and 45 deg). Targets (issue 19): ATE <= 1.2 cm against
+pgt-sfm.tum, <= 5.0 cm against the KinectFusion poses (which cannot see below about 5 cm), the
+closing loop (frames ~960-999 back to 0-50) accepted, no false loop accepted, >= 30 frames/s
 end to end, peak memory < 2 GB. Prints a table and exits 1 when a target is missed.
 """
 
@@ -37,7 +41,7 @@ def main() -> int:
     from slam.config import load_config
     from slam.evaluation.loops import evaluate_loops
     from slam.evaluation.report import read_loops_csv
-    from slam.evaluation.trajectory import evaluate_trajectory
+    from slam.evaluation.references import format_reference_table, score_against
     from slam.pipeline import run_pipeline
     from slam.sources import open_dataset
     from slam.trajectory import read_tum
@@ -49,8 +53,11 @@ def main() -> int:
     report = json.loads((args.out / "report.json").read_text())
     est = read_tum(args.out / "trajectory.tum")
     gt = read_tum(args.out / "groundtruth.tum")
-    metrics = evaluate_trajectory(est, gt, cfg.evaluation.association_max_dt_s)
-    sim3 = evaluate_trajectory(est, gt, cfg.evaluation.association_max_dt_s, with_scale=True)
+    scores = [score_against(est, gt, "KinectFusion (groundtruth.tum)", cfg.evaluation)]
+    sfm_path = args.data / "pgt-sfm.tum"
+    if sfm_path.is_file():
+        scores.append(score_against(est, read_tum(sfm_path), "COLMAP SfM (pgt-sfm.tum)", cfg.evaluation))
+    print(format_reference_table(scores))
     ev = evaluate_loops(read_loops_csv(args.out / "loops.csv"), read_tum(args.out / "keyframes.tum"), gt, cfg.evaluation)
 
     closing = [
@@ -58,11 +65,15 @@ def main() -> int:
     ]
     fps = report["frames_per_second"]
     mem = report["peak_memory_mb"]
-    rows = [
-        ("ATE RMSE", f"{metrics.ate_rmse_m * 100:.2f} cm", metrics.ate_rmse_m <= 0.030, "<= 3.0 cm"),
-        ("ATE max", f"{metrics.ate_max_m * 100:.2f} cm", True, ""),
-        ("ATE RMSE after Sim(3) alignment", f"{sim3.ate_rmse_m * 100:.2f} cm (scale {sim3.scale:.3f})", True, ""),
-        ("RPE (1 frame) trans", f"{metrics.rpe_trans_rmse_m * 1000:.2f} mm", True, ""),
+    rows = []
+    for score, limit_cm in zip(scores, (5.0, 1.2)):
+        se3, sim3 = score.se3, score.sim3
+        rows += [
+            (f"ATE RMSE vs {score.name}", f"{se3.ate_rmse_m * 100:.2f} cm", se3.ate_rmse_m * 100 <= limit_cm, f"<= {limit_cm} cm"),
+            ("  after Sim(3) alignment", f"{sim3.ate_rmse_m * 100:.2f} cm (scale {sim3.scale:.3f})", True, ""),
+            ("  ATE max / RPE (1 frame) trans", f"{se3.ate_max_m * 100:.2f} cm / {se3.rpe_trans_rmse_m * 1000:.2f} mm", True, ""),
+        ]
+    rows += [
         ("closing loop (940+ -> 0..60) accepted", f"{len(closing)}", len(closing) >= 1, ">= 1"),
         ("loops accepted / rejected", f"{report['loops']['accepted']} / {report['loops']['rejected']}", True, ""),
         ("false loops accepted", f"{ev.false_positives}", ev.false_positives == 0, "0"),
@@ -75,6 +86,9 @@ def main() -> int:
         ("odometry by method", json.dumps(report["odometry"]["frames_by_method"]), True, ""),
         ("ms per frame by stage", json.dumps(report["stage_ms_per_frame"]), True, ""),
     ]
+    from compare import machine  # benchmarks/compare.py: CPU model, cores, memory
+
+    print(f"machine: {machine()}")
     ok = True
     for name, value, passed, target in rows:
         mark = "" if not target else ("PASS" if passed else "FAIL")

@@ -295,16 +295,26 @@ app.add_typer(eval_app, name="eval")
 @eval_app.command("traj")
 def eval_traj(
     est: Path = typer.Argument(..., help="Estimated trajectory, TUM format."),
-    gt: Path = typer.Argument(..., help="Ground-truth trajectory, TUM format."),
-    sim3: bool = typer.Option(False, "--sim3", help="Align with scale (Sim(3)) instead of SE(3)."),
+    gt: Optional[Path] = typer.Argument(None, help="Ground-truth trajectory, TUM format (or give one or more with --gt)."),
+    gts: Optional[List[Path]] = typer.Option(None, "--gt", help="A reference trajectory, TUM format (repeatable): one table row per reference."),
+    sim3: bool = typer.Option(False, "--sim3", help="Align with scale (Sim(3)) instead of SE(3) (one reference; the table shows both)."),
     config: Optional[List[Path]] = ConfigOpt,
     set_: Optional[List[str]] = SetOpt,
 ) -> None:
-    """ATE RMSE after Umeyama alignment (as `evo_ape tum GT EST -a`) and RPE; stamps associated like the TUM tools."""
+    """ATE RMSE after Umeyama alignment (as `evo_ape tum GT EST -a`) and RPE; stamps associated like the TUM tools. With --gt (repeatable): one row per reference, ATE SE(3), ATE Sim(3) and scale, RPE."""
+    from slam.errors import InputError
     from slam.evaluation.report import evaluate_trajectory_files, format_trajectory_metrics
 
     cfg = _config(config, set_)
-    typer.echo(format_trajectory_metrics(evaluate_trajectory_files(est, gt, cfg.evaluation, with_scale=sim3)))
+    refs = ([gt] if gt is not None else []) + list(gts or [])
+    if not refs:
+        raise InputError(est, "no reference trajectory: give GT or --gt FILE (repeatable)")
+    if gt is not None and not gts:
+        typer.echo(format_trajectory_metrics(evaluate_trajectory_files(est, gt, cfg.evaluation, with_scale=sim3)))
+        return
+    from slam.evaluation.references import format_reference_table, score_files
+
+    typer.echo(format_reference_table(score_files(est, refs, cfg.evaluation)))
 
 
 @eval_app.command("loops")

@@ -282,3 +282,55 @@ def test_cli_errors_are_one_line(kitchen_gt: Trajectory, tmp_path: Path) -> None
     res = run_slam("eval", "traj", tmp_path / "far.tum", run / "keyframes.tum")
     assert res.returncode == 2 and res.stderr.startswith("error: ") and res.stderr.count("\n") == 1
     assert "only 0 of 2" in res.stderr
+
+
+def _circle_walk(n: int = 120) -> Trajectory:
+    """A camera going once round a 1.5 m circle at 30 Hz, looking at its centre, bobbing 10 cm."""
+    a = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, 3] = np.stack([1.5 * np.cos(a), 1.5 * np.sin(a), 0.1 * np.sin(3.0 * a)], axis=1)
+    T[:, :3, :3] = Rotation.from_euler("zx", np.stack([a + np.pi / 2, np.full(n, 0.2)], axis=1)).as_matrix()
+    return Trajectory(np.arange(n) / 30.0, T)
+
+
+def test_cli_eval_traj_two_references(tmp_path: Path) -> None:
+    """`--gt A --gt B`: one row per reference in the given order, each with its own SE(3) ATE,
+    Sim(3) ATE and scale; reference B is the walk 12 % larger (a reference with another scale)."""
+    truth = _circle_walk()
+    rng = np.random.default_rng(3)
+    G = np.eye(4)
+    G[:3, :3] = Rotation.from_euler("xyz", [0.2, -0.4, 1.1]).as_matrix()
+    G[:3, 3] = [0.5, -2.0, 0.3]
+    est_T = G @ truth.T_world_cam
+    est_T[:, :3, 3] += rng.normal(0.0, 0.004, (len(truth), 3))
+    big = truth.T_world_cam.copy()
+    big[:, :3, 3] *= 1.12
+    write_tum(tmp_path / "est.tum", Trajectory(truth.stamps_s.copy(), est_T))
+    write_tum(tmp_path / "a.tum", truth)
+    write_tum(tmp_path / "b.tum", Trajectory(truth.stamps_s.copy(), big))
+
+    res = run_slam("eval", "traj", tmp_path / "est.tum", "--gt", tmp_path / "a.tum", "--gt", tmp_path / "b.tum")
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    assert lines[0].split()[:3] == ["reference", "matched", "ATE"]
+    rows = [ln.split() for ln in lines[1:3]]
+    assert [Path(r[0]).name for r in rows] == ["a.tum", "b.tum"]
+    est = read_tum(tmp_path / "est.tum")
+    for row, ref in zip(rows, ("a.tum", "b.tum")):
+        gt = read_tum(tmp_path / ref)
+        se3 = evaluate_trajectory(est, gt, EVAL.association_max_dt_s)
+        sim3 = evaluate_trajectory(est, gt, EVAL.association_max_dt_s, with_scale=True)
+        assert row[1] == "120"
+        assert float(row[2]) == pytest.approx(se3.ate_rmse_m * 100, abs=6e-4)
+        assert float(row[3]) == pytest.approx(sim3.ate_rmse_m * 100, abs=6e-4)
+        assert float(row[4]) == pytest.approx(sim3.scale, abs=6e-5)
+    assert float(rows[0][2]) < 1.0 < float(rows[1][2])  # the 12 % larger reference: 10 cm off in SE(3)
+    assert float(rows[1][3]) < 1.0 and float(rows[1][4]) == pytest.approx(1.12, abs=0.01)
+
+    # the positional form with one --gt more is the same table; a missing reference is one line
+    res2 = run_slam("eval", "traj", tmp_path / "est.tum", tmp_path / "a.tum", "--gt", tmp_path / "b.tum")
+    assert res2.returncode == 0 and res2.stdout == res.stdout
+    res = run_slam("eval", "traj", tmp_path / "est.tum", "--gt", tmp_path / "a.tum", "--gt", tmp_path / "none.tum")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "none.tum" in res.stderr
+    res = run_slam("eval", "traj", tmp_path / "est.tum")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "no reference trajectory" in res.stderr
