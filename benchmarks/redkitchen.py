@@ -38,15 +38,14 @@ def main() -> int:
 
     import numpy as np
 
-    from slam.config import load_config
     from slam.evaluation.loops import evaluate_loops
     from slam.evaluation.report import read_loops_csv
     from slam.evaluation.references import format_reference_table, score_against
     from slam.pipeline import run_pipeline
-    from slam.sources import open_dataset
+    from slam.sources import load_source_config, open_dataset
     from slam.trajectory import read_tum
 
-    cfg = load_config([], args.sets)
+    cfg = load_source_config(args.data, [], args.sets)  # with config/7scenes.yaml, as `slam run`
     source = open_dataset(args.data, cfg)
     summary = run_pipeline(source, cfg, args.out, overwrite=True, progress=sys.stderr.isatty())
     print(summary)

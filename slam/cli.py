@@ -21,14 +21,16 @@ ConfigOpt = typer.Option(None, "--config", "-c", help="YAML file(s) overriding c
 SetOpt = typer.Option(None, "--set", help="Override one key: section.key=value (repeatable).")
 
 
-def _config(config: Optional[List[Path]], overrides: Optional[List[str]], **topics: Optional[str]):
-    from slam.config import load_config
+def _config(config: Optional[List[Path]], overrides: Optional[List[str]], path: Optional[Path] = None, **topics: Optional[str]):
+    """The configuration: default.yaml, the sensor file of the sequence at `path` (7-Scenes:
+    config/7scenes.yaml), --config files, --set overrides (topic options as source.* sets)."""
+    from slam.sources import load_source_config
 
     sets = list(overrides or [])
     for name, value in topics.items():
         if value:
             sets.append(f"source.{name}={value}")
-    return load_config(config or [], sets)
+    return load_source_config(path, config or [], sets)
 
 
 @app.command()
@@ -41,9 +43,10 @@ def info(
     info_topic: Optional[str] = typer.Option(None, help="CameraInfo topic (bags)."),
 ) -> None:
     """Describe a sequence: format, topics, frames, resolution, intrinsics, depth units, duration, ground truth."""
+    from frontend.features import colour_camera
     from slam.sources import open_source
 
-    cfg = _config(config, set_, rgb_topic=rgb_topic, depth_topic=depth_topic, info_topic=info_topic)
+    cfg = _config(config, set_, path, rgb_topic=rgb_topic, depth_topic=depth_topic, info_topic=info_topic)
     src = open_source(path, cfg)
     i = src.info()
     cam = i.camera
@@ -60,6 +63,10 @@ def info(
             ("resolution", f"{cam.width}x{cam.height}"),
             ("intrinsics", f"fx={cam.fx:g} fy={cam.fy:g} cx={cam.cx:g} cy={cam.cy:g} (from {i.camera_origin})"),
         ]
+        colour = colour_camera(cam, cfg.features)
+        if colour != cam:
+            rows[-1] = ("depth intrinsics", rows[-1][1])
+            rows.append(("colour intrinsics", f"fx={colour.fx:g} fy={colour.fy:g} cx={colour.cx:g} cy={colour.cy:g} (features.colour_focal_scale {cfg.features.colour_focal_scale:g})"))
     rows += [
         ("depth", i.depth_encoding),
         ("depth registered", "yes (to the colour camera)" if src.depth_registered else "no (colour and depth cameras not aligned)"),
@@ -95,7 +102,7 @@ def convert(
         raise typer.BadParameter("--format must be ros1 or ros2")
     if rgb_format not in ("jpeg", "png"):
         raise typer.BadParameter("--rgb-format must be jpeg or png")
-    cfg = _config(config, set_)
+    cfg = _config(config, set_, src)
     source = open_source(src, cfg)
     n = write_bag(source, out, format=format, compressed=compressed, storage=storage, rgb_format=rgb_format, overwrite=overwrite)
     typer.echo(f"wrote {n} frames to {out}")
@@ -120,7 +127,7 @@ def perturb(
     if format not in ("tum", "ros1", "ros2"):
         raise typer.BadParameter("--format must be tum, ros1 or ros2")
     faults = [parse_fault(f) for f in fault]
-    n = write_perturbed(open_source(src, _config(config, set_)), out, faults, fmt=format, seed=seed, overwrite=overwrite)
+    n = write_perturbed(open_source(src, _config(config, set_, src)), out, faults, fmt=format, seed=seed, overwrite=overwrite)
     typer.echo(f"wrote {n} frames with {', '.join(str(f) for f in faults)} to {out}")
 
 
@@ -147,7 +154,7 @@ def run(
         raise typer.BadParameter("give exactly one of --bag and --dataset")
     if detector is not None:
         set_ = [*(set_ or []), f"semantics.detector={detector}"]
-    cfg = _config(config, set_, rgb_topic=rgb_topic, depth_topic=depth_topic, info_topic=info_topic)
+    cfg = _config(config, set_, dataset, rgb_topic=rgb_topic, depth_topic=depth_topic, info_topic=info_topic)
     source = open_bag(bag, cfg) if bag is not None else open_dataset(dataset, cfg)
     summary = run_pipeline(source, cfg, out, overwrite=overwrite, progress=sys.stderr.isatty(), rerun=rerun, rerun_spawn=rerun_spawn)
     typer.echo(summary)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from slam.config import load_config
+from slam.errors import InputError
 from slam.sources import open_source
 
 from .bagtools import BagBuilder, simple_rgbd
@@ -100,7 +101,12 @@ def test_no_intrinsics_anywhere(tmp_path, ros1, redkitchen):
     folder.mkdir()
     for ext in ("color.jpg", "depth.png", "pose.txt"):
         shutil.copy(redkitchen / f"frame-000000.{ext}", folder / f"frame-000000.{ext}")
-    assert_one_line_error(run_slam("info", folder), str(folder), "camera-intrinsics.txt")
+    with pytest.raises(InputError, match="camera-intrinsics.txt"):  # no intrinsics anywhere
+        open_source(folder, load_config())
+    # the CLI applies config/7scenes.yaml to 7-Scenes folders: its nominal K is the fallback
+    res = run_slam("info", folder)
+    assert res.returncode == 0, res.stderr
+    assert "depth intrinsics   fx=585 fy=585 cx=320 cy=240 (from config)" in res.stdout
 
 
 def test_colour_and_depth_of_different_sizes(tmp_path, ros1, redkitchen):

@@ -24,6 +24,21 @@ def test_sensor_file_and_set_override():
     assert cfg.source.max_frames == 12
 
 
+def test_sevenscenes_folders_get_their_sensor_file(redkitchen, tmp_path):
+    """config/7scenes.yaml (colour focal 525.5 px of 585) under --config files and --set."""
+    from slam.sources import load_source_config, sensor_config_files
+
+    assert sensor_config_files(redkitchen) == [CONFIG_DIR / "7scenes.yaml"]
+    assert sensor_config_files(tmp_path) == [] and sensor_config_files(tmp_path / "x.bag") == []
+    cfg = load_source_config(redkitchen)
+    assert cfg.features.colour_focal_scale * 585.0 == pytest.approx(525.5, abs=0.1)
+    assert load_source_config(tmp_path).features.colour_focal_scale == 1.0
+    mine = tmp_path / "mine.yaml"
+    mine.write_text("features: {colour_focal_scale: 0.91}\n")
+    assert load_source_config(redkitchen, [mine]).features.colour_focal_scale == 0.91
+    assert load_source_config(redkitchen, [mine], ["features.colour_focal_scale=1.0"]).features.colour_focal_scale == 1.0
+
+
 def test_every_sensor_file_is_valid():
     for name in ("7scenes", "kinect", "tum-freiburg1", "tum-freiburg2", "tum-freiburg3"):
         cfg = load_config([CONFIG_DIR / f"{name}.yaml"])

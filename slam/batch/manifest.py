@@ -25,6 +25,7 @@ from typing import Any, Sequence
 import yaml
 
 from slam.config import CONFIG_DIR, SlamConfig, load_config
+from slam.sources import sensor_config_files
 from slam.errors import InputError
 
 ENTRY_KEYS = {"path", "name", "config", "set", "detector", "frames"}
@@ -155,6 +156,6 @@ def expand_inputs(
                 k += 1
                 name = f"{stem}-{k}"
             taken.add(name)
-        cfg = load_config([*config_files, *files], [*overrides, *sets])
+        cfg = load_config([*sensor_config_files(path), *config_files, *files], [*overrides, *sets])
         items.append(BatchItem(name, path, cfg))
     return items

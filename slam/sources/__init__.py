@@ -5,11 +5,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from slam.config import SlamConfig
+from slam.config import CONFIG_DIR, SlamConfig, load_config
 from slam.errors import InputError
 from slam.sources.base import Source
 
-__all__ = ["Source", "open_source", "open_bag", "open_dataset"]
+__all__ = ["Source", "open_source", "open_bag", "open_dataset", "sensor_config_files", "load_source_config"]
 
 
 def _is_bag(path: Path) -> bool:
@@ -55,3 +55,19 @@ def open_source(path: str | Path, config: SlamConfig) -> Source:
     if path.is_file():
         raise InputError(path, "not a bag (.bag, .db3, .mcap) and not a dataset folder")
     return open_dataset(path, config)
+
+
+def sensor_config_files(path: str | Path) -> list[Path]:
+    """The sensor configuration a sequence is run with by default, under the user's files:
+    `config/7scenes.yaml` (the colour camera's calibration) for a 7-Scenes folder, else none."""
+    from slam.sources.sevenscenes import is_sevenscenes
+
+    path = Path(path)
+    return [CONFIG_DIR / "7scenes.yaml"] if is_sevenscenes(path) else []
+
+
+def load_source_config(path: str | Path | None, files=(), overrides=()) -> SlamConfig:
+    """`load_config` for running `path`: default.yaml, then the sequence's sensor file
+    (`sensor_config_files`), then `files`, then the `section.key=value` overrides."""
+    sensor = sensor_config_files(path) if path is not None and Path(path).is_dir() else []
+    return load_config([*sensor, *files], list(overrides))
