@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 
 import cv2
@@ -125,4 +126,5 @@ def test_depth_registration_decides_the_depth_residual(tmp_path, redkitchen):
         back = open_bag(bag, cfg)
         assert back.depth_topic == topic and back.depth_registered is src.depth_registered
     info = run_slam("info", redkitchen)
-    assert info.returncode == 0 and "depth registered  no (colour and depth cameras not aligned)" in info.stdout
+    assert info.returncode == 0  # the table's key column is as wide as its longest key
+    assert re.search(r"^depth registered +no \(colour and depth cameras not aligned\)$", info.stdout, re.M)
