@@ -63,10 +63,11 @@ def info(
             ("resolution", f"{cam.width}x{cam.height}"),
             ("intrinsics", f"fx={cam.fx:g} fy={cam.fy:g} cx={cam.cx:g} cy={cam.cy:g} (from {i.camera_origin})"),
         ]
-        colour = colour_camera(cam, cfg.features)
+        colour = i.colour_camera or colour_camera(cam, cfg.features)
         if colour != cam:
+            origin = i.colour_camera_origin if i.colour_camera else f"features.colour_focal_scale {cfg.features.colour_focal_scale:g}"
             rows[-1] = ("depth intrinsics", rows[-1][1])
-            rows.append(("colour intrinsics", f"fx={colour.fx:g} fy={colour.fy:g} cx={colour.cx:g} cy={colour.cy:g} (features.colour_focal_scale {cfg.features.colour_focal_scale:g})"))
+            rows.append(("colour intrinsics", f"fx={colour.fx:g} fy={colour.fy:g} cx={colour.cx:g} cy={colour.cy:g} (from {origin})"))
     rows += [
         ("depth", i.depth_encoding),
         ("depth registered", "yes (to the colour camera)" if src.depth_registered else "no (colour and depth cameras not aligned)"),
@@ -95,6 +96,7 @@ def convert(
     set_: Optional[List[str]] = SetOpt,
 ) -> None:
     """Write any source as a bag with colour, depth and camera_info topics (and ground truth if any)."""
+    from frontend.features import colour_camera
     from slam.sources import open_source
     from slam.sources.bag_writer import write_bag
 
@@ -104,7 +106,9 @@ def convert(
         raise typer.BadParameter("--rgb-format must be jpeg or png")
     cfg = _config(config, set_, src)
     source = open_source(src, cfg)
-    n = write_bag(source, out, format=format, compressed=compressed, storage=storage, rgb_format=rgb_format, overwrite=overwrite)
+    # unregistered depth with its own colour camera (7-Scenes: config/7scenes.yaml): two CameraInfos
+    colour = source.colour_camera or colour_camera(source.camera, cfg.features)
+    n = write_bag(source, out, format=format, compressed=compressed, storage=storage, rgb_format=rgb_format, overwrite=overwrite, colour_camera=colour)
     typer.echo(f"wrote {n} frames to {out}")
 
 
@@ -148,7 +152,7 @@ def run(
 ) -> None:
     """Run the pipeline on a sequence and write trajectory, report and configuration into OUT."""
     from slam.pipeline import run_pipeline
-    from slam.sources import open_bag, open_dataset
+    from slam.sources import open_bag, open_dataset, with_source_colour_camera
 
     if (bag is None) == (dataset is None):
         raise typer.BadParameter("give exactly one of --bag and --dataset")
@@ -156,6 +160,7 @@ def run(
         set_ = [*(set_ or []), f"semantics.detector={detector}"]
     cfg = _config(config, set_, dataset, rgb_topic=rgb_topic, depth_topic=depth_topic, info_topic=info_topic)
     source = open_bag(bag, cfg) if bag is not None else open_dataset(dataset, cfg)
+    cfg = with_source_colour_camera(cfg, source)  # a bag's colour CameraInfo beside its depth one
     summary = run_pipeline(source, cfg, out, overwrite=overwrite, progress=sys.stderr.isatty(), rerun=rerun, rerun_spawn=rerun_spawn)
     typer.echo(summary)
 

@@ -99,6 +99,8 @@ class SourceInfo:
     unpaired_rgb: int = 0
     unpaired_depth: int = 0
     extra: dict = field(default_factory=dict)
+    colour_camera: CameraIntrinsics | None = None  # the colour camera where it is not `camera` (the depth one)
+    colour_camera_origin: str = ""
 
 
 # --- values passed between frontend, backend and the pipeline -------------------------------

@@ -58,7 +58,9 @@ def test_convert_full_sequence_and_read_back(tmp_path, redkitchen, fmt, compress
     assert fields["format"] == fmt
     assert fields["frames"] == "1000"
     assert fields["resolution"] == "640x480"
-    assert fields["intrinsics"].startswith("fx=585 fy=585 cx=320 cy=240")
+    # two CameraInfos: the depth camera's (the dataset's K) and the colour camera's (config/7scenes.yaml)
+    assert fields["depth intrinsics"].startswith("fx=585 fy=585 cx=320 cy=240 (from camera_info /camera/depth/camera_info)")
+    assert fields["colour intrinsics"].startswith("fx=525.505 fy=525.505 cx=320 cy=240 (from camera_info /camera/rgb/camera_info)")
     assert fields["ground truth"] == "yes"
     assert ("compressedDepth" in fields["depth"]) == compressed
     assert _assert_same_frames(redkitchen, out, exact_colour=not compressed) == 1000
@@ -89,3 +91,39 @@ def test_convert_refuses_to_overwrite(tmp_path, redkitchen):
     assert out.stat().st_size == size  # the existing bag is untouched
     assert run_slam("convert", redkitchen, out, "--set", "source.max_frames=5", "--overwrite").returncode == 0
     assert len(open_source(out, load_config())) == 5
+
+
+@pytest.mark.parametrize("fmt", ["ros1", "ros2"])
+def test_unregistered_depth_bag_carries_two_cameras(tmp_path, redkitchen, fmt):
+    """`slam convert` of 7-Scenes writes the colour camera (config/7scenes.yaml) on
+    /camera/rgb/camera_info and the depth camera on /camera/depth/camera_info; the bag source
+    lifts depth with the depth one, `with_source_colour_camera` makes the colour one the
+    features' camera, and `slam info` shows both. A registered source keeps one CameraInfo."""
+    from slam.sources import load_source_config, open_dataset, with_source_colour_camera
+    from slam.sources.bag_writer import write_bag
+
+    suffix = ".bag" if fmt == "ros1" else ""
+    out = tmp_path / f"two-{fmt}{suffix}"
+    res = run_slam("convert", redkitchen, out, "--format", fmt, "--set", "source.max_frames=4")
+    assert res.returncode == 0, res.stderr
+    bag = open_source(out, load_config())
+    assert bag.depth_info_topic == "/camera/depth/camera_info" and bag.depth_registered is False
+    assert (bag.camera.fx, bag.camera.cx) == (585.0, 320.0)
+    expected = load_source_config(redkitchen).features.colour_focal_scale
+    assert bag.colour_camera is not None and bag.colour_camera.fx == pytest.approx(585.0 * expected)
+    cfg = with_source_colour_camera(load_config(), bag)
+    assert cfg.features.colour_focal_scale == pytest.approx(expected)
+    mine = load_config(overrides=["features.colour_focal_scale=0.95"])
+    assert with_source_colour_camera(mine, bag).features.colour_focal_scale == 0.95  # the user's stays
+    fields = _info_fields(run_slam("info", out).stdout)
+    assert fields["depth intrinsics"] == "fx=585 fy=585 cx=320 cy=240 (from camera_info /camera/depth/camera_info)"
+    assert fields["colour intrinsics"].startswith("fx=525.5")
+    assert "/camera/depth/camera_info" not in fields["other topics"]
+
+    registered = open_dataset(redkitchen, load_config(overrides=["source.max_frames=2"]))
+    registered.depth_registered = True  # as a TUM folder: one camera, one CameraInfo
+    one = tmp_path / f"one-{fmt}{suffix}"
+    write_bag(registered, one, format=fmt, colour_camera=bag.colour_camera)
+    back = open_source(one, load_config())
+    assert back.colour_camera is None and back.camera.fx == 585.0
+    assert with_source_colour_camera(load_config(), back).features.colour_focal_scale == 1.0

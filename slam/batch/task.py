@@ -44,11 +44,11 @@ def _run(item: BatchItem, run_dir: Path) -> tuple[str, str]:
     """Run the pipeline; (status, one-line error or "")."""
     from slam.errors import InputError
     from slam.pipeline import RunStopped, run_pipeline
-    from slam.sources import open_source
+    from slam.sources import open_source, with_source_colour_camera
 
     try:
         source = open_source(item.path, item.config)
-        run_pipeline(source, item.config, run_dir, overwrite=True, progress=False)
+        run_pipeline(source, with_source_colour_camera(item.config, source), run_dir, overwrite=True, progress=False)
     except InputError as exc:
         return STATUS_FAILED, f"error: {exc}"
     except RunStopped as exc:

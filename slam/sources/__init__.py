@@ -71,3 +71,16 @@ def load_source_config(path: str | Path | None, files=(), overrides=()) -> SlamC
     (`sensor_config_files`), then `files`, then the `section.key=value` overrides."""
     sensor = sensor_config_files(path) if path is not None and Path(path).is_dir() else []
     return load_config([*sensor, *files], list(overrides))
+
+
+def with_source_colour_camera(config: SlamConfig, source: Source) -> SlamConfig:
+    """The configuration with the source's own colour camera (a bag's colour CameraInfo beside
+    the depth camera's): `features.colour_focal_scale` = colour fx / depth fx, which
+    frontend.features.colour_camera applies (same principal point, zero baseline). A scale the
+    configuration already sets (not 1) stays."""
+    colour = source.colour_camera
+    if colour is None or config.features.colour_focal_scale != 1.0:
+        return config
+    scale = colour.fx / source.camera.fx
+    features = config.features.model_copy(update={"colour_focal_scale": scale})
+    return config.model_copy(update={"features": features})

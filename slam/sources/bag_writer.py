@@ -17,14 +17,17 @@ import numpy as np
 from slam.errors import InputError
 from slam.sources.base import Source, depth_m_to_mm
 from slam.sources.ros_messages import encode_colour, encode_compressed_depth_png
+from slam.types import CameraIntrinsics
 from slam.trajectory import poses_at, pose_to_tum_row
 
 RGB_TOPIC = "/camera/rgb/image_raw"
 DEPTH_TOPIC = "/camera/depth_registered/image_raw"
 UNREGISTERED_DEPTH_TOPIC = "/camera/depth/image_raw"  # a source whose depth is not registered (7-Scenes)
 INFO_TOPIC = "/camera/rgb/camera_info"
+DEPTH_INFO_TOPIC = "/camera/depth/camera_info"  # openni: the depth camera's own, beside unregistered depth
 GT_TOPIC = "/ground_truth/pose"
 CAMERA_FRAME = "camera_rgb_optical_frame"
+DEPTH_FRAME = "camera_depth_optical_frame"
 
 
 def _remove(path: Path) -> None:
@@ -32,6 +35,17 @@ def _remove(path: Path) -> None:
         shutil.rmtree(path)
     elif path.exists():
         path.unlink()
+
+
+def _camera_info(Info, Roi, header, cam: CameraIntrinsics, ros1: bool):
+    """A sensor_msgs/CameraInfo of the pinhole `cam`, no distortion."""
+    K = np.array([cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1], dtype=np.float64)
+    P = np.array([cam.fx, 0, cam.cx, 0, 0, cam.fy, cam.cy, 0, 0, 0, 1, 0], dtype=np.float64)
+    R = np.eye(3).reshape(-1)
+    D = np.zeros(5)
+    cal = {"D": D, "K": K, "R": R, "P": P} if ros1 else {"d": D, "k": K, "r": R, "p": P}
+    return Info(header=header, height=cam.height, width=cam.width, distortion_model="plumb_bob",
+                binning_x=0, binning_y=0, roi=Roi(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False), **cal)
 
 
 def write_bag(
@@ -44,10 +58,13 @@ def write_bag(
     rgb_format: str = "jpeg",
     overwrite: bool = False,
     damage: Callable[[int, bytes], bytes] | None = None,
+    colour_camera: CameraIntrinsics | None = None,
 ) -> int:
     """Write `source` to `out` (a .bag file for ros1; a bag folder for ros2). Returns frames written.
     `damage(frame_index, serialised_message)`, used by `slam perturb`, may alter the bytes of
-    each image message before it is written."""
+    each image message before it is written. `colour_camera`: the colour camera where it is not
+    the source's (depth) camera and depth is not registered: then the colour CameraInfo carries
+    it and DEPTH_INFO_TOPIC the source's camera, as openni drivers publish them."""
     from rosbags.typesys import Stores, get_typestore
 
     out = Path(out)
@@ -85,7 +102,9 @@ def write_bag(
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         writer = Writer(tmp, version=9, storage_plugin=plugin)
 
-    cam = source.camera
+    depth_cam = source.camera
+    two_cameras = colour_camera is not None and colour_camera != depth_cam and not source.depth_registered
+    cam = colour_camera if two_cameras else depth_cam
     gt = source.ground_truth
     count = 0
     try:
@@ -97,14 +116,10 @@ def write_bag(
         c_rgb = writer.add_connection(rgb_topic, img_type, typestore=ts)
         c_depth = writer.add_connection(depth_topic, img_type, typestore=ts)
         c_info = writer.add_connection(INFO_TOPIC, "sensor_msgs/msg/CameraInfo", typestore=ts)
+        c_depth_info = writer.add_connection(DEPTH_INFO_TOPIC, "sensor_msgs/msg/CameraInfo", typestore=ts) if two_cameras else None
         c_gt = writer.add_connection(GT_TOPIC, "geometry_msgs/msg/PoseStamped", typestore=ts) if gt is not None else None
         Image, CImage, Info = T["sensor_msgs/msg/Image"], T["sensor_msgs/msg/CompressedImage"], T["sensor_msgs/msg/CameraInfo"]
         Roi = T["sensor_msgs/msg/RegionOfInterest"]
-        K = np.array([cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1], dtype=np.float64)
-        P = np.array([cam.fx, 0, cam.cx, 0, 0, cam.fy, cam.cy, 0, 0, 0, 1, 0], dtype=np.float64)
-        R = np.eye(3).reshape(-1)
-        D = np.zeros(5)
-        cal = {"D": D, "K": K, "R": R, "P": P} if ros1 else {"d": D, "k": K, "r": R, "p": P}
         Pose, Point, Quat = T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
         PoseStamped = T["geometry_msgs/msg/PoseStamped"]
         last_ns = -1
@@ -125,15 +140,16 @@ def write_bag(
                               data=np.ascontiguousarray(frame.rgb).reshape(-1))
                 m_depth = Image(header=h, height=H, width=W, encoding="16UC1", is_bigendian=0, step=W * 2,
                                 data=depth_mm.view(np.uint8).reshape(-1))
-            m_info = Info(header=h, height=cam.height, width=cam.width, distortion_model="plumb_bob",
-                          binning_x=0, binning_y=0,
-                          roi=Roi(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False), **cal)
+            m_info = _camera_info(Info, Roi, h, cam, ros1)
             raw_rgb, raw_depth = serialize(m_rgb, img_type), serialize(m_depth, img_type)
             if damage is not None:
                 raw_rgb, raw_depth = damage(count, bytes(raw_rgb)), damage(count, bytes(raw_depth))
             writer.write(c_rgb, stamp_ns, raw_rgb)
             writer.write(c_depth, stamp_ns, raw_depth)
             writer.write(c_info, stamp_ns, serialize(m_info, "sensor_msgs/msg/CameraInfo"))
+            if c_depth_info is not None:
+                m_dinfo = _camera_info(Info, Roi, header(frame.stamp_s, DEPTH_FRAME), depth_cam, ros1)
+                writer.write(c_depth_info, stamp_ns, serialize(m_dinfo, "sensor_msgs/msg/CameraInfo"))
             if c_gt is not None:
                 mask, poses = poses_at(gt, np.array([frame.stamp_s]), 0.02)
                 if mask[0]:

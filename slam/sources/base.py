@@ -24,10 +24,18 @@ class Source(abc.ABC):
     # whether each depth pixel is measured along the colour pixel's ray (depth registered to the
     # colour camera): the odometry's 3D residuals (`odometry.depth_residual: auto`) need it
     depth_registered: bool = True
+    # the colour camera where the source knows it apart from `camera` (the depth camera, which
+    # lifts depth): a bag with a depth CameraInfo beside unregistered depth; None = `camera`
+    _colour_camera: CameraIntrinsics | None = None
+    _colour_camera_origin: str = ""
 
     @property
     def camera(self) -> CameraIntrinsics:
         return self._camera
+
+    @property
+    def colour_camera(self) -> CameraIntrinsics | None:
+        return self._colour_camera
 
     @abc.abstractmethod
     def __len__(self) -> int:

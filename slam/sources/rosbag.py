@@ -111,6 +111,7 @@ class BagSource(Source):
             # ROS drivers name registered depth so (openni `depth_registered`, realsense `aligned_depth_to_color`)
             self.depth_registered = any(w in self.depth_topic.lower() for w in ("registered", "aligned"))
             self.info_topic = self._pick_info(config.source.info_topic)
+            self.depth_info_topic = None if self.depth_registered else self._pick_depth_info()
             self.gt_topic = next(
                 (t.name for t in topics.values() if t.msgtype in POSE_TYPES and any(w in t.name.lower() for w in ("ground", "truth", "gt", "vicon", "mocap"))),
                 None,
@@ -174,22 +175,45 @@ class BagSource(Source):
 
         return max(cands, key=shared_prefix)
 
+    def _pick_depth_info(self) -> str | None:
+        """The depth camera's own CameraInfo beside unregistered depth (openni:
+        /camera/depth/image_raw with /camera/depth/camera_info), when it is not the colour one."""
+        name = self.depth_topic
+        for tail in ("/compressedDepth", "/compressed"):
+            if name.endswith(tail):
+                name = name[: -len(tail)]
+        topic = name.rsplit("/", 1)[0] + "/camera_info"
+        t = self._topics.get(topic)
+        return topic if t is not None and t.msgtype == INFO and topic != self.info_topic else None
+
     # --- camera and stamps ------------------------------------------------------------------
 
     def _conns(self, reader, *topics: str | None):
         wanted = {t for t in topics if t}
         return [c for c in reader.connections if c.topic in wanted]
 
+    def _read_info(self, reader, topic: str) -> CameraIntrinsics | None:
+        try:
+            for conn, _, raw in reader.messages(connections=self._conns(reader, topic)):
+                return camera_from_info(reader.deserialize(raw, conn.msgtype))
+        except MessageError as exc:
+            raise InputError(self.path, f"{topic}: {exc}") from None
+        except Exception as exc:
+            raise InputError(self.path, f"{topic}: CameraInfo cannot be read ({_short(exc)})") from None
+        return None
+
     def _read_camera(self, reader) -> tuple[CameraIntrinsics, str]:
-        if self.info_topic:
-            try:
-                for conn, _, raw in reader.messages(connections=self._conns(reader, self.info_topic)):
-                    msg = reader.deserialize(raw, conn.msgtype)
-                    return camera_from_info(msg), f"camera_info {self.info_topic}"
-            except MessageError as exc:
-                raise InputError(self.path, f"{self.info_topic}: {exc}") from None
-            except Exception as exc:
-                raise InputError(self.path, f"{self.info_topic}: CameraInfo cannot be read ({_short(exc)})") from None
+        """The camera depth is lifted with: the depth CameraInfo where the bag has one beside
+        unregistered depth (the colour CameraInfo is then `colour_camera`), else the colour one."""
+        colour = self._read_info(reader, self.info_topic) if self.info_topic else None
+        if colour is not None and self.depth_info_topic:
+            depth = self._read_info(reader, self.depth_info_topic)
+            if depth is not None:
+                self._colour_camera = colour
+                self._colour_camera_origin = f"camera_info {self.info_topic}"
+                return depth, f"camera_info {self.depth_info_topic}"
+        if colour is not None:
+            return colour, f"camera_info {self.info_topic}"
         if self._config.camera is not None:
             return self._config.camera.intrinsics(), "config"
         raise InputError(
@@ -361,7 +385,7 @@ class BagSource(Source):
             depth_enc = "CompressedImage (compressedDepth / PNG), millimetres"
         else:
             depth_enc = "Image " + self._depth_encoding_name()
-        used = {self.rgb_topic, self.depth_topic, self.info_topic, self.gt_topic}
+        used = {self.rgb_topic, self.depth_topic, self.info_topic, self.depth_info_topic, self.gt_topic}
         stamps = self.stamps_s
         return SourceInfo(
             path=str(self.path),
@@ -369,6 +393,8 @@ class BagSource(Source):
             frame_count=len(self),
             camera=self._camera,
             camera_origin=self._camera_origin,
+            colour_camera=self.colour_camera,
+            colour_camera_origin=self._colour_camera_origin,
             depth_encoding=depth_enc,
             duration_s=float(stamps[-1] - stamps[0]),
             has_ground_truth=self._gt is not None,
