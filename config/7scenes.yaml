@@ -27,13 +27,15 @@ features:
   #   colour_focal_scale 1.0 (585 px):   4.37 cm (3.25, 1.051) KinectFusion, 4.56 cm (3.31, 1.054) SfM
   #   colour_focal_scale 0.8983 (this):  5.05 cm (5.05, 1.003) KinectFusion, 1.25 cm (1.09, 1.010) SfM
   #   colour_focal_scale 0.898:          4.43 cm (4.40, 1.008) KinectFusion, 1.67 cm (1.44, 1.014) SfM
-  # (0.898 and 0.8983 differ by 0.2 px: so small a change moves these figures by up to 6 mm.)
+  #   colour_focal_scale 0.8985:         5.07 cm (5.06, 1.004) KinectFusion, 1.23 cm (1.05, 1.011) SfM
+  # (0.898, 0.8983 and 0.8985 lie within 0.3 px: so small a change moves these figures by up to 6 mm.)
   # The KinectFusion poses track the depth with 585 px and cannot tell anything below about
   # 5 cm (the two references disagree by 4.96 cm); the SfM poses are the colour camera's.
-  # Not taken, measured once each with this colour focal length (525.5 px):
+  # Not taken (a depth K needs a source change; measured with the colour camera at 525.3-525.5 px):
   #   depth camera at 575.8 px (the openni driver's nominal Kinect depth focal, not measured on
-  #   these frames): 4.87 cm (4.86, 0.998) KinectFusion, 1.10 cm (1.06, 1.005) SfM; lower on
-  #   both, but within the spread above: worth a median of 3 runs before it is adopted.
+  #   these frames), two runs: 4.87 and 4.96 cm KinectFusion, 1.10 and 1.04 cm SfM (Sim(3)
+  #   scale 1.005, 1.001): lower on both references than the three runs at 585 px above, and
+  #   the SfM scale then agrees; a candidate for the depth camera's own intrinsics.
   #   depth x 1.012 (the SfM reference's Sim(3) scale, so fitted to it): 5.07 cm KinectFusion,
   #   1.10 cm (1.09, 0.998) SfM, which is the Sim(3) figure above: a depth scale buys nothing
   #   a Sim(3) alignment does not show.

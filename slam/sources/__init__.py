@@ -4,6 +4,7 @@ ROS1 bag, a ROS2 bag (.db3 / .mcap, file or folder), a TUM folder or a 7-Scenes 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Iterable
 
 from slam.config import CONFIG_DIR, SlamConfig, load_config
 from slam.errors import InputError
@@ -66,7 +67,9 @@ def sensor_config_files(path: str | Path) -> list[Path]:
     return [CONFIG_DIR / "7scenes.yaml"] if is_sevenscenes(path) else []
 
 
-def load_source_config(path: str | Path | None, files=(), overrides=()) -> SlamConfig:
+def load_source_config(
+    path: str | Path | None, files: Iterable[str | Path] = (), overrides: Iterable[str] = ()
+) -> SlamConfig:
     """`load_config` for running `path`: default.yaml, then the sequence's sensor file
     (`sensor_config_files`), then `files`, then the `section.key=value` overrides."""
     sensor = sensor_config_files(path) if path is not None and Path(path).is_dir() else []
