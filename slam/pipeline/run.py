@@ -32,8 +32,13 @@ def prepare_out_dir(out: Path, overwrite: bool) -> Path:
 
 
 def resolve_auto(config: SlamConfig, source: Source) -> SlamConfig:
-    """The configuration with its source-dependent "auto" values decided (what config.yaml then
-    records): `odometry.depth_residual` is on when the source's depth is registered to colour."""
+    """The configuration with its source-dependent values decided (what config.yaml then
+    records): `odometry.depth_residual` "auto" is on when the source's depth is registered to
+    colour; a bag's colour CameraInfo beside its depth one sets the colour camera
+    (slam.sources.with_source_colour_camera)."""
+    from slam.sources import with_source_colour_camera
+
+    config = with_source_colour_camera(config, source)
     if config.odometry.depth_residual == "auto":
         odometry = config.odometry.model_copy(update={"depth_residual": bool(source.depth_registered)})
         config = config.model_copy(update={"odometry": odometry})

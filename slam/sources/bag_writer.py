@@ -17,14 +17,17 @@ import numpy as np
 from slam.errors import InputError
 from slam.sources.base import Source, depth_m_to_mm
 from slam.sources.ros_messages import encode_colour, encode_compressed_depth_png
+from slam.types import CameraIntrinsics
 from slam.trajectory import poses_at, pose_to_tum_row
 
 RGB_TOPIC = "/camera/rgb/image_raw"
 DEPTH_TOPIC = "/camera/depth_registered/image_raw"
 UNREGISTERED_DEPTH_TOPIC = "/camera/depth/image_raw"  # a source whose depth is not registered (7-Scenes)
 INFO_TOPIC = "/camera/rgb/camera_info"
+DEPTH_INFO_TOPIC = "/camera/depth/camera_info"  # openni: the depth camera's own, beside unregistered depth
 GT_TOPIC = "/ground_truth/pose"
 CAMERA_FRAME = "camera_rgb_optical_frame"
+DEPTH_FRAME = "camera_depth_optical_frame"
 
 
 def _remove(path: Path) -> None:
@@ -35,9 +38,10 @@ def _remove(path: Path) -> None:
 
 
 class _Messages:
-    """The messages of one bag, serialised: its type store, ROS1 or ROS2, the camera's info."""
+    """The messages of one bag, serialised: its type store, ROS1 or ROS2, the cameras' infos
+    (`depth_camera`: the depth camera's own, where it is not the colour one)."""
 
-    def __init__(self, ros1: bool, camera, compressed: bool, rgb_format: str) -> None:
+    def __init__(self, ros1: bool, camera, compressed: bool, rgb_format: str, depth_camera: CameraIntrinsics | None = None) -> None:
         from rosbags.typesys import Stores, get_typestore
 
         self.ros1, self.compressed, self.rgb_format = ros1, compressed, rgb_format
@@ -45,13 +49,7 @@ class _Messages:
         self.serialize = self.ts.serialize_ros1 if ros1 else self.ts.serialize_cdr
         self.T = self.ts.types
         self.img_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
-        self.camera = camera
-        cam = camera
-        K = np.array([cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1], dtype=np.float64)
-        P = np.array([cam.fx, 0, cam.cx, 0, 0, cam.fy, cam.cy, 0, 0, 0, 1, 0], dtype=np.float64)
-        R = np.eye(3).reshape(-1)
-        D = np.zeros(5)
-        self._cal = {"D": D, "K": K, "R": R, "P": P} if ros1 else {"d": D, "k": K, "r": R, "p": P}
+        self.camera, self.depth_camera = camera, depth_camera
 
     def header(self, stamp_s: float, frame_id: str):
         Time, Header = self.T["builtin_interfaces/msg/Time"], self.T["std_msgs/msg/Header"]
@@ -81,12 +79,17 @@ class _Messages:
                             data=depth_mm.view(np.uint8).reshape(-1))
         return self.serialize(m_rgb, self.img_type), self.serialize(m_depth, self.img_type)
 
-    def camera_info(self, stamp_s: float) -> bytes:
-        T, cam = self.T, self.camera
+    def camera_info(self, stamp_s: float, depth: bool = False) -> bytes:
+        """The colour camera's CameraInfo (`depth`: the depth camera's), pinhole, no distortion."""
+        T, cam = self.T, self.depth_camera if depth else self.camera
+        K = np.array([cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1], dtype=np.float64)
+        P = np.array([cam.fx, 0, cam.cx, 0, 0, cam.fy, cam.cy, 0, 0, 0, 1, 0], dtype=np.float64)
+        R, D = np.eye(3).reshape(-1), np.zeros(5)
+        cal = {"D": D, "K": K, "R": R, "P": P} if self.ros1 else {"d": D, "k": K, "r": R, "p": P}
         Info, Roi = T["sensor_msgs/msg/CameraInfo"], T["sensor_msgs/msg/RegionOfInterest"]
-        m_info = Info(header=self.header(stamp_s, CAMERA_FRAME), height=cam.height, width=cam.width,
+        m_info = Info(header=self.header(stamp_s, DEPTH_FRAME if depth else CAMERA_FRAME), height=cam.height, width=cam.width,
                       distortion_model="plumb_bob", binning_x=0, binning_y=0,
-                      roi=Roi(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False), **self._cal)
+                      roi=Roi(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False), **cal)
         return self.serialize(m_info, "sensor_msgs/msg/CameraInfo")
 
     def pose(self, stamp_s: float, T_world_cam: np.ndarray) -> bytes:
@@ -119,6 +122,7 @@ def _write_frames(writer, msgs: _Messages, source: Source, damage) -> int:
     c_rgb = writer.add_connection(rgb_topic, msgs.img_type, typestore=ts)
     c_depth = writer.add_connection(depth_topic, msgs.img_type, typestore=ts)
     c_info = writer.add_connection(INFO_TOPIC, "sensor_msgs/msg/CameraInfo", typestore=ts)
+    c_depth_info = None if msgs.depth_camera is None else writer.add_connection(DEPTH_INFO_TOPIC, "sensor_msgs/msg/CameraInfo", typestore=ts)
     c_gt = writer.add_connection(GT_TOPIC, "geometry_msgs/msg/PoseStamped", typestore=ts) if gt is not None else None
     count = 0
     last_ns = -1
@@ -132,6 +136,8 @@ def _write_frames(writer, msgs: _Messages, source: Source, damage) -> int:
         writer.write(c_rgb, stamp_ns, raw_rgb)
         writer.write(c_depth, stamp_ns, raw_depth)
         writer.write(c_info, stamp_ns, msgs.camera_info(frame.stamp_s))
+        if c_depth_info is not None:
+            writer.write(c_depth_info, stamp_ns, msgs.camera_info(frame.stamp_s, depth=True))
         if c_gt is not None:
             mask, poses = poses_at(gt, np.array([frame.stamp_s]), 0.02)
             if mask[0]:
@@ -150,10 +156,13 @@ def write_bag(
     rgb_format: str = "jpeg",
     overwrite: bool = False,
     damage: Callable[[int, bytes], bytes] | None = None,
+    colour_camera: CameraIntrinsics | None = None,
 ) -> int:
     """Write `source` to `out` (a .bag file for ros1; a bag folder for ros2). Returns frames written.
     `damage(frame_index, serialised_message)`, used by `slam perturb`, may alter the bytes of
-    each image message before it is written."""
+    each image message before it is written. `colour_camera`: the colour camera where it is not
+    the source's (depth) camera and depth is not registered: then the colour CameraInfo carries
+    it and DEPTH_INFO_TOPIC the source's camera, as openni drivers publish them."""
     out = Path(out)
     if format not in ("ros1", "ros2"):
         raise InputError(out, f"bag format must be ros1 or ros2, got {format}")
@@ -167,7 +176,9 @@ def write_bag(
     tmp = out.with_name(f".{out.name}.partial{os.getpid()}")
     _remove(tmp)
     ros1 = format == "ros1"
-    msgs = _Messages(ros1, source.camera, compressed, rgb_format)
+    depth_cam = source.camera
+    two_cameras = colour_camera is not None and colour_camera != depth_cam and not source.depth_registered
+    msgs = _Messages(ros1, colour_camera if two_cameras else depth_cam, compressed, rgb_format, depth_cam if two_cameras else None)
     writer = _open_writer(tmp, ros1, storage)
     try:
         writer.open()
