@@ -89,3 +89,38 @@ def test_reference_table_lists_every_key_with_a_description():
     keys = {k for k, _, _ in rows}
     assert "source.sync_tolerance_s" in keys
     assert all(desc for _, _, desc in rows), [k for k, _, d in rows if not d]
+
+
+def test_yaml_defaults_equal_the_models():
+    """Every default lives twice, as a pydantic Field default (slam/config.py) and in
+    config/default.yaml with its unit comment: both must hold every key and agree on its value
+    (a key changed in one place only would make `load_config()` and a model built in code differ)."""
+    import yaml
+    from pydantic import BaseModel
+
+    from slam.config import DEFAULT_CONFIG, SlamConfig
+
+    data = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    problems: list[str] = []
+
+    def walk(model, section: dict, prefix: str) -> None:
+        extra = set(section) - set(model.model_fields)
+        problems.extend(f"{prefix}{k}: in default.yaml, not in the model" for k in sorted(extra))
+        for name, field in model.model_fields.items():
+            key = prefix + name
+            if isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel):
+                walk(field.annotation, section.get(name) or {}, key + ".")
+            elif name not in section:
+                problems.append(f"{key}: missing from default.yaml")
+            else:
+                default, value = field.get_default(call_default_factory=True), section[name]
+                default = list(default) if isinstance(default, tuple) else default
+                if isinstance(default, float) and isinstance(value, (int, float)):
+                    same = abs(default - value) <= 1e-12 * max(1.0, abs(default))
+                else:
+                    same = default == value
+                if not same:
+                    problems.append(f"{key}: model {default!r}, default.yaml {value!r}")
+
+    walk(SlamConfig, data, "")
+    assert problems == [], problems
