@@ -38,7 +38,7 @@ from slam.config import OdometryConfig
 from slam.types import CameraIntrinsics
 
 from frontend.icp import depth_to_cloud
-from frontend.pnp import invert
+from frontend.pnp import invert, project
 
 
 @dataclass(frozen=True)
@@ -49,10 +49,6 @@ class FallbackCheck:
     overlap: float  # fraction of the keyframe's textured pixels that land inside the frame
     ncc: float  # zero-mean normalised cross-correlation of the smoothed grey values, -1..1 (NaN: too little texture to tell)
     passed: bool
-
-    @property
-    def reason(self) -> str:
-        return "passed" if self.passed else f"fitness {self.fitness:.2f}, overlap {self.overlap:.2f}, ncc {self.ncc:.2f}"
 
 
 def small_grey(rgb: np.ndarray, scale: float) -> np.ndarray:
@@ -131,13 +127,11 @@ class FallbackChecker:
 
     def _photometric(self, grey: np.ndarray, T_cam_kf: np.ndarray) -> tuple[float, float]:
         cam = self.small_camera
-        P = self._kf_points_m @ T_cam_kf[:3, :3].T + T_cam_kf[:3, 3]
-        if len(P) == 0:
+        if len(self._kf_points_m) == 0:
             return 0.0, float("nan")
-        z = np.where(P[:, 2] > 1e-6, P[:, 2], np.nan)
-        u = cam.fx * P[:, 0] / z + cam.cx
-        v = cam.fy * P[:, 1] / z + cam.cy
-        inside = (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)  # NaN compares False
+        uv, z = project(T_cam_kf, self._kf_points_m, cam.K)
+        u, v = uv[:, 0], uv[:, 1]
+        inside = (z > 1e-6) & (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)
         overlap = float(np.mean(inside))
         if inside.sum() < self.config.fallback_min_textured_px:
             return overlap, float("nan")  # too little texture to tell: photometry abstains

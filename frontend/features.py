@@ -15,6 +15,8 @@ import numpy as np
 from slam.config import FeaturesConfig
 from slam.types import CameraIntrinsics
 
+from frontend.pnp import project
+
 
 @dataclass(frozen=True)
 class FrameFeatures:
@@ -192,3 +194,16 @@ def match_by_projection(
         pi, ki, bits = pi[keep], ki[keep], bits[keep]
     return ki, pi
 
+
+def match_projected(
+    T_cam_ref: np.ndarray, ref: FrameFeatures, ref_idx: np.ndarray, frame: FrameFeatures, K: np.ndarray,
+    size: tuple[int, int], radius_px: float, max_bits: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`match_by_projection` of `ref`'s keypoints `ref_idx` (with 3D points) projected into
+    `frame` with `T_cam_ref`, those in front of the camera and inside its `size` (width, height
+    px): (frame keypoint indices, positions into `ref_idx`, the matched points' projections)."""
+    uv, z = project(T_cam_ref, ref.points_cam_m[ref_idx], K)
+    w, h = size
+    seen = np.flatnonzero((z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h))
+    fi, pi = match_by_projection(uv[seen], ref.descriptors[ref_idx[seen]], ref.level_scale[ref_idx[seen]], frame, radius_px, max_bits)
+    return fi, seen[pi], uv[seen[pi]]

@@ -16,7 +16,7 @@ from slam.config import LoopsConfig, RelocalisationConfig
 from slam.types import CameraIntrinsics, LoopConstraint, StrEnum
 
 from frontend.bow import BowDatabase, Candidate, TemporalConsistency
-from frontend.features import FrameFeatures, match_by_projection, match_descriptors
+from frontend.features import FrameFeatures, match_descriptors, match_projected
 from frontend.odometry import Keyframe
 from frontend.pnp import PnPResult, depth_agreement, invert, project, refine_inliers, rigid_ransac, rotation_angle_rad, sigmas_from_covariance, solve_pnp
 from frontend.vocabulary import OnlineVocabulary
@@ -93,24 +93,14 @@ def _reverse_supports(
     if len(mi) < config.min_inliers:
         return False
     uv, z = project(T_match_query, query.points_cam_m[idx[ti]], K)
-    e = np.linalg.norm(uv - match.keypoints_px[mi], axis=1) / match.level_scale[mi]
-    k = int(np.sum((e < config.ransac_reprojection_px) & (z > 0)))
-    return k >= config.min_inliers and k >= config.min_inlier_fraction * len(mi)
+    return _supported(uv[z > 0], match.keypoints_px[mi[z > 0]], match.level_scale[mi[z > 0]], len(mi), config)
 
 
-def _by_projection(
-    ref: FrameFeatures, cam: FrameFeatures, T_cam_ref: np.ndarray, radius_px: float, config: LoopsConfig, K: np.ndarray,
-    width: int, height: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`ref`'s keypoints with depth projected into `cam` with `T_cam_ref`, each matched by
-    descriptor within `radius_px` (x pyramid scale) of its projection: (cam keypoint indices, ref
-    keypoint indices, their projections). The position does most of the matching here, so the
-    descriptors may differ more (`guided_max_hamming_bits`) than a ratio-tested match's."""
-    idx = np.flatnonzero(ref.has_depth)
-    uv, z = project(T_cam_ref, ref.points_cam_m[idx], K)
-    seen = np.flatnonzero((z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height))
-    ci, pi = match_by_projection(uv[seen], ref.descriptors[idx[seen]], ref.level_scale[idx[seen]], cam, radius_px, config.guided_max_hamming_bits)
-    return ci, idx[seen[pi]], uv[seen[pi]]
+def _supported(uv: np.ndarray, pixels_px: np.ndarray, scale: np.ndarray, n_matches: int, config: LoopsConfig) -> bool:
+    """The reverse checks' verdict: at least `min_inliers` and `min_inlier_fraction` of the
+    `n_matches` reproject (`uv`, in front of the camera) within the RANSAC threshold of their keypoint."""
+    k = int(np.sum(np.linalg.norm(uv - pixels_px, axis=1) / scale < config.ransac_reprojection_px))
+    return k >= config.min_inliers and k >= config.min_inlier_fraction * n_matches
 
 
 def _guided_between(
@@ -118,9 +108,12 @@ def _guided_between(
 ) -> tuple[PnPResult | None, np.ndarray, np.ndarray]:
     """As `_pnp_between`, but the matches found by projection from a predicted pose (no ratio
     test, which a wide change of view defeats) and the pose refined from that prediction."""
+    idx = np.flatnonzero(ref.has_depth)
     res, T = None, T_cam_ref_pred
     for radius_px in (config.guided_radius_px, 2 * config.ransac_reprojection_px):  # wide from the prediction, then narrow from the refined pose
-        qi, ri, uv = _by_projection(ref, cam, T, radius_px, config, K, *size)
+        # the position does most of the matching, so descriptors may differ more than a ratio-tested match's
+        qi, pos, _ = match_projected(T, ref, idx, cam, K, size, radius_px, config.guided_max_hamming_bits)
+        ri = idx[pos]
         if len(qi) < config.min_inliers:
             return None, qi, ri
         res = refine_inliers(
@@ -140,10 +133,9 @@ def _reverse_by_projection(
     """The reverse check of a guided verification: the query's 3D points matched by projection
     into the match, at least `min_inliers` and `min_inlier_fraction` of them within the RANSAC
     threshold of their keypoint."""
-    mi, _, uv = _by_projection(query, match, T_match_query, 2 * config.ransac_reprojection_px, config, K, *size)
-    e = np.linalg.norm(uv - match.keypoints_px[mi], axis=1) / match.level_scale[mi]
-    k = int(np.sum(e < config.ransac_reprojection_px))
-    return k >= config.min_inliers and k >= config.min_inlier_fraction * len(mi)
+    idx = np.flatnonzero(query.has_depth)
+    mi, _, uv = match_projected(T_match_query, query, idx, match, K, size, 2 * config.ransac_reprojection_px, config.guided_max_hamming_bits)
+    return _supported(uv, match.keypoints_px[mi], match.level_scale[mi], len(mi), config)
 
 
 def verify_loop(
@@ -301,23 +293,16 @@ class LoopDetector:
                 self.relocalisation_implausible += 1
         return None
 
-    def verify_pair(self, query_kf: int, match_kf: int) -> Verification:
+    def verify_pair(self, query_kf: int, match_kf: int, T_match_query_pred: np.ndarray | None = None) -> Verification:
         """Geometric verification of two keyframes in the database, with no bag-of-words
         candidate behind it (score 0): the neighbours of a loop between two map segments are
-        checked this way for a second loop that confirms the merge."""
+        checked this way for a second loop that confirms the merge. With `T_match_query_pred` (a
+        predicted pose of the query in the match: a keyframe next to an accepted loop, whose pose
+        the loop already tells) it matches by projection from it (`verify_loop`'s `guided`)."""
         self.candidates += 1
         cand = Candidate(query_kf, match_kf, 0.0, 0.0, (match_kf, match_kf))
-        return verify_loop(self._keyframes[query_kf], self._keyframes[match_kf], cand, self.config, self.K, self.depth_registered)
-
-    def verify_pair_guided(self, query_kf: int, match_kf: int, T_match_query_pred: np.ndarray) -> Verification:
-        """`verify_pair` from a predicted pose of the query in the match (`verify_loop`'s
-        `guided`): for a keyframe next to an accepted loop, whose pose the loop already tells."""
-        self.candidates += 1
-        cand = Candidate(query_kf, match_kf, 0.0, 0.0, (match_kf, match_kf))
-        return verify_loop(
-            self._keyframes[query_kf], self._keyframes[match_kf], cand, self.config, self.K, self.depth_registered,
-            guided=(T_match_query_pred, self.image_size),
-        )
+        guided = None if T_match_query_pred is None else (T_match_query_pred, self.image_size)
+        return verify_loop(self._keyframes[query_kf], self._keyframes[match_kf], cand, self.config, self.K, self.depth_registered, guided)
 
     def keyframe(self, kf_id: int) -> Keyframe:
         return self._keyframes[kf_id]

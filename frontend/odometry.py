@@ -24,7 +24,7 @@ from slam.config import KeyframesConfig, OdometryConfig
 from slam.types import CameraIntrinsics, OdometryEdge, RGBDFrame
 
 from frontend.fallback_check import FallbackChecker
-from frontend.features import FrameFeatures, match_by_projection, match_descriptors
+from frontend.features import FrameFeatures, match_descriptors, match_projected
 from frontend.icp import DepthICP
 from frontend.keyframes import KeyframeSelector
 from frontend.pnp import PnPResult, depth_agrees, invert, project, refine_inliers, refine_pose, rotation_angle_rad, se3_exp, se3_log, sigmas_from_covariance, solve_pnp
@@ -78,8 +78,6 @@ class _Stats:
     promotions: int = 0
     icp_attempts: int = 0
     icp_failures: int = 0  # ICP gave no pose, or one its own gates refused
-    icp_rejected: int = 0  # ICP gave a pose that failed the plausibility checks (frontend/fallback_check.py)
-    fallback_rejected: dict = field(default_factory=dict)  # fallback poses refused by those checks, by kind
     reuse_attempts: int = 0  # PnP tries against earlier keyframes
     reasons: dict = field(default_factory=dict)
 
@@ -253,18 +251,14 @@ class VisualOdometry:
         refined on those (frontend.pnp.refine_inliers). Returns (result, frame indices, indices
         into `idx`), the guided ones when they give more inliers."""
         c = self.config
-        uv, z = project(res.T_cam_ref, kf.features.points_cam_m[idx], self.K)
-        seen = np.flatnonzero((z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < self.camera.width) & (uv[:, 1] >= 0) & (uv[:, 1] < self.camera.height))
-        gq, gp = match_by_projection(
-            uv[seen], kf.features.descriptors[idx[seen]], kf.features.level_scale[idx[seen]], feats, c.guided_radius_px, c.max_hamming_bits
-        )
+        size = (self.camera.width, self.camera.height)
+        gq, gt, uv = match_projected(res.T_cam_ref, kf.features, idx, feats, self.K, size, c.guided_radius_px, c.max_hamming_bits)
         if len(gq) <= res.num_inliers:
             return res, qi, ti
-        gt = seen[gp]
         P, pix, scale = kf.features.points_cam_m[idx[gt]], feats.keypoints_px[gq], feats.level_scale[gq]
         use3 = self._use_depth(kf)
         res2 = refine_inliers(
-            res.T_cam_ref, P, pix, self.K, scale, np.linalg.norm(uv[gt] - pix, axis=1) / scale < c.ransac_reprojection_px,
+            res.T_cam_ref, P, pix, self.K, scale, np.linalg.norm(uv - pix, axis=1) / scale < c.ransac_reprojection_px,
             reprojection_px=c.ransac_reprojection_px, refine_iterations=c.refine_iterations, huber_px=c.huber_px,
             min_inliers=c.min_inliers, points_cam_m=feats.points_cam_m[gq] if use3 else None,
             depth_sigma=(c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if use3 else None,
@@ -366,7 +360,6 @@ class VisualOdometry:
             self.stats.icp_failures += 1
             return None
         if not self._plausible(frame, T, "icp"):
-            self.stats.icp_rejected += 1
             self.icp.forget()  # its local map now holds the refused frame
             return None
         return T
@@ -381,8 +374,6 @@ class VisualOdometry:
             return True
         check = self.fallback_check.check(kf.kf_id, self._kf_rgb, self._kf_depth, frame.rgb, frame.depth_m, T_kf_cam)
         self.fallback_checks.append((frame.index, kind, check))
-        if not check.passed:
-            self.stats.fallback_rejected[kind] = self.stats.fallback_rejected.get(kind, 0) + 1
         return check.passed
 
     def _accept(self, cur: _Frame, res: PnPResult, frame: RGBDFrame, new_kfs: list, edges: list) -> TrackResult:

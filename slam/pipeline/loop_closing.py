@@ -123,55 +123,45 @@ class LoopCloser:
         projection from the graph's relative pose of the two) and offer the result to the graph;
         whether it was accepted."""
         with self._stage("loops"):
-            if source == LoopSource.BACKWARD:
-                T_match_query = np.linalg.inv(self.graph.pose(match_kf)) @ self.graph.pose(query_kf)
-                v = self.detector.verify_pair_guided(query_kf, match_kf, T_match_query)
-            else:
-                v = self.detector.verify_pair(query_kf, match_kf)
+            T_pred = None
+            if source == LoopSource.BACKWARD:  # by projection from where the graph puts the query
+                T_pred = np.linalg.inv(self.graph.pose(match_kf)) @ self.graph.pose(query_kf)
+            v = self.detector.verify_pair(query_kf, match_kf, T_pred)
         d = self.offer(v, stamp_s, source)
         return d is not None and d.accepted
 
     def expand(self, kf_id: int, stamp_s: float, tried: set[int]) -> None:
         """The keyframe before `kf_id` closed a loop to m and `kf_id`'s own candidates did not:
-        verify it against m's neighbours (`loops.expand_neighbours` each side, m's segment,
-        nearest first, none tried already) and offer them until one is accepted."""
-        n, graph = self.loops.expand_neighbours, self.graph
+        verify it against m's neighbours (none tried already) until one is accepted."""
         prev = kf_id - 1
-        if n <= 0 or prev not in self.partner or not graph.has_keyframe(prev):
-            return
-        segment = graph.segment_of(kf_id)
-        m = self.partner[prev]
-        if graph.segment_of(prev) != segment or graph.segment_of(m) != segment:
-            return
-        stamp = self._stamp_s
-        near = [
-            k for k in graph.keyframe_ids
-            if abs(k - m) <= n and k not in tried and k != kf_id and graph.segment_of(k) == segment
-            and stamp(kf_id) - stamp(k) >= self.loops.exclude_recent_s
-        ]
-        for k in sorted(near, key=lambda k: abs(k - m)):
-            if self.verify_and_offer(kf_id, k, stamp_s, LoopSource.EXPANSION):
-                return
+        if prev in self.partner and self.graph.has_keyframe(prev):
+            self._expand_to(kf_id, prev, stamp_s, LoopSource.EXPANSION, tried)
 
     def expand_backward(self, kf_id: int, stamp_s: float) -> None:
         """`kf_id` closed a loop to m and the keyframe before it closed none: verify that one
-        against m's neighbours (`loops.expand_neighbours` each side, m's segment, nearest first)
-        by projection from the pose the graph now gives it, until one is accepted; then on back
-        along the revisit while they pass (`loops.expand_backward`)."""
-        n, graph, q = self.loops.expand_neighbours, self.graph, kf_id
-        while self.loops.expand_backward and n > 0 and q in self.partner and q - 1 not in self.partner and graph.has_keyframe(q - 1):
-            prev, m = q - 1, self.partner[q]
-            segment = graph.segment_of(prev)
-            if graph.segment_of(q) != segment or graph.segment_of(m) != segment:
+        against m's neighbours by projection from the pose the graph now gives it, until one is
+        accepted; then on back along the revisit while they pass (`loops.expand_backward`)."""
+        q = kf_id
+        while self.loops.expand_backward and q in self.partner and q - 1 not in self.partner and self.graph.has_keyframe(q - 1):
+            if not self._expand_to(q - 1, q, stamp_s, LoopSource.BACKWARD):
                 return
-            near = [
-                k for k in graph.keyframe_ids
-                if abs(k - m) <= n and k != prev and graph.segment_of(k) == segment
-                and self._stamp_s(prev) - self._stamp_s(k) >= self.loops.exclude_recent_s
-            ]
-            if not any(self.verify_and_offer(prev, k, stamp_s, LoopSource.BACKWARD) for k in sorted(near, key=lambda k: abs(k - m))):
-                return
-            q = prev
+            q -= 1
+
+    def _expand_to(self, query_kf: int, closed_kf: int, stamp_s: float, source: LoopSource, tried: set[int] = frozenset()) -> bool:
+        """Verify `query_kf` against the neighbours of the match m of `closed_kf`'s accepted loop
+        (`loops.expand_neighbours` each side, nearest first, none in `tried`, old enough), all
+        three in one segment, offering them until one is accepted; whether one was."""
+        n, graph = self.loops.expand_neighbours, self.graph
+        m, segment = self.partner[closed_kf], graph.segment_of(query_kf)
+        if n <= 0 or graph.segment_of(closed_kf) != segment or graph.segment_of(m) != segment:
+            return False
+        stamp = self._stamp_s
+        near = [
+            k for k in graph.keyframe_ids
+            if abs(k - m) <= n and k not in tried and k != query_kf and graph.segment_of(k) == segment
+            and stamp(query_kf) - stamp(k) >= self.loops.exclude_recent_s
+        ]
+        return any(self.verify_and_offer(query_kf, k, stamp_s, source) for k in sorted(near, key=lambda k: abs(k - m)))
 
     def confirm_merge(self, held, stamp_s: float, query_kfs: list[int] | None = None) -> None:
         """A loop between two map segments waits for a second one: verify the neighbours of

@@ -12,11 +12,11 @@ raised after a complete run).
 
 from __future__ import annotations
 
-import math
-
 import json
+import math
 import resource
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -107,8 +107,8 @@ def odometry_section(st: Stages) -> dict:
         "keyframe_promotions": stats.promotions,
         "icp_attempts": stats.icp_attempts,
         "icp_failures": stats.icp_failures,
-        "icp_rejected": stats.icp_rejected,
-        "fallback_rejected": dict(stats.fallback_rejected),
+        "icp_rejected": sum(1 for _, kind, c in st.odometry.fallback_checks if kind == "icp" and not c.passed),
+        "fallback_rejected": dict(Counter(kind for _, kind, c in st.odometry.fallback_checks if not c.passed)),
         "fallback_checks": [
             {"frame_index": i, "kind": kind, "fitness": round(c.fitness, 3), "overlap": round(c.overlap, 3),
              "ncc": None if math.isnan(c.ncc) else round(c.ncc, 3), "passed": c.passed}  # ncc None: too little texture to tell
