@@ -24,15 +24,8 @@ sys.path.insert(0, str(ROOT))
 from slam.config import load_config  # noqa: E402
 from slam.synth import write_sequence  # noqa: E402
 
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown CPU"
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from compare import cpu_model  # noqa: E402  (benchmarks/compare.py)
 
 
 def slam_cmd(*args: object) -> list[str]:

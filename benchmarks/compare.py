@@ -52,15 +52,19 @@ def _slam_exe() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "slam.cli"]
 
 
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo), which every benchmark figure names beside it."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+                return line.split(":", 1)[1].strip()
     except OSError:
         pass
+    return platform.processor() or platform.machine()
+
+
+def machine() -> str:
+    cpu = cpu_model()
     mem_gb = psutil.virtual_memory().total / 2**30
     return (f"{cpu}, {psutil.cpu_count(logical=True)} logical CPUs (os.sched_getaffinity: "
             f"{len(os.sched_getaffinity(0))}), {mem_gb:.0f} GiB RAM, {platform.system()} {platform.release()}, "

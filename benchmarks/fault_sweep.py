@@ -24,7 +24,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import shlex
 import shutil
 import sys
@@ -37,6 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from compare import cpu_model  # noqa: E402
 from faults import evaluate_run, oracle_detections, run_cli  # noqa: E402
 
 ATE_FACTOR, ATE_MAX_M = 3.0, 0.05
@@ -126,13 +126,6 @@ def verdict(r: dict, clean: dict, with_det: bool) -> list[str]:
     if not r.get("lost_reported"):
         bad.append("unreported lost frames")
     return bad
-
-
-def cpu_model() -> str:
-    try:
-        return next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or platform.machine()
 
 
 def table(rows: list[list[str]]) -> str:

@@ -200,11 +200,9 @@ def section_text(text: str, camera) -> str:
     """The faults section of BENCHMARKS.md: when, where, the command, the table."""
     import platform
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
+    from compare import cpu_model  # benchmarks/ is on sys.path when run as a script
+
+    cpu = cpu_model()
     cmd = "nice -n 10 python " + " ".join(shlex.quote(a) for a in sys.argv)
     return "\n".join([
         "## Injected faults: `benchmarks/faults.py`",
