@@ -7,7 +7,8 @@ source:
   depth_topic: null          # override the automatically chosen depth topic
   info_topic: null           # override the automatically chosen CameraInfo topic
   sync_tolerance_s: 0.02     # colour/depth pairing: nearest stamp within this tolerance, s
-  max_frames: null           # read at most this many frames (null = all)
+  frames: null               # frames A:B of the sequence, Python slice rules, stamps unchanged (null = all)
+  max_frames: null           # read at most this many frames, after `frames` (null = all)
   tum_depth_scale: 5000.0    # TUM depth PNGs: value per metre
   sevenscenes_fps: 30.0      # 7-Scenes folders have no stamps: frame i is at i / fps, s
   prefetch_frames: 4         # frames decoded ahead by a background thread (0 = in the main loop), frames
@@ -148,6 +149,17 @@ relocalisation:
   max_speed_m_s: 1.0         # a relocalised pose / merged segment start lies within max_speed x time lost + margin of the last pose (0 = no bound), m/s
   prior_margin_m: 0.5        # the distance added to that bound, m
   merge_neighbours: 2        # a loop between segments is confirmed by verifying its keyframes' neighbours (this many each side), count
+
+# `slam localize --map` (slam/localize/): tracking a sequence against a saved map, read-only.
+localize:
+  map_every_frames: 2        # while the odometry tracks, verify a frame against the map every this many frames, frames
+  map_retry_frames: 8        # after a failed map verification the next one (and global relocalisation) waits this long, frames
+  max_relocalisation_jump_m: 0.5 # a global relocalisation while odometry carries a map pose counts within this distance of it, m
+  map_candidates: 2          # nearest map keyframes a localised frame is verified against (by projection from its predicted pose), count
+  map_radius_m: 1.5          # a map keyframe is a candidate within this distance of the predicted camera position, m
+  map_max_angle_deg: 60.0    # ... and with its optical axis within this angle of the predicted one, deg
+  confirm: true              # a global relocalisation counts once the next frame verifies against the map too
+  max_odometry_s: 10.0       # odometry alone poses frames for at most this long after the last map pose (0 = never), s
 
 # Extra pose-graph edges from each new keyframe to earlier non-consecutive keyframes it overlaps
 # (frontend/covisibility.py). Sigmas: rotation rad, translation m.

@@ -63,7 +63,12 @@ class BowDatabase:
             self._postings.extend([] for _ in range(extra))
 
     def add(self, kf_id: int, stamp_s: float, word_ids: np.ndarray) -> None:
-        w, tf = self.histogram(np.asarray(word_ids))
+        self.add_document(kf_id, stamp_s, *self.histogram(np.asarray(word_ids)))
+
+    def add_document(self, kf_id: int, stamp_s: float, w: np.ndarray, tf: np.ndarray) -> None:
+        """Add a keyframe's document as (unique word ids, their term frequencies): `add`'s
+        histogram, or one read back from a saved map."""
+        w, tf = np.asarray(w, np.int64), np.asarray(tf, np.float64)
         row = len(self._kf_ids)
         if len(w):
             self._ensure(int(w.max()))
@@ -74,6 +79,10 @@ class BowDatabase:
         for word in w:
             self._postings[word].append(row)
         self._df[w] += 1
+
+    def documents(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """Every keyframe's document: kf id -> (unique word ids, term frequencies)."""
+        return {k: (w, tf) for k, w, tf in zip(self._kf_ids, self._words, self._tf)}
 
     def _idf(self, words: np.ndarray) -> np.ndarray:
         n_docs = len(self._kf_ids) + 1  # the query counts as a document

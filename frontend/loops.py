@@ -238,6 +238,12 @@ class LoopDetector:
         self._keyframes[kf.kf_id] = kf
         return out
 
+    def add_saved(self, kf: Keyframe, words: np.ndarray, tf: np.ndarray) -> None:
+        """A keyframe of a saved map with its document (after `vocabulary.load_words`): it may
+        match later queries as any keyframe does, and is no query itself."""
+        self.database.add_document(kf.kf_id, kf.stamp_s, words, tf)
+        self._keyframes[kf.kf_id] = kf
+
     def _verify_island(self, kf: Keyframe, island) -> list[Verification]:
         """The island's best candidates for `kf`, until one passes."""
         out = []

@@ -93,6 +93,17 @@ class OnlineVocabulary:
             self._build_index()
         return ids
 
+    def load_words(self, words: np.ndarray) -> None:
+        """Start from the words of a saved map (id order), replacing any; the HNSW index is
+        built when they reach `index_min_words`."""
+        words = np.ascontiguousarray(words, dtype=np.uint8).reshape(-1, self._words.shape[1])
+        self._words = np.zeros((max(1024, 2 * len(words)), words.shape[1]), dtype=np.uint8)
+        self._words[: len(words)] = words
+        self._size = len(words)
+        self._index = None
+        if self._size >= self.index_min_words:
+            self._build_index()
+
     def _build_index(self) -> None:
         import faiss
 

@@ -18,6 +18,7 @@ app = typer.Typer(
 )
 
 ConfigOpt = typer.Option(None, "--config", "-c", help="YAML file(s) overriding config/default.yaml (a name such as 7scenes.yaml is looked up in config/).")
+FramesOpt = typer.Option(None, "--frames", help="Use frames A:B of the source only (Python slice rules: A included, B not, either may be empty or negative; stamps unchanged).")
 SetOpt = typer.Option(None, "--set", help="Override one key: section.key=value (repeatable).")
 
 
@@ -149,8 +150,9 @@ def run(
     detector: Optional[str] = typer.Option(None, help="Object detector: none, onnx:MODEL.onnx, file:DETECTIONS.json or ssd:WEIGHTS (default: semantics.detector of the configuration)."),
     rerun: Optional[Path] = typer.Option(None, "--rerun", help="Record the run (images, boxes, trajectory, loops, map, landmarks) to FILE.rrd for the rerun viewer."),
     rerun_spawn: bool = typer.Option(False, "--rerun-spawn", help="Stream the run to a rerun viewer started on this machine."),
+    frames: Optional[str] = FramesOpt,
 ) -> None:
-    """Run the pipeline on a sequence and write trajectory, report and configuration into OUT."""
+    """Run the pipeline on a sequence and write trajectory, report, configuration and the saved map (map/) into OUT."""
     from slam.pipeline import run_pipeline
     from slam.sources import open_bag, open_dataset
 
@@ -158,10 +160,37 @@ def run(
         raise typer.BadParameter("give exactly one of --bag and --dataset")
     if detector is not None:
         set_ = [*(set_ or []), f"semantics.detector={detector}"]
+    if frames is not None:
+        set_ = [*(set_ or []), f"source.frames={frames}"]
     cfg = _config(config, set_, dataset, rgb_topic=rgb_topic, depth_topic=depth_topic, info_topic=info_topic)
     source = open_bag(bag, cfg) if bag is not None else open_dataset(dataset, cfg)
     summary = run_pipeline(source, cfg, out, overwrite=overwrite, progress=sys.stderr.isatty(), rerun=rerun, rerun_spawn=rerun_spawn)
     typer.echo(summary)
+
+
+@app.command()
+def localize(
+    map_: Optional[Path] = typer.Option(None, "--map", help="A saved map: a `slam run` results folder (its map/) or the map/ folder."),
+    landmarks: Optional[Path] = typer.Option(None, "--landmarks", help="A landmarks.json: localise from object landmarks alone (needs --detector)."),
+    bag: Optional[Path] = typer.Option(None, "--bag", help="A ROS1/ROS2 bag."),
+    dataset: Optional[Path] = typer.Option(None, "--dataset", help="A dataset folder (TUM, 7-Scenes, synthetic)."),
+    out: Path = typer.Option(..., "--out", help="Results folder (created; never the map's own folder)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the results in OUT."),
+    frames: Optional[str] = FramesOpt,
+    detector: Optional[str] = typer.Option(None, help="Object detector (--landmarks): onnx:MODEL.onnx, file:DETECTIONS.json or ssd:WEIGHTS."),
+    config: Optional[List[Path]] = ConfigOpt,
+    set_: Optional[List[str]] = SetOpt,
+) -> None:
+    """Localise a sequence in a saved map (--map) or from object landmarks (--landmarks), without changing either; write poses and report.json into OUT."""
+    from slam.localize.cli import localize_command
+
+    if (bag is None) == (dataset is None):
+        raise typer.BadParameter("give exactly one of --bag and --dataset")
+    if (map_ is None) == (landmarks is None):
+        raise typer.BadParameter("give exactly one of --map and --landmarks")
+    sets = [*(set_ or []), *([f"source.frames={frames}"] if frames is not None else []),
+            *([f"semantics.detector={detector}"] if detector is not None else [])]
+    typer.echo(localize_command(map_, landmarks, bag, dataset, out, overwrite, _config(config, sets, dataset)))
 
 
 @app.command()

@@ -49,7 +49,11 @@ class SourceConfig(_Section):
     sync_tolerance_s: float = Field(
         0.02, gt=0, le=1.0, description="colour/depth pairing tolerance, s"
     )
-    max_frames: int | None = Field(None, gt=0, description="read at most this many frames")
+    frames: str | None = Field(
+        None, pattern=r"^\s*-?\d*\s*:\s*-?\d*\s*$",
+        description="frames A:B of the sequence, Python slice rules (A included, B not; either may be empty or negative); stamps unchanged; null = all",
+    )
+    max_frames: int | None = Field(None, gt=0, description="read at most this many frames (after `frames`)")
     tum_depth_scale: float = Field(5000.0, gt=0, description="TUM depth PNG value per metre")
     sevenscenes_fps: float = Field(30.0, gt=0, description="7-Scenes frame rate, Hz")
     prefetch_frames: int = Field(
@@ -466,6 +470,22 @@ class RelocalisationConfig(_Section):
     merge_neighbours: int = Field(2, ge=0, description="a loop between two map segments is confirmed by verifying its keyframes' neighbours (this many on each side) against each other, count")
 
 
+class LocalizeConfig(_Section):
+    """`slam localize --map` (slam/localize/): tracking a sequence against a saved map without
+    changing it. Global relocalisation is the loop detector's (bag-of-words + PnP +
+    the loop verification, `relocalisation.max_candidates` / `min_common_words` / `min_features`);
+    every map pose comes through `loops`' verification gates."""
+
+    map_every_frames: int = Field(2, ge=1, description="while the odometry tracks, a frame is verified against the map every this many frames (those between are posed by odometry from the last map pose), frames")
+    map_retry_frames: int = Field(8, ge=1, description="after a frame no map keyframe verified, the next map verification (and global relocalisation) waits this many frames, frames")
+    max_relocalisation_jump_m: float = Field(0.5, gt=0.0, description="a global relocalisation while the odometry carries a map pose counts only within this distance of it (else it is a new proposal to confirm), m")
+    map_candidates: int = Field(2, ge=1, description="nearest map keyframes a localised frame is verified against, by projection from its predicted pose, until one passes, count")
+    map_radius_m: float = Field(1.5, gt=0.0, description="a map keyframe is a candidate when its position lies this close to the predicted camera position, m")
+    map_max_angle_deg: float = Field(60.0, gt=0.0, le=180.0, description="... and its optical axis within this angle of the predicted one, deg")
+    confirm: bool = Field(True, description="a global relocalisation counts only once the next frame, predicted from it by the odometry, verifies against the map too (else the first verification counts)")
+    max_odometry_s: float = Field(10.0, ge=0.0, description="frames are posed by odometry alone from the last map pose for at most this long, then unlocalised until the map is found again (0 = never by odometry alone), s")
+
+
 class KeyframesConfig(_Section):
     """When the tracked frame becomes a keyframe (frontend.keyframes)."""
 
@@ -734,6 +754,7 @@ class SlamConfig(_Section):
     keyframes: KeyframesConfig = KeyframesConfig()
     loops: LoopsConfig = LoopsConfig()
     relocalisation: RelocalisationConfig = RelocalisationConfig()
+    localize: LocalizeConfig = LocalizeConfig()
     covisibility: CovisibilityConfig = CovisibilityConfig()
     bundle: BundleConfig = BundleConfig()
     backend: BackendConfig = BackendConfig()

@@ -3,8 +3,8 @@
 Into the results folder: trajectory.tum (every frame with a pose, T_world_kf(optimised) @
 T_kf_cam), keyframes.tum, groundtruth.tum (when the source has ground truth, at the stamps of
 trajectory.tum), loops.csv (one row per geometrically verified loop candidate), graph.g2o,
-report.json, the semantics stage's files (landmarks.json, semantic_map.ply, thumbnails/) and
-report.html; config.yaml is written before the run (`run_pipeline`). The same at the normal end
+report.json, the semantics stage's files (landmarks.json, semantic_map.ply, thumbnails/), the
+saved map (map/, slam/maps/) and report.html; config.yaml is written before the run (`run_pipeline`). The same at the normal end
 and after an early stop. Each output is written on its own: one that fails is listed in
 report.json's stopped.write_errors and the others are still written (the first failure is
 raised after a complete run).
@@ -189,6 +189,20 @@ def _semantics(st: Stages, out: Path, attempt: _Attempts) -> dict:
     return section
 
 
+def write_saved_map(st: Stages, out: Path) -> None:
+    """map/ (slam/maps/format.py): the keyframes at the final poses, their words, the graph,
+    the landmarks (landmarks.json as the semantics stage wrote it) and their observations."""
+    from slam.jsonio import read_json
+    from slam.maps import saved_map_from_run, write_map
+
+    frames = st.records.frames
+    landmarks = read_json(out / "landmarks.json", "landmarks file") if (out / "landmarks.json").is_file() else None
+    info = {"source": str(st.source.path), "format_of_source": st.source.format, "frames": len(frames),
+            "first_stamp_s": frames[0].stamp_s if frames else None, "last_stamp_s": frames[-1].stamp_s if frames else None,
+            "config": "config.yaml of the run folder"}
+    write_map(out, saved_map_from_run(st, landmarks, info))
+
+
 def write_outputs(st: Stages, out: Path, stopped: dict, started: tuple[float, float]) -> str:
     """Every end-of-run output (module docstring); `started` is (perf_counter, process_time) at
     the run's start. Returns the summary line."""
@@ -200,6 +214,7 @@ def write_outputs(st: Stages, out: Path, stopped: dict, started: tuple[float, fl
     sections = {"bundle_adjustment": optimisation(st, attempt), "semantics": _semantics(st, out, attempt)}
     with st.clock.counting("output"):
         sections.update(write_estimates(st, out, attempt))
+        attempt("map", lambda: write_saved_map(st, out))
     timing = {"seconds": time.perf_counter() - started[0], "cpu_seconds": time.process_time() - started[1]}
     records = st.records
     sections["tracking"] = st.loss.report(

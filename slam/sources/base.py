@@ -63,6 +63,25 @@ class Source(abc.ABC):
     def info(self) -> SourceInfo: ...
 
 
+def frame_range(spec: str) -> slice:
+    """The slice of a `source.frames` value "A:B" (either bound may be empty or negative)."""
+    a, b = (part.strip() for part in spec.split(":"))
+    return slice(int(a) if a else None, int(b) if b else None)
+
+
+def select_frames(items: list, config, path: Path | str) -> list:
+    """The frames a source yields out of all it holds: `config.frames` (A:B, Python slice rules)
+    then `config.max_frames`; a range that selects no frame is an InputError."""
+    n = len(items)
+    if config.frames:
+        items = items[frame_range(config.frames)]
+        if not items:
+            raise InputError(path, f"frames {config.frames.strip()} selects no frame of the {n} it holds")
+    if config.max_frames:
+        items = items[: config.max_frames]
+    return items
+
+
 def check_frame_shapes(path: Path | str, rgb: np.ndarray, depth: np.ndarray, camera: CameraIntrinsics) -> None:
     """Colour and depth must match each other and the camera: a clear error otherwise."""
     if rgb.ndim != 3 or rgb.shape[2] != 3:

@@ -18,7 +18,7 @@ import numpy as np
 
 from slam.config import SlamConfig
 from slam.errors import InputError
-from slam.sources.base import Source, check_frame_shapes
+from slam.sources.base import Source, check_frame_shapes, select_frames
 from slam.trajectory import associate_stamps
 from slam.sources.ros_messages import (
     MessageError,
@@ -261,8 +261,7 @@ class BagSource(Source):
             self._problems.append(
                 f"{self.unpaired_rgb} colour and {self.unpaired_depth} depth messages had no partner within {self._config.source.sync_tolerance_s} s and were not used"
             )
-        if self._config.source.max_frames:
-            pairs = pairs[: self._config.source.max_frames]
+        pairs = select_frames(pairs, self._config.source, self.path)
         self._pairs = pairs
         self._rgb_stamps = np.array(rgb_stamps)
         self._depth_stamps = np.array(depth_stamps)

@@ -11,7 +11,7 @@ import numpy as np
 
 from slam.config import SlamConfig
 from slam.errors import InputError
-from slam.sources.base import Source, check_frame_shapes, depth_mm_to_m
+from slam.sources.base import Source, check_frame_shapes, depth_mm_to_m, select_frames
 from slam.sources.images import read_depth_raw, read_rgb
 from slam.types import CameraIntrinsics, RGBDFrame, SourceInfo, Trajectory
 
@@ -34,8 +34,7 @@ class SevenScenesSource(Source):
         )
         if not entries:
             raise InputError(self.path, "no frame-XXXXXX.color.jpg files in this folder")
-        if config.source.max_frames:
-            entries = entries[: config.source.max_frames]
+        entries = select_frames(entries, config.source, self.path)
         self._numbers = [n for n, _ in entries]
         self._colour = [p for _, p in entries]
         self._fps = config.source.sevenscenes_fps

@@ -14,7 +14,7 @@ import yaml
 
 from slam.config import CONFIG_DIR, CameraConfig, SlamConfig, load_config
 from slam.errors import InputError
-from slam.sources.base import Source, check_frame_shapes
+from slam.sources.base import Source, check_frame_shapes, select_frames
 from slam.trajectory import associate_stamps
 from slam.sources.images import read_depth_raw, read_rgb
 from slam.trajectory import read_tum
@@ -61,8 +61,7 @@ class TumSource(Source):
         pairs = associate_stamps(np.array([s for s, _ in rgb]), np.array([s for s, _ in depth]), config.source.sync_tolerance_s)
         self.unpaired_rgb = len(rgb) - len(pairs)
         self.unpaired_depth = len(depth) - len(pairs)
-        if config.source.max_frames:
-            pairs = pairs[: config.source.max_frames]
+        pairs = select_frames(pairs, config.source, self.path) if pairs else pairs
         self._pairs = [(rgb[i][0], rgb[i][1], depth[j][1]) for i, j in pairs]
         if not self._pairs:
             raise InputError(self.path, f"no colour image has a depth image within {config.source.sync_tolerance_s} s")
