@@ -155,6 +155,7 @@ localize:
   map_every_frames: 2        # while the odometry tracks, verify a frame against the map every this many frames, frames
   map_retry_frames: 8        # after a failed map verification the next one (and global relocalisation) waits this long, frames
   max_relocalisation_jump_m: 0.5 # a global relocalisation while odometry carries a map pose counts within this distance of it, m
+  anchor_window: 10          # an odometry chain's place in the map: the mean of its last this many map verifications, count
   map_candidates: 2          # nearest map keyframes a localised frame is verified against (by projection from its predicted pose), count
   map_radius_m: 1.5          # a map keyframe is a candidate within this distance of the predicted camera position, m
   map_max_angle_deg: 60.0    # ... and with its optical axis within this angle of the predicted one, deg

@@ -479,6 +479,7 @@ class LocalizeConfig(_Section):
     map_every_frames: int = Field(2, ge=1, description="while the odometry tracks, a frame is verified against the map every this many frames (those between are posed by odometry from the last map pose), frames")
     map_retry_frames: int = Field(8, ge=1, description="after a frame no map keyframe verified, the next map verification (and global relocalisation) waits this many frames, frames")
     max_relocalisation_jump_m: float = Field(0.5, gt=0.0, description="a global relocalisation while the odometry carries a map pose counts only within this distance of it (else it is a new proposal to confirm), m")
+    anchor_window: int = Field(10, ge=1, description="an odometry chain's place in the map is the mean of its last this many map verifications (1 = the last alone), count")
     map_candidates: int = Field(2, ge=1, description="nearest map keyframes a localised frame is verified against, by projection from its predicted pose, until one passes, count")
     map_radius_m: float = Field(1.5, gt=0.0, description="a map keyframe is a candidate when its position lies this close to the predicted camera position, m")
     map_max_angle_deg: float = Field(60.0, gt=0.0, le=180.0, description="... and its optical axis within this angle of the predicted one, deg")

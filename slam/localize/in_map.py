@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from frontend.features import FeatureExtractor, colour_camera
 from frontend.odometry import TrackResult, VisualOdometry
@@ -52,6 +53,39 @@ class LocalisedFrame:
     method: LocaliseMethod
     map_kf: int | None = None
     inliers: int = 0
+
+
+class ChainAnchor:
+    """Where an odometry chain lies in the map: T_world_chain, the mean of its last `window` map
+    measurements (each a verified frame pose times the inverse of the frame's odometry pose).
+    One verification against a single keyframe whose points lie far away on one surface trades
+    rotation for translation (a few cm at 3 m); the odometry between measurements is far more
+    precise than that, so the chain's frame averages them (the rotations in the tangent space of
+    the latest, the translations weighted by inliers, measurements 3 median deviations off left
+    out)."""
+
+    def __init__(self, window: int) -> None:
+        self.window = window
+        self._measured: list[tuple[np.ndarray, float]] = []
+        self.T_world_chain = np.eye(4)
+        self.stamp_s = 0.0  # of the last measurement, s
+
+    def add(self, T_world_chain: np.ndarray, weight: float, stamp_s: float) -> np.ndarray:
+        """Add a measurement; the chain's new T_world_chain."""
+        self._measured = [*self._measured[-(self.window - 1):], (T_world_chain, max(weight, 1.0))] if self.window > 1 else [(T_world_chain, 1.0)]
+        self.stamp_s = stamp_s
+        T = np.array([m for m, _ in self._measured])
+        w = np.array([x for _, x in self._measured])
+        dev = np.linalg.norm(T[:, :3, 3] - np.median(T[:, :3, 3], axis=0), axis=1)
+        keep = dev <= max(3.0 * np.median(dev), 1e-3)
+        T, w = T[keep], w[keep] / w[keep].sum()
+        R0 = T_world_chain[:3, :3]
+        mean = np.eye(4)
+        tangent = Rotation.from_matrix(np.einsum("ji,njk->nik", R0, T[:, :3, :3])).as_rotvec()
+        mean[:3, :3] = R0 @ Rotation.from_rotvec((w[:, None] * tangent).sum(axis=0)).as_matrix()
+        mean[:3, 3] = (w[:, None] * T[:, :3, 3]).sum(axis=0)
+        self.T_world_chain = mean
+        return mean
 
 
 class OdometryChains:
@@ -102,7 +136,7 @@ class MapLocaliser:
         self.extractor = FeatureExtractor(config.features, camera)
         self.odometry = VisualOdometry(config.odometry, config.keyframes, colour, depth_camera=camera)
         self.chains = OdometryChains()
-        self.anchors: dict[int, tuple[np.ndarray, float]] = {}  # chain -> (T_world_chain, stamp of its last map pose)
+        self.anchors: dict[int, ChainAnchor] = {}  # odometry chain -> where it lies in the map
         self.pending: tuple[int, int, MapPose] | None = None  # (frame record, chain, relocalisation) awaiting confirmation
         self.frames: list[LocalisedFrame] = []
         self._last: LocalisedFrame | None = None
@@ -113,9 +147,14 @@ class MapLocaliser:
             return LocalisedFrame(frame.index, frame.stamp_s, T, method)
         return LocalisedFrame(frame.index, frame.stamp_s, mp.T_world_cam, method, mp.map_kf, mp.inliers)
 
-    def _anchor(self, odo, mp: MapPose, stamp_s: float) -> None:
-        if odo is not None:
-            self.anchors[odo[0]] = (mp.T_world_cam @ invert(odo[1]), stamp_s)
+    def _anchor(self, odo, mp: MapPose, stamp_s: float) -> MapPose:
+        """A map measurement joins the frame's chain anchor; the frame's pose from the anchor
+        (the measurement itself without odometry)."""
+        if odo is None:
+            return mp
+        anchor = self.anchors.setdefault(odo[0], ChainAnchor(self.config.localize.anchor_window))
+        T_world_chain = anchor.add(mp.T_world_cam @ invert(odo[1]), mp.inliers, stamp_s)
+        return MapPose(T_world_chain @ odo[1], mp.map_kf, mp.inliers)
 
     def _confirm(self, odo) -> None:
         """The pending relocalisation is confirmed: its frame gets its pose."""
@@ -128,7 +167,7 @@ class MapLocaliser:
         """(the frame's predicted map pose or None, whether it rests on a pending relocalisation)."""
         if odo is not None and odo[0] in self.anchors:
             pending = self.pending is not None and self.pending[1] == odo[0]
-            return self.anchors[odo[0]][0] @ odo[1], pending
+            return self.anchors[odo[0]].T_world_chain @ odo[1], pending
         if self._last is not None and self._last.T_world_cam is not None:
             return self._last.T_world_cam, False
         return None, False
@@ -137,7 +176,7 @@ class MapLocaliser:
         """Whether the frame's odometry chain carries a confirmed map pose recent enough."""
         if odo is None or odo[0] not in self.anchors or (self.pending is not None and self.pending[1] == odo[0]):
             return False
-        return stamp_s - self.anchors[odo[0]][1] <= self.config.localize.max_odometry_s
+        return stamp_s - self.anchors[odo[0]].stamp_s <= self.config.localize.max_odometry_s
 
     def _locate(self, frame, feats, odo) -> LocalisedFrame:
         c, n = self.config.localize, len(self.frames)
@@ -150,9 +189,8 @@ class MapLocaliser:
             if mp is not None:
                 if on_pending:
                     self._confirm(odo)
-                self._anchor(odo, mp, frame.stamp_s)
                 self._next_map = n + c.map_every_frames
-                return self._posed(frame, LocaliseMethod.MAP, mp)
+                return self._posed(frame, LocaliseMethod.MAP, self._anchor(odo, mp, frame.stamp_s))
             self._next_map = n + c.map_retry_frames
             if on_pending:  # the relocalisation was not confirmed: forget it
                 self.anchors.pop(self.pending[1], None)
@@ -161,8 +199,7 @@ class MapLocaliser:
                 with self.clock("relocalisation"):
                     mp = self.tracker.relocalise(frame.index, frame.stamp_s, feats)
                 if mp is not None and np.linalg.norm(mp.T_world_cam[:3, 3] - pred[:3, 3]) <= c.max_relocalisation_jump_m:
-                    self._anchor(odo, mp, frame.stamp_s)
-                    return self._posed(frame, LocaliseMethod.RELOCALISED, mp)
+                    return self._posed(frame, LocaliseMethod.RELOCALISED, self._anchor(odo, mp, frame.stamp_s))
                 return self._posed(frame, LocaliseMethod.ODOMETRY, None, pred)
         elif fresh:
             return self._posed(frame, LocaliseMethod.ODOMETRY, None, pred)
@@ -174,7 +211,9 @@ class MapLocaliser:
             mp = self.tracker.relocalise(frame.index, frame.stamp_s, feats)
         if mp is None:
             return self._posed(frame, LocaliseMethod.UNLOCALISED, None)
-        self._anchor(odo, mp, frame.stamp_s)
+        if odo is not None:  # a fresh start: what the chain held before is not carried into it
+            self.anchors.pop(odo[0], None)
+        mp = self._anchor(odo, mp, frame.stamp_s)
         if self.config.localize.confirm:
             if odo is not None:
                 self.pending = (len(self.frames), odo[0], mp)

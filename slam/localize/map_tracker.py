@@ -11,10 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from frontend.bow import Candidate
-from frontend.features import FrameFeatures
+from frontend.features import FrameFeatures, match_projected
 from frontend.loops import LoopDetector, verify_loop
 from frontend.odometry import Keyframe
-from frontend.pnp import invert
+from frontend.pnp import depth_agrees, invert, refine_pose
 from slam.config import SlamConfig
 from slam.maps.saved_map import SavedMap
 
@@ -60,7 +60,34 @@ class MapTracker:
         if v is None:
             return None
         lc = v.constraint
-        return MapPose(self.T_world_kf[lc.match_kf] @ lc.T_match_query, int(lc.match_kf), int(v.inliers))
+        T_kf_cam = self.refine(int(lc.match_kf), features, lc.T_match_query)
+        return MapPose(self.T_world_kf[lc.match_kf] @ T_kf_cam, int(lc.match_kf), int(v.inliers))
+
+    def refine(self, kf_id: int, features: FrameFeatures, T_kf_cam: np.ndarray) -> np.ndarray:
+        """A verified pose refined with the frame's own depth too (when depth is registered and
+        the odometry's `depth_residual` is on): the map keyframe's points matched by projection
+        from the pose, then reprojection and 3D residuals together (frontend.pnp.refine_pose).
+        Pixels alone tie translation along the view to rotation: at 2-3 m from a single keyframe a
+        verified PnP pose can be several cm off, which the frame's depth fixes."""
+        c = self.config.odometry
+        if c.depth_residual is not True:
+            return T_kf_cam
+        ref = self.detector.keyframe(kf_id).features
+        idx = np.flatnonzero(ref.has_depth)
+        T_cam_kf = invert(T_kf_cam)
+        qi, pos, _ = match_projected(T_cam_kf, ref, idx, features, self.K, self.image_size,
+                                     2 * self.loops.ransac_reprojection_px, self.loops.guided_max_hamming_bits)
+        ri = idx[pos]
+        ok = features.has_depth[qi]
+        sigma = (c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m)
+        if ok.sum() < self.loops.min_inliers or not depth_agrees(
+                T_cam_kf, ref.points_cam_m[ri[ok]], features.points_cam_m[qi[ok]], sigma, c.depth_max_median_sigma):
+            return T_kf_cam
+        T, _, err = refine_pose(T_cam_kf, ref.points_cam_m[ri], features.keypoints_px[qi], self.K, features.level_scale[qi],
+                                c.refine_iterations, c.huber_px, features.points_cam_m[qi], sigma)
+        if np.median(err) > self.loops.ransac_reprojection_px:
+            return T_kf_cam
+        return invert(T)
 
     def nearest(self, T_world_cam: np.ndarray, first: int | None = None) -> list[int]:
         """The map keyframes to verify a frame predicted at `T_world_cam` against: within
@@ -89,5 +116,6 @@ class MapTracker:
             v = verify_loop(query, self.detector.keyframe(kf_id), cand, self.loops, self.K,
                             self.detector.depth_registered, guided=(T_kf_pred, self.image_size))
             if v.constraint is not None:
-                return MapPose(self.T_world_kf[kf_id] @ v.constraint.T_match_query, kf_id, int(v.inliers))
+                T_kf_cam = self.refine(kf_id, features, v.constraint.T_match_query)
+                return MapPose(self.T_world_kf[kf_id] @ T_kf_cam, kf_id, int(v.inliers))
         return None

@@ -1,0 +1,121 @@
+"""Saved maps and `slam localize --map` end to end, with the real CLI on the synthetic walk (the
+`small_synth` fixture: 200 frames at 640x480, 15 Hz): a run writes map/, a later part of the
+walk (and the whole walk from another start) is localised in it, another house is not, and bad
+maps are one-line errors that leave the map as it was."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slam.errors import InputError
+from slam.evaluation.localisation import score_localisation
+from slam.maps import read_map
+from slam.trajectory import read_tum
+
+from .conftest import run_slam, small_synth_config
+
+
+def _digest(folder: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+@pytest.fixture(scope="module")
+def mapped(small_synth, tmp_path_factory) -> Path:
+    """The first 120 frames of the walk mapped (no detector)."""
+    out = tmp_path_factory.mktemp("localize") / "map_run"
+    r = run_slam("run", "--dataset", small_synth, "--frames", "0:120", "--detector", "none", "--out", out)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_a_run_writes_a_map_that_reads_back(mapped):
+    saved = read_map(mapped)
+    keyframes = read_tum(mapped / "keyframes.tum")
+    assert len(saved.keyframes) == len(keyframes) >= 5
+    T = np.array([k.T_world_kf for k in saved.keyframes])
+    np.testing.assert_allclose(T[:, :3, 3], keyframes.positions_m, atol=1e-4)  # keyframes.tum rounds
+    doc = json.loads((mapped / "map" / "map.json").read_text())
+    assert doc["version"] == 1 and doc["frames"] == 120 and doc["keyframes"] == len(keyframes)
+    k = saved.keyframes[0]
+    assert k.features.descriptors.dtype == np.uint8 and k.features.descriptors.shape[1] == 32
+    assert len(saved.vocabulary_words) == doc["words"] > 1000
+    assert np.all(k.words < len(saved.vocabulary_words)) and abs(k.word_tf.sum() - 1) < 1e-9
+    assert "VERTEX_SE3:QUAT" in saved.graph_g2o
+
+
+def test_a_later_part_of_the_walk_is_localised_in_the_map(mapped, small_synth, tmp_path):
+    before = _digest(mapped / "map")
+    out = tmp_path / "loc"
+    r = run_slam("localize", "--map", mapped, "--dataset", small_synth, "--frames", "60:200", "--out", out)
+    assert r.returncode == 0, r.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["frames"] == 140
+    assert report["localised_frames"] >= 0.95 * 140, report["frames_by_method"]
+    assert report["first_localised_after_s"] <= 1.0
+    assert report["frames_by_method"]["map"] >= 40
+    assert {f["method"] for f in report["frames_detail"]} <= {"map", "odometry", "relocalised", "unlocalised"}
+    err = score_localisation(mapped, out)
+    assert err.frames == report["localised_frames"] and err.rmse_m <= 0.02, err
+    assert _digest(mapped / "map") == before  # the map it read is unchanged
+
+
+def test_another_house_is_not_localised(mapped, tmp_path):
+    from slam.synth import write_sequence
+
+    other = tmp_path / "other"
+    write_sequence(other, small_synth_config(seed=5, frames=30, width_px=640, height_px=480, fx_px=525.0, fy_px=525.0))
+    out = tmp_path / "loc"
+    r = run_slam("localize", "--map", mapped, "--dataset", other, "--out", out)
+    assert r.returncode == 0, r.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["localised"] is False and report["localised_frames"] == 0 and "not localised" in report["note"]
+    assert len(read_tum(out / "trajectory.tum")) == 0
+    assert "not localised" in r.stdout
+
+
+def _expect_error(args, *needles):
+    r = run_slam(*args)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    for n in needles:
+        assert n in lines[0], lines[0]
+
+
+def test_bad_maps_are_one_line_errors(mapped, small_synth, tmp_path):
+    seq = ["--dataset", small_synth, "--frames", "0:5"]
+    _expect_error(["localize", "--map", small_synth, *seq, "--out", tmp_path / "a"], "not a saved map")
+    copy = tmp_path / "copy"
+    shutil.copytree(mapped / "map", copy / "map")
+    doc = json.loads((copy / "map" / "map.json").read_text())
+    (copy / "map" / "map.json").write_text(json.dumps({**doc, "version": 99}))
+    _expect_error(["localize", "--map", copy, *seq, "--out", tmp_path / "b"], "version 99")
+    (copy / "map" / "map.json").write_text(json.dumps(doc))
+    data = bytearray((copy / "map" / "keyframes.npz").read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    (copy / "map" / "keyframes.npz").write_bytes(bytes(data))
+    _expect_error(["localize", "--map", copy, *seq, "--out", tmp_path / "c"], "keyframes.npz", "damaged")
+    with pytest.raises(InputError, match="damaged"):
+        read_map(copy)
+
+
+def test_a_map_is_never_written_by_the_run_that_reads_it(mapped, small_synth, tmp_path):
+    before = _digest(mapped / "map")
+    seq = ["--dataset", small_synth, "--frames", "0:5"]
+    _expect_error(["localize", "--map", mapped, *seq, "--out", mapped / "loc"], "overlaps")
+    _expect_error(["localize", "--map", mapped, *seq, "--out", mapped, "--overwrite"], "overlaps")
+    assert _digest(mapped / "map") == before and not (mapped / "loc").exists()
+
+
+def test_a_sequence_of_another_camera_is_refused(mapped, tmp_path):
+    from slam.synth import write_sequence
+
+    small = tmp_path / "small"
+    write_sequence(small, small_synth_config(frames=3))  # 320x240
+    _expect_error(["localize", "--map", mapped, "--dataset", small, "--out", tmp_path / "loc"], "camera", "differs")
