@@ -241,7 +241,8 @@ class LoopDetector:
     def add_saved(self, kf: Keyframe, words: np.ndarray, tf: np.ndarray) -> None:
         """A keyframe of a saved map with its document (after `vocabulary.load_words`): it may
         match later queries as any keyframe does, and is no query itself."""
-        self.database.add_document(kf.kf_id, kf.stamp_s, words, tf)
+        # another session's stamps say nothing about recency here: the keyframe is never "recent"
+        self.database.add_document(kf.kf_id, -np.inf, words, tf)
         self._keyframes[kf.kf_id] = kf
 
     def _verify_island(self, kf: Keyframe, island) -> list[Verification]:

@@ -122,6 +122,12 @@ class VisualOdometry:
         self._lost = False
         self.reuse = None  # frontend.reuse.KeyframeReuse when keyframes.reuse is on (set by the pipeline)
 
+    def start_ids_at(self, first_kf_id: int) -> None:
+        """Number this run's keyframes from `first_kf_id` (after a saved map's, which keep theirs)."""
+        if self._kf is not None:
+            raise ValueError("keyframe ids are set before the first keyframe")
+        self._next_kf_id = int(first_kf_id)
+
     @property
     def lost(self) -> bool:
         """Whether tracking is lost (the last frame got no pose)."""

@@ -151,6 +151,7 @@ def run(
     rerun: Optional[Path] = typer.Option(None, "--rerun", help="Record the run (images, boxes, trajectory, loops, map, landmarks) to FILE.rrd for the rerun viewer."),
     rerun_spawn: bool = typer.Option(False, "--rerun-spawn", help="Stream the run to a rerun viewer started on this machine."),
     frames: Optional[str] = FramesOpt,
+    map_: Optional[Path] = typer.Option(None, "--map", help="Extend a saved map (a `slam run` results folder or its map/): this run is a new session, merged into it at its first verified inter-session loop; the map read is never written."),
 ) -> None:
     """Run the pipeline on a sequence and write trajectory, report, configuration and the saved map (map/) into OUT."""
     from slam.pipeline import run_pipeline
@@ -164,7 +165,7 @@ def run(
         set_ = [*(set_ or []), f"source.frames={frames}"]
     cfg = _config(config, set_, dataset, rgb_topic=rgb_topic, depth_topic=depth_topic, info_topic=info_topic)
     source = open_bag(bag, cfg) if bag is not None else open_dataset(dataset, cfg)
-    summary = run_pipeline(source, cfg, out, overwrite=overwrite, progress=sys.stderr.isatty(), rerun=rerun, rerun_spawn=rerun_spawn)
+    summary = run_pipeline(source, cfg, out, overwrite=overwrite, progress=sys.stderr.isatty(), rerun=rerun, rerun_spawn=rerun_spawn, prior_map=map_)
     typer.echo(summary)
 
 

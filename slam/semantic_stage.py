@@ -271,6 +271,24 @@ class SemanticStage:
         self.seconds["thumbnails"] += time.perf_counter() - t3
         return len(objects)
 
+    def add_prior_objects(self, kf_id: int, objects, graph, up_axis: str | None) -> None:
+        """A saved map's keyframe `kf_id` (already in `graph`) brings its object observations
+        (semantics.landmarks.ObjectObservation): associated and put in the graph as a run's are,
+        so the prior landmarks stand in the landmark map before the first new keyframe. The
+        live semantic map holds the new session's keyframes only (a saved map keeps no depth)."""
+        if self.detector is None or not objects:
+            return
+        from semantics.landmarks import LandmarkMap
+        from slam.objects import add_keyframe_objects
+
+        if self._lmap is None:
+            lcfg = self.config.landmarks
+            if up_axis is not None:
+                self.up_axis = up_axis
+                lcfg = lcfg.model_copy(update={"up_axis": up_axis})
+            self._lmap = LandmarkMap(lcfg, self.class_names)
+        add_keyframe_objects(self._lmap, graph, int(kf_id), objects)
+
     def _fuse_live(self, kobs, poses) -> None:
         """The live map follows the poses (the keyframes the last graph updates moved are
         re-fused), then keyframe `kobs.kf_id`'s observation joins it at its pose."""

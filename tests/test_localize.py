@@ -119,3 +119,23 @@ def test_a_sequence_of_another_camera_is_refused(mapped, tmp_path):
     small = tmp_path / "small"
     write_sequence(small, small_synth_config(frames=3))  # 320x240
     _expect_error(["localize", "--map", mapped, "--dataset", small, "--out", tmp_path / "loc"], "camera", "differs")
+
+
+def test_a_second_session_extends_the_map_in_its_frame(mapped, small_synth, tmp_path):
+    before = _digest(mapped / "map")
+    out = tmp_path / "session2"
+    r = run_slam("run", "--map", mapped, "--dataset", small_synth, "--frames", "60:200", "--detector", "none", "--out", out)
+    assert r.returncode == 0, r.stderr
+    report = json.loads((out / "report.json").read_text())
+    prior = report["prior_map"]
+    assert prior["merged"] and prior["session_keyframes_in_prior_frame"] == prior["session_keyframes"] > 5
+    err = score_localisation(mapped, out)  # the new session, in the prior map's frame, with the prior's alignment
+    assert err.frames == 140 and err.rmse_m <= 0.03, err
+    merged = read_map(out)
+    assert len(merged.keyframes) == prior["keyframes"] + prior["session_keyframes"]
+    assert {k.segment for k in merged.keyframes} == {0}
+    old = {k.kf_id: k.T_world_kf for k in read_map(mapped).keyframes}
+    moved_m = [np.linalg.norm(k.T_world_kf[:3, 3] - old[k.kf_id][:3, 3]) for k in merged.keyframes if k.kf_id in old]
+    assert max(moved_m) < 0.05  # the prior keyframes keep their place (the graph may refine them)
+    assert _digest(mapped / "map") == before
+    _expect_error(["run", "--map", mapped, "--dataset", small_synth, "--frames", "0:5", "--out", mapped / "x"], "overlaps")

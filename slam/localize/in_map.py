@@ -28,7 +28,7 @@ from frontend.pnp import invert
 from slam.config import SlamConfig, dump_config
 from slam.errors import InputError
 from slam.localize.map_tracker import MapPose, MapTracker
-from slam.maps.saved_map import SavedMap
+from slam.maps.saved_map import SavedMap, check_camera
 from slam.pipeline.clock import StageClock
 from slam.sources.base import Source
 from slam.sources.prefetch import Prefetched, prefetched
@@ -113,18 +113,6 @@ class OdometryChains:
         if track.T_kf_cam is None or track.kf_id not in self.chain:
             return None
         return self.chain[track.kf_id], self.T_chain_kf[track.kf_id] @ track.T_kf_cam
-
-
-def check_map_camera(saved: SavedMap, camera: CameraIntrinsics, colour: CameraIntrinsics, map_path: Path) -> None:
-    """The sequence must be seen by the map's camera: InputError otherwise."""
-    def same(a: CameraIntrinsics, b: CameraIntrinsics) -> bool:
-        return (a.width, a.height) == (b.width, b.height) and np.allclose(
-            [a.fx, a.fy, a.cx, a.cy], [b.fx, b.fy, b.cx, b.cy], rtol=1e-4, atol=1e-3)
-
-    for name, m, s in (("camera", saved.camera, camera), ("colour camera", saved.colour_camera, colour)):
-        if not same(m, s):
-            raise InputError(map_path, f"the map's {name} (fx={m.fx:g} fy={m.fy:g} cx={m.cx:g} cy={m.cy:g} {m.width}x{m.height}) "
-                                       f"differs from the sequence's (fx={s.fx:g} fy={s.fy:g} cx={s.cx:g} cy={s.cy:g} {s.width}x{s.height})")
 
 
 class MapLocaliser:
@@ -289,7 +277,7 @@ def localize_in_map(source: Source, config: SlamConfig, saved: SavedMap, map_dir
     from slam.pipeline.run import resolve_auto
 
     config = resolve_auto(config, source)
-    check_map_camera(saved, source.camera, colour_camera(source.camera, config.features), map_dir / "map.json")
+    check_camera(saved, source.camera, colour_camera(source.camera, config.features), map_dir / "map.json")
     write_text_atomic(out / "config.yaml", dump_config(config))
     clock = StageClock(("decode", "features", "odometry", "map", "relocalisation"))
     tracker = MapTracker(saved, config)

@@ -4,7 +4,7 @@ format.py writes and reads the folder (docs/map-format.md); saved_map.py is the 
 stages become (`SavedMap`) and what a reader gets back.
 """
 
-from slam.maps.saved_map import MapKeyframe, SavedMap, saved_map_from_run
+from slam.maps.saved_map import MapKeyframe, SavedMap, check_camera, saved_map_from_run
 from slam.maps.format import MAP_FORMAT, MAP_VERSION, read_map, resolve_map_dir, write_map
 
-__all__ = ["MAP_FORMAT", "MAP_VERSION", "MapKeyframe", "SavedMap", "read_map", "resolve_map_dir", "saved_map_from_run", "write_map"]
+__all__ = ["MAP_FORMAT", "MAP_VERSION", "MapKeyframe", "SavedMap", "check_camera", "read_map", "resolve_map_dir", "saved_map_from_run", "write_map"]

@@ -6,11 +6,13 @@ writes and reads it."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from frontend.features import FrameFeatures
+from slam.errors import InputError
 from slam.types import CameraIntrinsics
 
 if TYPE_CHECKING:
@@ -88,6 +90,18 @@ class SavedMap:
     def positions_m(self) -> np.ndarray:
         """(K, 3) keyframe positions in the world frame, m, in `keyframes` order."""
         return np.array([k.T_world_kf[:3, 3] for k in self.keyframes]).reshape(-1, 3)
+
+
+def check_camera(saved: SavedMap, camera: CameraIntrinsics, colour: CameraIntrinsics, map_path: Path) -> None:
+    """The sequence must be seen by the map's camera: InputError otherwise."""
+    def same(a: CameraIntrinsics, b: CameraIntrinsics) -> bool:
+        return (a.width, a.height) == (b.width, b.height) and np.allclose(
+            [a.fx, a.fy, a.cx, a.cy], [b.fx, b.fy, b.cx, b.cy], rtol=1e-4, atol=1e-3)
+
+    for name, m, s in (("camera", saved.camera, camera), ("colour camera", saved.colour_camera, colour)):
+        if not same(m, s):
+            raise InputError(map_path, f"the map's {name} (fx={m.fx:g} fy={m.fy:g} cx={m.cx:g} cy={m.cy:g} {m.width}x{m.height}) "
+                                       f"differs from the sequence's (fx={s.fx:g} fy={s.fy:g} cx={s.cx:g} cy={s.cy:g} {s.width}x{s.height})")
 
 
 def _observations(st: "Stages") -> ObjectObservations:

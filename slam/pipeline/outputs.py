@@ -159,11 +159,22 @@ def build_report(st: Stages, stopped: dict, sections: dict, timing: dict, attemp
         "input_checks": st.monitor.report(),
         "stopped": stopped,
     }
+    if st.prior is not None:
+        report["prior_map"] = prior_map_section(st)
     if sections["groundtruth_frames"] is not None:
         report["groundtruth_frames"] = sections["groundtruth_frames"]
     if sections["frames_with_pose"] != n:
         report["frames_with_pose"] = sections["frames_with_pose"]
     return report
+
+
+def prior_map_section(st: Stages) -> dict:
+    """report.json prior_map: the saved map this session extends and whether it joined it (its
+    keyframes in the prior map's segment, hence in the prior map's frame)."""
+    kf_ids = sorted(st.records.keyframe_stamps_s)
+    prior_segment = st.graph.segment_of(min(st.graph.keyframe_ids))
+    joined = [k for k in kf_ids if st.graph.has_keyframe(k) and st.graph.segment_of(k) == prior_segment]
+    return {**st.prior, "merged": bool(joined), "session_keyframes": len(kf_ids), "session_keyframes_in_prior_frame": len(joined)}
 
 
 def summary_line(st: Stages, report: dict, out: Path) -> str:

@@ -45,6 +45,20 @@ def resolve_auto(config: SlamConfig, source: Source) -> SlamConfig:
     return config
 
 
+def _read_prior(prior_map: Path, out: Path, source: Source, config: SlamConfig):
+    """The saved map a session extends, checked against the source's camera; the results
+    folder may not overlap it (a map is never written by the run that reads it)."""
+    from frontend.features import colour_camera
+    from slam.localize.cli import check_out_apart
+    from slam.maps import check_camera, read_map, resolve_map_dir
+
+    map_dir = resolve_map_dir(prior_map)
+    check_out_apart(Path(out), map_dir.parent if map_dir.name == "map" else map_dir)
+    saved = read_map(map_dir)
+    check_camera(saved, source.camera, colour_camera(source.camera, config.features), map_dir / "map.json")
+    return saved
+
+
 def _frame_loop(st: Stages, frames, stopper: StopOnSignal, bar: Progress) -> tuple[tuple | None, int]:
     """Every frame through the steps until the input ends or a stop: (the stop as (reason,
     exception or None), None at the end; the frames fully processed)."""
@@ -81,21 +95,28 @@ def run_pipeline(
     progress: bool = False,
     rerun: Path | None = None,
     rerun_spawn: bool = False,
+    prior_map: Path | None = None,
 ) -> str:
     """Run SLAM over `source`, write the results folder `out` (with report.html), return a
     one-line summary. `rerun` records the run to an .rrd file; `rerun_spawn` streams it to a
-    rerun viewer. A run stopped early writes the same for the frames done, then raises
+    rerun viewer. `prior_map` (a saved map, slam/maps/) makes the run a new session of that
+    map (slam/pipeline/prior_map.py); it is read, never written. A run stopped early writes the same for the frames done, then raises
     `RunStopped` (slam/pipeline/stop.py)."""
     from slam.semantic_stage import SemanticStage
 
     config = resolve_auto(config, source)
     # detector from semantics.detector (`--detector`); a bad spec fails before anything is written
     semantics = SemanticStage(config, source.camera, None)
+    saved = _read_prior(prior_map, out, source, config) if prior_map is not None else None
     out = prepare_out_dir(out, overwrite)
     write_text_atomic(out / "config.yaml", dump_config(config))
     recording = open_recording(config, rerun, rerun_spawn)
     semantics.attach_recorder(recording)  # rerun shows the live semantic map during the run
     st = Stages.build(source, config, semantics, recording)
+    if saved is not None:
+        from slam.pipeline.prior_map import load_prior_map
+
+        st.prior = {"path": str(prior_map), **load_prior_map(st, saved)}
     started = (time.perf_counter(), time.process_time())
     frames = prefetched(iter(source), config.source.prefetch_frames)
     stopper = StopOnSignal(st.clock).install()

@@ -70,6 +70,7 @@ class Stages:
     clock: StageClock
     records: RunRecords
     recording: RerunLogger | None  # --rerun / --rerun-spawn
+    prior: dict | None = None  # the saved map this session extends (report.json prior_map), slam/pipeline/prior_map.py
 
     @classmethod
     def build(cls, source: Source, config: SlamConfig, semantics: SemanticStage, recording: RerunLogger | None = None) -> "Stages":
@@ -129,11 +130,13 @@ def keyframe(st: Stages, kf, track, edge) -> None:
     the recent window."""
     graph = st.graph
     with st.clock("backend"):
-        new_segment = track.method == TrackMethod.SEGMENT and kf.kf_id == track.kf_id
+        lost = track.method == TrackMethod.SEGMENT and kf.kf_id == track.kf_id
+        # the first keyframe of a session that extends a saved map (slam/pipeline/prior_map.py) starts a segment too
+        new_segment = lost or (edge is None and bool(graph.keyframe_ids))
         lost_from = max_offset_m = None
         if edge is not None:
             guess = graph.pose(edge.from_kf) @ edge.T_from_to
-        elif new_segment:  # where tracking was lost, and how far the camera can be from there
+        elif lost:  # where tracking was lost, and how far the camera can be from there
             start = st.loss.segment_start
             guess, lost_from, max_offset_m = start["guess"], start["lost_from"], start["max_offset_m"]
         else:
