@@ -250,11 +250,12 @@ def localisation_report(frames: list[LocalisedFrame], map_dir: Path, source: Sou
 
 
 def write_localisation(out: Path, frames: list[LocalisedFrame], source: Source, config: SlamConfig, report: dict) -> None:
-    """trajectory.tum (map frame, localised frames only), groundtruth.tum (where the source has
+    """trajectory.tum (map frame, localised frames only; absent when none is), groundtruth.tum (where the source has
     it, at the same stamps), report.json."""
     posed = [f for f in frames if f.T_world_cam is not None]
     stamps = np.array([f.stamp_s for f in posed], np.float64)
-    write_tum(out / "trajectory.tum", Trajectory(stamps, np.array([f.T_world_cam for f in posed]).reshape(-1, 4, 4)))
+    if posed:  # not localised: no trajectory.tum at all (report.json says so)
+        write_tum(out / "trajectory.tum", Trajectory(stamps, np.array([f.T_world_cam for f in posed]).reshape(-1, 4, 4)))
     gt = source.ground_truth
     if gt is not None and len(stamps):
         mask, poses = poses_at(gt, stamps, config.source.sync_tolerance_s)
