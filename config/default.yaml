@@ -7,7 +7,7 @@ source:
   depth_topic: null          # override the automatically chosen depth topic
   info_topic: null           # override the automatically chosen CameraInfo topic
   sync_tolerance_s: 0.02     # colour/depth pairing: nearest stamp within this tolerance, s
-  frames: null               # frames A:B of the sequence, Python slice rules, stamps unchanged (null = all)
+  frames: null               # frames "A:B" of the sequence (quoted), Python slice rules, stamps unchanged (null = all)
   max_frames: null           # read at most this many frames, after `frames` (null = all)
   tum_depth_scale: 5000.0    # TUM depth PNGs: value per metre
   sevenscenes_fps: 30.0      # 7-Scenes folders have no stamps: frame i is at i / fps, s

@@ -162,7 +162,7 @@ def run(
     if detector is not None:
         set_ = [*(set_ or []), f"semantics.detector={detector}"]
     if frames is not None:
-        set_ = [*(set_ or []), f"source.frames={frames}"]
+        set_ = [*(set_ or []), f"source.frames='{frames}'"]
     cfg = _config(config, set_, dataset, rgb_topic=rgb_topic, depth_topic=depth_topic, info_topic=info_topic)
     source = open_bag(bag, cfg) if bag is not None else open_dataset(dataset, cfg)
     summary = run_pipeline(source, cfg, out, overwrite=overwrite, progress=sys.stderr.isatty(), rerun=rerun, rerun_spawn=rerun_spawn, prior_map=map_)
@@ -189,7 +189,7 @@ def localize(
         raise typer.BadParameter("give exactly one of --bag and --dataset")
     if (map_ is None) == (landmarks is None):
         raise typer.BadParameter("give exactly one of --map and --landmarks")
-    sets = [*(set_ or []), *([f"source.frames={frames}"] if frames is not None else []),
+    sets = [*(set_ or []), *([f"source.frames='{frames}'"] if frames is not None else []),
             *([f"semantics.detector={detector}"] if detector is not None else [])]
     typer.echo(localize_command(map_, landmarks, bag, dataset, out, overwrite, _config(config, sets, dataset)))
 

@@ -51,7 +51,7 @@ class SourceConfig(_Section):
     )
     frames: str | None = Field(
         None, pattern=r"^\s*-?\d*\s*:\s*-?\d*\s*$",
-        description="frames A:B of the sequence, Python slice rules (A included, B not; either may be empty or negative); stamps unchanged; null = all",
+        description="frames \"A:B\" of the sequence (a quoted string in YAML), Python slice rules (A included, B not; either may be empty or negative); stamps unchanged; null = all",
     )
     max_frames: int | None = Field(None, gt=0, description="read at most this many frames (after `frames`)")
     tum_depth_scale: float = Field(5000.0, gt=0, description="TUM depth PNG value per metre")

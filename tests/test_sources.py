@@ -58,6 +58,25 @@ def test_max_frames_limits_the_stream(redkitchen):
     assert frames[-1].stamp_s == pytest.approx(6 / 30)
 
 
+@pytest.mark.parametrize("spec, expected", [("3:7", range(3, 7)), ("-2:", range(998, 1000)), (":2", range(0, 2)), ("10:", None)])
+def test_frames_select_a_range_with_stamps_unchanged(redkitchen, spec, expected):
+    full = open_source(redkitchen, load_config())
+    src = open_source(redkitchen, load_config(overrides=[f"source.frames='{spec}'", "source.max_frames=5"]))
+    expected = list(range(10, 15)) if expected is None else list(expected)  # max_frames applies after the range
+    assert len(src) == len(expected)
+    np.testing.assert_array_equal(src.stamps_s, full.stamps_s[expected])
+    if spec == "3:7":
+        frames = list(src)
+        assert [f.index for f in frames] == [0, 1, 2, 3] and frames[0].stamp_s == pytest.approx(3 / 30)
+
+
+def test_a_range_that_selects_nothing_or_is_malformed_is_refused(redkitchen):
+    with pytest.raises(InputError, match="selects no frame of the 1000"):
+        open_source(redkitchen, load_config(overrides=["source.frames='2000:3000'"]))
+    r = run_slam("run", "--dataset", redkitchen, "--frames", "5-9", "--out", "unused")
+    assert r.returncode == 2 and "frames" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
 def _tum_folder(tmp_path, redkitchen, n=6, name="seq"):
     """A TUM folder made from real 7-Scenes frames, depth rescaled to 1/5000 m, stamps jittered."""
     root = tmp_path / name
