@@ -42,9 +42,12 @@ def error_in_map_frame(localised: Trajectory, ground_truth: Trajectory, T_gt_map
     return MapFrameError(len(e), float(np.sqrt(np.mean(e**2))), float(np.median(e)), float(e.max()), T_gt_map)
 
 
-def score_localisation(map_run: str | Path, localisation_run: str | Path) -> MapFrameError:
+def score_localisation(map_run: str | Path, localisation_run: str | Path, reference: str | Path | None = None) -> MapFrameError:
     """The localisation run's error in the map's frame, from the two results folders (each with
-    trajectory.tum and groundtruth.tum)."""
+    trajectory.tum, and groundtruth.tum unless `reference`, a TUM file of the whole recording
+    such as 7-Scenes' pgt-sfm.tum, is the ground truth of both)."""
     map_run, loc = Path(map_run), Path(localisation_run)
-    T = map_alignment(read_tum(map_run / "trajectory.tum"), read_tum(map_run / "groundtruth.tum"))
-    return error_in_map_frame(read_tum(loc / "trajectory.tum"), read_tum(loc / "groundtruth.tum"), T)
+    gt_map = read_tum(reference) if reference is not None else read_tum(map_run / "groundtruth.tum")
+    gt_loc = read_tum(reference) if reference is not None else read_tum(loc / "groundtruth.tum")
+    T = map_alignment(read_tum(map_run / "trajectory.tum"), gt_map)
+    return error_in_map_frame(read_tum(loc / "trajectory.tum"), gt_loc, T)
