@@ -107,9 +107,11 @@ def _r(x, nd: int = 6):
 def landmarks_document(
     landmarks: Sequence, class_names: Sequence[str], *, up_axis: str = "z",
     keyframe_stamps_s: Mapping[int, float] | None = None, up: Sequence[float] | None = None,
-    floor_height_m: float | None = None,
+    floor_height_m: float | None = None, session_changes: Mapping[int, dict] | None = None,
 ) -> dict:
-    """The landmarks.json document of `semantics.landmarks.Landmark` values."""
+    """The landmarks.json document of `semantics.landmarks.Landmark` values; `session_changes`
+    (landmark id -> semantics.session_changes.SessionChange.as_json) flags what a new session of
+    a saved map found moved or missing."""
     names = list(class_names) + [BACKGROUND]
     items = []
     for lm in landmarks:
@@ -133,6 +135,8 @@ def landmarks_document(
             "observations": int(lm.n_observations),
             "keyframes": [int(k) for k in lm.keyframes],
         }
+        if session_changes and int(lm.id) in session_changes:
+            item["session_change"] = session_changes[int(lm.id)]
         if keyframe_stamps_s is not None:
             item["keyframe_stamps_s"] = [round(float(keyframe_stamps_s[k]), 6) for k in lm.keyframes]
         items.append(item)
@@ -147,11 +151,11 @@ def landmarks_document(
 def write_landmarks_json(
     path: str | Path, landmarks: Sequence, class_names: Sequence[str], *, up_axis: str = "z",
     keyframe_stamps_s: Mapping[int, float] | None = None, up: Sequence[float] | None = None,
-    floor_height_m: float | None = None,
+    floor_height_m: float | None = None, session_changes: Mapping[int, dict] | None = None,
 ) -> None:
     """Write `landmarks` (semantics.landmarks.Landmark) as landmarks.json, atomically."""
     doc = landmarks_document(landmarks, class_names, up_axis=up_axis, keyframe_stamps_s=keyframe_stamps_s,
-                             up=up, floor_height_m=floor_height_m)
+                             up=up, floor_height_m=floor_height_m, session_changes=session_changes)
     write_text_atomic(path, json.dumps(doc, indent=1) + "\n")
 
 
@@ -270,12 +274,12 @@ def read_semantic_map_ply(path: str | Path) -> SemanticMap:
 def export_semantics(
     out_dir: str | Path, landmarks: Sequence, points_world_m: np.ndarray, distributions: np.ndarray,
     class_names: Sequence[str], *, up_axis: str = "z", keyframe_stamps_s: Mapping[int, float] | None = None,
-    up: Sequence[float] | None = None, floor_height_m: float | None = None,
+    up: Sequence[float] | None = None, floor_height_m: float | None = None, session_changes: Mapping[int, dict] | None = None,
 ) -> tuple[Path, Path]:
     """Write landmarks.json and semantic_map.ply into `out_dir`; returns their paths."""
     out = Path(out_dir)
     lj, ply = out / "landmarks.json", out / "semantic_map.ply"
     write_landmarks_json(lj, landmarks, class_names, up_axis=up_axis, keyframe_stamps_s=keyframe_stamps_s,
-                         up=up, floor_height_m=floor_height_m)
+                         up=up, floor_height_m=floor_height_m, session_changes=session_changes)
     write_semantic_map_ply(ply, points_world_m, distributions, class_names)
     return lj, ply

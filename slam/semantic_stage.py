@@ -151,6 +151,7 @@ class SemanticStage:
         self._last_frame: tuple[int, float] | None = None  # (index, stamp_s) of the last frame seen
         self._recorder = None  # slam.rerun_log.RerunLogger shown the live map (attach_recorder)
         self.up_axis = config.landmarks.up_axis
+        self.session_first_kf: int | None = None  # first keyframe of a session that extends a saved map (slam run --map)
         self._lmap = None
         self._tracker = None
         self._recent: deque[_FrameMemo] = deque(maxlen=2)
@@ -381,13 +382,21 @@ class SemanticStage:
             unconfirmed = len(self._lmap.landmarks(confirmed_only=False)) - len(landmarks)
         else:
             landmarks, unconfirmed = [], 0
+        changes = []
+        if self.session_first_kf is not None:  # a new session of a saved map: what moved or went
+            from semantics.session_changes import session_changes
+
+            lc = self.config.landmarks
+            landmarks, changes = session_changes(landmarks, self.session_first_kf, poses, self.camera, lc.session_min_expected_views,
+                                                 lc.session_max_move_m, lc.session_view_margin, self.sc.label_max_distance_m)
         t_ground = time.perf_counter()
         self.seconds["ground"] += t_ground - t2
         stamps = {int(k): float(v) for k, v in keyframe_stamps_s.items()}
         lj, ply = export_semantics(out, landmarks, points, dists, self.class_names, up_axis=self.up_axis,
                                    keyframe_stamps_s=stamps if all(k in stamps for lm in landmarks for k in lm.keyframes) else None,
                                    up=None if self._lmap is None else self._lmap.up,
-                                   floor_height_m=None if self._lmap is None else self._lmap.floor_height_m)
+                                   floor_height_m=None if self._lmap is None else self._lmap.floor_height_m,
+                                   session_changes={c.landmark_id: c.as_json() for c in changes})
         t3 = time.perf_counter()
         files = [lj.name, ply.name] + self._write_thumbnails(out)
         t4 = time.perf_counter()
@@ -417,6 +426,7 @@ class SemanticStage:
             "landmarks": len(landmarks),
             "landmarks_unconfirmed": unconfirmed,
             "landmarks_by_class": dict(sorted(by_class.items())),
+            "session_changes": [{"landmark_id": c.landmark_id, "class": c.class_name, **c.as_json()} for c in changes],
             "up_axis": self.up_axis,
             "ground": None if ground is None else {
                 "up": [round(float(v), 6) for v in ground.up],

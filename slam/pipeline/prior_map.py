@@ -91,6 +91,8 @@ def load_prior_map(st: "Stages", saved: SavedMap) -> dict:
     for k in sorted(objects):
         if st.graph.has_keyframe(k):
             st.semantics.add_prior_objects(k, objects[k], st.graph, up_axis)
-    st.odometry.start_ids_at(max((k.kf_id for k in saved.keyframes), default=-1) + 1)
+    first = max((k.kf_id for k in saved.keyframes), default=-1) + 1
+    st.odometry.start_ids_at(first)
+    st.semantics.session_first_kf = first  # what moved or went since (semantics/session_changes.py)
     return {"keyframes": len(saved.keyframes), "words": int(len(saved.vocabulary_words)), "object_observations": len(saved.observations),
             "landmarks": len((saved.landmarks or {}).get("landmarks", [])), "segments": sorted({k.segment for k in saved.keyframes})}

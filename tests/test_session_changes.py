@@ -1,0 +1,62 @@
+"""What a new session of a saved map finds moved or missing (semantics/session_changes.py), on
+landmarks placed in front of a real camera model."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from semantics.session_changes import session_changes, views_of
+from slam.types import CameraIntrinsics
+
+CAM = CameraIntrinsics(525.0, 525.0, 319.5, 239.5, 640, 480)
+
+
+def _lm(lm_id, class_id, centroid, keyframes):
+    return SimpleNamespace(id=lm_id, class_id=class_id, class_name=f"c{class_id}", centroid_m=np.array(centroid, float), keyframes=tuple(keyframes))
+
+
+def _poses(n, x0=0.0):
+    """n cameras at x0.. looking along +z (OpenCV optical axes = world axes)."""
+    out = []
+    for i in range(n):
+        T = np.eye(4)
+        T[:3, 3] = [x0 + 0.05 * i, 0.0, 0.0]
+        out.append(T)
+    return out
+
+
+def test_views_count_only_cameras_that_have_the_point_in_front_and_inside():
+    poses = _poses(5)
+    assert views_of(np.array([0.1, 0.0, 2.0]), poses, CAM, 0.1, 4.0) == 5
+    assert views_of(np.array([0.1, 0.0, -2.0]), poses, CAM, 0.1, 4.0) == 0  # behind
+    assert views_of(np.array([0.1, 0.0, 6.0]), poses, CAM, 0.1, 4.0) == 0  # too far
+    assert views_of(np.array([3.0, 0.0, 2.0]), poses, CAM, 0.1, 4.0) == 0  # outside the image
+
+
+def test_a_moved_object_is_kept_once_at_its_new_place_and_a_missing_one_flagged():
+    prior = list(range(10))  # keyframes 0-9 are the prior session's; 10-14 the new one's
+    poses = {k: T for k, T in zip(range(10, 15), _poses(5))}
+    chair_old = _lm(1, 3, [0.0, 0.0, 2.0], prior[:4])  # in view of the new session, not seen there
+    chair_new = _lm(7, 3, [1.5, 0.0, 2.5], [11, 12, 13])  # only the new session saw it
+    table = _lm(2, 5, [0.2, 0.1, 2.5], [*prior[:3], 12, 13])  # seen by both: unchanged
+    box_gone = _lm(3, 4, [-0.2, 0.0, 3.0], prior[5:])  # in view, not seen, no box nearby: missing
+    lamp_elsewhere = _lm(4, 6, [0.0, 0.0, -3.0], prior)  # never in view of the new session: no evidence
+    kept, changes = session_changes([chair_old, chair_new, table, box_gone, lamp_elsewhere], 10, poses, CAM, 3, 4.0, 0.1, 4.0)
+    assert [lm.id for lm in kept] == [7, 2, 3, 4]
+    by_kind = {c.kind: c for c in changes}
+    assert set(by_kind) == {"moved", "missing"} and len(changes) == 2
+    moved = by_kind["moved"]
+    assert moved.landmark_id == 7 and moved.prior_landmark_id == 1 and moved.views_without_observation == 5
+    assert abs(moved.as_json()["moved_m"] - np.linalg.norm([1.5, 0.0, 0.5])) < 1e-3
+    assert by_kind["missing"].landmark_id == 3
+
+
+def test_a_partner_must_be_of_the_same_class_and_near_enough():
+    poses = {k: T for k, T in zip(range(10, 15), _poses(5))}
+    old = _lm(1, 3, [0.0, 0.0, 2.0], [0, 1])
+    other_class = _lm(5, 4, [0.5, 0.0, 2.0], [11, 12])
+    far = _lm(6, 3, [0.0, 0.0, 9.0], [12, 13])
+    kept, changes = session_changes([old, other_class, far], 10, poses, CAM, 3, 4.0, 0.1, 4.0)
+    assert [c.kind for c in changes] == ["missing"] and {lm.id for lm in kept} == {1, 5, 6}
