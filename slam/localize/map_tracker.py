@@ -1,8 +1,9 @@
 """A saved map made ready for localisation: its keyframes in a loop detector (vocabulary and
 documents restored, nothing added), world poses, and the two ways a frame finds its pose in it:
 `relocalise` (global: bag-of-words candidates, each through the loop verification) and `track`
-(local: the nearest map keyframes to a predicted pose, matched by projection from it and
-through the same verification). The map is never changed."""
+(local: the nearest map keyframes to a predicted pose, each registered by matching by
+projection from the prediction, as the odometry tracks a frame against its keyframe). The map
+is never changed."""
 
 from __future__ import annotations
 
@@ -10,11 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from frontend.bow import Candidate
 from frontend.features import FrameFeatures, match_projected
-from frontend.loops import LoopDetector, verify_loop
+from frontend.loops import LoopDetector
 from frontend.odometry import Keyframe
-from frontend.pnp import depth_agrees, invert, refine_pose
+from frontend.pnp import depth_agreement, invert, refine_pose
 from slam.config import SlamConfig
 from slam.maps.saved_map import SavedMap
 
@@ -60,34 +60,43 @@ class MapTracker:
         if v is None:
             return None
         lc = v.constraint
-        T_kf_cam = self.refine(int(lc.match_kf), features, lc.T_match_query)
+        # the verified pose, refined as tracking refines (with the frame's depth where it may)
+        got = self._register(int(lc.match_kf), features, lc.T_match_query)
+        T_kf_cam = lc.T_match_query if got is None else got[0]
         return MapPose(self.T_world_kf[lc.match_kf] @ T_kf_cam, int(lc.match_kf), int(v.inliers))
 
-    def refine(self, kf_id: int, features: FrameFeatures, T_kf_cam: np.ndarray) -> np.ndarray:
-        """A verified pose refined with the frame's own depth too (when depth is registered and
-        the odometry's `depth_residual` is on): the map keyframe's points matched by projection
-        from the pose, then reprojection and 3D residuals together (frontend.pnp.refine_pose).
-        Pixels alone tie translation along the view to rotation: at 2-3 m from a single keyframe a
-        verified PnP pose can be several cm off, which the frame's depth fixes."""
-        c = self.config.odometry
-        if c.depth_residual is not True:
-            return T_kf_cam
+    def _register(self, kf_id: int, features: FrameFeatures, T_kf_pred: np.ndarray) -> tuple[np.ndarray, int] | None:
+        """The frame's pose in map keyframe `kf_id` from a predicted one, as the odometry tracks
+        a frame against its keyframe: the keyframe's 3D points matched by projection from the
+        prediction (`loops.guided_radius_px`, then twice the RANSAC threshold from the refined
+        pose), Gauss-Newton on their reprojection (and, with registered depth and the odometry's
+        `depth_residual`, on the frame's own depth too: pixels alone trade rotation for
+        translation when the points lie far away on one surface); accepted with at least
+        `loops.min_inliers` and `min_inlier_fraction` inliers whose 3D points agree with the
+        frame's depth (`loops.min_depth_agreement`). (T_kf_cam, inliers) or None."""
+        lc, oc = self.loops, self.config.odometry
         ref = self.detector.keyframe(kf_id).features
         idx = np.flatnonzero(ref.has_depth)
-        T_cam_kf = invert(T_kf_cam)
-        qi, pos, _ = match_projected(T_cam_kf, ref, idx, features, self.K, self.image_size,
-                                     2 * self.loops.ransac_reprojection_px, self.loops.guided_max_hamming_bits)
-        ri = idx[pos]
-        ok = features.has_depth[qi]
-        sigma = (c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m)
-        if ok.sum() < self.loops.min_inliers or not depth_agrees(
-                T_cam_kf, ref.points_cam_m[ri[ok]], features.points_cam_m[qi[ok]], sigma, c.depth_max_median_sigma):
-            return T_kf_cam
-        T, _, err = refine_pose(T_cam_kf, ref.points_cam_m[ri], features.keypoints_px[qi], self.K, features.level_scale[qi],
-                                c.refine_iterations, c.huber_px, features.points_cam_m[qi], sigma)
-        if np.median(err) > self.loops.ransac_reprojection_px:
-            return T_kf_cam
-        return invert(T)
+        use3 = oc.depth_residual is True
+        sigma = (oc.depth_sigma_base_m, oc.depth_sigma_quadratic_per_m)
+        T_cam_kf = invert(T_kf_pred)
+        for radius_px in (lc.guided_radius_px, 2 * lc.ransac_reprojection_px):
+            qi, pos, _ = match_projected(T_cam_kf, ref, idx, features, self.K, self.image_size, radius_px, lc.guided_max_hamming_bits)
+            if len(qi) < lc.min_inliers:
+                return None
+            ri = idx[pos]
+            T_cam_kf, _, err = refine_pose(T_cam_kf, ref.points_cam_m[ri], features.keypoints_px[qi], self.K, features.level_scale[qi],
+                                           oc.refine_iterations, oc.huber_px, features.points_cam_m[qi] if use3 else None, sigma if use3 else None)
+        inl = err < lc.ransac_reprojection_px
+        n = int(inl.sum())
+        if n < lc.min_inliers or n < lc.min_inlier_fraction * len(qi):
+            return None
+        both = inl & features.has_depth[qi]
+        if both.sum() >= lc.min_inliers:
+            agree = depth_agreement(T_cam_kf, ref.points_cam_m[ri[both]], features.points_cam_m[qi[both]], lc.depth_agreement_ratio)
+            if agree.mean() < lc.min_depth_agreement:
+                return None
+        return invert(T_cam_kf), n
 
     def nearest(self, T_world_cam: np.ndarray, first: int | None = None) -> list[int]:
         """The map keyframes to verify a frame predicted at `T_world_cam` against: within
@@ -106,16 +115,11 @@ class MapTracker:
 
     def track(self, frame_index: int, stamp_s: float, features: FrameFeatures, T_world_pred: np.ndarray,
               first: int | None = None) -> MapPose | None:
-        """The frame's pose from the map keyframes near its predicted pose `T_world_pred`: each
-        matched by projection from the prediction and verified as a loop is; the first that passes."""
-        query = Keyframe(-1, frame_index, stamp_s, features)
+        """The frame's pose from the map keyframes near its predicted pose `T_world_pred`
+        (`nearest`), registered to each in turn (`_register`): the first that holds."""
         for kf_id in self.nearest(T_world_pred, first):
             self.local_verifications += 1
-            T_kf_pred = invert(self.T_world_kf[kf_id]) @ T_world_pred
-            cand = Candidate(-1, kf_id, 0.0, 0.0, (kf_id, kf_id))
-            v = verify_loop(query, self.detector.keyframe(kf_id), cand, self.loops, self.K,
-                            self.detector.depth_registered, guided=(T_kf_pred, self.image_size))
-            if v.constraint is not None:
-                T_kf_cam = self.refine(kf_id, features, v.constraint.T_match_query)
-                return MapPose(self.T_world_kf[kf_id] @ T_kf_cam, kf_id, int(v.inliers))
+            got = self._register(kf_id, features, invert(self.T_world_kf[kf_id]) @ T_world_pred)
+            if got is not None:
+                return MapPose(self.T_world_kf[kf_id] @ got[0], kf_id, got[1])
         return None
