@@ -335,6 +335,9 @@ semantic_stage:
 
 synth:                           # the synthetic world generator (slam synth, slam demo)
   seed: 0                        # random seed of house, textures, path and noise
+  session: 1                     # session of the same house: 1 = the original walk; K >= 2 other path, lighting, noise
+  moved: 0                       # movable objects put on another free floor spot in this session, count
+  removed: 0                     # movable objects taken out of the house in this session, count
   frames: 360                    # frames to render, count
   rooms: 2                       # rooms in a row joined by corridors, count
   width_px: 640                  # image width, px

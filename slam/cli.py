@@ -205,6 +205,9 @@ def synth(
     seed: Optional[int] = typer.Option(None, "--seed", help="Random seed (default synth.seed)."),
     frames: Optional[int] = typer.Option(None, "--frames", help="Frames to render (default synth.frames)."),
     rooms: Optional[int] = typer.Option(None, "--rooms", help="Rooms in the house (default synth.rooms)."),
+    session: Optional[int] = typer.Option(None, "--session", help="Session K of the same house: another camera path, lighting and noise in the same world frame (default synth.session = 1)."),
+    moved: Optional[int] = typer.Option(None, "--moved", help="Movable objects put elsewhere in this session, listed in session.json (default synth.moved = 0)."),
+    removed: Optional[int] = typer.Option(None, "--removed", help="Movable objects taken away in this session, listed in session.json (default synth.removed = 0)."),
     bag: Optional[Path] = typer.Option(None, "--bag", help="Also write the frames as a bag: FILE.bag (ROS1), else a ROS2 bag."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT (and the bag) if they exist."),
     config: Optional[List[Path]] = ConfigOpt,
@@ -214,7 +217,7 @@ def synth(
     from slam.synth import write_sequence
 
     sets = list(set_ or [])
-    for key, value in (("seed", seed), ("frames", frames), ("rooms", rooms)):
+    for key, value in (("seed", seed), ("frames", frames), ("rooms", rooms), ("session", session), ("moved", moved), ("removed", removed)):
         if value is not None:
             sets.append(f"synth.{key}={value}")
     cfg = _config(config, sets)

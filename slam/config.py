@@ -571,6 +571,9 @@ class SynthConfig(_Section):
     Kinect-like depth model and the ground truth it derives."""
 
     seed: int = Field(0, ge=0, description="random seed of house, textures, path and noise, -")
+    session: int = Field(1, ge=1, le=1000, description="session of the same house (same objects, textures and world frame): 1 = the original walk; K >= 2 another camera path, lighting and sensor noise drawn from (seed, K), -")
+    moved: int = Field(0, ge=0, le=50, description="movable objects (chair, box, garbage bin, lamp, pillow) put on another free floor spot of their room in this session, listed in session.json, count")
+    removed: int = Field(0, ge=0, le=50, description="movable objects taken out of the house in this session, listed in session.json, count")
     frames: int = Field(360, ge=1, description="frames to render, count")
     rooms: int = Field(2, ge=1, le=6, description="rooms in a row, joined by corridors, count")
     width_px: int = Field(640, ge=16, description="image width, px")

@@ -130,6 +130,7 @@ class House:
     atlas: np.ndarray  # (M,S,S,3) uint8
     material_repeat_m: np.ndarray  # (M,)
     material_names: list[str]
+    changes: list = field(default_factory=list)  # changes.ObjectChange of this session (none in session 1)
 
 
 # ---------------------------------------------------------------- primitives (local frame)

@@ -2,7 +2,8 @@
 
 One raycast per frame gives, per pixel, the hit triangle, its normal and the range. Colour is the
 triangle's texture (bilinear lookup through its planar mapping) times its tint, lit by ambient
-light plus two Lambert lights whose intensity and direction change over the sequence. Depth goes
+light plus two Lambert lights whose intensity and direction change over the sequence (from
+another start direction, phase and intensity in each session, `session_lighting`). Depth goes
 through a Kinect-like model: Gaussian noise with sigma = base + quadratic * z^2, quantisation in
 disparity (1/N px for a projector baseline b, as a structured-light sensor), and no depth beyond
 the range limits, at grazing incidence, at depth edges (with a probability) and at random pixels.
@@ -80,11 +81,33 @@ def apply_depth_model(z_clean: np.ndarray, cos_incidence: np.ndarray, hit: np.nd
     return np.where(valid, noisy, np.float32(0)).astype(np.float32, copy=False)
 
 
+@dataclass(frozen=True)
+class SessionLighting:
+    """The lights of one session: key light azimuth at t = 0, phase and scale of the intensity."""
+
+    azimuth0_deg: float  # direction of the key light at the first frame, deg from +x
+    gain_phase_rad: float  # phase of the intensity variation, rad
+    gain_scale: float  # overall intensity, ratio
+
+
+FIRST_LIGHTING = SessionLighting(30.0, 0.0, 1.0)
+
+
+def session_lighting(seed: int, session: int) -> SessionLighting:
+    """Session 1: FIRST_LIGHTING; session K >= 2: drawn from rng (seed, 3, K): the key light at
+    another azimuth (60-300 deg away), another intensity phase and 0.85-1.1 times the intensity."""
+    if session == 1:
+        return FIRST_LIGHTING
+    d_az, phase, scale = np.random.default_rng([seed, 3, session]).uniform([60.0, 0.0, 0.85], [300.0, 2 * np.pi, 1.1])
+    return SessionLighting(round(float((30.0 + d_az) % 360.0), 3), round(float(phase), 4), round(float(scale), 4))
+
+
 class Renderer:
-    """Renders frames of one house for one camera."""
+    """Renders frames of one house for one camera, lit as session cfg.session."""
 
     def __init__(self, house: House, camera: CameraIntrinsics, cfg, threads: int = 0) -> None:
         self.house, self.camera, self.cfg = house, camera, cfg
+        self.lighting = session_lighting(cfg.seed, cfg.session)
         self._threads = threads  # ray-casting threads, 0 = all cores
         mesh = house.mesh
         self.scene = o3d.t.geometry.RaycastingScene(nthreads=self._threads)
@@ -133,9 +156,9 @@ class Renderer:
 
     def lights(self, t_s: float) -> tuple[float, np.ndarray, np.ndarray]:
         """(gain, key direction, fill direction) at time t (unit vectors towards the lights)."""
-        cfg = self.cfg
-        gain = 1.0 + cfg.light_gain_amplitude * np.sin(2 * np.pi * t_s / cfg.light_period_s)
-        az = np.deg2rad(30.0 + cfg.light_azimuth_rate_deg_s * t_s)
+        cfg, light = self.cfg, self.lighting
+        gain = light.gain_scale * (1.0 + cfg.light_gain_amplitude * np.sin(2 * np.pi * t_s / cfg.light_period_s + light.gain_phase_rad))
+        az = np.deg2rad(light.azimuth0_deg + cfg.light_azimuth_rate_deg_s * t_s)
         el = np.deg2rad(55.0)
         key = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
         el2 = np.deg2rad(25.0)

@@ -39,7 +39,8 @@ class SynthStream(Source):
 
     def __init__(self, cfg, threads: int = 0) -> None:
         self.cfg = cfg
-        self.path = Path(f"synth:seed={cfg.seed},frames={cfg.frames},{cfg.width_px}x{cfg.height_px}")
+        session = "".join(f",{k}={getattr(cfg, k)}" for k, first in (("session", 1), ("moved", 0), ("removed", 0)) if getattr(cfg, k) != first)
+        self.path = Path(f"synth:seed={cfg.seed}{session},frames={cfg.frames},{cfg.width_px}x{cfg.height_px}")
         self._house, self._stamps, self._T = make_world(cfg)
         self._camera = synth_camera(cfg)
         self._gt = Trajectory(self._stamps, self._T)
@@ -61,7 +62,7 @@ class SynthStream(Source):
         if self._renderer is None:  # the BVH build is the slow part of setup: only when needed
             self._renderer = Renderer(self._house, self._camera, self.cfg, threads=self._threads)
         t0 = time.perf_counter()
-        r = self._renderer.render(self._T[k], float(self._stamps[k] - self._stamps[0]), frame_rng(self.cfg.seed, k))
+        r = self._renderer.render(self._T[k], float(self._stamps[k] - self._stamps[0]), frame_rng(self.cfg.seed, k, self.cfg.session))
         frame = RGBDFrame(k, float(self._stamps[k]), r.rgb, quantise_depth_m(r.depth_m), self._camera)
         self.render_seconds += time.perf_counter() - t0
         return frame

@@ -1,7 +1,9 @@
 """Writes a synthetic sequence folder: TUM-style frames plus every piece of ground truth (docs/synthetic.md).
 
 The folder is written under a temporary name next to `out` and renamed when complete, so a
-reader never sees half a sequence. Nothing in it depends on the time or the machine: the same
+reader never sees half a sequence. A session other than the first (`synth.session` >= 2, or
+objects moved or removed) also writes `session.json`; the first session's files are those of
+the generator before sessions existed. Nothing in it depends on the time or the machine: the same
 configuration and seed give byte-identical files.
 """
 
@@ -22,9 +24,10 @@ import numpy as np
 import yaml
 
 from slam.errors import InputError
-from slam.synth.camera_path import camera_path
+from slam.synth.camera_path import camera_path, session_walk
+from slam.synth.changes import change_objects
 from slam.synth.layout import CLASSES, House, build_house
-from slam.synth.render import Renderer
+from slam.synth.render import Renderer, session_lighting
 from slam.synth.revisits import find_revisits, revisit_events
 from slam.trajectory import format_tum, write_text_atomic
 from slam.types import CameraIntrinsics, Trajectory
@@ -42,14 +45,21 @@ class SynthSummary:
     revisit_events: int
     render_seconds: float
     total_seconds: float
+    session: int = 1
+    changes: tuple = ()  # changes.ObjectChange
 
     def text(self) -> str:
-        return (
+        line = (
             f"{self.frames} frames, {self.objects} objects of {len(self.classes)} classes, "
             f"{self.revisit_pairs} revisit pairs in {self.revisit_events} revisits; rendered at "
             f"{self.frames / max(self.render_seconds, 1e-9):.1f} frames/s, {self.total_seconds:.1f} s in all; "
             f"written to {self.out}"
         )
+        if self.session == 1 and not self.changes:
+            return line
+        moved = ", ".join(f"{c.class_name} {c.instance_id}" for c in self.changes if c.action == "moved") or "none"
+        removed = ", ".join(f"{c.class_name} {c.instance_id}" for c in self.changes if c.action == "removed") or "none"
+        return f"{line}\nsession {self.session}: moved {moved}; removed {removed} (session.json)"
 
 
 def synth_camera(cfg) -> CameraIntrinsics:
@@ -57,16 +67,28 @@ def synth_camera(cfg) -> CameraIntrinsics:
     return CameraIntrinsics(cfg.fx_px, cfg.fy_px, (cfg.width_px - 1) / 2.0, (cfg.height_px - 1) / 2.0, cfg.width_px, cfg.height_px)
 
 
+def is_first_session(cfg) -> bool:
+    """Session 1 with nothing moved or removed: the files of the generator before sessions."""
+    return cfg.session == 1 and cfg.moved == 0 and cfg.removed == 0
+
+
+def _session_rng(seed: int, stream: int, session: int) -> np.random.Generator:
+    return np.random.default_rng([seed, stream] if session == 1 else [seed, stream, session])
+
+
 def make_world(cfg) -> tuple[House, np.ndarray, np.ndarray]:
-    """(house, stamps_s, T_world_cam) of a configuration; all randomness from cfg.seed."""
+    """(house, stamps_s, T_world_cam) of a configuration; all randomness from cfg.seed: the house
+    from rng (seed, 0) whatever the session, the path of session K from (seed, 1[, K]) (no K for
+    session 1), the objects moved or removed (house.changes) from (seed, 4, K)."""
     house = build_house(np.random.default_rng([cfg.seed, 0]), cfg)
-    stamps, T = camera_path(house, cfg, np.random.default_rng([cfg.seed, 1]))
+    stamps, T = camera_path(house, cfg, _session_rng(cfg.seed, 1, cfg.session))
+    change_objects(house, cfg, np.random.default_rng([cfg.seed, 4, cfg.session]), T)
     return house, stamps, T
 
 
-def frame_rng(seed: int, index: int) -> np.random.Generator:
+def frame_rng(seed: int, index: int, session: int = 1) -> np.random.Generator:
     """The noise generator of one frame (independent of the order frames are rendered in)."""
-    return np.random.default_rng([seed, 2, index])
+    return np.random.default_rng([seed, 2, index] if session == 1 else [seed, 2, index, session])
 
 
 def _png(path: Path, img: np.ndarray) -> None:
@@ -103,7 +125,8 @@ def write_ply(path: Path, house: House) -> None:
         fh.write(fa.tobytes())
 
 
-def _objects_json(house: House, frames_seen: np.ndarray) -> str:
+def _objects_json(house: House, frames_seen: np.ndarray, session: dict | None = None) -> str:
+    """objects.json; `session` (not for the first session) adds its number and changed objects."""
     objs = []
     for o in house.objects:
         objs.append(
@@ -133,7 +156,37 @@ def _objects_json(house: House, frames_seen: np.ndarray) -> str:
         "rooms": rooms,
         "objects": objs,
     }
+    if session is not None:
+        doc["session"] = session["session"]
+        doc["changed_objects"] = session["changed_objects"]
     return json.dumps(doc, indent=1) + "\n"
+
+
+def _session_doc(cfg, house: House) -> dict | None:
+    """The content of session.json (None for the first session, which writes none)."""
+    if is_first_session(cfg):
+        return None
+    walk = session_walk(cfg.session, _session_rng(cfg.seed, 1, cfg.session))
+    return {
+        "session": cfg.session,
+        "seed": cfg.seed,
+        "frame": "world: the frame of session 1 of this seed (same house, same objects.json rooms)",
+        "camera_walk": {k: getattr(walk, k) for k in walk.__dataclass_fields__},
+        "lighting": {k: getattr(session_lighting(cfg.seed, cfg.session), k) for k in ("azimuth0_deg", "gain_phase_rad", "gain_scale")},
+        "changed_objects": [c.as_json() for c in house.changes],
+        "moved_instance_ids": [c.instance_id for c in house.changes if c.action == "moved"],
+        "removed_instance_ids": [c.instance_id for c in house.changes if c.action == "removed"],
+    }
+
+
+def _config_doc(cfg) -> dict:
+    """The `synth` configuration for synth.json; the first session leaves out the session keys
+    (session, moved, removed), so its synth.json is the one written before sessions existed."""
+    doc = cfg.model_dump(mode="json")
+    if is_first_session(cfg):
+        for key in ("session", "moved", "removed"):
+            doc.pop(key)
+    return doc
 
 
 def write_sequence(out: Path, cfg, *, overwrite: bool = False, progress: Callable[[int, int], None] | None = None) -> SynthSummary:
@@ -163,7 +216,7 @@ def write_sequence(out: Path, cfg, *, overwrite: bool = False, progress: Callabl
     pending: list = []
     for k in range(cfg.frames):
         t0 = time.perf_counter()
-        r = renderer.render(T[k], float(stamps[k] - stamps[0]), frame_rng(cfg.seed, k))
+        r = renderer.render(T[k], float(stamps[k] - stamps[0]), frame_rng(cfg.seed, k, cfg.session))
         boxes = renderer.boxes(T[k], r.instance)
         render_s += time.perf_counter() - t0
         name = f"{k:06d}.png"
@@ -222,7 +275,10 @@ def write_sequence(out: Path, cfg, *, overwrite: bool = False, progress: Callabl
         "frames": frames_json,
     }
     write_text_atomic(tmp / "boxes.json", json.dumps(boxes_doc, separators=(",", ":")) + "\n")
-    write_text_atomic(tmp / "objects.json", _objects_json(house, frames_seen))
+    session_doc = _session_doc(cfg, house)
+    write_text_atomic(tmp / "objects.json", _objects_json(house, frames_seen, session_doc))
+    if session_doc is not None:
+        write_text_atomic(tmp / "session.json", json.dumps(session_doc, indent=1) + "\n")
     write_ply(tmp / "scene.ply", house)
     pairs = find_revisits(T, stamps, grids, cam, cfg)
     events = revisit_events(pairs, stamps)
@@ -233,7 +289,7 @@ def write_sequence(out: Path, cfg, *, overwrite: bool = False, progress: Callabl
     meta = {
         "generator": "semantic-slam synth",
         "generator_version": GENERATOR_VERSION,
-        "config": cfg.model_dump(mode="json"),
+        "config": _config_doc(cfg),
         "frames": cfg.frames,
         "objects": len(house.objects),
         "classes_present": present,
@@ -245,4 +301,6 @@ def write_sequence(out: Path, cfg, *, overwrite: bool = False, progress: Callabl
     if out.exists():
         shutil.rmtree(out) if out.is_dir() else out.unlink()
     os.replace(tmp, out)
-    return SynthSummary(out, cfg.frames, len(house.objects), present, len(pairs), len(events), render_s, time.perf_counter() - t_start)
+    return SynthSummary(
+        out, cfg.frames, len(house.objects), present, len(pairs), len(events), render_s, time.perf_counter() - t_start, cfg.session, tuple(house.changes)
+    )
