@@ -6,20 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from slam.config import SlamConfig
-from slam.errors import InputError
-
-
-def _inside(a: Path, b: Path) -> bool:
-    """Whether `a` is `b` or lies inside it."""
-    a, b = a.resolve(), b.resolve()
-    return a == b or b in a.parents
-
-
-def check_out_apart(out: Path, read: Path) -> None:
-    """The results folder may neither be nor hold nor lie in what is read: a map is never
-    written by the run that reads it."""
-    if _inside(out, read) or _inside(read, out):
-        raise InputError(out, f"results folder overlaps {read}, which this command reads (give another --out)")
+from slam.maps.format import check_out_apart
 
 
 def localize_command(map_: Path | None, landmarks: Path | None, bag: Path | None, dataset: Path | None,

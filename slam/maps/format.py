@@ -106,6 +106,19 @@ def write_map(run_dir: str | Path, m: SavedMap) -> Path:
     return final
 
 
+def _inside(a: Path, b: Path) -> bool:
+    """Whether `a` is `b` or lies inside it."""
+    a, b = a.resolve(), b.resolve()
+    return a == b or b in a.parents
+
+
+def check_out_apart(out: Path, read: Path) -> None:
+    """The results folder may neither be nor hold nor lie in what is read: a map is never
+    written by the run that reads it."""
+    if _inside(out, read) or _inside(read, out):
+        raise InputError(out, f"results folder overlaps {read}, which this command reads (give another --out)")
+
+
 def resolve_map_dir(path: str | Path) -> Path:
     """The map folder of `path`: a run's results folder (its `map/`) or the map folder itself."""
     path = Path(path)

@@ -49,8 +49,8 @@ def _read_prior(prior_map: Path, out: Path, source: Source, config: SlamConfig):
     """The saved map a session extends, checked against the source's camera; the results
     folder may not overlap it (a map is never written by the run that reads it)."""
     from frontend.features import colour_camera
-    from slam.localize.cli import check_out_apart
     from slam.maps import check_camera, read_map, resolve_map_dir
+    from slam.maps.format import check_out_apart
 
     map_dir = resolve_map_dir(prior_map)
     check_out_apart(Path(out), map_dir.parent if map_dir.name == "map" else map_dir)
