@@ -152,8 +152,9 @@ relocalisation:
 
 # `slam localize --map` (slam/localize/): tracking a sequence against a saved map, read-only.
 localize:
-  map_every_frames: 2        # while the odometry tracks, verify a frame against the map every this many frames, frames
+  map_every_frames: 4        # while the odometry tracks, verify a frame against the map every this many frames, frames
   map_retry_frames: 8        # after a failed map verification the next one (and global relocalisation) waits this long, frames
+  global_retry_s: 1.0        # while odometry carries the pose outside the map, global relocalisation at most once per this long, s
   max_relocalisation_jump_m: 0.5 # a global relocalisation while odometry carries a map pose counts within this distance of it, m
   anchor_window: 10          # an odometry chain's place in the map: the mean of its last this many map verifications, count
   map_candidates: 2          # nearest map keyframes a localised frame is verified against (by projection from its predicted pose), count

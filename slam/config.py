@@ -479,8 +479,9 @@ class LocalizeConfig(_Section):
     the loop verification, `relocalisation.max_candidates` / `min_common_words` / `min_features`);
     every map pose comes through `loops`' verification gates."""
 
-    map_every_frames: int = Field(2, ge=1, description="while the odometry tracks, a frame is verified against the map every this many frames (those between are posed by odometry from the last map pose), frames")
+    map_every_frames: int = Field(4, ge=1, description="while the odometry tracks, a frame is verified against the map every this many frames (those between are posed by odometry from the last map pose), frames")
     map_retry_frames: int = Field(8, ge=1, description="after a frame no map keyframe verified, the next map verification (and global relocalisation) waits this many frames, frames")
+    global_retry_s: float = Field(1.0, ge=0.0, description="while the odometry carries the pose outside the map, global relocalisation is tried at most once per this long (a local map verification every map_retry_frames), s")
     max_relocalisation_jump_m: float = Field(0.5, gt=0.0, description="a global relocalisation while the odometry carries a map pose counts only within this distance of it (else it is a new proposal to confirm), m")
     anchor_window: int = Field(10, ge=1, description="an odometry chain's place in the map is the mean of its last this many map verifications (1 = the last alone), count")
     map_candidates: int = Field(2, ge=1, description="nearest map keyframes a localised frame is verified against, by projection from its predicted pose, until one passes, count")

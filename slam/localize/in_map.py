@@ -129,6 +129,7 @@ class MapLocaliser:
         self.frames: list[LocalisedFrame] = []
         self._last: LocalisedFrame | None = None
         self._next_map = 0  # the frame (record count) from which the next map verification is due
+        self._last_global_s = -np.inf  # stamp of the last global relocalisation tried while the odometry carried the pose
 
     def _posed(self, frame, method: LocaliseMethod, mp: MapPose | None, T: np.ndarray | None = None) -> LocalisedFrame:
         if mp is None:
@@ -184,8 +185,11 @@ class MapLocaliser:
                 self.anchors.pop(self.pending[1], None)
                 self.pending = None
             elif fresh:  # the view may have left the map: the odometry carries the pose; the map is searched anew
-                with self.clock("relocalisation"):
-                    mp = self.tracker.relocalise(frame.index, frame.stamp_s, feats)
+                mp = None
+                if frame.stamp_s - self._last_global_s >= c.global_retry_s:
+                    self._last_global_s = frame.stamp_s
+                    with self.clock("relocalisation"):
+                        mp = self.tracker.relocalise(frame.index, frame.stamp_s, feats)
                 if mp is not None and np.linalg.norm(mp.T_world_cam[:3, 3] - pred[:3, 3]) <= c.max_relocalisation_jump_m:
                     return self._posed(frame, LocaliseMethod.RELOCALISED, self._anchor(odo, mp, frame.stamp_s))
                 return self._posed(frame, LocaliseMethod.ODOMETRY, None, pred)
