@@ -8,7 +8,8 @@ A landmark of the prior sessions (all its keyframes are prior ones) is *gone* wh
 when a landmark of its class that only the new session saw lies within `session_max_move_m`
 (the nearest such, each used once): the object is then kept once, at its new place (the new
 landmark, flagged with where it was), and the old one is dropped. A gone landmark with no such
-partner is kept and flagged `missing`. Pure: landmarks, poses and the camera in, decisions out.
+partner is `missing`: it is no longer a landmark (the map says what is there now), and the
+change keeps where it was. Pure: landmarks, poses and the camera in, decisions out.
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ from slam.types import CameraIntrinsics
 class SessionChange:
     """One landmark's change in the new session (landmarks.json `session_change`)."""
 
-    kind: str  # "moved" (kept at its new place) or "missing" (kept at its old place)
-    landmark_id: int  # the landmark kept
+    kind: str  # "moved" (kept at its new place) or "missing" (no longer a landmark)
+    landmark_id: int  # the landmark kept (moved), the one dropped (missing)
     class_name: str
     prior_landmark_id: int  # the prior sessions' landmark (the same id when missing)
     prior_centroid_m: np.ndarray  # (3,) world, m
@@ -81,5 +82,6 @@ def session_changes(
             dropped.add(lm.id)
             changes.append(SessionChange("moved", c.id, lm.class_name, lm.id, np.asarray(lm.centroid_m), np.asarray(c.centroid_m), n))
         else:
+            dropped.add(lm.id)
             changes.append(SessionChange("missing", lm.id, lm.class_name, lm.id, np.asarray(lm.centroid_m), np.asarray(lm.centroid_m), n))
     return [lm for lm in landmarks if lm.id not in dropped], changes

@@ -108,10 +108,11 @@ def landmarks_document(
     landmarks: Sequence, class_names: Sequence[str], *, up_axis: str = "z",
     keyframe_stamps_s: Mapping[int, float] | None = None, up: Sequence[float] | None = None,
     floor_height_m: float | None = None, session_changes: Mapping[int, dict] | None = None,
+    missing: Sequence[dict] = (),
 ) -> dict:
     """The landmarks.json document of `semantics.landmarks.Landmark` values; `session_changes`
-    (landmark id -> semantics.session_changes.SessionChange.as_json) flags what a new session of
-    a saved map found moved or missing."""
+    (landmark id -> semantics.session_changes.SessionChange.as_json) flags the landmarks a new
+    session of a saved map found moved, `missing` lists those it found gone (no longer landmarks)."""
     names = list(class_names) + [BACKGROUND]
     items = []
     for lm in landmarks:
@@ -142,20 +143,23 @@ def landmarks_document(
         items.append(item)
     if up is None and up_axis in AXIS_VECTORS:
         up = AXIS_VECTORS[up_axis]
-    return {"format": FORMAT, "version": VERSION, "frame": FRAME, "up_axis": up_axis,
-            "up": None if up is None else _r(up, 7),
-            "floor_height_m": None if floor_height_m is None else round(float(floor_height_m), 6),
-            "classes": names, "landmarks": items}
+    doc = {"format": FORMAT, "version": VERSION, "frame": FRAME, "up_axis": up_axis,
+           "up": None if up is None else _r(up, 7),
+           "floor_height_m": None if floor_height_m is None else round(float(floor_height_m), 6),
+           "classes": names, "landmarks": items}
+    if missing:
+        doc["missing"] = list(missing)
+    return doc
 
 
 def write_landmarks_json(
     path: str | Path, landmarks: Sequence, class_names: Sequence[str], *, up_axis: str = "z",
     keyframe_stamps_s: Mapping[int, float] | None = None, up: Sequence[float] | None = None,
-    floor_height_m: float | None = None, session_changes: Mapping[int, dict] | None = None,
+    floor_height_m: float | None = None, session_changes: Mapping[int, dict] | None = None, missing: Sequence[dict] = (),
 ) -> None:
     """Write `landmarks` (semantics.landmarks.Landmark) as landmarks.json, atomically."""
     doc = landmarks_document(landmarks, class_names, up_axis=up_axis, keyframe_stamps_s=keyframe_stamps_s,
-                             up=up, floor_height_m=floor_height_m, session_changes=session_changes)
+                             up=up, floor_height_m=floor_height_m, session_changes=session_changes, missing=missing)
     write_text_atomic(path, json.dumps(doc, indent=1) + "\n")
 
 
@@ -275,11 +279,12 @@ def export_semantics(
     out_dir: str | Path, landmarks: Sequence, points_world_m: np.ndarray, distributions: np.ndarray,
     class_names: Sequence[str], *, up_axis: str = "z", keyframe_stamps_s: Mapping[int, float] | None = None,
     up: Sequence[float] | None = None, floor_height_m: float | None = None, session_changes: Mapping[int, dict] | None = None,
+    missing: Sequence[dict] = (),
 ) -> tuple[Path, Path]:
     """Write landmarks.json and semantic_map.ply into `out_dir`; returns their paths."""
     out = Path(out_dir)
     lj, ply = out / "landmarks.json", out / "semantic_map.ply"
     write_landmarks_json(lj, landmarks, class_names, up_axis=up_axis, keyframe_stamps_s=keyframe_stamps_s,
-                         up=up, floor_height_m=floor_height_m, session_changes=session_changes)
+                         up=up, floor_height_m=floor_height_m, session_changes=session_changes, missing=missing)
     write_semantic_map_ply(ply, points_world_m, distributions, class_names)
     return lj, ply

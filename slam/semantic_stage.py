@@ -396,7 +396,8 @@ class SemanticStage:
                                    keyframe_stamps_s=stamps if all(k in stamps for lm in landmarks for k in lm.keyframes) else None,
                                    up=None if self._lmap is None else self._lmap.up,
                                    floor_height_m=None if self._lmap is None else self._lmap.floor_height_m,
-                                   session_changes={c.landmark_id: c.as_json() for c in changes})
+                                   session_changes={c.landmark_id: c.as_json() for c in changes if c.kind == "moved"},
+                                   missing=[{"landmark_id": c.landmark_id, "class": c.class_name, **c.as_json()} for c in changes if c.kind == "missing"])
         t3 = time.perf_counter()
         files = [lj.name, ply.name] + self._write_thumbnails(out)
         t4 = time.perf_counter()

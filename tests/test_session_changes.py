@@ -44,7 +44,7 @@ def test_a_moved_object_is_kept_once_at_its_new_place_and_a_missing_one_flagged(
     box_gone = _lm(3, 4, [-0.2, 0.0, 3.0], prior[5:])  # in view, not seen, no box nearby: missing
     lamp_elsewhere = _lm(4, 6, [0.0, 0.0, -3.0], prior)  # never in view of the new session: no evidence
     kept, changes = session_changes([chair_old, chair_new, table, box_gone, lamp_elsewhere], 10, poses, CAM, 3, 4.0, 0.1, 4.0)
-    assert [lm.id for lm in kept] == [7, 2, 3, 4]
+    assert [lm.id for lm in kept] == [7, 2, 4]  # the chair once, at its new place; the box gone
     by_kind = {c.kind: c for c in changes}
     assert set(by_kind) == {"moved", "missing"} and len(changes) == 2
     moved = by_kind["moved"]
@@ -59,4 +59,4 @@ def test_a_partner_must_be_of_the_same_class_and_near_enough():
     other_class = _lm(5, 4, [0.5, 0.0, 2.0], [11, 12])
     far = _lm(6, 3, [0.0, 0.0, 9.0], [12, 13])
     kept, changes = session_changes([old, other_class, far], 10, poses, CAM, 3, 4.0, 0.1, 4.0)
-    assert [c.kind for c in changes] == ["missing"] and {lm.id for lm in kept} == {1, 5, 6}
+    assert [c.kind for c in changes] == ["missing"] and {lm.id for lm in kept} == {5, 6}
