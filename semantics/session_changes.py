@@ -1,10 +1,11 @@
 """What changed between the sessions of one map (`slam run --map`): prior landmarks that are gone
 from their place, and where the ones that moved went.
 
-A landmark of the prior sessions (all its keyframes are prior ones) is *gone* when at least
-`landmarks.session_min_expected_views` keyframes of the new session had its centroid in view
-(projected inside the image by `session_view_margin`, in front of the camera within
-`semantics.label_max_distance_m`) and none of them observed it. A gone landmark has *moved*
+A landmark the prior sessions saw is *gone* when at least `landmarks.session_min_expected_views`
+keyframes of the new session had its centroid in view (projected inside the image by
+`session_view_margin`, in front of the camera within `semantics.label_max_distance_m`) and at
+most `session_max_seen_fraction` of them observed it (a stray box on the spot where it stood is
+not the object). A gone landmark has *moved*
 when a landmark of its class that only the new session saw lies within `session_max_move_m`
 (the nearest such, each used once): the object is then kept once, at its new place (the new
 landmark, flagged with where it was), and the old one is dropped. A gone landmark with no such
@@ -32,7 +33,7 @@ class SessionChange:
     prior_landmark_id: int  # the prior sessions' landmark (the same id when missing)
     prior_centroid_m: np.ndarray  # (3,) world, m
     centroid_m: np.ndarray  # (3,) world, m: where it is now (the prior place when missing)
-    views_without_observation: int  # new-session keyframes that had the prior place in view
+    views_without_observation: int  # new-session keyframes that had the prior place in view (a few may have seen it)
 
     def as_json(self) -> dict:
         return {"kind": self.kind, "prior_landmark_id": self.prior_landmark_id,
@@ -58,17 +59,18 @@ def views_of(point_m: np.ndarray, poses: Sequence[np.ndarray], camera: CameraInt
 
 def session_changes(
     landmarks: Sequence, first_session_kf: int, poses: Mapping[int, np.ndarray], camera: CameraIntrinsics,
-    min_expected_views: int, max_move_m: float, margin: float, max_distance_m: float,
+    min_expected_views: int, max_move_m: float, margin: float, max_distance_m: float, max_seen_fraction: float = 0.0,
 ) -> tuple[list, list[SessionChange]]:
     """(the landmarks to keep, the changes) for `landmarks` (semantics.landmarks.Landmark) of a
     map whose new session's keyframes are those from `first_session_kf` on."""
     new_poses = [np.asarray(T) for k, T in sorted(poses.items()) if k >= first_session_kf]
-    prior_only = [lm for lm in landmarks if lm.keyframes and max(lm.keyframes) < first_session_kf]
+    prior = [lm for lm in landmarks if lm.keyframes and min(lm.keyframes) < first_session_kf]
     new_only = [lm for lm in landmarks if lm.keyframes and min(lm.keyframes) >= first_session_kf]
     gone = []
-    for lm in prior_only:
+    for lm in prior:
         n = views_of(np.asarray(lm.centroid_m), new_poses, camera, margin, max_distance_m)
-        if n >= min_expected_views:
+        seen = sum(1 for k in lm.keyframes if k >= first_session_kf)
+        if n >= min_expected_views and seen <= max_seen_fraction * n:
             gone.append((lm, n))
     changes: list[SessionChange] = []
     dropped: set[int] = set()

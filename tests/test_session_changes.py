@@ -60,3 +60,11 @@ def test_a_partner_must_be_of_the_same_class_and_near_enough():
     far = _lm(6, 3, [0.0, 0.0, 9.0], [12, 13])
     kept, changes = session_changes([old, other_class, far], 10, poses, CAM, 3, 4.0, 0.1, 4.0)
     assert [c.kind for c in changes] == ["missing"] and {lm.id for lm in kept} == {5, 6}
+
+
+def test_a_landmark_seen_in_few_of_the_views_that_had_it_is_gone_too():
+    poses = {k: T for k, T in zip(range(10, 20), _poses(10))}
+    stray = _lm(1, 3, [0.0, 0.0, 2.0], [0, 1, 2, 12])  # in view of 10 new keyframes, observed by 1
+    steady = _lm(2, 5, [0.2, 0.0, 2.5], [0, 1, 12, 13, 14])  # observed by 3 of 10
+    kept, changes = session_changes([stray, steady], 10, poses, CAM, 3, 4.0, 0.1, 4.0, max_seen_fraction=0.2)
+    assert [(c.kind, c.landmark_id) for c in changes] == [("missing", 1)] and [lm.id for lm in kept] == [2]
