@@ -411,6 +411,19 @@ class LandmarkMap:
         final = [self._resolve(a, merged) for a in assigned]
         return LandmarkUpdate(tuple(final), tuple(c for c in created if c in self._tracks), tuple(merged))
 
+    def restore(
+        self, lm_id: int, observations: Sequence[ObjectObservation], poses: Mapping[int, np.ndarray],
+        positions: Mapping[int, np.ndarray] | None = None,
+    ) -> None:
+        """A saved map's landmark `lm_id` with its observations, as it was: no association, so
+        a prior session's landmarks stay the ones it made (confirmed or not)."""
+        if not observations or int(lm_id) in self._tracks:
+            raise ValueError(f"landmark {lm_id}: no observations, or the id is taken")
+        tr = _Track(int(lm_id), int(observations[0].class_id), list(observations))
+        self._tracks[tr.id] = tr
+        self._next_id = max(self._next_id, tr.id + 1)
+        self._recompute(tr, poses, positions or {})
+
     def reanchor(
         self, poses: Mapping[int, np.ndarray], positions: Mapping[int, np.ndarray] | None = None
     ) -> list[tuple[int, int]]:

@@ -42,6 +42,15 @@ def add_keyframe_objects(
     return update
 
 
+def restore_objects(lmap: LandmarkMap, graph: PoseGraph, lm_id: int, observations: Sequence[ObjectObservation]) -> None:
+    """A saved map's landmark `lm_id` and its observations (keyframes already in the graph)
+    into the map and the graph as they were (no association)."""
+    lmap.restore(lm_id, observations, graph.poses(), graph.landmark_positions())
+    graph.add_landmark(lm_id, lmap.landmark(lm_id).centroid_m)
+    for o in observations:
+        graph.add_landmark_observations(o.kf_id, [LandmarkMeasurement(lm_id, o.centroid_cam, o.sigmas_cam)])
+
+
 def reanchor_objects(lmap: LandmarkMap, graph: PoseGraph) -> list[tuple[int, int]]:
     """Re-anchor the landmarks to the graph's current poses; merge the duplicates in both."""
     merged = lmap.reanchor(graph.poses(), graph.landmark_positions())

@@ -272,15 +272,15 @@ class SemanticStage:
         self.seconds["thumbnails"] += time.perf_counter() - t3
         return len(objects)
 
-    def add_prior_objects(self, kf_id: int, objects, graph, up_axis: str | None) -> None:
-        """A saved map's keyframe `kf_id` (already in `graph`) brings its object observations
-        (semantics.landmarks.ObjectObservation): associated and put in the graph as a run's are,
-        so the prior landmarks stand in the landmark map before the first new keyframe. The
-        live semantic map holds the new session's keyframes only (a saved map keeps no depth)."""
-        if self.detector is None or not objects:
+    def add_prior_landmark(self, lm_id: int, observations, graph, up_axis: str | None) -> None:
+        """A saved map's landmark `lm_id` with its object observations
+        (semantics.landmarks.ObjectObservation, of keyframes already in `graph`): into the
+        landmark map and the graph as the prior session made it, before the first new keyframe.
+        The live semantic map holds the new session's keyframes only (a saved map keeps no depth)."""
+        if self.detector is None or not observations:
             return
         from semantics.landmarks import LandmarkMap
-        from slam.objects import add_keyframe_objects
+        from slam.objects import restore_objects
 
         if self._lmap is None:
             lcfg = self.config.landmarks
@@ -288,7 +288,7 @@ class SemanticStage:
                 self.up_axis = up_axis
                 lcfg = lcfg.model_copy(update={"up_axis": up_axis})
             self._lmap = LandmarkMap(lcfg, self.class_names)
-        add_keyframe_objects(self._lmap, graph, int(kf_id), objects)
+        restore_objects(self._lmap, graph, int(lm_id), observations)
 
     def _fuse_live(self, kobs, poses) -> None:
         """The live map follows the poses (the keyframes the last graph updates moved are

@@ -43,7 +43,7 @@ class ObjectObservations:
     ObjectObservation, with the landmark it was associated with); points concatenated."""
 
     kf_id: np.ndarray  # (O,) int64
-    landmark_id: np.ndarray  # (O,) int64, -1 where its landmark was not confirmed
+    landmark_id: np.ndarray  # (O,) int64, the landmark it belongs to (confirmed or not yet: landmarks.json lists the confirmed)
     class_id: np.ndarray  # (O,) int64
     score: np.ndarray  # (O,) float64, [0, 1]
     track_id: np.ndarray  # (O,) int64
@@ -109,11 +109,7 @@ def _observations(st: "Stages") -> ObjectObservations:
     lmap = st.semantics.landmark_map
     if lmap is None:
         return ObjectObservations.empty()
-    confirmed = {lm.id for lm in lmap.landmarks()}
-    rows = []
-    for lm in lmap.landmarks(confirmed_only=False):
-        for o in lmap.observations(lm.id):
-            rows.append((lm.id if lm.id in confirmed else -1, o))
+    rows = [(lm.id, o) for lm in lmap.landmarks(confirmed_only=False) for o in lmap.observations(lm.id)]
     if not rows:
         return ObjectObservations.empty(len(st.semantics.class_names))
     pts, start = [], [0]

@@ -6,8 +6,9 @@ starting state before its first frame, and the new session is one more map segme
   the first keyframe of each saved segment with a prior at its saved pose, every other joined by
   the saved graph's edges (graph.g2o; those the chain of keyframes does not use join as extra
   edges), so the prior map keeps its frame and its shape.
-- Its object observations enter the landmark map and the graph as a run's do, keyframe by
-  keyframe: the prior landmarks stand before the new session's first keyframe.
+- Its landmarks enter the landmark map and the graph as the prior session made them (each with
+  its saved observations, no association anew): they stand before the new session's first
+  keyframe, and the new session's observations associate with them as with any landmark.
 - The new session's keyframes are numbered after the saved ones; its first keyframe starts a
   map segment of its own, which the loop closer merges into the prior map at the first verified
   inter-session loop a second one confirms (backend/segments.py, the same gates as any loop).
@@ -67,11 +68,12 @@ def _graph_from_saved(st: "Stages", saved: SavedMap) -> None:
 
 
 def _objects(saved: SavedMap, camera) -> dict[int, list[ObjectObservation]]:
+    """The saved object observations by landmark id."""
     o = saved.observations
     out: dict[int, list[ObjectObservation]] = {}
     for i in range(len(o)):
         pts = o.points_cam_m[o.points_start[i]: o.points_start[i + 1]].astype(np.float64)
-        out.setdefault(int(o.kf_id[i]), []).append(ObjectObservation(
+        out.setdefault(int(o.landmark_id[i]), []).append(ObjectObservation(
             int(o.kf_id[i]), int(o.class_id[i]), float(o.score[i]), int(o.track_id[i]), o.box_xyxy[i].astype(np.float64),
             pts, o.centroid_cam_m[i].astype(np.float64), o.distribution[i].astype(np.float64),
             o.sigmas_cam_m[i].astype(np.float64), camera))
@@ -86,11 +88,12 @@ def load_prior_map(st: "Stages", saved: SavedMap) -> dict:
     for k in saved.keyframes:
         detector.add_saved(Keyframe(k.kf_id, k.frame_index, k.stamp_s, k.features, k.depth_trusted), k.words, k.word_tf)
     _graph_from_saved(st, saved)
-    objects = _objects(saved, saved.camera)
     up_axis = (saved.landmarks or {}).get("up_axis")
-    for k in sorted(objects):
-        if st.graph.has_keyframe(k):
-            st.semantics.add_prior_objects(k, objects[k], st.graph, up_axis)
+    for lm_id, observations in sorted(_objects(saved, saved.camera).items()):
+        observations = [o for o in observations if st.graph.has_keyframe(o.kf_id)]
+        if lm_id < 0:
+            continue
+        st.semantics.add_prior_landmark(lm_id, observations, st.graph, up_axis)
     first = max((k.kf_id for k in saved.keyframes), default=-1) + 1
     st.odometry.start_ids_at(first)
     st.semantics.session_first_kf = first  # what moved or went since (semantics/session_changes.py)
