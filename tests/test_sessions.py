@@ -65,3 +65,11 @@ def test_objects_of_both_sessions_are_one_landmark_and_a_moved_one_is_at_its_new
     S = evaluate_trajectory(read_tum(runs["m12"] / "trajectory.tum"), read_tum(s2 / "groundtruth.tum")).T_gt_est
     bins = [S[:3, :3] @ np.array(lm["box"]["centre_m"]) + S[:3, 3] for lm in doc["landmarks"] if lm["class"] == "garbage bin"]
     assert min(np.linalg.norm(b[:2] - np.array(change["new_centre_m"][:2])) for b in bins) < 0.15
+
+
+def test_a_detector_of_other_classes_is_refused_before_anything_runs(sessions, tmp_path):
+    runs, s2 = sessions
+    det = gt_detections(s2, tmp_path / "det.json")  # the project's default classes, not the map's
+    r = run_slam("run", "--map", runs["m1"], "--dataset", s2, "--detector", f"file:{det}", "--out", tmp_path / "out")
+    assert r.returncode == 2 and "differ from the detector's" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()

@@ -45,9 +45,10 @@ def resolve_auto(config: SlamConfig, source: Source) -> SlamConfig:
     return config
 
 
-def _read_prior(prior_map: Path, out: Path, source: Source, config: SlamConfig):
-    """The saved map a session extends, checked against the source's camera; the results
-    folder may not overlap it (a map is never written by the run that reads it)."""
+def _read_prior(prior_map: Path, out: Path, source: Source, config: SlamConfig, semantics):
+    """The saved map a session extends, checked against the source's camera and, when both have
+    landmarks, the detector's classes; the results folder may not overlap it (a map is never
+    written by the run that reads it)."""
     from frontend.features import colour_camera
     from slam.maps import check_camera, read_map, resolve_map_dir
     from slam.maps.format import check_out_apart
@@ -56,6 +57,11 @@ def _read_prior(prior_map: Path, out: Path, source: Source, config: SlamConfig):
     check_out_apart(Path(out), map_dir.parent if map_dir.name == "map" else map_dir)
     saved = read_map(map_dir)
     check_camera(saved, source.camera, colour_camera(source.camera, config.features), map_dir / "map.json")
+    if saved.landmarks is not None and semantics.enabled and len(saved.observations):
+        theirs = [str(c) for c in saved.landmarks.get("classes", [])][:-1]  # background last
+        if theirs != list(semantics.class_names):
+            raise InputError(map_dir / "landmarks.json", f"the map's classes ({len(theirs)}: {', '.join(theirs[:4])}, ...) differ from "
+                                                         f"the detector's ({len(semantics.class_names)}: {', '.join(semantics.class_names[:4])}, ...)")
     return saved
 
 
@@ -107,7 +113,7 @@ def run_pipeline(
     config = resolve_auto(config, source)
     # detector from semantics.detector (`--detector`); a bad spec fails before anything is written
     semantics = SemanticStage(config, source.camera, None)
-    saved = _read_prior(prior_map, out, source, config) if prior_map is not None else None
+    saved = _read_prior(prior_map, out, source, config, semantics) if prior_map is not None else None
     out = prepare_out_dir(out, overwrite)
     write_text_atomic(out / "config.yaml", dump_config(config))
     recording = open_recording(config, rerun, rerun_spawn)
