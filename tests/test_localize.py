@@ -58,7 +58,7 @@ def test_a_later_part_of_the_walk_is_localised_in_the_map(mapped, small_synth, t
     assert report["frames"] == 140
     assert report["localised_frames"] >= 0.95 * 140, report["frames_by_method"]
     assert report["first_localised_after_s"] <= 1.0
-    assert report["frames_by_method"]["map"] >= 40
+    assert report["frames_by_method"]["map"] >= 20  # verified against the map every localize.map_every_frames-th frame
     assert {f["method"] for f in report["frames_detail"]} <= {"map", "odometry", "relocalised", "unlocalised"}
     err = score_localisation(mapped, out)
     assert err.frames == report["localised_frames"] and err.rmse_m <= 0.03, err  # frames 120-166 lie outside the map: odometry
