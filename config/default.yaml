@@ -162,6 +162,28 @@ localize:
   map_max_angle_deg: 60.0    # ... and with its optical axis within this angle of the predicted one, deg
   confirm: true              # a global relocalisation counts once the next frame verifies against the map too
   max_odometry_s: 10.0       # odometry alone poses frames for at most this long after the last map pose (0 = never), s
+  # --landmarks (localisation from object landmarks alone, docs/localisation.md)
+  landmark_seconds: 3.0          # the local landmarks come from a run over the source's first this many seconds, s
+  landmark_min_observations: 2   # the local run keeps landmarks seen by this many of its keyframes (its landmarks.min_observations), keyframes
+  landmark_match_radius_m: 0.4   # a local landmark matches a same-class map landmark this close to its placed centroid, m
+  landmark_pair_tolerance_m: 0.3 # map pairs (triplets) seed a hypothesis when their separations agree with the local ones within this, m
+  landmark_min_baseline_m: 0.3   # a local pair seeds hypotheses only when this far apart across up, m
+  landmark_sigma_floor_m: 0.1    # added (squared) to each centroid covariance in the fit (partial views), m
+  landmark_use_up: true          # with up in both files: 2 points + up hypotheses, up vectors kept aligned (else triplets, 6 DoF)
+  landmark_up_sigma_deg: 3.0     # sigma of the prior that the two files' up vectors agree, deg
+  landmark_min_matches: 3        # fewest matched landmarks of a localisation, count
+  landmark_min_matched_fraction: 0.6 # a localisation matches at least this fraction of the local landmarks, ratio
+  landmark_max_rms_m: 0.2        # largest RMS centroid residual of a localisation, m
+  landmark_min_margin: 1         # the best placement matches this many more landmarks than the second best distinct one, count
+  landmark_max_missing: 0        # most map landmarks the placement puts where the local depth sees free space, count
+  landmark_free_margin_m: 0.3    # a box point is seen through when the depth lies this much beyond it (met within it), m
+  landmark_free_fraction: 0.8    # a keyframe sees free space at a landmark when this fraction of its telling box points are seen through, ratio
+  landmark_free_min_views: 2     # a landmark is missing when this many keyframes (and more than half of those that tell) see free space at it, keyframes
+  landmark_max_hypotheses: 20000 # most hypotheses scored (a seeded random subset above), count
+  landmark_refine_modes: 5       # best-scoring distinct placements refined and compared, count
+  landmark_distinct_m: 0.5       # placements are distinct when they put the local landmarks' centre this far apart ..., m
+  landmark_distinct_deg: 20.0    # ... or turn this far apart, deg
+  landmark_max_log10_nfa: 0.0    # largest log10 of the expected number of placements as good by chance (a contrario), -
 
 # Extra pose-graph edges from each new keyframe to earlier non-consecutive keyframes it overlaps
 # (frontend/covisibility.py). Sigmas: rotation rad, translation m.

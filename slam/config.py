@@ -478,7 +478,8 @@ class LocalizeConfig(_Section):
     """`slam localize --map` (slam/localize/): tracking a sequence against a saved map without
     changing it. Global relocalisation is the loop detector's (bag-of-words + PnP +
     the loop verification, `relocalisation.max_candidates` / `min_common_words` / `min_features`);
-    every map pose comes through `loops`' verification gates."""
+    every map pose comes through `loops`' verification gates. The `landmark_*` keys are
+    `slam localize --landmarks`' (from a landmarks.json alone, docs/localisation.md)."""
 
     map_every_frames: int = Field(4, ge=1, description="while the odometry tracks, a frame is verified against the map every this many frames (those between are posed by odometry from the last map pose), frames")
     map_retry_frames: int = Field(8, ge=1, description="after a frame no map keyframe verified, the next map verification (and global relocalisation) waits this many frames, frames")
@@ -490,6 +491,28 @@ class LocalizeConfig(_Section):
     map_max_angle_deg: float = Field(60.0, gt=0.0, le=180.0, description="... and its optical axis within this angle of the predicted one, deg")
     confirm: bool = Field(True, description="a global relocalisation counts only once the next frame, predicted from it by the odometry, verifies against the map too (else the first verification counts)")
     max_odometry_s: float = Field(10.0, ge=0.0, description="frames are posed by odometry alone from the last map pose for at most this long, then unlocalised until the map is found again (0 = never by odometry alone), s")
+    # `slam localize --landmarks` (slam/localize/landmarks.py, slam/localize/constellation.py)
+    landmark_seconds: float = Field(3.0, gt=0.0, description="--landmarks: the local landmarks come from a run over the source's first this many seconds, s")
+    landmark_min_observations: int = Field(2, ge=1, description="--landmarks: the local run keeps landmarks seen by this many of its keyframes (its landmarks.min_observations: 3 s make few keyframes), keyframes")
+    landmark_match_radius_m: float = Field(0.4, gt=0.0, description="--landmarks: a local landmark matches a same-class map landmark whose centroid lies this close to its placed centroid, m")
+    landmark_pair_tolerance_m: float = Field(0.3, gt=0.0, description="--landmarks: a pair (or triplet) of map landmarks seeds a hypothesis when its separations agree with the local ones within this, m")
+    landmark_min_baseline_m: float = Field(0.3, gt=0.0, description="--landmarks: a local pair seeds hypotheses only when this far apart across up (else its yaw is ill-defined), m")
+    landmark_sigma_floor_m: float = Field(0.1, gt=0.0, description="--landmarks: added (squared) to each centroid's covariance in the fit: partial views shift a centroid more than its covariance says, m")
+    landmark_use_up: bool = Field(True, description="--landmarks: with an up vector in both landmarks files, hypotheses are 2 points + up and the fit keeps the up vectors aligned (else triplets, 6 DoF)")
+    landmark_up_sigma_deg: float = Field(3.0, gt=0.0, description="--landmarks: sigma of the prior that the two files' up vectors agree, deg")
+    landmark_min_matches: int = Field(3, ge=2, description="--landmarks: fewest matched landmarks of a localisation, count")
+    landmark_min_matched_fraction: float = Field(0.6, ge=0.0, le=1.0, description="--landmarks: a localisation matches at least this fraction of the local landmarks (a right placement explains most of what the robot saw), ratio")
+    landmark_max_rms_m: float = Field(0.2, gt=0.0, description="--landmarks: largest RMS centroid residual of a localisation, m")
+    landmark_min_margin: int = Field(1, ge=0, description="--landmarks: the best placement must match this many landmarks more than the second best distinct one, count")
+    landmark_max_missing: int = Field(0, ge=0, description="--landmarks: most map landmarks the placement puts where the local depth sees free space (unmatched), count")
+    landmark_free_margin_m: float = Field(0.3, gt=0.0, description="--landmarks: a point of a placed map landmark's box is seen through when the depth there lies this much beyond it (met within it), m")
+    landmark_free_fraction: float = Field(0.8, gt=0.0, le=1.0, description="--landmarks: a keyframe sees free space at a landmark when this fraction of its box points that tell are seen through, ratio")
+    landmark_free_min_views: int = Field(2, ge=1, description="--landmarks: a landmark is missing when this many keyframes (and more than half of those that tell) see free space at it, keyframes")
+    landmark_max_hypotheses: int = Field(20000, ge=1, description="--landmarks: most hypotheses scored (a seeded random subset above), count")
+    landmark_refine_modes: int = Field(5, ge=2, description="--landmarks: best-scoring distinct placements refined and compared, count")
+    landmark_distinct_m: float = Field(0.5, gt=0.0, description="--landmarks: two placements are distinct when they put the local landmarks' centre this far apart ..., m")
+    landmark_distinct_deg: float = Field(20.0, gt=0.0, description="--landmarks: ... or turn this far apart, deg")
+    landmark_max_log10_nfa: float = Field(0.0, description="--landmarks: largest log10 of the expected number of placements as good by chance (a contrario, docs/localisation.md), -")
 
 
 class KeyframesConfig(_Section):
