@@ -220,7 +220,7 @@ def batch(
     cfg = _config(config, sets)
     items = expand_inputs(inputs, config or [], sets)
     result = run_batch(items, out, address=address, cpus_per_run=cpus_per_run or cfg.batch.cpus_per_run,
-                       max_retries=cfg.batch.max_retries, stop_wait_s=cfg.batch.stop_wait_s, resume=resume,
+                       max_retries=cfg.batch.max_retries, stop_wait_s=cfg.batch.stop_wait_s, reuse_workers=cfg.batch.reuse_workers, resume=resume,
                        overwrite=overwrite, progress=sys.stderr.isatty(), echo=lambda line: typer.echo(line, err=True))
     typer.echo(f"{counts_line(result.rows)}; summary in {result.summary_csv} and {result.summary_html}")
     if result.interrupted:

@@ -672,6 +672,7 @@ class BatchConfig(_Section):
     cpus_per_run: float = Field(1.0, gt=0, description="Ray CPUs each run reserves (`--cpus-per-run`): a node of C CPUs runs at most C / this at once, which bounds the memory, CPUs")
     max_retries: int = Field(3, ge=0, description="a run whose worker process dies is started again this many times (Ray max_retries), count")
     stop_wait_s: float = Field(600.0, ge=0, description="after Ctrl-C, how long the running runs may take to write their partial outputs before the summary is written without them, s")
+    reuse_workers: bool = Field(True, description="a Ray worker process runs one sequence after another (the imports paid once per worker; each run's peak memory is its own: the process's peak is reset at its start); false: a fresh process per sequence")
 
 
 class BenchmarksConfig(_Section):

@@ -2,8 +2,11 @@
 existing cluster, the summary written at the end whatever happened.
 
 - Each task reserves `cpus_per_run` Ray CPUs, so a node of C CPUs runs at most C / cpus_per_run
-  at once (which bounds the memory), and runs in a fresh worker process (`max_calls=1`: the peak
-  memory in report.json is that run's own; nothing is left over from another run).
+  at once (which bounds the memory). With `batch.reuse_workers` (the default) a worker process
+  runs one sequence after another, so the imports (torch, Open3D, GTSAM: seconds) are paid once
+  per worker, not once per sequence; each run resets the process's peak-memory mark at its start
+  (slam/pipeline/outputs.py), so report.json's peak memory is still that run's own. Without it
+  every sequence gets a fresh worker process (`max_calls=1`).
 - A task whose worker process dies (killed, out of memory) is started again by Ray, up to
   `max_retries` times; a sequence that fails (bad input, an exception) is its row with the
   one-line error, and the others go on.
@@ -126,7 +129,7 @@ def _collect(refs: dict, items: dict[Any, BatchItem], rows: dict[str, dict], max
 
 
 def _run_tasks(todo: Sequence[BatchItem], batch_dir: Path, by_name: dict, rows: dict, address: str | None,
-               cpus_per_run: float, max_retries: int, stop_wait_s: float, on_row, echo) -> bool:
+               cpus_per_run: float, max_retries: int, stop_wait_s: float, on_row, echo, reuse_workers: bool = True) -> bool:
     """Start Ray, run `todo` as tasks, fill `rows`; whether Ctrl-C interrupted it."""
     import ray
 
@@ -138,7 +141,7 @@ def _run_tasks(todo: Sequence[BatchItem], batch_dir: Path, by_name: dict, rows: 
             if cpus_per_run > most:  # such a task would wait for ever
                 raise InputError(None, f"--cpus-per-run {cpus_per_run:g} is more than any Ray node has ({most:g} CPUs)")
             task = ray.remote(num_cpus=cpus_per_run, max_retries=max_retries, retry_exceptions=False,
-                              max_calls=1)(_ray_task)
+                              max_calls=0 if reuse_workers else 1)(_ray_task)
             for it in todo:
                 refs[task.options(name=f"slam-batch-{it.name}").remote(it, batch_dir)] = it.name
             _collect(refs, by_name, rows, max_retries, on_row, None)
@@ -167,6 +170,7 @@ def run_batch(
     cpus_per_run: float = 1.0,
     max_retries: int = 3,
     stop_wait_s: float = 600.0,
+    reuse_workers: bool = True,
     resume: bool = False,
     overwrite: bool = False,
     progress: bool = False,
@@ -199,7 +203,7 @@ def run_batch(
     if todo:
         try:
             interrupted = _run_tasks(todo, batch_dir, by_name, rows, address, cpus_per_run, max_retries,
-                                     stop_wait_s, on_row, echo)
+                                     stop_wait_s, on_row, echo, reuse_workers)
         finally:
             bar.close()
     for it in items:  # a run with no result back: what its folder shows, if any

@@ -40,7 +40,26 @@ def ranges(indices: list[int]) -> list[list[int]]:
     return out
 
 
+def reset_peak_memory() -> bool:
+    """Reset this process's peak resident set size (Linux: /proc/self/clear_refs, "5") so that
+    `peak_memory_mb` measures from now: a run in a reused batch worker reports its own peak.
+    False where it cannot be reset (the peak then spans the process's earlier work too)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
 def peak_memory_mb() -> float:
+    """The process's peak resident set size since its start or the last `reset_peak_memory`, MB."""
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):  # the high-water mark clear_refs resets (ru_maxrss is not reset)
+                return max(int(line.split()[1]) / 1024.0, psutil.Process().memory_info().rss / 2**20)
+    except (OSError, ValueError, IndexError):
+        pass
     peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # kilobytes on Linux
     return max(peak_kb / 1024.0, psutil.Process().memory_info().rss / 2**20)
 

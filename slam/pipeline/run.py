@@ -9,7 +9,7 @@ from pathlib import Path
 
 from slam.config import SlamConfig, dump_config
 from slam.errors import InputError
-from slam.pipeline.outputs import write_outputs
+from slam.pipeline.outputs import reset_peak_memory, write_outputs
 from slam.pipeline.recording import Progress, open_recording
 from slam.pipeline.steps import Stages, next_frame, process_frame
 from slam.pipeline.stop import RunStopped, StopOnSignal, StopReason, Terminated, keep_frame_under_way, stopped_section
@@ -123,6 +123,7 @@ def run_pipeline(
         from slam.pipeline.prior_map import load_prior_map
 
         st.prior = {"path": str(prior_map), **load_prior_map(st, saved)}
+    reset_peak_memory()  # report.json's peak memory is this run's (a batch worker runs several)
     started = (time.perf_counter(), time.process_time())
     frames = prefetched(iter(source), config.source.prefetch_frames)
     stopper = StopOnSignal(st.clock).install()
