@@ -1,6 +1,7 @@
 """What `slam batch` costs over plain `slam run`s: 4 synthetic sequences run (1) as 4 `slam run`
 commands one after another, (2) as one `slam batch` on a local Ray instance with one run at a
-time (`--cpus-per-run` = the machine's CPUs; Ray's start-up included), (3) the same with two
+time (`--cpus-per-run` = the machine's CPUs; Ray's start-up included; workers reused, then again
+with a fresh worker per run, `batch.reuse_workers=false`), (3) the same with two
 runs at a time (`--cpus-per-run` = half of them). Prints the wall times, the overhead of (2) over
 (1), the per-run peak memory of (3) (summary.csv), checks that every trajectory of (2) is
 byte-identical to (1)'s, and names the CPU (/proc/cpuinfo) beside the figures.
@@ -66,11 +67,12 @@ def main() -> None:
     args = ap.parse_args()
     cpus = os.cpu_count() or 1
     seqs = make_sequences(args.out, args.frames, args.width, args.height)
-    for d in ("single", "batch1", "batch2"):
+    for d in ("single", "batch1", "batch1_fresh", "batch2"):
         shutil.rmtree(args.out / d, ignore_errors=True)
 
     sequential = sum(timed(slam_cmd("run", "--dataset", s, "--out", args.out / "single" / s.name)) for s in seqs)
     one = timed(slam_cmd("batch", *seqs, "--out", args.out / "batch1", "--cpus-per-run", cpus))
+    fresh = timed(slam_cmd("batch", *seqs, "--out", args.out / "batch1_fresh", "--cpus-per-run", cpus, "--set", "batch.reuse_workers=false"))
     two = timed(slam_cmd("batch", *seqs, "--out", args.out / "batch2", "--cpus-per-run", max(cpus / 2, 0.5)))
 
     same = all((args.out / "single" / s.name / "trajectory.tum").read_bytes()
@@ -81,6 +83,7 @@ def main() -> None:
     print(f"4 synthetic sequences, {args.frames} frames at {args.width}x{args.height}")
     print(f"4 x slam run, one after another:        {sequential:7.1f} s")
     print(f"slam batch, one run at a time:          {one:7.1f} s  ({100 * (one / sequential - 1):+.1f} %, Ray start-up included)")
+    print(f"  the same, a fresh worker per run:     {fresh:7.1f} s  ({100 * (fresh / sequential - 1):+.1f} %, batch.reuse_workers=false)")
     print(f"slam batch, two runs at a time:         {two:7.1f} s  (per-run peak memory {min(peaks):.0f}-{max(peaks):.0f} MB)")
     print(f"trajectories of the batch byte-identical to slam run's: {'yes' if same else 'NO'}")
 
