@@ -7,6 +7,7 @@ serve as 2D observations for matching and PnP, only their 3D point is NaN.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import cv2
@@ -16,6 +17,9 @@ from slam.config import FeaturesConfig
 from slam.types import CameraIntrinsics
 
 from frontend.pnp import project
+
+
+POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.uint8)  # set bits of each byte value
 
 
 @dataclass(frozen=True)
@@ -178,11 +182,12 @@ def match_by_projection(
     if len(projected_px) == 0 or len(frame) == 0:
         return empty, empty
     near = cKDTree(frame.keypoints_px).query_ball_point(projected_px, r=radius_px * scale)
-    pi = np.repeat(np.arange(len(projected_px)), [len(n) for n in near])
+    counts = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+    pi = np.repeat(np.arange(len(projected_px)), counts)
     if len(pi) == 0:
         return empty, empty
-    ki = np.fromiter((k for n in near for k in n), dtype=np.int64, count=len(pi))
-    bits = np.unpackbits(np.bitwise_xor(descriptors[pi], frame.descriptors[ki]), axis=1).sum(axis=1)
+    ki = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=len(pi))
+    bits = POPCOUNT[np.bitwise_xor(descriptors[pi], frame.descriptors[ki])].sum(axis=1, dtype=np.int64)
     ok = bits <= max_bits
     pi, ki, bits = pi[ok], ki[ok], bits[ok]
     for by_point in (True, False):  # best keypoint per point, then best point per keypoint
