@@ -69,6 +69,7 @@ odometry:
   icp_sigma_rot_rad: 0.02    # rotation sigma of an ICP odometry edge, rad
   icp_sigma_trans_m: 0.03    # translation sigma of an ICP odometry edge, m
   fallback_fitness_distance_m: 0.05  # fallback check (frontend/fallback_check.py): a frame depth point within this of the keyframe's cloud fits, m
+  check_inlier_fraction: 0.25 # a PnP pose with fewer inliers than this x the keyframe's reference is checked as a fallback pose is (0 = never), fraction
   fallback_min_fitness: 0.4  # fallback check: fewest frame depth points that fit the keyframe's cloud at the fallback pose, fraction
   fallback_min_overlap: 0.3  # fallback check: fewest keyframe pixels that land in the frame at the fallback pose, fraction
   fallback_min_ncc: 0.5      # fallback check: lowest grey-value correlation between keyframe and frame at the fallback pose, -1..1

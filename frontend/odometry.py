@@ -329,6 +329,9 @@ class VisualOdometry:
             return r is not None and r.num_inliers >= c.min_inliers and not self._jumped(invert(r.T_cam_ref), T_prior)
 
         res = self._track_pnp(feats, T_pred)
+        if tracked(res, T_pred) and res.num_inliers < c.check_inlier_fraction * self._kf_reference_inliers \
+                and not self._plausible(frame, invert(res.T_cam_ref), "weak"):
+            res = None  # a tenth of the keyframe's matches near the prediction: checked like a fallback (a kidnap)
         if not tracked(res, T_pred) and last.index != self._kf.frame_index and last.method == "pnp":
             # the previous frame tracked well: make it the keyframe and retry against it
             self.stats.promotions += 1
@@ -372,8 +375,9 @@ class VisualOdometry:
 
     def _plausible(self, frame: RGBDFrame, T_kf_cam: np.ndarray, kind: str) -> bool:
         """The fallback checks (frontend/fallback_check.py) of a pose that a fallback gave the
-        frame in the current keyframe: `kind` "icp" (depth ICP) or "promoted" (PnP against the
-        previous frame made keyframe). Recorded in `fallback_checks`."""
+        frame in the current keyframe: `kind` "icp" (depth ICP), "promoted" (PnP against the
+        previous frame made keyframe) or "weak" (PnP against the keyframe with fewer inliers than
+        `check_inlier_fraction` of its reference). Recorded in `fallback_checks`."""
         kf = self._kf
         assert kf is not None
         if self._kf_rgb is None or self._kf_depth is None:  # an earlier keyframe switched to by reuse: nothing to check against

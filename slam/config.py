@@ -450,6 +450,7 @@ class OdometryConfig(_Section):
     icp_sigma_rot_rad: float = Field(0.02, gt=0.0, description="rotation sigma of an ICP odometry edge, rad")
     icp_sigma_trans_m: float = Field(0.03, gt=0.0, description="translation sigma of an ICP odometry edge, m")
     fallback_fitness_distance_m: float = Field(0.05, gt=0.0, description="fallback check: a frame depth point within this of the keyframe's cloud fits, m")
+    check_inlier_fraction: float = Field(0.25, ge=0.0, le=1.0, description="a PnP pose against the keyframe with fewer inliers than this fraction of the keyframe's first tracked frame's is checked as a fallback pose is (a few matches near the prediction can fit a wrong pose after a kidnap; 0 = never), fraction")
     fallback_min_fitness: float = Field(0.4, ge=0.0, le=1.0, description="fallback check: fewest frame depth points that fit the keyframe's cloud at the fallback pose (ICP, or PnP after a promotion), fraction")
     fallback_min_overlap: float = Field(0.3, ge=0.0, le=1.0, description="fallback check: fewest keyframe pixels that land in the frame at the fallback pose (ICP, or PnP after a promotion), fraction")
     fallback_min_ncc: float = Field(0.5, ge=-1.0, le=1.0, description="fallback check: lowest grey-value correlation between keyframe and frame at the fallback pose, -1..1")

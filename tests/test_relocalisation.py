@@ -111,7 +111,7 @@ def test_kidnap_where_the_fallbacks_would_settle_on_a_wrong_pose(seq, clean, tmp
     assert episode["first_frame"] == 100 and episode["outcome"] == "new segment", episode
     assert not any(a <= 100 <= b for a, b in odo["icp_frames"]), odo  # no ICP pose believed at the jump
     refused = {c["kind"] for c in odo["fallback_checks"] if c["frame_index"] == 100 and not c["passed"]}
-    assert refused == {"promoted", "icp"}, odo["fallback_checks"]
+    assert refused >= {"promoted", "icp"}, odo["fallback_checks"]  # ("weak" too where the first PnP fitted a pose)
     lost = sum(b - a + 1 for a, b in tracking["lost_frames"])
     assert len(est) + lost == report["frames"]  # every frame without a pose is reported
     assert loops.false_positives == 0
