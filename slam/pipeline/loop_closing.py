@@ -71,6 +71,7 @@ class LoopCloser:
         """Close loops for `kf` (a frontend Keyframe already in the graph); `stamp_s` is the
         stamp of the frame under way (for the recording). Returns the records it added."""
         first = len(self.records)
+        closed_before = set(self.partner)
         graph = self.graph
         with self._stage("loops"):
             other_segments = frozenset()
@@ -86,7 +87,10 @@ class LoopCloser:
                 self.confirm_merge(decision, stamp_s)
         if kf.kf_id not in self.partner:
             self.expand(kf.kf_id, stamp_s, {v.candidate.match_kf for v in verifications})
-        self.expand_backward(kf.kf_id, stamp_s)
+        # backward from every keyframe that closed its first loop here: the previous keyframe's
+        # loop (verified with this one's query) too, else the one before it is never tried
+        for q in sorted(set(self.partner) - closed_before | {kf.kf_id}):
+            self.expand_backward(q, stamp_s)
         for held in graph.pending_merge_loops():
             segment = graph.segment_of(kf.kf_id)
             if held.query_kf != kf.kf_id and graph.segment_of(held.query_kf) == segment != graph.segment_of(held.match_kf):
