@@ -5,7 +5,6 @@ frame, objects seen by both are one landmark each, a moved object is where it no
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import time
-from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,7 +25,6 @@ from frontend.features import FeatureExtractor, colour_camera
 from frontend.odometry import TrackResult, VisualOdometry
 from frontend.pnp import invert
 from slam.config import SlamConfig, dump_config
-from slam.errors import InputError
 from slam.localize.map_tracker import MapPose, MapTracker
 from slam.maps.saved_map import SavedMap, check_camera
 from slam.pipeline.clock import StageClock
@@ -145,7 +143,7 @@ class MapLocaliser:
         T_world_chain = anchor.add(mp.T_world_cam @ invert(odo[1]), mp.inliers, stamp_s)
         return MapPose(T_world_chain @ odo[1], mp.map_kf, mp.inliers)
 
-    def _confirm(self, odo) -> None:
+    def _confirm(self) -> None:
         """The pending relocalisation is confirmed: its frame gets its pose."""
         idx, chain, mp = self.pending
         self.pending = None
@@ -177,7 +175,7 @@ class MapLocaliser:
                 mp = self.tracker.track(frame.index, frame.stamp_s, feats, pred, first)
             if mp is not None:
                 if on_pending:
-                    self._confirm(odo)
+                    self._confirm()
                 self._next_map = n + c.map_every_frames
                 return self._posed(frame, LocaliseMethod.MAP, self._anchor(odo, mp, frame.stamp_s))
             self._next_map = n + c.map_retry_frames

@@ -79,18 +79,6 @@ class SavedMap:
     observations: ObjectObservations
     info: dict = field(default_factory=dict)  # source, frames, stamps: what map.json says about the run
 
-    def keyframe(self, kf_id: int) -> MapKeyframe:
-        return self._by_id[kf_id]
-
-    @property
-    def _by_id(self) -> dict[int, MapKeyframe]:
-        return {k.kf_id: k for k in self.keyframes}
-
-    @property
-    def positions_m(self) -> np.ndarray:
-        """(K, 3) keyframe positions in the world frame, m, in `keyframes` order."""
-        return np.array([k.T_world_kf[:3, 3] for k in self.keyframes]).reshape(-1, 3)
-
 
 def check_camera(saved: SavedMap, camera: CameraIntrinsics, colour: CameraIntrinsics, map_path: Path) -> None:
     """The sequence must be seen by the map's camera: InputError otherwise."""
