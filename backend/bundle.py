@@ -8,7 +8,7 @@ import numpy as np
 from gtsam.symbol_shorthand import P, X
 from scipy.stats import chi2
 
-from slam.config import BundleConfig
+from slam.config import BundleConfig, DepthNoiseConfig
 from slam.types import CameraIntrinsics, PointTracks
 
 # baseline of the virtual stereo pair of the bundle adjustment's depth factors: any positive value
@@ -19,11 +19,14 @@ _VIRTUAL_BASELINE_M = 0.1
 class BundleAdjustment:
     """The bundle-adjustment part of `backend.graph.PoseGraph` (its state lives there)."""
 
-    def bundle_adjust(self, tracks: PointTracks, camera: CameraIntrinsics, config: BundleConfig, depth_registered: bool = True) -> dict:
+    def bundle_adjust(
+        self, tracks: PointTracks, camera: CameraIntrinsics, config: BundleConfig, depth_registered: bool = True,
+        depth_noise: DepthNoiseConfig = DepthNoiseConfig(),
+    ) -> dict:
         """Add the world points of `tracks` (`P(t)`) with one factor per observation, then
         optimise the whole graph. An observation with depth is a `GenericStereoFactor3D` on a
         virtual stereo pair (right u = u - fx b / z, as ORB-SLAM2 treats RGB-D keypoints): its
-        right-u sigma adds the depth sigma's disparity to the pixel sigma; depth not
+        right-u sigma adds the disparity of the depth sigma (`depth_noise`) to the pixel sigma; depth not
         `depth_registered` to colour gets `unregistered_depth_sigma_scale` times the depth sigma.
         One without depth is a `GenericProjectionFactorCal3_S2`. Pixel sigmas grow with
         the keypoint's pyramid scale; every factor is Huber-robust. After each Levenberg-Marquardt
@@ -45,7 +48,7 @@ class BundleAdjustment:
         ):
             sigma_px = c.pixel_sigma_px * scale
             if np.isfinite(z) and z > 0:
-                sigma_z = depth_scale * (c.depth_sigma_base_m + c.depth_sigma_quadratic_per_m * z * z)
+                sigma_z = depth_scale * depth_noise.sigma_m(z)
                 sig = np.array([sigma_px, float(np.hypot(sigma_px, camera.fx * baseline_m * sigma_z / (z * z))), sigma_px])
                 noise = gtsam.noiseModel.Robust.Create(huber, gtsam.noiseModel.Diagonal.Sigmas(sig))
                 measured = gtsam.StereoPoint2(float(u), float(u - camera.fx * baseline_m / z), float(v))

@@ -23,6 +23,7 @@ from gtsam.symbol_shorthand import L, X
 
 from backend.factors import loop_factors, pose3
 from backend.loop_gate import LoopDecision, LoopVerdict
+from slam.se3 import invert, rotation_angle_rad
 from slam.types import LoopConstraint
 
 
@@ -40,9 +41,9 @@ class Segments:
         T_mq = np.asarray(loop.T_match_query, np.float64)
         T_q, T_m = self.pose(q), self.pose(m)
         if seg_q == move:
-            T_keep_move = T_m @ T_mq @ np.linalg.inv(T_q)
+            T_keep_move = T_m @ T_mq @ invert(T_q)
         else:
-            T_keep_move = T_q @ np.linalg.inv(T_mq) @ np.linalg.inv(T_m)
+            T_keep_move = T_q @ invert(T_mq) @ invert(T_m)
         pair = frozenset((keep, move))
         held = self._merge_pending.get(pair)
 
@@ -55,9 +56,9 @@ class Segments:
             return pending(LoopVerdict.MERGE_PENDING, f"merge of segments {keep} and {move} pending: awaiting a second loop to confirm it")
         # agreement of the two alignments, measured where it matters: at this loop's keyframe of the moved segment
         anchor = T_q if seg_q == move else T_m
-        diff = np.linalg.inv(held[1] @ anchor) @ (T_keep_move @ anchor)
+        diff = invert(held[1] @ anchor) @ (T_keep_move @ anchor)
         dist_m = float(np.linalg.norm(diff[:3, 3]))
-        angle_deg = float(np.degrees(np.arccos(np.clip((np.trace(diff[:3, :3]) - 1) / 2, -1, 1))))
+        angle_deg = float(np.degrees(rotation_angle_rad(diff)))
         if dist_m > c.merge_agreement_m or angle_deg > c.merge_agreement_deg:
             return pending(
                 LoopVerdict.MERGE_DISAGREES,

@@ -45,7 +45,7 @@ def main() -> int:
 
     from slam.config import load_config
     from slam.evaluation.report import evaluate_run_loops
-    from slam.evaluation.trajectory import rotation_angle_deg
+    from slam.se3 import rotation_angle_deg
     from slam.errors import InputError
     from slam.perturb import PerturbedSource, parse_fault
     from slam.pipeline import run_pipeline

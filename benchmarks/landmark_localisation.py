@@ -42,7 +42,8 @@ def start_frames(n_frames: int, starts: int, length: int) -> list[int]:
 def pose_errors(out: Path, T_gt_map: np.ndarray) -> tuple[float, float]:
     """Largest position (m) and rotation (deg) error of a localisation's poses.tum against its
     groundtruth.tum, in the ground truth's frame through the map's alignment."""
-    from slam.evaluation.trajectory import associate, rotation_angle_deg
+    from slam.evaluation.trajectory import associate
+    from slam.se3 import rotation_angle_deg
     from slam.trajectory import read_tum
 
     est, gt = read_tum(out / "poses.tum"), read_tum(out / "groundtruth.tum")

@@ -100,7 +100,8 @@ def main() -> int:
 
     from frontend.features import FeatureExtractor, lift_to_3d, match_descriptors
     from frontend.icp import depth_to_cloud
-    from frontend.pnp import invert, project, rotation_angle_rad
+    from frontend.pnp import project
+    from slam.se3 import invert, rotation_angle_rad
     from slam.config import load_config
     from slam.evaluation.trajectory import evaluate_trajectory
     from slam.sources import open_dataset

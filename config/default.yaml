@@ -17,6 +17,13 @@ source:
 # camera-intrinsics.txt). null = none; a source without intrinsics is then an error.
 camera: null
 
+# The depth camera's noise model, one for the whole run: sigma(z) = base + quadratic * z^2. The
+# odometry's 3D residuals and depth checks, the bundle adjustment's depth factors and the object
+# landmarks' centroids use it.
+depth_noise:
+  base_m: 0.002              # depth sigma at zero range, m
+  quadratic_per_m: 0.0025    # depth sigma growth with the square of the depth, 1/m
+
 # ORB features on the colour image, lifted to 3D with the depth map (frontend/features.py).
 features:
   max_features: 1000         # ORB keypoints per frame, count
@@ -47,8 +54,6 @@ odometry:
   # 3D residuals where depth is registered to colour: synthetic ATE 1.45 -> 1.07 cm; a frame whose
   # depth the input checks doubt (desync, noise) or that disagrees with the keyframe's stays pixels-only
   depth_residual: auto       # add 3D point-to-point residuals (both depths) to the PnP refinement; auto: when depth is registered to colour (not 7-Scenes)
-  depth_sigma_base_m: 0.002  # 3D residual sigma = base + quadratic * z^2: base, m
-  depth_sigma_quadratic_per_m: 0.0025  # 3D residual sigma: quadratic, 1/m
   guided_radius_px: 0.0       # then match the keyframe's points by projection within this radius (x scale) and refine (ATE: default synthetic 1.08 -> 0.87 cm, seed-1 1.52 -> 1.71, 7-Scenes 4.51 -> 4.65; 2x slower odometry); 0 = off, px
   depth_max_median_sigma: 2.0  # 3D residuals only when both depths agree at the pixels' pose (median residual), sigmas
   min_sigma_rot_rad: 0.002   # floor of an odometry edge's rotation sigma, rad
@@ -218,8 +223,6 @@ bundle:
   min_observations: 2        # fewest keyframes seeing a track, count
   pixel_sigma_px: 1.0        # keypoint sigma at the finest pyramid level (x scale), px
   huber_px: 2.0              # Huber threshold of the reprojection factors, sigmas
-  depth_sigma_base_m: 0.002  # depth sigma = base + quadratic * z^2: base, m
-  depth_sigma_quadratic_per_m: 0.0025  # depth sigma: quadratic, 1/m
   unregistered_depth_sigma_scale: 3.0  # depth sigmas times this where depth is not registered to colour (7-Scenes), ratio
   max_iterations: 30         # Levenberg-Marquardt iterations of each pass, count
   outlier_probability: 0.95  # after a pass, observations over this chi-square quantile (2 or 3 dof) are dropped, probability
@@ -338,8 +341,7 @@ landmarks:
   cluster_radius_m: 0.08         # object points closer than this form one cluster, m
   min_points: 5                  # object observations with fewer points are dropped, points
   same_object_overlap: 0.5       # same-class boxes of a keyframe sharing this fraction of points are one object
-  depth_sigma_base_m: 0.005      # centroid depth sigma = base + quadratic * z^2: base, m
-  depth_sigma_quadratic_per_m: 0.0025  # ... quadratic coefficient, 1/m
+  centroid_depth_sigma_extra_m: 0.003  # a centroid's depth sigma: depth_noise's at its depth plus this (box and segmentation errors), m
   view_sigma_fraction: 0.15      # centroid sigma from partial views: fraction of the observed extent
   view_sigma_min_m: 0.02         # ... at least this, m
   gate_probability: 0.99         # association / duplicate merge: chi-square (3 dof) quantile

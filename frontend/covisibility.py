@@ -18,7 +18,9 @@ from slam.types import CameraIntrinsics, OdometryEdge
 
 from frontend.features import match_descriptors
 from frontend.odometry import Keyframe
-from frontend.pnp import invert, project, refine_pose, rotation_angle_rad, se3_exp, se3_log, sigmas_from_covariance, solve_pnp
+from frontend.pnp import project, refine_pose, sigmas_from_covariance, solve_pnp
+from slam import se3
+from slam.se3 import invert, rotation_angle_rad
 
 
 def keyframe_edge(
@@ -66,7 +68,7 @@ def keyframe_edge(
             rf.level_scale[k_in[ok]], c.refine_iterations, c.huber_px,
         )
         if np.median(err) <= c.ransac_reprojection_px:
-            T_ref_cam = T_ref_cam @ se3_exp(0.5 * se3_log(invert(T_ref_cam) @ T_ref_cam_r))
+            T_ref_cam = T_ref_cam @ se3.exp(0.5 * se3.log(invert(T_ref_cam) @ T_ref_cam_r))
     corr = invert(T_ref_cam_guess) @ T_ref_cam
     if np.linalg.norm(corr[:3, 3]) > c.max_correction_m or np.degrees(rotation_angle_rad(corr)) > c.max_correction_deg:
         return None, "correction"

@@ -38,7 +38,8 @@ from slam.config import OdometryConfig
 from slam.types import CameraIntrinsics
 
 from frontend.icp import depth_to_cloud
-from frontend.pnp import invert, project
+from frontend.pnp import project
+from slam.se3 import invert, transform_points
 
 
 @dataclass(frozen=True)
@@ -117,7 +118,7 @@ class FallbackChecker:
         cloud_m = self._cloud(depth_m)
         fitness = 0.0
         if self._tree is not None and len(cloud_m):
-            P_kf = cloud_m @ T_kf_cam[:3, :3].T + T_kf_cam[:3, 3]
+            P_kf = transform_points(T_kf_cam, cloud_m)
             dist, _ = self._tree.query(P_kf, distance_upper_bound=c.fallback_fitness_distance_m)
             fitness = float(np.mean(np.isfinite(dist)))
         overlap, score = self._photometric(small_grey(rgb, c.fallback_image_scale), invert(T_kf_cam))

@@ -10,7 +10,7 @@ from kiss_icp.kiss_icp import KissICP
 from slam.config import OdometryConfig
 from slam.types import CameraIntrinsics
 
-from frontend.pnp import invert, rotation_angle_rad
+from slam.se3 import invert, rotation_angle_rad
 
 
 def depth_to_cloud(depth_m: np.ndarray, camera: CameraIntrinsics, stride_px: int, min_m: float, max_m: float) -> np.ndarray:

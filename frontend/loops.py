@@ -18,7 +18,8 @@ from slam.types import CameraIntrinsics, LoopConstraint, StrEnum
 from frontend.bow import BowDatabase, Candidate, TemporalConsistency
 from frontend.features import FrameFeatures, match_descriptors, match_projected
 from frontend.odometry import Keyframe
-from frontend.pnp import PnPResult, depth_agreement, invert, project, refine_inliers, rigid_ransac, rotation_angle_rad, sigmas_from_covariance, solve_pnp
+from frontend.pnp import PnPResult, depth_agreement, project, refine_inliers, rigid_ransac, sigmas_from_covariance, solve_pnp
+from slam.se3 import invert, rotation_angle_rad
 from frontend.vocabulary import OnlineVocabulary
 
 

@@ -20,14 +20,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slam.config import KeyframesConfig, OdometryConfig
+from slam.config import DepthNoiseConfig, KeyframesConfig, OdometryConfig
 from slam.types import CameraIntrinsics, OdometryEdge, RGBDFrame
 
 from frontend.fallback_check import FallbackChecker
 from frontend.features import FrameFeatures, match_descriptors, match_projected
 from frontend.icp import DepthICP
 from frontend.keyframes import KeyframeSelector
-from frontend.pnp import PnPResult, depth_agrees, invert, project, refine_inliers, refine_pose, rotation_angle_rad, se3_exp, se3_log, sigmas_from_covariance, solve_pnp
+from frontend.pnp import PnPResult, depth_agrees, project, refine_inliers, refine_pose, sigmas_from_covariance, solve_pnp
+from slam import se3
+from slam.se3 import invert, rotation_angle_rad
 
 
 @dataclass(frozen=True)
@@ -96,10 +98,13 @@ class VisualOdometry:
         keyframes: KeyframesConfig,
         camera: CameraIntrinsics,
         depth_camera: CameraIntrinsics | None = None,
+        depth_noise: DepthNoiseConfig = DepthNoiseConfig(),
     ) -> None:
         """`camera`: the colour camera of the keypoints; `depth_camera`: the depth image's, for
-        the ICP fallback (default: the same)."""
+        the ICP fallback (default: the same); `depth_noise`: the depth camera's noise model (the
+        3D residuals and depth checks)."""
         self.config = config
+        self.depth_noise = depth_noise
         # "auto" is the pipeline's to resolve from the source (slam.pipeline.resolve_auto); unresolved it is off
         self.depth_residual = config.depth_residual is True
         self._depth_trusted = True  # this frame's depth (see `track`)
@@ -240,7 +245,7 @@ class VisualOdometry:
             min_inliers=c.min_inliers,
             T_guess=T_cam_kf_pred,
             points_cam_m=feats.points_cam_m[qi] if use3 else None,
-            depth_sigma=(c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if use3 else None,
+            depth_noise=self.depth_noise if use3 else None,
             depth_max_median_sigma=c.depth_max_median_sigma,
         )
         if res is not None and c.guided_radius_px > 0:
@@ -267,7 +272,7 @@ class VisualOdometry:
             res.T_cam_ref, P, pix, self.K, scale, np.linalg.norm(uv - pix, axis=1) / scale < c.ransac_reprojection_px,
             reprojection_px=c.ransac_reprojection_px, refine_iterations=c.refine_iterations, huber_px=c.huber_px,
             min_inliers=c.min_inliers, points_cam_m=feats.points_cam_m[gq] if use3 else None,
-            depth_sigma=(c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m) if use3 else None,
+            depth_noise=self.depth_noise if use3 else None,
             depth_max_median_sigma=c.depth_max_median_sigma,
         )
         if res2 is None or res2.num_inliers <= res.num_inliers:
@@ -282,19 +287,18 @@ class VisualOdometry:
         if ok.sum() < c.min_inliers:
             return res
         T_kf_cam_f = invert(res.T_cam_ref)
-        sigma = (c.depth_sigma_base_m, c.depth_sigma_quadratic_per_m)
         use3 = self._use_depth(kf) and depth_agrees(
-            T_kf_cam_f, feats.points_cam_m[q_in[ok]], kf.features.points_cam_m[k_in[ok]], sigma, c.depth_max_median_sigma
+            T_kf_cam_f, feats.points_cam_m[q_in[ok]], kf.features.points_cam_m[k_in[ok]], self.depth_noise, c.depth_max_median_sigma
         )
         T_kf_cam_r, cov_r, err = refine_pose(
             T_kf_cam_f, feats.points_cam_m[q_in[ok]], kf.features.keypoints_px[k_in[ok]], self.K,
             kf.features.level_scale[k_in[ok]], c.refine_iterations, c.huber_px,
-            kf.features.points_cam_m[k_in[ok]] if use3 else None, sigma if use3 else None,
+            kf.features.points_cam_m[k_in[ok]] if use3 else None, self.depth_noise if use3 else None,
         )
         if np.median(err) > c.ransac_reprojection_px:
             return res
         d = invert(T_kf_cam_f) @ T_kf_cam_r
-        half = se3_exp(0.5 * se3_log(d))
+        half = se3.exp(0.5 * se3.log(d))
         T_cam_kf = invert(T_kf_cam_f @ half)
         return PnPResult(T_cam_kf, res.inliers, 0.5 * res.covariance, res.rms_px)
 

@@ -13,64 +13,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-
-def skew(w: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
-def se3_exp(xi: np.ndarray) -> np.ndarray:
-    """4x4 transform of the twist xi = (rotation vector rad, translation m)."""
-    w, v = xi[:3], xi[3:]
-    theta = float(np.linalg.norm(w))
-    W = skew(w)
-    if theta < 1e-10:
-        R = np.eye(3) + W
-        V = np.eye(3) + 0.5 * W
-    else:
-        a = np.sin(theta) / theta
-        b = (1 - np.cos(theta)) / theta**2
-        c = (1 - a) / theta**2
-        R = np.eye(3) + a * W + b * W @ W
-        V = np.eye(3) + b * W + c * W @ W
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = V @ v
-    return T
-
-
-def se3_log(T: np.ndarray) -> np.ndarray:
-    """Twist (rotation vector rad, translation m) of a 4x4 transform; inverse of `se3_exp`."""
-    R = T[:3, :3]
-    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    theta = float(np.arccos(c))
-    if theta < 1e-10:
-        w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
-        V = np.eye(3) + 0.5 * skew(w)
-    else:
-        w = theta / (2 * np.sin(theta)) * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-        W = skew(w)
-        b = (1 - np.cos(theta)) / theta**2
-        cc = (1 - np.sin(theta) / theta) / theta**2
-        V = np.eye(3) + b * W + cc * W @ W
-    return np.concatenate([w, np.linalg.solve(V, T[:3, 3])])
-
-
-def invert(T: np.ndarray) -> np.ndarray:
-    Ti = np.eye(4)
-    R = T[:3, :3]
-    Ti[:3, :3] = R.T
-    Ti[:3, 3] = -R.T @ T[:3, 3]
-    return Ti
-
-
-def rotation_angle_rad(T: np.ndarray) -> float:
-    c = (np.trace(T[:3, :3]) - 1.0) / 2.0
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+from slam import se3
+from slam.config import DepthNoiseConfig
 
 
 def project(T_cam_ref: np.ndarray, points_ref_m: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (N,2) of reference points seen by the camera, and their depth (N,) in it."""
-    P = points_ref_m @ T_cam_ref[:3, :3].T + T_cam_ref[:3, 3]
+    P = se3.transform_points(T_cam_ref, points_ref_m)
     z = P[:, 2]
     zs = np.where(np.abs(z) < 1e-9, 1e-9, z)
     uv = np.empty((len(P), 2))
@@ -100,28 +49,27 @@ def refine_pose(
     iterations: int,
     huber_px: float,
     points_cam_m: np.ndarray | None = None,
-    depth_sigma: tuple[float, float] | None = None,
+    depth_noise: DepthNoiseConfig | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gauss-Newton with Huber weights on the reprojection error (scaled by pyramid level; pixel
     residuals count as whitened with a 1 px sigma). With `points_cam_m` (the same points measured
-    in the camera by its own depth, NaN where none) and `depth_sigma` = (base m, quadratic 1/m),
-    each such point also adds the 3D residual T p_ref - p_cam, whitened by sigma = base +
-    quadratic * z^2 and Huber-weighted at 2 sigma: depth on both sides then fixes translation,
+    in the camera by its own depth, NaN where none) and the depth camera's `depth_noise`, each
+    such point also adds the 3D residual T p_ref - p_cam, whitened by its depth sigma and Huber-weighted at 2 sigma: depth on both sides then fixes translation,
     which pixels alone tie to rotation. Returns (T_cam_ref, 6x6 covariance, per-point error px)."""
     T = T_cam_ref.copy()
     fx, fy = K[0, 0], K[1, 1]
     info = 1.0 / level_scale**2
     H = np.eye(6)
     use3 = None
-    if points_cam_m is not None and depth_sigma is not None:
+    if points_cam_m is not None and depth_noise is not None:
         use3 = np.all(np.isfinite(points_cam_m), axis=1)
         if use3.sum() < 3:
             use3 = None
         else:
             Q = points_cam_m[use3]
-            info3 = 1.0 / (depth_sigma[0] + depth_sigma[1] * Q[:, 2] ** 2) ** 2
+            info3 = 1.0 / depth_noise.sigma_m(Q[:, 2]) ** 2
     for it in range(iterations + 1):
-        P = points_ref_m @ T[:3, :3].T + T[:3, 3]
+        P = se3.transform_points(T, points_ref_m)
         z = np.maximum(P[:, 2], 1e-6)
         iz = 1.0 / z
         u = fx * P[:, 0] * iz + K[0, 2]
@@ -169,7 +117,7 @@ def refine_pose(
             dx = -np.linalg.solve(H + 1e-9 * np.eye(6), g)
         except np.linalg.LinAlgError:
             break
-        T = se3_exp(dx) @ T
+        T = se3.exp(dx) @ T
         if np.linalg.norm(dx) < 1e-9:
             break
     n = len(points_ref_m)
@@ -183,16 +131,16 @@ def refine_pose(
 
 
 def depth_agrees(
-    T_cam_ref: np.ndarray, points_ref_m: np.ndarray, points_cam_m: np.ndarray, depth_sigma: tuple[float, float], max_median_sigma: float
+    T_cam_ref: np.ndarray, points_ref_m: np.ndarray, points_cam_m: np.ndarray, depth_noise: DepthNoiseConfig, max_median_sigma: float
 ) -> bool:
     """Whether the reference points moved by `T_cam_ref` meet the camera's own 3D points (NaN =
-    none) to a median of `max_median_sigma` sigmas (sigma = base + quadratic * z^2)."""
+    none) to a median of `max_median_sigma` sigmas of the depth camera's noise."""
     Q = points_cam_m
     ok = np.all(np.isfinite(Q), axis=1)
     if ok.sum() < 3:
         return False
-    P = points_ref_m[ok] @ T_cam_ref[:3, :3].T + T_cam_ref[:3, 3]
-    e = np.linalg.norm(P - Q[ok], axis=1) / (depth_sigma[0] + depth_sigma[1] * Q[ok, 2] ** 2)
+    P = se3.transform_points(T_cam_ref, points_ref_m[ok])
+    e = np.linalg.norm(P - Q[ok], axis=1) / depth_noise.sigma_m(Q[ok, 2])
     return bool(np.median(e) <= max_median_sigma)
 
 
@@ -210,12 +158,12 @@ def solve_pnp(
     min_inliers: int = 6,
     T_guess: np.ndarray | None = None,
     points_cam_m: np.ndarray | None = None,
-    depth_sigma: tuple[float, float] | None = None,
+    depth_noise: DepthNoiseConfig | None = None,
     depth_max_median_sigma: float = 2.0,
 ) -> PnPResult | None:
     """PnP RANSAC (AP3P samples) then Gauss-Newton on the inliers (pixels only, inliers
     re-selected); None when it fails. `T_guess` (a prior T_cam_ref) seeds RANSAC with the
-    iterative solver. `points_cam_m` and `depth_sigma` add the camera's own depth to the last
+    iterative solver. `points_cam_m` and `depth_noise` add the camera's own depth to the last
     refinement (see `refine_pose`) when the two depths agree at the pixels' pose: a median 3D
     residual of at most `depth_max_median_sigma` sigmas."""
     n = len(points_ref_m)
@@ -257,7 +205,7 @@ def solve_pnp(
     T, mask = best
     return refine_inliers(
         T, points_ref_m, pixels_px, K, level_scale, mask, reprojection_px=reprojection_px, refine_iterations=refine_iterations,
-        huber_px=huber_px, min_inliers=min_inliers, points_cam_m=points_cam_m, depth_sigma=depth_sigma,
+        huber_px=huber_px, min_inliers=min_inliers, points_cam_m=points_cam_m, depth_noise=depth_noise,
         depth_max_median_sigma=depth_max_median_sigma,
     )
 
@@ -275,7 +223,7 @@ def refine_inliers(
     huber_px: float,
     min_inliers: int,
     points_cam_m: np.ndarray | None = None,
-    depth_sigma: tuple[float, float] | None = None,
+    depth_noise: DepthNoiseConfig | None = None,
     depth_max_median_sigma: float = 2.0,
 ) -> PnPResult | None:
     """From a pose and its inlier `mask` (RANSAC's, or every match near a predicted pose):
@@ -295,13 +243,13 @@ def refine_inliers(
         if np.array_equal(new_mask, mask):
             break
         mask = new_mask
-    if points_cam_m is not None and depth_sigma is not None and not depth_agrees(
-        T, points_ref_m[mask], points_cam_m[mask], depth_sigma, depth_max_median_sigma
+    if points_cam_m is not None and depth_noise is not None and not depth_agrees(
+        T, points_ref_m[mask], points_cam_m[mask], depth_noise, depth_max_median_sigma
     ):
         points_cam_m = None  # the two depths disagree at the pixels' pose (out of sync, misregistered): pixels only
     T, cov, err = refine_pose(
         T, points_ref_m[mask], pixels_px[mask], K, level_scale[mask], refine_iterations, huber_px,
-        None if points_cam_m is None else points_cam_m[mask], depth_sigma,
+        None if points_cam_m is None else points_cam_m[mask], depth_noise,
     )
     inliers = np.flatnonzero(mask)
     rms = float(np.sqrt(np.mean(err**2)))

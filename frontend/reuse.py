@@ -32,7 +32,7 @@ from typing import Protocol
 
 import numpy as np
 
-from frontend.pnp import invert
+from slam.se3 import invert
 from slam.config import KeyframesConfig
 from slam.types import OdometryEdge
 

@@ -22,7 +22,8 @@ from slam.types import CameraIntrinsics, PointTracks
 
 from frontend.features import match_descriptors
 from frontend.odometry import Keyframe
-from frontend.pnp import invert, project
+from frontend.pnp import project
+from slam.se3 import invert
 
 
 def _into_other(f, T_other_this: np.ndarray, camera: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

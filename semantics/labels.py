@@ -22,6 +22,7 @@ from typing import Mapping
 
 import numpy as np
 
+from slam.se3 import transform_points
 from slam.types import CameraIntrinsics, Detections
 
 
@@ -156,10 +157,6 @@ def label_keyframe_with_config(kf_id, depth_m, camera, detections, config) -> Ke
         background_boost=config.label_background_boost, stride_px=config.label_pixel_stride,
         max_box_score=config.label_max_box_score,
     )
-
-
-def transform_points(T_world_cam: np.ndarray, points_cam: np.ndarray) -> np.ndarray:
-    return points_cam @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
 
 
 def fuse(

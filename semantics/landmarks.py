@@ -75,7 +75,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
-from slam.config import LandmarksConfig
+from slam.config import DepthNoiseConfig, LandmarksConfig
 from slam.types import AXIS_VECTORS, CameraIntrinsics, Detections, TrackedBoxes
 from semantics.boxes import inside_fraction_matrix
 from semantics.labels import KeyframeObservation, voxel_means
@@ -116,11 +116,11 @@ def _clusters(points: np.ndarray, radius_m: float) -> np.ndarray:
     return connected_components(adj, directed=False)[1]
 
 
-def _centroid_sigmas(points_cam: np.ndarray, centroid_cam: np.ndarray, config: LandmarksConfig) -> np.ndarray:
+def _centroid_sigmas(points_cam: np.ndarray, centroid_cam: np.ndarray, config: LandmarksConfig, depth_noise: DepthNoiseConfig) -> np.ndarray:
     extent = float(np.max(np.ptp(points_cam, axis=0))) if len(points_cam) > 1 else 0.0
     view = max(config.view_sigma_min_m, config.view_sigma_fraction * extent)
     z = float(centroid_cam[2])
-    depth = config.depth_sigma_base_m + config.depth_sigma_quadratic_per_m * z * z
+    depth = depth_noise.sigma_m(z) + config.centroid_depth_sigma_extra_m
     return np.array([view, view, float(np.hypot(view, depth))])
 
 
@@ -138,6 +138,7 @@ def segment_objects(
     boxes: TrackedBoxes | Detections,
     camera: CameraIntrinsics,
     config: LandmarksConfig,
+    depth_noise: DepthNoiseConfig,
 ) -> list[ObjectObservation]:
     """The objects of one keyframe: for each box, the depth-consistent cluster of its labelled
     points (module docstring), same-class boxes on one object merged; highest score first."""
@@ -203,7 +204,7 @@ def segment_objects(
         out.append(
             ObjectObservation(
                 int(observation.kf_id), cls, score, track, np.asarray(box, np.float64), p, c,
-                d / d.sum(), _centroid_sigmas(p, c, config), camera,
+                d / d.sum(), _centroid_sigmas(p, c, config, depth_noise), camera,
             )
         )
     return out

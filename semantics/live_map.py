@@ -27,7 +27,8 @@ from typing import Mapping
 
 import numpy as np
 
-from semantics.labels import KeyframeObservation, transform_points, voxel_keys
+from semantics.labels import KeyframeObservation, voxel_keys
+from slam.se3 import transform_points
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,19 @@ class CameraConfig(_Section):
         return CameraIntrinsics(**self.model_dump())
 
 
+class DepthNoiseConfig(_Section):
+    """The depth camera's noise model, one for the whole run: sigma(z) = base + quadratic * z^2.
+    The odometry's 3D residuals and depth-agreement checks, the bundle adjustment's depth factors
+    and the object landmarks' centroids all use it."""
+
+    base_m: float = Field(0.002, gt=0.0, description="depth sigma at zero range, m")
+    quadratic_per_m: float = Field(0.0025, ge=0.0, description="depth sigma growth with the square of the depth, 1/m")
+
+    def sigma_m(self, z_m):
+        """Depth sigma (m) at depth(s) `z_m` (m): a float or an array like `z_m`."""
+        return self.base_m + self.quadratic_per_m * z_m * z_m
+
+
 class SourceConfig(_Section):
     """How sequences are read."""
 
@@ -325,11 +338,8 @@ class LandmarksConfig(_Section):
     same_object_overlap: float = Field(
         0.5, gt=0, le=1, description="two same-class boxes of one keyframe sharing this fraction of the smaller one's points are one object, -"
     )
-    depth_sigma_base_m: float = Field(
-        0.005, gt=0, description="centroid depth noise sigma = base + quadratic * z^2: base, m"
-    )
-    depth_sigma_quadratic_per_m: float = Field(
-        0.0025, ge=0, description="... quadratic coefficient, 1/m"
+    centroid_depth_sigma_extra_m: float = Field(
+        0.003, ge=0, description="a centroid's depth sigma: the depth camera's (depth_noise) at the centroid's depth plus this (box and segmentation errors), m"
     )
     view_sigma_fraction: float = Field(
         0.15, ge=0, description="centroid noise from seeing only part of an object: this fraction of the observed extent, -"
@@ -428,8 +438,6 @@ class OdometryConfig(_Section):
     min_inliers: int = Field(20, ge=6, description="fewest PnP inliers for a tracked frame, count")
     symmetric_refinement: bool = Field(True, description="average the PnP pose with the reverse refinement (frame depth -> keyframe pixels)")
     depth_residual: bool | Literal["auto"] = Field("auto", description="add 3D point-to-point residuals (both frames' depth) to the PnP refinement; auto: when the source's depth is registered to colour (not 7-Scenes; a bag whose depth topic says registered/aligned)")
-    depth_sigma_base_m: float = Field(0.002, gt=0.0, description="3D residual sigma = base + quadratic * z^2: base, m")
-    depth_sigma_quadratic_per_m: float = Field(0.0025, ge=0.0, description="3D residual sigma = base + quadratic * z^2: quadratic, 1/m")
     guided_radius_px: float = Field(0.0, ge=0.0, description="after PnP, the keyframe's 3D points are projected with the pose and matched within this radius (x pyramid scale), the pose refined on them (ATE: default synthetic 1.08 -> 0.87 cm, but seed-1 house 1.52 -> 1.71, 7-Scenes 4.51 -> 4.65; odometry 2x slower); 0 = off, px")
     depth_max_median_sigma: float = Field(2.0, gt=0.0, description="3D residuals enter only when both depths agree at the pixels' pose: median residual at most this, sigmas")
     min_sigma_rot_rad: float = Field(0.002, gt=0.0, description="floor of an odometry edge's rotation sigma, rad")
@@ -608,8 +616,6 @@ class BundleConfig(_Section):
     min_observations: int = Field(2, ge=2, description="fewest keyframes seeing a track, count")
     pixel_sigma_px: float = Field(1.0, gt=0.0, description="keypoint sigma at the finest pyramid level (x scale), px")
     huber_px: float = Field(2.0, gt=0.0, description="Huber threshold of the reprojection factors, sigmas")
-    depth_sigma_base_m: float = Field(0.002, gt=0.0, description="depth sigma = base + quadratic * z^2: base, m")
-    depth_sigma_quadratic_per_m: float = Field(0.0025, ge=0.0, description="depth sigma: quadratic, 1/m")
     unregistered_depth_sigma_scale: float = Field(3.0, ge=1.0, description="depth sigmas times this where depth is not registered to colour (7-Scenes: depth read at the colour pixel is off at edges), ratio")
     max_iterations: int = Field(30, ge=1, description="Levenberg-Marquardt iterations of each pass, count")
     outlier_probability: float = Field(0.95, gt=0.0, lt=1.0, description="after a pass, observations over this chi-square quantile (2 or 3 dof) are dropped, probability")
@@ -783,6 +789,7 @@ class SlamConfig(_Section):
 
     source: SourceConfig = SourceConfig()
     camera: CameraConfig | None = Field(None, description="fallback intrinsics")
+    depth_noise: DepthNoiseConfig = DepthNoiseConfig()
     features: FeaturesConfig = FeaturesConfig()
     odometry: OdometryConfig = OdometryConfig()
     keyframes: KeyframesConfig = KeyframesConfig()

@@ -253,7 +253,7 @@ class SemanticStage:
             max_box_score=sc.label_max_box_score,
         )
         t1 = time.perf_counter()
-        objects = segment_objects(kobs, boxes, self.camera, self._lmap.config)
+        objects = segment_objects(kobs, boxes, self.camera, self._lmap.config, self.config.depth_noise)
         t2 = time.perf_counter()
         self._fuse_live(kobs, graph.poses())  # (add_keyframe_objects reads the same, cached, estimate)
         t_lm = time.perf_counter()

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from slam.config import load_config
-from slam.evaluation.trajectory import rotation_angle_deg
+from slam.se3 import rotation_angle_deg
 from slam.pipeline import run_pipeline
 from slam.sources import open_dataset
 from slam.synth import write_sequence

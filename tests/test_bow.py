@@ -11,7 +11,7 @@ from frontend.bow import BowDatabase, Island, TemporalConsistency
 from frontend.features import FeatureExtractor
 from frontend.loops import LoopDetector, verify_loop
 from frontend.odometry import Keyframe
-from frontend.pnp import invert, rotation_angle_rad
+from slam.se3 import invert, rotation_angle_rad
 from frontend.vocabulary import OnlineVocabulary
 from slam.config import LoopsConfig, load_config
 from slam.sources import open_dataset

@@ -14,7 +14,8 @@ from slam.config import load_config
 from slam.errors import InputError
 from slam.evaluation.loops import LoopCandidates, evaluate_loops, relative_pose_gap
 from slam.evaluation.report import evaluate_run_loops, read_loops_csv
-from slam.evaluation.trajectory import associate, evaluate_trajectory, umeyama_alignment
+from slam.evaluation.trajectory import associate, evaluate_trajectory
+from slam.se3 import umeyama_alignment
 from slam.trajectory import read_tum, write_text_atomic, write_tum
 from slam.types import Trajectory
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from frontend.fallback_check import FallbackChecker
-from frontend.pnp import invert
+from slam.se3 import invert
 from slam.config import load_config
 from slam.sources import open_dataset
 

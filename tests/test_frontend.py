@@ -11,8 +11,10 @@ from frontend.features import FeatureExtractor, FrameFeatures, lift_to_3d, match
 from frontend.icp import DepthICP
 from frontend.keyframes import KeyframeSelector
 from frontend.odometry import VisualOdometry
-from frontend.pnp import invert, project, rotation_angle_rad, se3_exp, sigmas_from_covariance, solve_pnp
-from slam.config import FeaturesConfig, KeyframesConfig, OdometryConfig, load_config
+from frontend.pnp import project, sigmas_from_covariance, solve_pnp
+from slam import se3
+from slam.se3 import invert, rotation_angle_rad
+from slam.config import DepthNoiseConfig, FeaturesConfig, KeyframesConfig, OdometryConfig, load_config
 from slam.sources import open_dataset
 from slam.types import CameraIntrinsics, OdometryEdge
 
@@ -38,7 +40,7 @@ def _scene(rng, n=300):
 
 def test_se3_exp_and_invert():
     xi = np.array([0.3, -0.2, 0.1, 0.5, -1.0, 2.0])
-    T = se3_exp(xi)
+    T = se3.exp(xi)
     assert np.allclose(T[:3, :3], Rotation.from_rotvec(xi[:3]).as_matrix(), atol=1e-12)
     assert np.allclose(invert(T) @ T, np.eye(4), atol=1e-12)
     assert rotation_angle_rad(T) == pytest.approx(np.linalg.norm(xi[:3]), abs=1e-9)
@@ -62,7 +64,7 @@ def test_pnp_with_pixel_noise_and_covariance():
     rng = np.random.default_rng(2)
     pts, pix, T_true = _scene(rng, n=400)
     noisy = pix + rng.normal(0, 0.5, size=pix.shape)
-    guess = se3_exp(np.array([0.01, -0.01, 0.01, 0.02, 0.01, -0.02])) @ T_true
+    guess = se3.exp(np.array([0.01, -0.01, 0.01, 0.02, 0.01, -0.02])) @ T_true
     res = solve_pnp(pts, noisy, CAM.K, reprojection_px=3.0, T_guess=guess)
     assert res is not None and res.num_inliers >= 395
     err = invert(T_true) @ res.T_cam_ref
@@ -339,7 +341,7 @@ def test_depth_residual_sharpens_translation_under_pixel_noise():
         for use in (False, True):
             res = solve_pnp(
                 pts, noisy, CAM.K, reprojection_px=4.0, iterations=200,
-                points_cam_m=pts_cam if use else None, depth_sigma=(0.002, 0.0025) if use else None,
+                points_cam_m=pts_cam if use else None, depth_noise=DepthNoiseConfig() if use else None,
             )
             errs[use].append(np.linalg.norm((invert(T_true) @ res.T_cam_ref)[:3, 3]))
     assert np.mean(errs[True]) < 0.8 * np.mean(errs[False])
@@ -355,9 +357,9 @@ def test_depth_residual_is_left_out_when_the_two_depths_disagree():
     pts_cam = pts @ T_true[:3, :3].T + T_true[:3, 3]
     kw = dict(reprojection_px=4.0, iterations=200)
     pixels = solve_pnp(pts, noisy, CAM.K, **kw)
-    shifted = solve_pnp(pts, noisy, CAM.K, points_cam_m=pts_cam + [0.08, 0.0, 0.0], depth_sigma=(0.002, 0.0025), **kw)
+    shifted = solve_pnp(pts, noisy, CAM.K, points_cam_m=pts_cam + [0.08, 0.0, 0.0], depth_noise=DepthNoiseConfig(), **kw)
     assert np.allclose(shifted.T_cam_ref, pixels.T_cam_ref, atol=1e-12)
-    agreeing = solve_pnp(pts, noisy, CAM.K, points_cam_m=pts_cam, depth_sigma=(0.002, 0.0025), **kw)
+    agreeing = solve_pnp(pts, noisy, CAM.K, points_cam_m=pts_cam, depth_noise=DepthNoiseConfig(), **kw)
     assert not np.allclose(agreeing.T_cam_ref, pixels.T_cam_ref, atol=1e-6)  # consistent depth does enter
 
 

@@ -208,7 +208,7 @@ def test_cli_localises_from_landmarks_and_refuses_another_arrangement(tmp_path):
     file, a file that is not one and a missing detector are one-line errors (exit 2)."""
     from slam.config import load_config
     from slam.evaluation.localisation import map_alignment
-    from slam.evaluation.trajectory import rotation_angle_deg
+    from slam.se3 import rotation_angle_deg
     from slam.synth import write_sequence
     from slam.trajectory import read_tum
 

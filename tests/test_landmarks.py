@@ -54,7 +54,7 @@ def test_object_in_front_of_a_wall_is_segmented_from_its_box():
     depth[30:50, 40:60] = 1.5
     dets = _dets([[35, 25, 65, 55], [38, 28, 62, 52], [0, 0, 20, 20]], [0.9, 0.8, 0.1], [1, 1, 0])
     obs = label_keyframe(3, depth, CAM, dets, 2, voxel_size_m=0.02, max_distance_m=4.0, background_boost=0.1)
-    objs = segment_objects(obs, dets, CAM, cfg.landmarks)
+    objs = segment_objects(obs, dets, CAM, cfg.landmarks, cfg.depth_noise)
     assert len(objs) == 1
     o = objs[0]
     assert o.kf_id == 3 and o.class_id == 1 and o.score == pytest.approx(0.9)
@@ -63,7 +63,7 @@ def test_object_in_front_of_a_wall_is_segmented_from_its_box():
     np.testing.assert_allclose(o.centroid_cam, [0.0075, 0.0075, 1.5], atol=0.02)
     assert o.distribution.argmax() == 1 and o.distribution.sum() == pytest.approx(1.0)
     # depth sigma: base + quadratic z^2, combined with the view term (15 % of a 0.3 m extent)
-    depth_sigma = 0.005 + 0.0025 * 1.5**2
+    depth_sigma = 0.002 + 0.0025 * 1.5**2 + 0.003  # depth_noise at 1.5 m + landmarks.centroid_depth_sigma_extra_m
     view = 0.15 * np.ptp(o.points_cam, axis=0).max()
     np.testing.assert_allclose(o.sigmas_cam, [view, view, np.hypot(view, depth_sigma)], rtol=1e-9)
 
@@ -285,7 +285,7 @@ def _kitchen_run(segments, keyframe_every: int, cfg):
                 depth = depth_mm_to_m(read_depth_raw(KITCHEN / f"frame-{i:06d}.depth.png"))
                 poses[i] = np.loadtxt(KITCHEN / f"frame-{i:06d}.pose.txt")
                 kobs = label_keyframe_with_config(i, depth, cam, boxes.as_detections(), sc)
-                lmap.update(i, segment_objects(kobs, boxes, cam, cfg.landmarks), poses)
+                lmap.update(i, segment_objects(kobs, boxes, cam, cfg.landmarks, cfg.depth_noise), poses)
         snapshots.append(lmap.landmarks())
     return lmap, poses, snapshots
 

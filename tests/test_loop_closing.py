@@ -11,7 +11,8 @@ from backend.graph import LoopVerdict, PoseGraph
 from frontend.features import FrameFeatures
 from frontend.loops import LoopDetector, VerificationReason
 from frontend.odometry import Keyframe
-from frontend.pnp import invert, project
+from frontend.pnp import project
+from slam.se3 import invert
 from slam.config import load_config
 from slam.pipeline.clock import StageClock
 from slam.pipeline.loop_closing import LoopCloser

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from slam.evaluation.trajectory import associate, umeyama_alignment
+from slam.evaluation.trajectory import associate
+from slam.se3 import transform_points, umeyama_alignment
 from slam.trajectory import read_tum
 from slam.types import Trajectory
 
@@ -35,7 +36,7 @@ def map_alignment(estimate: Trajectory, ground_truth: Trajectory, max_dt_s: floa
 
 def error_in_map_frame(localised: Trajectory, ground_truth: Trajectory, T_gt_map: np.ndarray, max_dt_s: float = 0.02) -> MapFrameError:
     ia, ib = associate(localised.stamps_s, ground_truth.stamps_s, max_dt_s)
-    p = localised.positions_m[ia] @ T_gt_map[:3, :3].T + T_gt_map[:3, 3]
+    p = transform_points(T_gt_map, localised.positions_m[ia])
     e = np.linalg.norm(p - ground_truth.positions_m[ib], axis=1)
     if not len(e):
         return MapFrameError(0, float("nan"), float("nan"), float("nan"), T_gt_map)

@@ -39,7 +39,7 @@ from typing import Sequence
 import numpy as np
 
 from slam.config import EvaluationConfig
-from slam.evaluation.trajectory import rotation_angle_deg
+from slam.se3 import invert, relative, rotation_angle_deg
 from slam.trajectory import poses_at
 from slam.types import Trajectory
 
@@ -176,9 +176,9 @@ def evaluate_loops(
     EQ[me_q], EM[me_m] = Eq, Em
     check = acc & me_q & me_m & check_poses
     if check.any():
-        rel_est = np.linalg.inv(EM[check]) @ EQ[check]
-        rel_gt = np.linalg.inv(GM[check]) @ GQ[check]
-        E = np.linalg.inv(rel_gt) @ rel_est
+        rel_est = relative(EM[check], EQ[check])
+        rel_gt = relative(GM[check], GQ[check])
+        E = invert(rel_gt) @ rel_est
         pose_err_m[check] = np.linalg.norm(E[:, :3, 3], axis=1)
         pose_err_deg[check] = rotation_angle_deg(E[:, :3, :3])
     agrees = check & (pose_err_m <= params.loop_pose_max_error_m) & (pose_err_deg <= params.loop_pose_max_error_deg)

@@ -11,8 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from slam.se3 import invert, relative, rotation_angle_deg, umeyama_alignment
 from slam.trajectory import associate_stamps
 from slam.types import Trajectory
 
@@ -26,37 +26,6 @@ def associate(stamps_a_s: np.ndarray, stamps_b_s: np.ndarray, max_dt_s: float = 
     return ia, ib
 
 
-def umeyama_alignment(
-    src_m: np.ndarray, dst_m: np.ndarray, with_scale: bool = False
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """Least-squares (R, t, s) with dst ~ s R src + t for (N, 3) point sets (Umeyama 1991);
-    s = 1 unless `with_scale` (Sim(3))."""
-    src = np.asarray(src_m, dtype=np.float64)
-    dst = np.asarray(dst_m, dtype=np.float64)
-    if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 3:
-        raise ValueError(f"need two (N, 3) point sets, got {src.shape} and {dst.shape}")
-    n = len(src)
-    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
-    xs, xd = src - mu_s, dst - mu_d
-    var_s = float((xs**2).sum() / n)
-    cov = xd.T @ xs / n
-    U, d, Vt = np.linalg.svd(cov)
-    if np.count_nonzero(d > np.finfo(d.dtype).eps) < 2:
-        raise ValueError("degenerate point set (all points on a line or one point): no alignment")
-    S = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        S[2, 2] = -1.0
-    R = U @ S @ Vt
-    s = float(np.trace(np.diag(d) @ S) / var_s) if with_scale else 1.0
-    t = mu_d - s * R @ mu_s
-    return R, t, s
-
-
-def rotation_angle_deg(R: np.ndarray) -> np.ndarray:
-    """Angle of the rotation(s) R ((3,3) or (N,3,3)), degrees, via the logarithm map."""
-    return np.rad2deg(np.linalg.norm(Rotation.from_matrix(R).as_rotvec(), axis=-1))
-
-
 def relative_pose_errors(
     T_gt: np.ndarray, T_est: np.ndarray, pairs: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -65,9 +34,9 @@ def relative_pose_errors(
     if len(pairs) == 0:
         return np.zeros(0), np.zeros(0)
     i, j = pairs[:, 0], pairs[:, 1]
-    Q_rel = np.linalg.inv(T_gt[i]) @ T_gt[j]
-    P_rel = np.linalg.inv(T_est[i]) @ T_est[j]
-    E = np.linalg.inv(Q_rel) @ P_rel
+    Q_rel = relative(T_gt[i], T_gt[j])
+    P_rel = relative(T_est[i], T_est[j])
+    E = invert(Q_rel) @ P_rel
     return np.linalg.norm(E[:, :3, 3], axis=1), rotation_angle_deg(E[:, :3, :3])
 
 

@@ -47,7 +47,7 @@ from typing import Callable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from slam.evaluation.trajectory import umeyama_alignment
+from slam.se3 import skew, transform_points, umeyama_alignment
 
 
 @dataclass(frozen=True)
@@ -131,14 +131,6 @@ class MatchResult:
     hypotheses: int
     modes: list[Mode] = field(default_factory=list)
     reason: str = ""
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    """(..., 3) -> (..., 3, 3) cross-product matrices."""
-    v = np.asarray(v, np.float64)
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1), np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
 
 
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -255,7 +247,7 @@ def score(H: np.ndarray, local: Constellation, map_: Constellation, p: MatchPara
 
 def _pairs(T: np.ndarray, local: Constellation, map_: Constellation, p: MatchParams) -> list[tuple[int, int]]:
     """One-to-one same-class matches within match_radius_m under T, nearest first."""
-    q = local.centroids_m @ T[:3, :3].T + T[:3, 3]
+    q = transform_points(T, local.centroids_m)
     d = np.linalg.norm(q[:, None] - map_.centroids_m[None], axis=2)
     d[~_same_class(local, map_)] = np.inf
     pairs, used_l, used_m = [], set(), set()
@@ -279,7 +271,7 @@ def _normal_equations(T: np.ndarray, pairs, local: Constellation, map_: Constell
     r = q - map_.centroids_m[j]
     S = map_.covariances_m2[j] + R @ local.covariances_m2[i] @ R.T + p.sigma_floor_m**2 * np.eye(3)
     W = np.linalg.inv(S)
-    J = np.concatenate([np.broadcast_to(np.eye(3), (len(i), 3, 3)), -_skew(q - pivot)], axis=2)  # (n, 3, 6)
+    J = np.concatenate([np.broadcast_to(np.eye(3), (len(i), 3, 3)), -skew(q - pivot)], axis=2)  # (n, 3, 6)
     H = np.einsum("nki,nkl,nlj->ij", J, W, J)
     g = np.einsum("nki,nkl,nl->i", J, W, r)
     chi2 = float(np.einsum("ni,nij,nj->", r, W, r))
@@ -288,7 +280,7 @@ def _normal_equations(T: np.ndarray, pairs, local: Constellation, map_: Constell
         u = R @ (local.up / np.linalg.norm(local.up))
         ru = np.cross(um, u)
         Ju = np.zeros((3, 6))
-        Ju[:, 3:] = -_skew(um) @ _skew(u)
+        Ju[:, 3:] = -skew(um) @ skew(u)
         w = 1.0 / np.deg2rad(p.up_sigma_deg) ** 2
         H += w * Ju.T @ Ju
         g += w * Ju.T @ ru

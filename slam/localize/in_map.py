@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from frontend.features import FeatureExtractor, colour_camera
 from frontend.odometry import TrackResult, VisualOdometry
-from frontend.pnp import invert
+from slam.se3 import invert
 from slam.config import SlamConfig, dump_config
 from slam.localize.map_tracker import MapPose, MapTracker
 from slam.maps.saved_map import SavedMap, check_camera
@@ -120,7 +120,7 @@ class MapLocaliser:
         self.tracker, self.config, self.clock = tracker, config, clock
         colour = colour_camera(camera, config.features)
         self.extractor = FeatureExtractor(config.features, camera)
-        self.odometry = VisualOdometry(config.odometry, config.keyframes, colour, depth_camera=camera)
+        self.odometry = VisualOdometry(config.odometry, config.keyframes, colour, depth_camera=camera, depth_noise=config.depth_noise)
         self.chains = OdometryChains()
         self.anchors: dict[int, ChainAnchor] = {}  # odometry chain -> where it lies in the map
         self.pending: tuple[int, int, MapPose] | None = None  # (frame record, chain, relocalisation) awaiting confirmation

@@ -14,7 +14,8 @@ import numpy as np
 from frontend.features import FrameFeatures, match_projected
 from frontend.loops import LoopDetector
 from frontend.odometry import Keyframe
-from frontend.pnp import depth_agreement, invert, refine_pose
+from frontend.pnp import depth_agreement, refine_pose
+from slam.se3 import invert
 from slam.config import SlamConfig
 from slam.maps.saved_map import SavedMap
 
@@ -78,7 +79,7 @@ class MapTracker:
         ref = self.detector.keyframe(kf_id).features
         idx = np.flatnonzero(ref.has_depth)
         use3 = oc.depth_residual is True
-        sigma = (oc.depth_sigma_base_m, oc.depth_sigma_quadratic_per_m)
+        sigma = self.config.depth_noise
         T_cam_kf = invert(T_kf_pred)
         for radius_px in (lc.guided_radius_px, 2 * lc.ransac_reprojection_px):
             qi, pos, _ = match_projected(T_cam_kf, ref, idx, features, self.K, self.image_size, radius_px, lc.guided_max_hamming_bits)

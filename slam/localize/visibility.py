@@ -21,6 +21,7 @@ from itertools import product
 
 import numpy as np
 
+from slam.se3 import invert, transform_points
 from slam.types import CameraIntrinsics
 
 _GRID = np.array(list(product((-1.0, 0.0, 1.0), repeat=3))) * 0.35  # x box size: the inner 70 %
@@ -63,8 +64,7 @@ class FreeSpaceCheck:
 
     def _view_verdicts(self, pts_map: np.ndarray, T_map_cam: np.ndarray, depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N,) bool each: whether this view sees free space at each box, whether its depth tells."""
-        T_cam_map = np.linalg.inv(T_map_cam)
-        p = pts_map @ T_cam_map[:3, :3].T + T_cam_map[:3, 3]  # (N, 27, 3)
+        p = transform_points(invert(T_map_cam), pts_map)  # (N, 27, 3)
         z = p[..., 2]
         cam = self.camera
         ok = (z > 0.2) & (z < self.max_range_m)

@@ -34,10 +34,9 @@ from __future__ import annotations
 from contextlib import nullcontext
 from typing import Callable, Sequence
 
-import numpy as np
-
 from slam.config import LoopsConfig, RelocalisationConfig
 from slam.pipeline.records import LoopRecord, LoopSource
+from slam.se3 import relative
 
 # an after-correction hook: (stage its time is counted under, callable taking the graph)
 CorrectionHook = tuple[str, Callable[[object], None]]
@@ -129,7 +128,7 @@ class LoopCloser:
         with self._stage("loops"):
             T_pred = None
             if source == LoopSource.BACKWARD:  # by projection from where the graph puts the query
-                T_pred = np.linalg.inv(self.graph.pose(match_kf)) @ self.graph.pose(query_kf)
+                T_pred = relative(self.graph.pose(match_kf), self.graph.pose(query_kf))
             v = self.detector.verify_pair(query_kf, match_kf, T_pred)
         d = self.offer(v, stamp_s, source)
         return d is not None and d.accepted

@@ -28,7 +28,7 @@ import frontend.reuse  # noqa: F401
 import frontend.tracks  # noqa: F401
 import slam.input_checks  # noqa: F401
 import slam.tracking_loss  # noqa: F401
-from slam.config import BundleConfig, SlamConfig
+from slam.config import BundleConfig, DepthNoiseConfig, SlamConfig
 from slam.pipeline.clock import StageClock
 from slam.pipeline.loop_closing import LoopCloser
 from slam.pipeline.recording import record_frame, record_loop
@@ -85,7 +85,7 @@ class Stages:
 
         camera = source.camera
         colour = colour_camera(camera, config.features)
-        odometry = VisualOdometry(config.odometry, config.keyframes, colour, depth_camera=camera)
+        odometry = VisualOdometry(config.odometry, config.keyframes, colour, depth_camera=camera, depth_noise=config.depth_noise)
         detector = LoopDetector(config.loops, colour, source.depth_registered)
         graph = PoseGraph(config.backend)
         reuse = KeyframeReuse(config.keyframes, graph, detector) if config.keyframes.reuse else None
@@ -176,7 +176,9 @@ def process_frame(st: Stages, frame, check) -> None:
         record_frame(st.recording, frame, tracked, st.graph.pose(track.kf_id) @ track.T_kf_cam)
 
 
-def bundle_adjust(graph, keyframes, colour: CameraIntrinsics, config: BundleConfig, depth_registered: bool) -> dict:
+def bundle_adjust(
+    graph, keyframes, colour: CameraIntrinsics, config: BundleConfig, depth_registered: bool, depth_noise: DepthNoiseConfig
+) -> dict:
     """The final bundle adjustment: point tracks over the graph's keyframe pairs
     (frontend.tracks), then keyframes and points optimised with the pose graph; its report."""
     from frontend.tracks import build_tracks
@@ -188,7 +190,7 @@ def bundle_adjust(graph, keyframes, colour: CameraIntrinsics, config: BundleConf
     tracks = build_tracks(keyframes, graph.poses(), graph.edge_pairs(), config, colour)
     t1 = time.perf_counter()
     try:
-        out = graph.bundle_adjust(tracks, colour, config, depth_registered)
+        out = graph.bundle_adjust(tracks, colour, config, depth_registered, depth_noise)
     except RuntimeError as exc:  # GTSAM: an indeterminate system; the pose graph's estimate stays
         out = {"failed": one_line(exc)}
     return {"enabled": True, "tracks": tracks.num_tracks, "observations": len(tracks), **out,
@@ -207,4 +209,4 @@ def optimisation(st: Stages, attempt) -> dict:
         return {"enabled": False}
     with st.clock.counting("backend"):
         return attempt("bundle adjustment", lambda: bundle_adjust(
-            st.graph, st.detector.keyframes, st.colour, config.bundle, st.source.depth_registered), {"enabled": False})
+            st.graph, st.detector.keyframes, st.colour, config.bundle, st.source.depth_registered, config.depth_noise), {"enabled": False})

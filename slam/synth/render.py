@@ -254,7 +254,7 @@ class Renderer:
         visible fraction = rays (on every `visibility_stride_px`-th pixel) whose first hit is the
         object / rays of the same grid that pass through the object at all (occlusion ignored);
         truncated = a ray through a pixel on the image border passes through the object."""
-        cam, cfg = self.camera, self.cfg
+        cfg = self.cfg
         H, W = instance.shape
         counts = np.bincount(instance.ravel(), minlength=1)
         slices = ndimage.find_objects(instance)

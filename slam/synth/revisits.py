@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from slam.se3 import transform_points
 from slam.types import CameraIntrinsics
 
 
@@ -23,7 +24,7 @@ def _points_world(depth_grid: np.ndarray, T: np.ndarray, cam: CameraIntrinsics, 
     x = (u * stride - cam.cx) / cam.fx * z
     y = (v * stride - cam.cy) / cam.fy * z
     P = np.stack([x, y, z], 1)
-    return P @ T[:3, :3].T + T[:3, 3]
+    return transform_points(T, P)
 
 
 def shared_fraction(P_world: np.ndarray, depth_grid_b: np.ndarray, T_b: np.ndarray, cam: CameraIntrinsics, stride: int, tol_m: float) -> float:
