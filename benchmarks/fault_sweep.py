@@ -2,7 +2,7 @@
 
     nice -n 10 python benchmarks/fault_sweep.py [--out runs/bench-fault-sweep] [--seeds 0,1]
         [--kinds kidnap,black,zero_depth,blur,drop,desync] [--every 20] [--limit N]
-        [--no-detector] [--section BENCHMARKS.md] [--set section.key=value ...]
+        [--cases SPEC,...] [--no-detector] [--section BENCHMARKS.md] [--set section.key=value ...]
 
 benchmarks/faults.py runs each fault kind once; this sweeps them: kidnaps of 15, 30, 60 and 90
 frames at every `--every`-th frame, blackouts (colour black and depth gone) of 1-4 s, depth
@@ -158,6 +158,7 @@ def main() -> int:
     ap.add_argument("--kinds", default="kidnap,black,zero_depth,blur,drop,desync")
     ap.add_argument("--every", type=int, default=20, help="kidnap start frames: every this many frames")
     ap.add_argument("--limit", type=int, default=0, help="at most this many cases per house (0: all), spread evenly")
+    ap.add_argument("--cases", default="", help="only these fault specs (comma-separated, e.g. kidnap:60@160), instead of the sweep's")
     ap.add_argument("--no-detector", action="store_true")
     ap.add_argument("--section", type=Path)
     ap.add_argument("--set", dest="sets", action="append", default=[])
@@ -177,7 +178,7 @@ def main() -> int:
         seq = out / "sequence"
         prepare_sequence(seq, cfg.synth)
         set_args = [x for s in args.sets for x in ("--set", s)]
-        specs = cases(args.kinds.split(","), cfg.synth.frames, args.every)
+        specs = args.cases.split(",") if args.cases else cases(args.kinds.split(","), cfg.synth.frames, args.every)
         if args.limit and len(specs) > args.limit:
             specs = [specs[i] for i in np.linspace(0, len(specs) - 1, args.limit).round().astype(int)]
         clean = run_case("clean", None, seq, out, cfg, with_det, set_args)

@@ -11,6 +11,8 @@ source:
   max_frames: null           # read at most this many frames, after `frames` (null = all)
   tum_depth_scale: 5000.0    # TUM depth PNGs: value per metre
   sevenscenes_fps: 30.0      # 7-Scenes folders have no stamps: frame i is at i / fps, s
+  sevenscenes_depth_focal_px: null   # 7-Scenes depth camera's focal length (fx = fy); null = camera-intrinsics.txt's, px
+  sevenscenes_colour_focal_px: null  # 7-Scenes colour camera's focal length (fx = fy, same principal point); null = the depth camera's, px
   prefetch_frames: 4         # frames decoded ahead by a background thread (0 = in the main loop), frames
 
 # Fallback intrinsics, used only when the source carries none (no CameraInfo, no
@@ -348,6 +350,7 @@ landmarks:
   max_association_distance_m: 1.0  # never associate farther than this, m
   overlap_fraction: 0.5          # this fraction of points inside a same-class landmark's box also associates
   box_margin_m: 0.05             # landmark boxes grown by this on every side for that test, m
+  duplicate_surface_fraction: 0.5  # never-co-observed same-class landmarks are one when this fraction of the smaller's points lie within cluster_radius_m of the other's, -
   min_observations: 3            # landmarks seen by fewer keyframes are not confirmed/exported, keyframes
   min_confidence: 0.4            # landmarks less confident than this are not confirmed/exported, ratio
   up_axis: z                     # world up axis for ground-plane extents: x y z -x -y -z none (3D PCA)

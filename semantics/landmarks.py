@@ -26,7 +26,9 @@ at least `overlap_fraction` of its points lie inside the landmark's oriented box
 observation per landmark); the others start landmarks. A landmark is a function of its
 observations and the current poses: `reanchor(poses)` recomputes the landmarks whose keyframes
 moved and then merges duplicates — two same-class landmarks that no keyframe saw together and
-that pass the same test (the smaller one, by points, against the other) become one, keeping the
+that pass the same test (the smaller one, by points, against the other), or that share a surface
+(`duplicate_surface_fraction` of the smaller one's map points within `cluster_radius_m` of the
+other's: a long sofa's two ends, seen from different places), become one, keeping the
 one with more observations (then the lower id). Landmarks seen by fewer than `min_observations`
 keyframes, or whose confidence is under `min_confidence`, are kept but not confirmed
 (`landmarks()` leaves them out). On the demo's house with the shipped SSD-RGB, 0.4 leaves out
@@ -600,6 +602,14 @@ class LandmarkMap:
         frac = self._inside_fraction(points_w, lm)
         return self._gate * (1.0 - frac) if frac >= self.config.overlap_fraction else np.inf
 
+    def _shared_surface(self, points_m: np.ndarray, other_m: np.ndarray) -> float:
+        """Fraction of world points within `cluster_radius_m` of another landmark's points: the
+        same surface (what segmentation would have linked into one object had a view seen both)."""
+        if len(points_m) == 0 or len(other_m) == 0:
+            return 0.0
+        dist_m, _ = cKDTree(other_m).query(points_m, distance_upper_bound=self.config.cluster_radius_m)
+        return float(np.mean(np.isfinite(dist_m)))
+
     def _merge_duplicates(
         self, poses: Mapping[int, np.ndarray], touched: set[int], positions: Mapping[int, np.ndarray]
     ) -> list[tuple[int, int]]:
@@ -619,7 +629,8 @@ class LandmarkMap:
                 if np.linalg.norm(la.box_centre_m - lb.box_centre_m) > reach:
                     continue
                 small, big = (b, a) if len(b.world_points) <= len(a.world_points) else (a, b)
-                if not np.isfinite(self._match_cost(small.value.gate_centroid_m, small.value.covariance_m2, small.world_points, big.value)):
+                if not np.isfinite(self._match_cost(small.value.gate_centroid_m, small.value.covariance_m2, small.world_points, big.value)) \
+                        and self._shared_surface(small.world_points, big.world_points) < self.config.duplicate_surface_fraction:
                     continue
                 keep, drop = sorted((a, b), key=lambda tr: (-len(tr.observations), tr.id))
                 keep.observations.extend(drop.observations)

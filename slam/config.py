@@ -69,6 +69,12 @@ class SourceConfig(_Section):
     max_frames: int | None = Field(None, gt=0, description="read at most this many frames (after `frames`)")
     tum_depth_scale: float = Field(5000.0, gt=0, description="TUM depth PNG value per metre")
     sevenscenes_fps: float = Field(30.0, gt=0, description="7-Scenes frame rate, Hz")
+    sevenscenes_depth_focal_px: float | None = Field(
+        None, gt=0, description="7-Scenes: the depth camera's focal length (fx = fy, camera-intrinsics.txt's principal point), px; null = camera-intrinsics.txt's K as it is"
+    )
+    sevenscenes_colour_focal_px: float | None = Field(
+        None, gt=0, description="7-Scenes: the colour camera's focal length (fx = fy, the depth camera's principal point, zero baseline), px; null = the depth camera's (features.colour_focal_scale then applies)"
+    )
     prefetch_frames: int = Field(
         4, ge=0, le=64, description="frames decoded ahead by a background thread (0 = in the main loop), frames"
     )
@@ -356,6 +362,9 @@ class LandmarksConfig(_Section):
     )
     box_margin_m: float = Field(
         0.05, ge=0, description="landmark boxes are grown by this on every side for that test, m"
+    )
+    duplicate_surface_fraction: float = Field(
+        0.5, gt=0, le=1, description="two same-class landmarks no keyframe saw together are also one when this fraction of the smaller one's map points lie within cluster_radius_m of the other's (one surface: a long sofa's two ends seen apart), -"
     )
     min_observations: int = Field(
         3, ge=1, description="landmarks seen by fewer keyframes are not confirmed (not exported), keyframes"

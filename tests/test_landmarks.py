@@ -472,3 +472,33 @@ def test_wall_beside_a_picture_that_one_box_catches_is_not_its_extent(fraction):
         assert lm.extent_m[0] == pytest.approx(0.6, abs=0.04) and abs(lm.box_centre_m[0]) < 0.02
     else:
         assert lm.extent_m[0] > 0.8 and lm.box_centre_m[0] > 0.1
+
+
+def _slab_obs(kf_id: int, x0_m: float, x1_m: float, class_id: int = 0, depth_m: float = 3.0) -> ObjectObservation:
+    """An observation of a box-shaped object's part x in [x0, x1] (0.8 m high, 0.8 m deep) on a
+    5 cm grid, in a keyframe's camera frame (x right, z forward)."""
+    xs, ys, zs = np.arange(x0_m, x1_m + 1e-9, 0.05), np.arange(-0.4, 0.401, 0.05), depth_m + np.arange(-0.4, 0.401, 0.05)
+    pts = np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), axis=-1).reshape(-1, 3)
+    dist = np.full(4, 0.1)
+    dist[class_id] = 0.7
+    return ObjectObservation(kf_id, class_id, 0.9, -1, np.zeros(4), pts, pts.mean(axis=0), dist, np.full(3, 0.03))
+
+
+@pytest.mark.parametrize("parts, merged", [
+    (((-1.1, 0.4), (-0.4, 1.1)), True),  # a 2.2 m sofa's two ends, seen apart: one surface
+    (((-0.46, -0.01), (0.01, 0.46)), False),  # two 0.45 m chairs side by side, 2 cm apart
+])
+def test_two_ends_of_one_object_seen_apart_merge_and_neighbours_do_not(parts, merged):
+    """Keyframes 0-1 see one part, 2-3 the other, first with a pose 1.5 m off (a kidnap's new
+    segment) so that they start a second landmark; once the poses agree the re-anchoring merges
+    the two when they share a surface (most of the smaller one's points within cluster_radius_m
+    of the other's), which the box and centroid tests (disabled here) would not show."""
+    cfg = _cfg(min_observations=1, overlap_fraction=1.0, max_association_distance_m=0.5)
+    lmap = LandmarkMap(cfg.landmarks, ("sofa", "chair", "table"))
+    poses = {k: np.eye(4) for k in range(4)}
+    wrong = {k: (_T(0.0, (1.5, 0.0, 0.0)) if k >= 2 else np.eye(4)) for k in range(4)}
+    for k in range(4):
+        lmap.update(k, [_slab_obs(k, *parts[k // 2])], wrong)
+    assert len(lmap.landmarks()) == 2
+    assert lmap.reanchor(poses) == ([(0, 1)] if merged else [])
+    assert len(lmap.landmarks()) == (1 if merged else 2)
