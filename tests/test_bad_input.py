@@ -103,10 +103,12 @@ def test_no_intrinsics_anywhere(tmp_path, ros1, redkitchen):
         shutil.copy(redkitchen / f"frame-000000.{ext}", folder / f"frame-000000.{ext}")
     with pytest.raises(InputError, match="camera-intrinsics.txt"):  # no intrinsics anywhere
         open_source(folder, load_config())
-    # the CLI applies config/7scenes.yaml to 7-Scenes folders: its nominal K is the fallback
+    # the CLI applies config/7scenes.yaml to 7-Scenes folders: its nominal K is the fallback, with
+    # the file's two focal lengths
     res = run_slam("info", folder)
     assert res.returncode == 0, res.stderr
-    assert "depth intrinsics   fx=585 fy=585 cx=320 cy=240 (from config)" in res.stdout
+    assert "depth intrinsics   fx=575.8 fy=575.8 cx=320 cy=240 (from config, focal length source.sevenscenes_depth_focal_px)" in res.stdout
+    assert "colour intrinsics  fx=525.505 fy=525.505 cx=320 cy=240 (from source.sevenscenes_colour_focal_px)" in res.stdout
 
 
 def test_colour_and_depth_of_different_sizes(tmp_path, ros1, redkitchen):

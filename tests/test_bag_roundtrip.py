@@ -58,8 +58,8 @@ def test_convert_full_sequence_and_read_back(tmp_path, redkitchen, fmt, compress
     assert fields["format"] == fmt
     assert fields["frames"] == "1000"
     assert fields["resolution"] == "640x480"
-    # two CameraInfos: the depth camera's (the dataset's K) and the colour camera's (config/7scenes.yaml)
-    assert fields["depth intrinsics"].startswith("fx=585 fy=585 cx=320 cy=240 (from camera_info /camera/depth/camera_info)")
+    # two CameraInfos: the depth camera's and the colour camera's (both focal lengths from config/7scenes.yaml)
+    assert fields["depth intrinsics"].startswith("fx=575.8 fy=575.8 cx=320 cy=240 (from camera_info /camera/depth/camera_info)")
     assert fields["colour intrinsics"].startswith("fx=525.505 fy=525.505 cx=320 cy=240 (from camera_info /camera/rgb/camera_info)")
     assert fields["ground truth"] == "yes"
     assert ("compressedDepth" in fields["depth"]) == compressed
@@ -108,15 +108,16 @@ def test_unregistered_depth_bag_carries_two_cameras(tmp_path, redkitchen, fmt):
     assert res.returncode == 0, res.stderr
     bag = open_source(out, load_config())
     assert bag.depth_info_topic == "/camera/depth/camera_info" and bag.depth_registered is False
-    assert (bag.camera.fx, bag.camera.cx) == (585.0, 320.0)
-    expected = load_source_config(redkitchen).features.colour_focal_scale
-    assert bag.colour_camera is not None and bag.colour_camera.fx == pytest.approx(585.0 * expected)
+    seven = load_source_config(redkitchen).source  # config/7scenes.yaml's two cameras
+    assert (bag.camera.fx, bag.camera.cx) == (seven.sevenscenes_depth_focal_px, 320.0)
+    expected = seven.sevenscenes_colour_focal_px / seven.sevenscenes_depth_focal_px
+    assert bag.colour_camera is not None and bag.colour_camera.fx == pytest.approx(seven.sevenscenes_colour_focal_px)
     cfg = with_source_colour_camera(load_config(), bag)
     assert cfg.features.colour_focal_scale == pytest.approx(expected)
     mine = load_config(overrides=["features.colour_focal_scale=0.95"])
     assert with_source_colour_camera(mine, bag).features.colour_focal_scale == 0.95  # the user's stays
     fields = _info_fields(run_slam("info", out).stdout)
-    assert fields["depth intrinsics"] == "fx=585 fy=585 cx=320 cy=240 (from camera_info /camera/depth/camera_info)"
+    assert fields["depth intrinsics"] == "fx=575.8 fy=575.8 cx=320 cy=240 (from camera_info /camera/depth/camera_info)"
     assert fields["colour intrinsics"].startswith("fx=525.5")
     assert "/camera/depth/camera_info" not in fields["other topics"]
 

@@ -25,14 +25,15 @@ def test_sensor_file_and_set_override():
 
 
 def test_sevenscenes_folders_get_their_sensor_file(redkitchen, tmp_path):
-    """config/7scenes.yaml (colour focal 525.5 px of 585) under --config files and --set."""
+    """config/7scenes.yaml (depth camera 575.8 px, colour camera 525.505 px) under --config files and --set."""
     from slam.sources import load_source_config, sensor_config_files
 
     assert sensor_config_files(redkitchen) == [CONFIG_DIR / "7scenes.yaml"]
     assert sensor_config_files(tmp_path) == [] and sensor_config_files(tmp_path / "x.bag") == []
     cfg = load_source_config(redkitchen)
-    assert cfg.features.colour_focal_scale * 585.0 == pytest.approx(525.5, abs=0.1)
-    assert load_source_config(tmp_path).features.colour_focal_scale == 1.0
+    assert (cfg.source.sevenscenes_depth_focal_px, cfg.source.sevenscenes_colour_focal_px) == (575.8, 525.505)
+    assert cfg.features.colour_focal_scale == 1.0  # the source's two cameras set it (with_source_colour_camera)
+    assert load_source_config(tmp_path).source.sevenscenes_colour_focal_px is None
     mine = tmp_path / "mine.yaml"
     mine.write_text("features: {colour_focal_scale: 0.91}\n")
     assert load_source_config(redkitchen, [mine]).features.colour_focal_scale == 0.91

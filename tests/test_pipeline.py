@@ -45,8 +45,9 @@ def test_run_writes_every_output(run_dir):
     assert g2o.count("VERTEX_SE3:QUAT") == len(kfs) and g2o.count("EDGE_SE3:QUAT") >= len(kfs) - 1
     used = load_config([run_dir / "config.yaml"])
     assert used.source.max_frames == N
-    # a plain `slam run --dataset` of a 7-Scenes folder runs with config/7scenes.yaml's colour calibration
-    assert used.features.colour_focal_scale == load_config(["7scenes.yaml"]).features.colour_focal_scale < 0.95
+    # a plain `slam run --dataset` of a 7-Scenes folder runs with config/7scenes.yaml's two cameras
+    seven = load_config(["7scenes.yaml"]).source
+    assert used.features.colour_focal_scale == pytest.approx(seven.sevenscenes_colour_focal_px / seven.sevenscenes_depth_focal_px)
     report = json.loads((run_dir / "report.json").read_text())
     assert report["frames"] == N and report["keyframes"] == len(kfs)
     by = report["odometry"]["frames_by_method"]

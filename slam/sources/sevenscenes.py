@@ -39,7 +39,21 @@ class SevenScenesSource(Source):
         self._colour = [p for _, p in entries]
         self._fps = config.source.sevenscenes_fps
         self._camera, self._camera_origin = self._read_intrinsics()
+        self._set_focal_lengths(config.source.sevenscenes_depth_focal_px, config.source.sevenscenes_colour_focal_px)
         self._gt = self._read_poses()
+
+    def _set_focal_lengths(self, depth_px: float | None, colour_px: float | None) -> None:
+        """The two Kinect cameras' own focal lengths where the configuration gives them
+        (config/7scenes.yaml says where each comes from): the depth camera's replaces the file's,
+        the colour camera becomes a second camera (same principal point, zero baseline)."""
+        c = self._camera
+        if depth_px is not None:
+            self._camera = CameraIntrinsics(depth_px, depth_px, c.cx, c.cy, c.width, c.height)
+            self._camera_origin += ", focal length source.sevenscenes_depth_focal_px"
+        if colour_px is not None:
+            d = self._camera
+            self._colour_camera = CameraIntrinsics(colour_px, colour_px, d.cx, d.cy, d.width, d.height)
+            self._colour_camera_origin = "source.sevenscenes_colour_focal_px"
 
     def _read_intrinsics(self) -> tuple[CameraIntrinsics, str]:
         k_path = self.path / "camera-intrinsics.txt"
@@ -98,6 +112,8 @@ class SevenScenesSource(Source):
             frame_count=len(self),
             camera=self._camera,
             camera_origin=self._camera_origin,
+            colour_camera=self._colour_camera,
+            colour_camera_origin=self._colour_camera_origin,
             depth_encoding="16-bit PNG, millimetres (0 and 65535 invalid)",
             duration_s=(self._numbers[-1] - self._numbers[0]) / self._fps,
             has_ground_truth=self._gt is not None,
