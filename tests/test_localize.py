@@ -139,3 +139,50 @@ def test_a_second_session_extends_the_map_in_its_frame(mapped, small_synth, tmp_
     assert max(moved_m) < 0.05  # the prior keyframes keep their place (the graph may refine them)
     assert _digest(mapped / "map") == before
     _expect_error(["run", "--map", mapped, "--dataset", small_synth, "--frames", "0:5", "--out", mapped / "x"], "overlaps")
+
+
+class _Interrupting:
+    """A real source that, when frame `at` is read, sends this process SIGINT (`kind` "signal")
+    or raises (`kind` "error"), as a Ctrl-C or a damaged file mid-run would."""
+
+    def __init__(self, source, at: int, kind: str) -> None:
+        self._source, self._at, self._kind = source, at, kind
+
+    def __getattr__(self, name):
+        return getattr(self._source, name)
+
+    def __iter__(self):
+        import os
+        import signal
+
+        for frame in self._source:
+            if frame.index == self._at:
+                if self._kind == "error":
+                    raise OSError(f"frame {self._at}: unreadable")
+                os.kill(os.getpid(), signal.SIGINT)
+            yield frame
+
+
+@pytest.mark.parametrize("kind, reason, status", [("signal", "SIGINT", 130), ("error", "exception", 1)])
+def test_an_interrupted_localisation_writes_the_frames_done(mapped, small_synth, tmp_path, kind, reason, status):
+    """SIGINT mid-sequence stops `slam localize` at the next frame boundary, an exception where it
+    strikes; either way trajectory.tum and report.json are written for the frames done and
+    report.json's "stopped" says why (exit status 130 / 1, as `slam run`)."""
+    from slam.config import load_config
+    from slam.localize.in_map import localize_in_map
+    from slam.pipeline import RunStopped
+    from slam.sources import open_dataset
+
+    config = load_config([mapped / "config.yaml"], ["source.frames=60:200", "source.prefetch_frames=0"])
+    source = _Interrupting(open_dataset(small_synth, config), at=40, kind=kind)
+    out = tmp_path / "loc"
+    out.mkdir()
+    with pytest.raises(RunStopped) as stopped:
+        localize_in_map(source, config, read_map(mapped), mapped / "map", out)
+    assert stopped.value.exit_status == status
+    report = json.loads((out / "report.json").read_text())
+    done = 41 if kind == "signal" else 40  # the signal lets frame 40 finish; the error comes before it
+    assert report["frames"] == done and report["stopped"]["reason"] == reason and not report["stopped"]["completed"]
+    assert report["stopped"]["frame_index"] == done - 1
+    est = read_tum(out / "trajectory.tum")
+    assert len(est) == report["localised_frames"] >= 0.9 * done

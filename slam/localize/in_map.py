@@ -23,11 +23,12 @@ from scipy.spatial.transform import Rotation
 
 from frontend.features import FeatureExtractor, colour_camera
 from frontend.odometry import TrackResult, VisualOdometry
-from slam.se3 import invert
 from slam.config import SlamConfig, dump_config
 from slam.localize.map_tracker import MapPose, MapTracker
 from slam.maps.saved_map import SavedMap, check_camera
 from slam.pipeline.clock import StageClock
+from slam.pipeline.stop import RunStopped, StopOnSignal, StopReason, Terminated, stopped_section
+from slam.se3 import invert
 from slam.sources.base import Source
 from slam.sources.prefetch import Prefetched, prefetched
 from slam.trajectory import poses_at, write_text_atomic, write_tum
@@ -275,29 +276,54 @@ def summary_line(report: dict, out: Path) -> str:
             f"(+{report['first_localised_after_s']} s), {report['frames_per_second']} frames/s; results in {out}")
 
 
+def _localise_frames(localiser: MapLocaliser, frames, clock: StageClock, stopper: StopOnSignal) -> tuple[str, BaseException | None] | None:
+    """Every frame through the localiser until the input ends (None) or a stop: (reason,
+    exception or None). A frame stopped half way leaves nothing in `localiser.frames`."""
+    try:
+        while stopper.signal_name is None:
+            with clock("decode"):
+                frame = next(frames, None)
+            if frame is None:
+                return None
+            localiser.on_frame(frame)
+        return stopper.signal_name, None
+    except KeyboardInterrupt as exc:  # a second Ctrl-C
+        return StopReason.SIGINT, exc
+    except Terminated as exc:
+        return StopReason.SIGTERM, exc
+    except Exception as exc:  # the source or a stage failed: write what there is, then say why
+        return StopReason.EXCEPTION, exc
+
+
 def localize_in_map(source: Source, config: SlamConfig, saved: SavedMap, map_dir: Path, out: Path) -> str:
-    """Localise every frame of `source` in `saved` (read from `map_dir`), write `out`; the summary line."""
+    """Localise every frame of `source` in `saved` (read from `map_dir`), write `out`; the summary
+    line. SIGINT/SIGTERM stop at the next frame boundary (a second one at once) and an exception
+    where it strikes, as in `slam run` (slam/pipeline/stop.py): the outputs are written for the
+    frames done, report.json's "stopped" says where and why, and `RunStopped` is raised."""
     from slam.pipeline.run import resolve_auto
 
     config = resolve_auto(config, source)
     check_camera(saved, source.camera, colour_camera(source.camera, config.features), map_dir / "map.json")
     write_text_atomic(out / "config.yaml", dump_config(config))
-    clock = StageClock(("decode", "features", "odometry", "map", "relocalisation"))
+    clock = StageClock(("decode", "features", "odometry", "map", "relocalisation", "output"))
     tracker = MapTracker(saved, config)
     localiser = MapLocaliser(tracker, config, source.camera, clock)
     started = (time.perf_counter(), time.process_time())
     frames = prefetched(iter(source), config.source.prefetch_frames)
+    stopper = StopOnSignal(clock).install()
     try:
-        while True:
-            with clock("decode"):
-                frame = next(frames, None)
-            if frame is None:
-                break
-            localiser.on_frame(frame)
+        stop = _localise_frames(localiser, frames, clock, stopper)
+        clock.stage = "output"  # a signal now is noted, a second one aborts the writing
+        timing = {"seconds": time.perf_counter() - started[0], "cpu_seconds": time.process_time() - started[1]}
+        report = localisation_report(localiser.frames, map_dir, source, timing, clock, tracker)
+        last = localiser.frames[-1] if localiser.frames else None
+        report["stopped"] = stopped_section(stop, stopper, False, None if last is None else (last.index, last.stamp_s))
+        write_localisation(out, localiser.frames, source, config, report)
     finally:
+        stopper.restore()
         if isinstance(frames, Prefetched):
             frames.close()
-    timing = {"seconds": time.perf_counter() - started[0], "cpu_seconds": time.process_time() - started[1]}
-    report = localisation_report(localiser.frames, map_dir, source, timing, clock, tracker)
-    write_localisation(out, localiser.frames, source, config, report)
-    return summary_line(report, out)
+    summary = summary_line(report, out)
+    if stop is not None:
+        raise RunStopped(summary, report["stopped"], out) from stop[1]
+    return summary

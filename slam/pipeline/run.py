@@ -133,7 +133,7 @@ def run_pipeline(
         kept = keep_frame_under_way(done, st.records.frames, st.graph.has_keyframe)
         del st.records.frames[done + kept:]
         last = st.records.frames[-1] if st.records.frames else None
-        stopped = stopped_section(stop, stopper, kept, last)
+        stopped = stopped_section(stop, stopper, kept, None if last is None else (last.frame_index, last.stamp_s))
         summary = write_outputs(st, out, stopped, started)
     finally:
         stopper.restore()

@@ -128,9 +128,9 @@ def keep_frame_under_way(frames_done: int, frames: Sequence[FrameRecord], in_gra
 
 
 def stopped_section(stop: tuple[str, BaseException | None] | None, stopper: StopOnSignal, kept_under_way: bool,
-                    last: FrameRecord | None) -> dict:
+                    last: tuple[int, float] | None) -> dict:
     """report.json's "stopped": `stop` is (reason, exception or None) of an early stop, None at
-    the end of the input; `last` the last frame kept."""
+    the end of the input; `last` the (frame index, stamp s) of the last frame kept."""
     if stop is None or stop[1] is None:
         message = ""
     elif stopper.signal_name is not None and isinstance(stop[1], (KeyboardInterrupt, Terminated)):
@@ -142,7 +142,7 @@ def stopped_section(stop: tuple[str, BaseException | None] | None, stopper: Stop
         "completed": stop is None,
         "reason": StopReason.END if stop is None else stop[0],
         "message": message,
-        "frame_index": None if last is None else int(last.frame_index),
-        "stamp_s": None if last is None else float(last.stamp_s),
+        "frame_index": None if last is None else int(last[0]),
+        "stamp_s": None if last is None else float(last[1]),
         "stage": None if stop is None else (stopper.stage_at_signal if stop[1] is None else stopper.stage),
     }
