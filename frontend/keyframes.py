@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from slam.config import KeyframesConfig
+from slam.types import TrackMethod
 
 
 @dataclass(frozen=True)
@@ -27,16 +28,16 @@ class KeyframeSelector:
     def decide(
         self,
         T_kf_cam: np.ndarray,
-        method: str,
+        method: TrackMethod,
         inliers: int,
         reference_inliers: int,
         frames_since_keyframe: int,
     ) -> KeyframeDecision:
-        """`method` is how the frame was tracked ("pnp", "icp"; lost frames are not offered); `inliers` its PnP inliers
+        """`method` is how the frame was tracked (PNP or ICP; lost frames are not offered); `inliers` its PnP inliers
         against the keyframe; `reference_inliers` those of the first frame tracked against the
         keyframe (0 = none yet)."""
         c = self.config
-        if method == "icp":
+        if method == TrackMethod.ICP:
             # features failed against this keyframe: a new keyframe gives them a fresh start
             return KeyframeDecision(frames_since_keyframe >= c.min_frames, "tracking")
         if inliers < c.min_inliers:

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from slam.config import DepthNoiseConfig, KeyframesConfig, OdometryConfig
-from slam.types import CameraIntrinsics, OdometryEdge, RGBDFrame
+from slam.types import CameraIntrinsics, OdometryEdge, RGBDFrame, TrackMethod
 
 from frontend.fallback_check import FallbackChecker
 from frontend.features import FrameFeatures, match_descriptors, match_projected
@@ -53,7 +53,7 @@ class TrackResult:
     stamp_s: float
     kf_id: int  # -1 while no keyframe exists yet
     T_kf_cam: np.ndarray | None  # None when lost
-    method: str  # "init", "pnp", "icp", "lost", "reloc" (restarted against an old keyframe), "segment"
+    method: TrackMethod  # init, pnp, icp, lost, reloc (restarted against an old keyframe), segment
     inliers: int
     new_keyframes: tuple[Keyframe, ...] = ()
     edges: tuple[OdometryEdge, ...] = ()
@@ -70,7 +70,7 @@ class _Frame:
     rgb: np.ndarray
     T_kf_cam: np.ndarray
     sigmas: np.ndarray
-    method: str
+    method: TrackMethod
     depth_trusted: bool = True  # its depth may enter 3D residuals (VisualOdometry.track)
 
 
@@ -143,12 +143,12 @@ class VisualOdometry:
         in an older keyframe found by relocalisation (`from_kf` that keyframe; `to_kf` is
         ignored and set to the new keyframe's id): the result's method is "reloc" and carries
         that edge. Without it the keyframe starts a new map segment ("segment", no edge)."""
-        cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, frame.rgb, np.eye(4), np.zeros(6), "init", self._depth_trusted)
+        cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, frame.rgb, np.eye(4), np.zeros(6), TrackMethod.INIT, self._depth_trusted)
         kf = self._make_keyframe(cur)
         self._last = cur
         self._T_kf_before_last = None
         self._lost = False
-        method = "segment" if edge_from is None else "reloc"
+        method = TrackMethod.SEGMENT if edge_from is None else TrackMethod.RELOC
         self.stats.reasons[method] = self.stats.reasons.get(method, 0) + 1
         edges: tuple[OdometryEdge, ...] = ()
         if edge_from is not None:
@@ -158,7 +158,7 @@ class VisualOdometry:
     def _lost_result(self, frame: RGBDFrame) -> TrackResult:
         self._lost = True
         kf_id = self._kf.kf_id if self._kf is not None else -1
-        return TrackResult(frame.index, frame.stamp_s, kf_id, None, "lost", 0)
+        return TrackResult(frame.index, frame.stamp_s, kf_id, None, TrackMethod.LOST, 0)
 
     def _jumped(self, T_kf_cam: np.ndarray, T_kf_pred: np.ndarray) -> bool:
         d = invert(T_kf_pred) @ T_kf_cam
@@ -309,14 +309,14 @@ class VisualOdometry:
         from it use pixels only (its keypoints are still lifted with that depth for PnP)."""
         c = self.config
         self._depth_trusted = depth_trusted
-        cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, frame.rgb, np.eye(4), np.zeros(6), "init", self._depth_trusted)
+        cur = _Frame(frame.index, frame.stamp_s, feats, frame.depth_m, frame.rgb, np.eye(4), np.zeros(6), TrackMethod.INIT, self._depth_trusted)
         if self._kf is None:
             if feats.num_with_depth < c.min_inliers:
                 return self._lost_result(frame)  # nothing to start a map from
             kf = self._make_keyframe(cur)
             self._last = cur
             self._lost = False
-            return TrackResult(frame.index, frame.stamp_s, kf.kf_id, np.eye(4), "init", 0, (kf,), (), "first")
+            return TrackResult(frame.index, frame.stamp_s, kf.kf_id, np.eye(4), TrackMethod.INIT, 0, (kf,), (), "first")
         last = self._last
         assert last is not None
         if self._lost:
@@ -336,7 +336,7 @@ class VisualOdometry:
         if tracked(res, T_pred) and res.num_inliers < c.check_inlier_fraction * self._kf_reference_inliers \
                 and not self._plausible(frame, invert(res.T_cam_ref), "weak"):
             res = None  # a tenth of the keyframe's matches near the prediction: checked like a fallback (a kidnap)
-        if not tracked(res, T_pred) and last.index != self._kf.frame_index and last.method == "pnp":
+        if not tracked(res, T_pred) and last.index != self._kf.frame_index and last.method == TrackMethod.PNP:
             # the previous frame tracked well: make it the keyframe and retry against it
             self.stats.promotions += 1
             T_kf_last = last.T_kf_cam.copy()
@@ -354,10 +354,10 @@ class VisualOdometry:
         if T is None:
             # lost; a keyframe promoted above stays (its pose and edge are sound)
             lost = self._lost_result(frame)
-            return TrackResult(frame.index, frame.stamp_s, lost.kf_id, None, "lost", 0, tuple(new_kfs), tuple(edges), "")
+            return TrackResult(frame.index, frame.stamp_s, lost.kf_id, None, TrackMethod.LOST, 0, tuple(new_kfs), tuple(edges), "")
         cur.T_kf_cam = T
         cur.sigmas = np.array([c.icp_sigma_rot_rad] * 3 + [c.icp_sigma_trans_m] * 3)
-        cur.method = "icp"
+        cur.method = TrackMethod.ICP
         return self._finish(cur, frame, 0, new_kfs, edges)
 
     def _icp_fallback(self, frame: RGBDFrame, T_kf_last: np.ndarray, T_kf_pred: np.ndarray) -> np.ndarray | None:
@@ -394,7 +394,7 @@ class VisualOdometry:
         c = self.config
         cur.T_kf_cam = invert(res.T_cam_ref)
         cur.sigmas = sigmas_from_covariance(res.covariance, c.sigma_scale, c.min_sigma_rot_rad, c.min_sigma_trans_m)
-        cur.method = "pnp"
+        cur.method = TrackMethod.PNP
         if self._kf_reference_inliers == 0:
             self._kf_reference_inliers = res.num_inliers
         return self._finish(cur, frame, res.num_inliers, new_kfs, edges)
@@ -411,7 +411,7 @@ class VisualOdometry:
         self._T_kf_before_last = last.T_kf_cam  # the motion prior: velocity of the last two frames
         self._last = cur
         reuse_edge = None
-        if make and self.reuse is not None and cur.method == "pnp" and decision.reason in REUSE_REASONS:
+        if make and self.reuse is not None and cur.method == TrackMethod.PNP and decision.reason in REUSE_REASONS:
             reuse_edge = self._reuse(cur)
             if reuse_edge is not None:
                 make, reason = False, "reused"

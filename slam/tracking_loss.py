@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from slam.config import RelocalisationConfig
-from slam.types import OdometryEdge
+from slam.types import OdometryEdge, TrackMethod
 
 
 class TrackingLoss:
@@ -38,7 +38,7 @@ class TrackingLoss:
     def on_frame(self, frame, feats, track, kf_frames: dict[int, int]):
         """The frame's track result, replaced by a restart ("reloc" or "segment") when the
         frame was lost and relocalises or has waited long enough."""
-        if track.method == "lost" and self._graph.keyframe_ids:
+        if track.method == TrackMethod.LOST and self._graph.keyframe_ids:
             track = self._lost(frame, feats, track, kf_frames)
         if track.T_kf_cam is not None:
             self._last_posed = (track.kf_id, track.T_kf_cam, float(frame.stamp_s))

@@ -28,6 +28,17 @@ class StrEnum(str, Enum):
     __hash__ = str.__hash__  # a member is found under its string in a dict, and the other way round
 
 
+class TrackMethod(StrEnum):
+    """How a frame got its pose (frontend/odometry.py `TrackResult.method`, slam/tracking_loss.py)."""
+
+    INIT = "init"  # the first frame
+    PNP = "pnp"
+    ICP = "icp"
+    LOST = "lost"  # no pose
+    RELOC = "reloc"  # restarted against an old keyframe
+    SEGMENT = "segment"  # restarted as the first keyframe of a new map segment
+
+
 @dataclass(frozen=True)
 class CameraIntrinsics:
     """Pinhole camera, pixels. Colour and depth are registered to the same camera."""

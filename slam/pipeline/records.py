@@ -14,20 +14,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from backend.loop_gate import LoopDecision
-from slam.types import StrEnum
+from slam.types import StrEnum, TrackMethod
 
 LOOPS_CSV_HEADER = "query_stamp,match_stamp,score,inliers,accepted"
-
-
-class TrackMethod(StrEnum):
-    """How a frame got its pose (frontend/odometry.py `TrackResult.method`, slam/tracking_loss.py)."""
-
-    INIT = "init"  # the first frame
-    PNP = "pnp"
-    ICP = "icp"
-    LOST = "lost"  # no pose
-    RELOC = "reloc"  # restarted against an old keyframe
-    SEGMENT = "segment"  # restarted as the first keyframe of a new map segment
 
 
 @dataclass(frozen=True)
@@ -38,7 +27,7 @@ class FrameRecord:
     stamp_s: float
     kf_id: int  # -1 before the first keyframe
     T_kf_cam: np.ndarray | None
-    method: str  # a TrackMethod value
+    method: TrackMethod
 
 
 @dataclass(frozen=True)
