@@ -13,6 +13,43 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 REDKITCHEN = SHARED / "data" / "7scenes-redkitchen"
 YOLOX = SHARED / "models" / "yolox-nano" / "yolox_nano.onnx"
+# CLI commands whose config `--opencv-threads` overrides (every command that runs features or renders)
+_THREADED_COMMANDS = {"run", "localize", "batch", "synth", "perturb", "convert", "info", "report", "view"}
+_OPENCV_THREADS: int | None = None
+
+
+def pytest_addoption(parser):
+    parser.addoption("--opencv-threads", type=int, default=None,
+                     help="run every test with features.opencv_threads=N (and OpenCV's default thread count N in "
+                          "every process): the configs the tests load in process and the `slam` commands they run. "
+                          "For the pipeline tests; tests/test_config.py compares default.yaml with the model and "
+                          "fails under it.")
+
+
+def pytest_configure(config):
+    """With --opencv-threads N: load_config reads a copy of default.yaml with features.opencv_threads: N
+    (in this process), `run_slam` passes `--set features.opencv_threads=N`, and OPENCV_FOR_THREADS_NUM=N
+    sets OpenCV's own default (in-process rendering and subprocesses) before cv2 is imported."""
+    global _OPENCV_THREADS
+    n = config.getoption("--opencv-threads")
+    if n is None:
+        return
+    import re
+    import tempfile
+
+    import slam.config
+
+    _OPENCV_THREADS = n
+    os.environ["OPENCV_FOR_THREADS_NUM"] = str(n)
+    text = slam.config.DEFAULT_CONFIG.read_text()
+    text, count = re.subn(r"(?m)^(  opencv_threads: )\d+", rf"\g<1>{n}", text)
+    assert count == 1, "features.opencv_threads not found in default.yaml"
+    copy = Path(tempfile.mkdtemp(prefix="slam-threads-")) / "default.yaml"
+    copy.write_text(text)
+    slam.config.DEFAULT_CONFIG = copy
+    import cv2
+
+    cv2.setNumThreads(n)
 
 
 @pytest.fixture(scope="session")
@@ -27,7 +64,10 @@ def run_slam(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     exe = Path(sys.executable).parent / "slam"
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "slam.cli"]
     env = dict(os.environ, COLUMNS="200")
-    return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, timeout=timeout, env=env)
+    args = [str(a) for a in args]
+    if _OPENCV_THREADS is not None and args and args[0] in _THREADED_COMMANDS:
+        args = [args[0], "--set", f"features.opencv_threads={_OPENCV_THREADS}", *args[1:]]
+    return subprocess.run(cmd + args, capture_output=True, text=True, timeout=timeout, env=env)
 
 
 SMALL_SYNTH = ["synth.frames=200"]
