@@ -29,15 +29,17 @@ REPO = Path(__file__).resolve().parents[1]
 TINY = dict(frames=3, width_px=80, height_px=60, fx_px=65.625, fy_px=65.625, texture_size_px=64)
 
 # Digests of the TINY session-1 files (images: of their decoded pixels) as the generator wrote them
-# before sessions existed (main at 9a690f1). A deliberate change of the generator's output bumps
-# GENERATOR_VERSION and these.
+# before sessions existed (main at 9a690f1), the colour image as generator version 2 renders it (rays
+# rotated without BLAS, the same on every x86 CPU; version 1's rgb/000002.png was b6c0905a57ccd87c
+# with an AVX2 OpenBLAS, 18fd2f100bddf548 with another kernel). A deliberate change of the
+# generator's output bumps GENERATOR_VERSION and these.
 FIRST_SESSION_DIGESTS = {
     "groundtruth.tum": "9c016312eda309b4",
     "objects.json": "4caca57ec387fc81",
     "boxes.json": "b25b05bc1e8c8199",
     "scene.ply": "b7de49a676cd3e79",
     "revisits.csv": "6c8c0a069dbf3a84",
-    "rgb/000002.png": "b6c0905a57ccd87c",
+    "rgb/000002.png": "18fd2f100bddf548",
     "depth/000002.png": "9b0aa45561973913",
     "masks/instance/000002.png": "97f9ce2a4c38b98f",
     "masks/class/000002.png": "245060c6ed74b989",

@@ -146,9 +146,14 @@ class Renderer:
         self.n_tri = len(mesh.triangles)
 
     def _rays(self, T_world_cam: np.ndarray, d_cam_T: np.ndarray) -> tuple[o3d.core.Tensor, np.ndarray]:
-        """Rays for camera directions d_cam_T (3,N); also returns the world directions (3,N)."""
+        """Rays for camera directions d_cam_T (3,N); also returns the world directions (3,N).
+        The rotation is applied with elementwise products and sums, in this order, not through
+        BLAS: a BLAS kernel (FMA or not, its own summation order) is chosen per CPU, and its last
+        bits moved hits and grey levels, so the images differed between an AVX2 and another CPU."""
         R, t = T_world_cam[:3, :3].astype(np.float32), T_world_cam[:3, 3].astype(np.float32)
-        d_w = R @ d_cam_T
+        d_w = np.empty_like(d_cam_T)
+        for i in range(3):
+            d_w[i] = R[i, 0] * d_cam_T[0] + R[i, 1] * d_cam_T[1] + R[i, 2] * d_cam_T[2]
         rays = np.empty((d_cam_T.shape[1], 6), np.float32)
         rays[:, :3] = t
         rays[:, 3:] = d_w.T

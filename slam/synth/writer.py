@@ -32,7 +32,7 @@ from slam.synth.revisits import find_revisits, revisit_events
 from slam.trajectory import format_tum, write_text_atomic
 from slam.types import CameraIntrinsics, Trajectory
 
-GENERATOR_VERSION = 1  # bump whenever the files of a given configuration change (it keys the demo cache)
+GENERATOR_VERSION = 2  # bump whenever the files of a given configuration change (it keys the demo cache)
 
 
 @dataclass(frozen=True)
