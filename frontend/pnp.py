@@ -64,8 +64,12 @@ def invert(T: np.ndarray) -> np.ndarray:
 
 
 def rotation_angle_rad(T: np.ndarray) -> float:
-    c = (np.trace(T[:3, :3]) - 1.0) / 2.0
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+    """The angle (rad, 0..pi) of T's rotation, from atan2(sin, cos): arccos of the trace alone
+    cannot tell angles below ~2e-8 rad from 0 (a last-bit change of the trace near 3 reads as
+    2e-8 or 3e-8 rad, whichever BLAS kernel made the product)."""
+    R = T[:3, :3]
+    sin2 = np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])  # 2 sin(angle)
+    return float(np.arctan2(sin2, np.trace(R) - 1.0))  # (trace - 1) = 2 cos(angle)
 
 
 def project(T_cam_ref: np.ndarray, points_ref_m: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
