@@ -13,43 +13,49 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 REDKITCHEN = SHARED / "data" / "7scenes-redkitchen"
 YOLOX = SHARED / "models" / "yolox-nano" / "yolox_nano.onnx"
-# CLI commands whose config `--opencv-threads` overrides (every command that runs features or renders)
-_THREADED_COMMANDS = {"run", "localize", "batch", "synth", "perturb", "convert", "info", "report", "view"}
-_OPENCV_THREADS: int | None = None
+# CLI commands that take --set: those the --slam-set / --opencv-threads overrides are passed to
+_SET_COMMANDS = {"run", "localize", "batch", "synth", "perturb", "convert", "info", "report", "view", "train-detector"}
+_OVERRIDES: list[str] = []
 
 
 def pytest_addoption(parser):
-    parser.addoption("--opencv-threads", type=int, default=None,
-                     help="run every test with features.opencv_threads=N (and OpenCV's default thread count N in "
-                          "every process): the configs the tests load in process and the `slam` commands they run. "
-                          "For the pipeline tests; tests/test_config.py compares default.yaml with the model and "
-                          "fails under it.")
+    parser.addoption("--slam-set", action="append", default=[], metavar="KEY=VALUE",
+                     help="run the tests with this config override (repeatable), e.g. features.max_features=950: in "
+                          "the configs the tests load in process and in the `slam` commands they run. For the pipeline "
+                          "tests (tests/test_config.py compares default.yaml with the model and fails under it).")
+    parser.addoption("--opencv-threads", type=int, default=None, metavar="N",
+                     help="--slam-set features.opencv_threads=N, and OpenCV's own default thread count N in every "
+                          "process (OPENCV_FOR_THREADS_NUM: in-process rendering, subprocesses)")
 
 
 def pytest_configure(config):
-    """With --opencv-threads N: load_config reads a copy of default.yaml with features.opencv_threads: N
-    (in this process), `run_slam` passes `--set features.opencv_threads=N`, and OPENCV_FOR_THREADS_NUM=N
-    sets OpenCV's own default (in-process rendering and subprocesses) before cv2 is imported."""
-    global _OPENCV_THREADS
+    """With overrides: load_config (in this process) reads a copy of default.yaml with them applied,
+    and `run_slam` passes each as `--set` to the commands that take it."""
+    overrides = list(config.getoption("--slam-set"))
     n = config.getoption("--opencv-threads")
-    if n is None:
+    if n is not None:
+        os.environ["OPENCV_FOR_THREADS_NUM"] = str(n)  # before cv2 is imported
+        overrides.append(f"features.opencv_threads={n}")
+    if not overrides:
         return
-    import re
     import tempfile
+
+    import yaml
 
     import slam.config
 
-    _OPENCV_THREADS = n
-    os.environ["OPENCV_FOR_THREADS_NUM"] = str(n)
-    text = slam.config.DEFAULT_CONFIG.read_text()
-    text, count = re.subn(r"(?m)^(  opencv_threads: )\d+", rf"\g<1>{n}", text)
-    assert count == 1, "features.opencv_threads not found in default.yaml"
-    copy = Path(tempfile.mkdtemp(prefix="slam-threads-")) / "default.yaml"
-    copy.write_text(text)
+    data = yaml.safe_load(slam.config.DEFAULT_CONFIG.read_text())
+    for ov in overrides:
+        data = slam.config._apply_override(data, ov)
+    slam.config._validate(data, "--slam-set")
+    copy = Path(tempfile.mkdtemp(prefix="slam-test-config-")) / "default.yaml"
+    copy.write_text(yaml.safe_dump(data, sort_keys=False))
     slam.config.DEFAULT_CONFIG = copy
-    import cv2
+    _OVERRIDES[:] = overrides
+    if n is not None:
+        import cv2
 
-    cv2.setNumThreads(n)
+        cv2.setNumThreads(n)
 
 
 @pytest.fixture(scope="session")
@@ -65,8 +71,8 @@ def run_slam(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "slam.cli"]
     env = dict(os.environ, COLUMNS="200")
     args = [str(a) for a in args]
-    if _OPENCV_THREADS is not None and args and args[0] in _THREADED_COMMANDS:
-        args = [args[0], "--set", f"features.opencv_threads={_OPENCV_THREADS}", *args[1:]]
+    if _OVERRIDES and args and args[0] in _SET_COMMANDS:
+        args = [args[0], *(x for ov in _OVERRIDES for x in ("--set", ov)), *args[1:]]
     return subprocess.run(cmd + args, capture_output=True, text=True, timeout=timeout, env=env)
 
 
