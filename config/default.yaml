@@ -328,7 +328,7 @@ landmarks:
   session_min_expected_views: 3 # a prior session's landmark is gone when this many new-session keyframes had it in view and none saw it, count
   session_max_seen_fraction: 0.2 # ... and at most this fraction of them observed it, fraction
   session_max_move_m: 8.0    # a gone landmark moved to the nearest new-session landmark of its class within this (a room), m
-  session_view_margin: 0.1   # in view: projected this fraction of the image inside its borders, within label_max_distance_m, fraction
+  session_min_visible_fraction: 0.5 # in view: at least this fraction of the landmark box's projected rectangle inside the image, its centre within label_max_distance_m, fraction
   min_box_score: 0.3             # boxes below this (moving-average) score make no object observation
   centre_fraction: 0.5           # central part of a box (fraction of width/height) gives the reference depth
   nested_box_fraction: 1.0       # another class's box this much inside a box is nested: not the outer object

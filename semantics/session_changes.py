@@ -2,9 +2,9 @@
 from their place, and where the ones that moved went.
 
 A landmark the prior sessions saw is *gone* when at least `landmarks.session_min_expected_views`
-keyframes of the new session had its centroid in view (projected inside the image by
-`session_view_margin`, in front of the camera within `semantics.label_max_distance_m`) and at
-most `session_max_seen_fraction` of them observed it (a stray box on the spot where it stood is
+keyframes of the new session had it in view (at least `session_min_visible_fraction` of its box's
+projected rectangle inside the image, the box in front of the camera, its centre within
+`semantics.label_max_distance_m`) and at most `session_max_seen_fraction` of them observed it (a stray box on the spot where it stood is
 not the object). A gone landmark has *moved*
 when a landmark of its class that only the new session saw lies within `session_max_move_m`
 (the nearest such, each used once): the object is then kept once, at its new place (the new
@@ -42,24 +42,43 @@ class SessionChange:
                 "views_without_observation": self.views_without_observation}
 
 
-def views_of(point_m: np.ndarray, poses: Sequence[np.ndarray], camera: CameraIntrinsics, margin: float, max_distance_m: float) -> int:
-    """How many of the camera poses (T_world_cam) have `point_m` in view (module docstring)."""
-    if not poses:
-        return 0
-    T = np.asarray(poses)
-    p = np.einsum("nji,nj->ni", T[:, :3, :3], point_m[None, :] - T[:, :3, 3])  # into each camera
-    z = p[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = camera.fx * p[:, 0] / z + camera.cx
-        v = camera.fy * p[:, 1] / z + camera.cy
-    mu, mv = margin * camera.width, margin * camera.height
-    inside = (z > 0.3) & (z <= max_distance_m) & (u >= mu) & (u < camera.width - mu) & (v >= mv) & (v < camera.height - mv)
-    return int(inside.sum())
+def visible_fraction(box_centre_m: np.ndarray, extent_m: np.ndarray, rotation: np.ndarray, T_world_cam: np.ndarray,
+                     camera: CameraIntrinsics, max_distance_m: float) -> float:
+    """The fraction (0..1) of the oriented box's projected bounding rectangle (its 8 corners in the
+    image) that lies inside the image; 0 when its centre is nearer than 0.3 m or beyond
+    `max_distance_m` along the optical axis, or a corner is not in front of the camera (< 5 cm)."""
+    R, t = T_world_cam[:3, :3], T_world_cam[:3, 3]
+    signs = np.array([[sx, sy, sz] for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) for sz in (-0.5, 0.5)])
+    corners_w = box_centre_m + (signs * extent_m) @ rotation.T
+    p = (np.vstack([box_centre_m, corners_w]) - t) @ R  # into the camera
+    if not 0.3 < p[0, 2] <= max_distance_m or p[1:, 2].min() < 0.05:
+        return 0.0
+    u = camera.fx * p[:, 0] / p[:, 2] + camera.cx
+    v = camera.fy * p[:, 1] / p[:, 2] + camera.cy
+    return _inside(u, camera.width) * _inside(v, camera.height)
+
+
+def _inside(x: np.ndarray, size: int) -> float:
+    """The fraction of the span of corner coordinates x[1:] (px) within [0, size); for a span under
+    a pixel (a box of no extent) whether the centre x[0] is."""
+    lo, hi = float(x[1:].min()), float(x[1:].max())
+    if hi - lo < 1.0:
+        return float(0.0 <= x[0] < size)
+    return max(0.0, min(hi, size) - max(lo, 0.0)) / (hi - lo)
+
+
+def views_of(lm, poses: Sequence[np.ndarray], camera: CameraIntrinsics, min_visible_fraction: float, max_distance_m: float) -> int:
+    """How many of the camera poses (T_world_cam) have landmark `lm` (box_centre_m, extent_m,
+    rotation) in view: at least `min_visible_fraction` of its box (visible_fraction). A box, not
+    its centroid with a fixed border: a small object whose centre lies near the image border is
+    still mostly in view, and which side of a border band its centre fell on decided a view."""
+    c, e, R = np.asarray(lm.box_centre_m, float), np.asarray(lm.extent_m, float), np.asarray(lm.rotation, float)
+    return sum(1 for T in poses if visible_fraction(c, e, R, np.asarray(T), camera, max_distance_m) >= min_visible_fraction)
 
 
 def session_changes(
     landmarks: Sequence, first_session_kf: int, poses: Mapping[int, np.ndarray], camera: CameraIntrinsics,
-    min_expected_views: int, max_move_m: float, margin: float, max_distance_m: float, max_seen_fraction: float = 0.0,
+    min_expected_views: int, max_move_m: float, min_visible_fraction: float, max_distance_m: float, max_seen_fraction: float = 0.0,
 ) -> tuple[list, list[SessionChange]]:
     """(the landmarks to keep, the changes) for `landmarks` (semantics.landmarks.Landmark) of a
     map whose new session's keyframes are those from `first_session_kf` on."""
@@ -68,7 +87,7 @@ def session_changes(
     new_only = [lm for lm in landmarks if lm.keyframes and min(lm.keyframes) >= first_session_kf]
     gone = []
     for lm in prior:
-        n = views_of(np.asarray(lm.centroid_m), new_poses, camera, margin, max_distance_m)
+        n = views_of(lm, new_poses, camera, min_visible_fraction, max_distance_m)
         seen = sum(1 for k in lm.keyframes if k >= first_session_kf)
         if n >= min_expected_views and seen <= max_seen_fraction * n:
             gone.append((lm, n))

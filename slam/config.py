@@ -299,7 +299,7 @@ class LandmarksConfig(_Section):
     session_min_expected_views: int = Field(3, ge=1, description="a prior session's landmark counts as gone from its place when this many keyframes of the new session had it in view and none observed it, count")
     session_max_seen_fraction: float = Field(0.2, ge=0.0, lt=1.0, description="... and at most this fraction of those keyframes observed it, fraction")
     session_max_move_m: float = Field(8.0, gt=0.0, description="a gone landmark has moved to a new-session landmark of its class first seen within this distance (the nearest), m")
-    session_view_margin: float = Field(0.1, ge=0.0, lt=0.5, description="in view = the centroid projects this fraction of the image size inside its borders, within semantics.label_max_distance_m, fraction")
+    session_min_visible_fraction: float = Field(0.5, gt=0.0, le=1.0, description="in view = at least this fraction of the landmark box's projected rectangle inside the image, the box in front of the camera, its centre within semantics.label_max_distance_m, fraction")
     min_box_score: float = Field(
         0.3, ge=0, le=1, description="boxes whose (moving-average) score is below this make no object observation, -"
     )

@@ -388,7 +388,7 @@ class SemanticStage:
 
             lc = self.config.landmarks
             landmarks, changes = session_changes(landmarks, self.session_first_kf, poses, self.camera, lc.session_min_expected_views,
-                                                 lc.session_max_move_m, lc.session_view_margin, self.sc.label_max_distance_m,
+                                                 lc.session_max_move_m, lc.session_min_visible_fraction, self.sc.label_max_distance_m,
                                                  lc.session_max_seen_fraction)
         t_ground = time.perf_counter()
         self.seconds["ground"] += t_ground - t2
