@@ -83,9 +83,12 @@ def from_rotation_translation(R: np.ndarray, t_m: np.ndarray) -> np.ndarray:
 
 
 def rotation_angle_rad(T: np.ndarray) -> float:
-    """Angle of a 4x4 transform's (or a 3x3 matrix's) rotation, rad, from its trace."""
-    c = (np.trace(np.asarray(T)[:3, :3]) - 1.0) / 2.0
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+    """Angle (rad, 0..pi) of a 4x4 transform's (or a 3x3 matrix's) rotation, from atan2(sin, cos):
+    arccos of the trace alone cannot tell angles below ~2e-8 rad from 0 (a last-bit change of the
+    trace near 3 reads as 2e-8 or 3e-8 rad, whichever BLAS kernel made the product)."""
+    R = np.asarray(T)[:3, :3]
+    sin2 = np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])  # 2 sin(angle)
+    return float(np.arctan2(sin2, np.trace(R) - 1.0))  # (trace - 1) = 2 cos(angle)
 
 
 def rotation_angle_deg(R: np.ndarray) -> np.ndarray:

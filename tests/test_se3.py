@@ -45,3 +45,10 @@ def test_transform_points_and_umeyama_recover_a_pose():
     R, t, s = se3.umeyama_alignment(pts, moved)
     assert np.allclose(se3.from_rotation_translation(R, t), T, atol=1e-9) and s == 1.0
     assert np.allclose(se3.skew(np.array([1.0, 2.0, 3.0])) @ pts[0], np.cross([1.0, 2.0, 3.0], pts[0]))
+
+
+def test_rotation_angle_resolves_tiny_and_large_angles():
+    """atan2 of sine and cosine: arccos of the trace reads a 1e-10 rad rotation as 0 or ~2e-8."""
+    for angle in (0.0, 1e-10, 1e-6, 0.5, 3.0, np.pi):
+        T = se3.exp(np.r_[angle * np.array([0.6, 0.0, 0.8]), 0.0, 0.0, 0.0])
+        assert abs(se3.rotation_angle_rad(T) - angle) <= 1e-12 * max(1.0, angle)
