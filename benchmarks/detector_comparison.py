@@ -4,7 +4,8 @@
                                              [--json OUT.json] [--timing-frames 50]
 
 DIR are labelled folders (slam synth output, see slam/labelled_frames.py) the weights never saw.
-Every network in the weights folder (ssd_<encoding>.pt) is evaluated alone; then the fusions of
+Every network in the weights folder (ssd_<encoding>.pt, and the Faster R-CNNs frcnn.pt,
+frcnn_d.pt, frcnn_rgbd_input.pt of docs/frcnn.md) is evaluated alone; then the fusions of
 §4.1.2 of the pairs present: decision level (weighted average per default box,
 semantics.ssd_decision_weight) of SSD-RGB with SSD-D and with SSD-D+, detection level (NMS over
 the union) of SSD-RGB with SSD-D, with SSD-D+, with R[GB]-D, and of SSD-D with SSD-D+.
@@ -32,6 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from semantics.detector import make_detector  # noqa: E402
+from semantics.frcnn import ARCH_NAMES, ARCHS, FrcnnDetector  # noqa: E402
 from semantics.ssd import (  # noqa: E402
     ENCODING_NAMES,
     WEIGHTS_DIR,
@@ -77,12 +79,13 @@ def main() -> None:
     s = cfg.semantics
     wdir = Path(args.weights_dir)
     nets = {e: SsdNetwork(wdir / f"ssd_{e}.pt") for e in SINGLE_ORDER if (wdir / f"ssd_{e}.pt").exists()}
-    if not nets:
-        sys.exit(f"no ssd_<encoding>.pt in {wdir}")
-    first = next(iter(nets.values()))
-    classes = first.meta.class_names
-    assert all(n.meta.class_names == classes for n in nets.values()), "all networks need the same classes"
-    a = first.meta.arch
+    frcnns = {k: FrcnnDetector(wdir / f"{k}.pt", s) for k in ARCHS if (wdir / f"{k}.pt").exists()}
+    if not nets and not frcnns:
+        sys.exit(f"no ssd_<encoding>.pt or frcnn*.pt in {wdir}")
+    metas = [n.meta for n in nets.values()] + [d.meta for d in frcnns.values()]
+    classes = metas[0].class_names
+    assert all(m.class_names == classes for m in metas), "all networks need the same classes"
+    a = metas[0].arch
     names, frames = read_labelled_folders(args.test, cfg, classes)  # at their own resolution
     gt = []
     for f in frames:
@@ -108,6 +111,9 @@ def main() -> None:
     rows = []  # (level, networks, spec, evaluation)
     for e in nets:
         rows.append(("single", ENCODING_NAMES[e], e, evaluate(singles[e])))
+    for k, det in frcnns.items():  # the Faster R-CNNs, down to score 0.01 as the SSDs
+        ds = [det.detect(f.rgb, f.depth_m, f.stamp_s, score_threshold=0.01) for f in frames]
+        rows.append(("single", ARCH_NAMES[k], f"frcnn:{wdir / f'{k}.pt'}", evaluate([(d.boxes_xyxy, d.scores, d.class_ids) for d in ds])))
     for level, ea, eb in FUSIONS:
         if ea not in nets or eb not in nets:
             continue
@@ -127,7 +133,8 @@ def main() -> None:
     times_ms = {}
     for level, label, spec, _ in rows:
         over = [f"semantics.ssd_fusion={level}"] if level != "single" else []
-        det = make_detector(f"ssd:{','.join(str(wdir / f'ssd_{e}.pt') for e in spec.split(','))}", load_config([], args.set + over).semantics)
+        full = spec if spec.startswith("frcnn:") else f"ssd:{','.join(str(wdir / f'ssd_{e}.pt') for e in spec.split(','))}"
+        det = make_detector(full, load_config([], args.set + over).semantics)
         torch.set_num_threads(1)
         for rgb, depth in timing[:3]:
             det.detect(rgb, depth, 0.0)
@@ -156,7 +163,7 @@ def main() -> None:
             "input_px": [a.input_width_px, a.input_height_px], "min_gt_px": args.min_gt_px, "ap_method": s.eval_ap_method, "iou": s.eval_iou_threshold,
             "results": [{"level": lv, "networks": lb, "spec": sp, "mAP": ev.mAP, "ms_per_keyframe_1_core": times_ms[lb + lv], "timing_size": args.timing_size,
                          "ap": {c: ev.per_class[c].ap for c in present}} for lv, lb, sp, ev in rows],
-            "weights": {e: n.meta.training for e, n in nets.items()},
+            "weights": {**{e: n.meta.training for e, n in nets.items()}, **{k: d.meta.training for k, d in frcnns.items()}},
         }  # fmt: skip
         Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
         print(f"\nwritten to {args.json}")

@@ -296,9 +296,9 @@ semantics:
   encoding_max_depth_m: 8.0      # depth encodings map [0, this] onto the colour scale, m
   overlay_grey_min: 0.6          # RGB-overlaid depth: grey shifted into [0.6, 1.4], lower end
   overlay_grey_max: 1.4          # ... upper end
-  ssd_threads: 1                 # ssd detector: torch threads when built (0 = torch default), threads
+  ssd_threads: 1                 # ssd and frcnn detectors: torch threads when built (0 = torch default), threads
   ssd_top_k: 200                 # ssd detector: candidates per class before NMS, boxes
-  ssd_max_detections: 100        # ssd detector: detections per frame after NMS, boxes
+  ssd_max_detections: 100        # ssd and frcnn detectors: detections per frame after NMS, boxes
   ssd_fusion: detection          # ssd:A,B fusion: detection (NMS over the union) | decision (average per default box)
   ssd_decision_weight: 0.5       # decision-level fusion: weight of network A, [0, 1]
   ssd_input_width_px: 160        # train-detector: network input width (frames are resized to it), px
@@ -321,6 +321,11 @@ semantics:
   ssd_aug_contrast: 0.25         # train-detector: contrast factor in [1 - x, 1 + x], fraction
   ssd_aug_saturation: 0.25       # train-detector: saturation factor in [1 - x, 1 + x], fraction
   ssd_labels_stamp_tolerance_s: 0.02  # labelled folders: boxes.json entry of the nearest stamp within this, s
+  frcnn_proposals: 40            # frcnn detector: RPN proposals scored by the box head per frame, boxes
+  frcnn_input_width_px: 160      # train-detector --arch frcnn*: network input width (stored in the weights), px
+  frcnn_input_height_px: 120     # train-detector --arch frcnn*: network input height, px
+  frcnn_train_batch_size: 8      # train-detector --arch frcnn*: frames per iteration, frames
+  frcnn_train_lr: 0.01           # train-detector --arch frcnn*: AdamW peak learning rate (cosine to 1 %)
 
 # Object landmarks (semantics/landmarks.py): tracked boxes -> object observations per keyframe,
 # associated across keyframes; their noise as pose-graph factors.

@@ -48,13 +48,17 @@ def iou(a_xyxy: np.ndarray, b_xyxy: np.ndarray) -> float:
     return float(iou_matrix(a_xyxy, b_xyxy)[0, 0])
 
 
-def nms(boxes_xyxy: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndarray:
+def nms(boxes_xyxy: np.ndarray, scores: np.ndarray, iou_threshold: float, max_keep: int | None = None) -> np.ndarray:
     """Greedy non-maximum suppression (thesis §3.1.3): start from the highest score, remove
     every remaining box whose IoU with it is above `iou_threshold`, repeat. Returns the kept
-    indices, highest score first. Ties in score keep the lower index first."""
+    indices, highest score first. Ties in score keep the lower index first. With `max_keep`,
+    it stops after that many (the same first indices; from one IoU matrix, for a few hundred
+    boxes such as region proposals)."""
     boxes = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
     scores = np.asarray(scores, dtype=np.float64).reshape(-1)
     order = np.argsort(-scores, kind="stable")
+    if max_keep is not None:
+        return _nms_first(boxes[order], iou_threshold, max_keep, order)
     keep: list[int] = []
     while order.size:
         i = int(order[0])
@@ -65,6 +69,21 @@ def nms(boxes_xyxy: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.
         overlaps = iou_matrix(boxes[i : i + 1], boxes[rest])[0]
         order = rest[overlaps <= iou_threshold]
     return np.array(keep, dtype=np.int64)
+
+
+def _nms_first(boxes_sorted: np.ndarray, iou_threshold: float, max_keep: int, order: np.ndarray) -> np.ndarray:
+    """Greedy NMS over boxes already sorted by score, at most max_keep kept (indices into order)."""
+    overlaps = iou_matrix(boxes_sorted, boxes_sorted)
+    suppressed = np.zeros(len(boxes_sorted), dtype=bool)
+    keep: list[int] = []
+    for i in range(len(boxes_sorted)):
+        if len(keep) >= max_keep:
+            break
+        if suppressed[i]:
+            continue
+        keep.append(i)
+        suppressed |= overlaps[i] > iou_threshold
+    return order[np.array(keep, dtype=np.int64)]
 
 
 def batched_nms(

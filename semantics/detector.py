@@ -10,7 +10,7 @@ from slam.config import SemanticsConfig
 from slam.errors import InputError
 from slam.types import Detections
 
-DETECTOR_FORMS = "none, onnx:MODEL.onnx, file:DETECTIONS.json, ssd:WEIGHTS, ssd:WEIGHTS_A,WEIGHTS_B"
+DETECTOR_FORMS = "none, onnx:MODEL.onnx, file:DETECTIONS.json, ssd:WEIGHTS, ssd:WEIGHTS_A,WEIGHTS_B, frcnn:WEIGHTS"
 
 
 @runtime_checkable
@@ -27,7 +27,8 @@ class Detector(Protocol):
 def make_detector(spec: str | None, config: SemanticsConfig) -> Detector | None:
     """`none` (or empty) -> None (semantics off); `onnx:MODEL` -> OnnxYoloxDetector;
     `file:DETECTIONS` -> FileDetector; `ssd:WEIGHTS` -> SsdDetector, `ssd:A,B` -> FusedSsdDetector
-    (weights paths or shipped names such as `rgb`, `depth_overlay`). Anything else is InputError("unknown detector")."""
+    (weights paths or shipped names such as `rgb`, `depth_overlay`); `frcnn:WEIGHTS` -> FrcnnDetector
+    (a path or shipped `rgb`, `d`, `rgbd_input`). Anything else is InputError("unknown detector")."""
     spec = (spec if spec is not None else config.detector).strip()
     if spec in ("", "none"):
         return None
@@ -44,4 +45,8 @@ def make_detector(spec: str | None, config: SemanticsConfig) -> Detector | None:
         from semantics.ssd import make_ssd_detector
 
         return make_ssd_detector(arg, config)
+    if sep and arg and kind == "frcnn":  # one Faster R-CNN (semantics/frcnn.py)
+        from semantics.frcnn import make_frcnn_detector
+
+        return make_frcnn_detector(arg, config)
     raise InputError("--detector", f"unknown detector '{spec}' (expected {DETECTOR_FORMS})")

@@ -20,7 +20,6 @@ Network class index 0 is background; class k >= 1 is `class_names[k - 1]`. Detec
 
 from __future__ import annotations
 
-import io
 import json
 import math
 from dataclasses import dataclass
@@ -34,10 +33,10 @@ from torch import nn
 
 from slam.config import SemanticsConfig
 from slam.errors import InputError
-from slam.trajectory import write_bytes_atomic
 from slam.types import Detections
 from semantics.boxes import batched_nms, clip_boxes
 from semantics.encodings import input_fusion_rgbd, jet_depth, rgb_overlaid_jet
+from semantics.weights_file import read_weights_file, save_weights_file
 
 ENCODINGS = ("rgb", "depth_jet", "depth_overlay", "rgbd_input_fusion")
 ENCODING_NAMES = {"rgb": "SSD-RGB", "depth_jet": "SSD-D", "depth_overlay": "SSD-D+", "rgbd_input_fusion": "SSD-R[GB]-D"}
@@ -362,14 +361,7 @@ class SsdMeta:
 
 def save_weights(path: str | Path, model: SsdNet, meta: SsdMeta) -> int:
     """Write a weights file (atomically); returns its size in bytes. Tensors are stored as float32."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()}
-    buf = io.BytesIO()
-    torch.save({"format": WEIGHTS_FORMAT, "version": WEIGHTS_VERSION, "meta": meta.to_json(), "state_dict": state}, buf)
-    data = buf.getvalue()
-    write_bytes_atomic(path, data)
-    return len(data)
+    return save_weights_file(path, WEIGHTS_FORMAT, WEIGHTS_VERSION, meta.to_json(), model)
 
 
 def resolve_weights(spec: str) -> Path:
@@ -388,21 +380,11 @@ def load_weights(path: str | Path) -> tuple[SsdNet, SsdMeta]:
     this format — a pickle that would run code, a truncated file, a state dict that does not fit
     the metadata — is an InputError naming the file."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "SSD weights file does not exist")
+    meta_json, state = read_weights_file(path, WEIGHTS_FORMAT, WEIGHTS_VERSION, "SSD")
     try:
-        doc = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # UnpicklingError for code, RuntimeError/EOFError for junk
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise InputError(path, f"refused: not a plain-tensor weights file (torch.load weights_only: {first[:200]})") from None
-    if not isinstance(doc, dict) or doc.get("format") != WEIGHTS_FORMAT:
-        raise InputError(path, f"not an SSD weights file of this project (no format '{WEIGHTS_FORMAT}')")
-    if doc.get("version") != WEIGHTS_VERSION:
-        raise InputError(path, f"weights format version {doc.get('version')}, this code reads {WEIGHTS_VERSION}")
-    try:
-        meta = SsdMeta.from_json(doc["meta"])
+        meta = SsdMeta.from_json(meta_json)
         model = SsdNet(meta.arch)
-        model.load_state_dict(doc["state_dict"], strict=True)
+        model.load_state_dict(state, strict=True)
     except Exception as exc:
         raise InputError(path, f"weights do not fit their metadata: {str(exc).splitlines()[0][:200]}") from None
     model.eval()

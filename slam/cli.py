@@ -147,7 +147,7 @@ def run(
     rgb_topic: Optional[str] = typer.Option(None, help="Colour topic (bags)."),
     depth_topic: Optional[str] = typer.Option(None, help="Depth topic (bags)."),
     info_topic: Optional[str] = typer.Option(None, help="CameraInfo topic (bags)."),
-    detector: Optional[str] = typer.Option(None, help="Object detector: none, onnx:MODEL.onnx, file:DETECTIONS.json or ssd:WEIGHTS (default: semantics.detector of the configuration)."),
+    detector: Optional[str] = typer.Option(None, help="Object detector: none, onnx:MODEL.onnx, file:DETECTIONS.json, ssd:WEIGHTS or frcnn:WEIGHTS (default: semantics.detector of the configuration)."),
     rerun: Optional[Path] = typer.Option(None, "--rerun", help="Record the run (images, boxes, trajectory, loops, map, landmarks) to FILE.rrd for the rerun viewer."),
     rerun_spawn: bool = typer.Option(False, "--rerun-spawn", help="Stream the run to a rerun viewer started on this machine."),
     frames: Optional[str] = FramesOpt,
@@ -286,7 +286,8 @@ def demo(
 def train_detector(
     data: List[Path] = typer.Option(..., "--data", help="Labelled RGB-D folder: TUM layout + boxes.json, as `slam synth` writes (repeatable)."),
     out: Path = typer.Option(..., "--out", help="Weights file to write (.pt; saved after every epoch)."),
-    encoding: str = typer.Option("rgb", "--encoding", help="Input: rgb (SSD-RGB), depth_jet (SSD-D), depth_overlay (SSD-D+), rgbd_input_fusion (R[GB]-D)."),
+    arch: str = typer.Option("ssd", "--arch", help="Network: ssd (docs/ssd.md), or a Faster R-CNN (docs/frcnn.md): frcnn (F-R-CNN, colour), frcnn_d (F-R-CNN-D, colour + depth middle fusion), frcnn_rgbd_input (R[GB]-D input fusion)."),
+    encoding: Optional[str] = typer.Option(None, "--encoding", help="SSD input: rgb (SSD-RGB, default), depth_jet (SSD-D), depth_overlay (SSD-D+), rgbd_input_fusion (R[GB]-D)."),
     epochs: Optional[int] = typer.Option(None, "--epochs", help="Passes over the frames (default semantics.ssd_train_epochs)."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Seed of initialisation, order and augmentation (default semantics.ssd_train_seed)."),
     threads: Optional[int] = typer.Option(None, "--threads", help="torch threads (default semantics.ssd_train_threads)."),
@@ -296,11 +297,11 @@ def train_detector(
     config: Optional[List[Path]] = ConfigOpt,
     set_: Optional[List[str]] = SetOpt,
 ) -> None:
-    """Train one SSD network of the thesis' family (§4.1.2) on labelled folders and write its weights."""
+    """Train one network of the thesis' SSD (§4.1.2) or Faster R-CNN (§4.1.1) family on labelled folders and write its weights."""
     from slam.train_detector import run_train_detector
 
     cfg = _config(config, set_)
-    typer.echo(run_train_detector(data, out, encoding, cfg, epochs=epochs, seed=seed, threads=threads,
+    typer.echo(run_train_detector(data, out, encoding, cfg, arch=arch, epochs=epochs, seed=seed, threads=threads,
                                   max_minutes=max_minutes, init=init, overwrite=overwrite))
 
 

@@ -262,9 +262,9 @@ class SemanticsConfig(_Section):
     overlay_grey_max: float = Field(
         1.4, gt=0, description="RGB-overlaid depth: upper end of the grey interval, -"
     )
-    ssd_threads: int = Field(1, ge=0, description="ssd detector: torch.set_num_threads when it is built (0 = leave torch's default), threads")
+    ssd_threads: int = Field(1, ge=0, description="ssd and frcnn detectors: torch.set_num_threads when it is built (0 = leave torch's default), threads")
     ssd_top_k: int = Field(200, ge=1, description="ssd detector: candidates per class before NMS, boxes")
-    ssd_max_detections: int = Field(100, ge=1, description="ssd detector: detections per frame after NMS, boxes")
+    ssd_max_detections: int = Field(100, ge=1, description="ssd and frcnn detectors: detections per frame after NMS, boxes")
     ssd_fusion: Literal["detection", "decision"] = Field(
         "detection", description="ssd:A,B fusion: NMS over both networks' boxes (detection) or weighted average per default box (decision), -"
     )
@@ -289,6 +289,11 @@ class SemanticsConfig(_Section):
     ssd_aug_contrast: float = Field(0.25, ge=0, lt=1, description="train-detector: contrast factor drawn in [1 - this, 1 + this], fraction")
     ssd_aug_saturation: float = Field(0.25, ge=0, lt=1, description="train-detector: saturation factor drawn in [1 - this, 1 + this], fraction")
     ssd_labels_stamp_tolerance_s: float = Field(0.02, gt=0, description="labelled folders: a frame gets the boxes.json entry of the nearest stamp within this, s")
+    frcnn_proposals: int = Field(40, ge=1, description="frcnn detector: RPN proposals (after NMS at IoU 0.7) the box head scores per frame, boxes")
+    frcnn_input_width_px: int = Field(160, ge=32, description="train-detector --arch frcnn*: network input width (stored in the weights), px")
+    frcnn_input_height_px: int = Field(120, ge=32, description="train-detector --arch frcnn*: network input height (stored in the weights), px")
+    frcnn_train_batch_size: int = Field(8, ge=1, description="train-detector --arch frcnn*: frames per iteration, frames")
+    frcnn_train_lr: float = Field(0.01, gt=0, description="train-detector --arch frcnn*: AdamW peak learning rate (cosine decay to 1 %), 1/iteration")
 
 
 
