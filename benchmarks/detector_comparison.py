@@ -15,7 +15,8 @@ over the classes with ground truth, from detections down to score 0.01 (so the w
 precision-recall curve counts), top 200 per class, at most 100 per frame, on the frames at
 their own resolution (the detectors resize them). Ground truth: every box of the weights'
 classes whose sides are at least --min-gt-px (12) pixels of the test image. Time: median wall time of `detect()` per keyframe resized to --timing-size (640x480: resize,
-encoding, network, NMS at the pipeline's score threshold) with torch.set_num_threads(1), one core.
+encoding, network, NMS at the pipeline's score threshold) with torch.set_num_threads(1), one core; beside it
+the median CPU time of the process per keyframe (the same work, less sensitive to other load on the machine).
 """
 
 from __future__ import annotations
@@ -130,7 +131,7 @@ def main() -> None:
     n_t = min(args.timing_frames, len(frames))
     tw, th = (int(v) for v in args.timing_size.split("x"))
     timing = [resize_frame(f.rgb, f.depth_m, tw, th) for f in frames[:n_t]]
-    times_ms = {}
+    times_ms, cpu_ms = {}, {}
     for level, label, spec, _ in rows:
         over = [f"semantics.ssd_fusion={level}"] if level != "single" else []
         full = spec if spec.startswith("frcnn:") else f"ssd:{','.join(str(wdir / f'ssd_{e}.pt') for e in spec.split(','))}"
@@ -138,19 +139,21 @@ def main() -> None:
         torch.set_num_threads(1)
         for rgb, depth in timing[:3]:
             det.detect(rgb, depth, 0.0)
-        ts = []
+        ts, cs = [], []
         for rgb, depth in timing:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             det.detect(rgb, depth, 0.0)
             ts.append((time.perf_counter() - t0) * 1000.0)
+            cs.append((time.process_time() - c0) * 1000.0)
         times_ms[label + level] = float(np.median(ts))
+        cpu_ms[label + level] = float(np.median(cs))  # this process's CPU time: robust to other load on the machine
 
     present = [c for c in classes if any(r[3].per_class[c].n_ground_truth for r in rows[:1])]
     print(f"\nmAP (VOC {s.eval_ap_method}, IoU {s.eval_iou_threshold}) on {len(frames)} frames; ms per {args.timing_size} keyframe on 1 core\n")
-    print(f"| fusion | networks | mAP % | ms/frame |")
-    print("| --- | --- | ---: | ---: |")
+    print(f"| fusion | networks | mAP % | ms/frame | CPU ms/frame |")
+    print("| --- | --- | ---: | ---: | ---: |")
     for level, label, _, ev in rows:
-        print(f"| {'-' if level == 'single' else level} | {label} | {100 * ev.mAP:.2f} | {times_ms[label + level]:.1f} |")
+        print(f"| {'-' if level == 'single' else level} | {label} | {100 * ev.mAP:.2f} | {times_ms[label + level]:.1f} | {cpu_ms[label + level]:.1f} |")
     print("\nAP % per class\n")
     print("| class | GT boxes | " + " | ".join(f"{lv[:3] + ' ' if lv != 'single' else ''}{lb}" for lv, lb, _, _ in rows) + " |")
     print("| --- | ---: |" + " ---: |" * len(rows))
@@ -161,7 +164,7 @@ def main() -> None:
         doc = {
             "test": args.test, "frames": len(frames), "ground_truth_boxes": n_gt, "classes": list(classes),
             "input_px": [a.input_width_px, a.input_height_px], "min_gt_px": args.min_gt_px, "ap_method": s.eval_ap_method, "iou": s.eval_iou_threshold,
-            "results": [{"level": lv, "networks": lb, "spec": sp, "mAP": ev.mAP, "ms_per_keyframe_1_core": times_ms[lb + lv], "timing_size": args.timing_size,
+            "results": [{"level": lv, "networks": lb, "spec": sp, "mAP": ev.mAP, "ms_per_keyframe_1_core": times_ms[lb + lv], "cpu_ms_per_keyframe": cpu_ms[lb + lv], "timing_size": args.timing_size,
                          "ap": {c: ev.per_class[c].ap for c in present}} for lv, lb, sp, ev in rows],
             "weights": {**{e: n.meta.training for e, n in nets.items()}, **{k: d.meta.training for k, d in frcnns.items()}},
         }  # fmt: skip
