@@ -9,7 +9,8 @@ merge confirmation -> segment merge -> after-correction hooks.
    for a loop between two map segments, a held merge proposal;
 4. expansion: when the previous keyframe closed a loop to m and this one's candidates did not,
    this keyframe is verified against m's neighbours (`loops.expand_neighbours`), nearest first,
-   until one is accepted (a revisit goes on where the last loop left it); backward expansion:
+   until one is accepted (a revisit goes on where the last loop left it), by descriptors and, where
+   they fail on every neighbour, by projection from the pose the graph gives it; backward expansion:
    when this keyframe closed a loop and the one before closed none (a revisit's first keyframe,
    often turned too far for descriptor matching), that one is verified against m's neighbours by
    projection from the pose the graph now gives it (`loops.expand_backward`), and so on back;
@@ -122,13 +123,13 @@ class LoopCloser:
             self.on_decided(record, stamp_s)
         return decision
 
-    def verify_and_offer(self, query_kf: int, match_kf: int, stamp_s: float, source: LoopSource) -> bool:
-        """Verify two keyframes directly (no bag-of-words candidate; the backward expansion by
+    def verify_and_offer(self, query_kf: int, match_kf: int, stamp_s: float, source: LoopSource, by_projection: bool = False) -> bool:
+        """Verify two keyframes directly (no bag-of-words candidate; `by_projection`: matched by
         projection from the graph's relative pose of the two) and offer the result to the graph;
         whether it was accepted."""
         with self._stage("loops"):
             T_pred = None
-            if source == LoopSource.BACKWARD:  # by projection from where the graph puts the query
+            if by_projection:  # from where the graph puts the query
                 T_pred = np.linalg.inv(self.graph.pose(match_kf)) @ self.graph.pose(query_kf)
             v = self.detector.verify_pair(query_kf, match_kf, T_pred)
         d = self.offer(v, stamp_s, source)
@@ -165,7 +166,13 @@ class LoopCloser:
             if abs(k - m) <= n and k not in tried and k != query_kf and graph.segment_of(k) == segment
             and stamp(query_kf) - stamp(k) >= self.loops.exclude_recent_s
         ]
-        return any(self.verify_and_offer(query_kf, k, stamp_s, source) for k in sorted(near, key=lambda k: abs(k - m)))
+        near.sort(key=lambda k: abs(k - m))
+        if source != LoopSource.BACKWARD and any(self.verify_and_offer(query_kf, k, stamp_s, source) for k in near):
+            return True
+        # backward: by projection only; forward: by projection where descriptors failed on every
+        # neighbour (the loop of the keyframe before already corrected this one's pose)
+        return source in (LoopSource.BACKWARD, LoopSource.EXPANSION) and any(
+            self.verify_and_offer(query_kf, k, stamp_s, source, by_projection=True) for k in near)
 
     def confirm_merge(self, held, stamp_s: float, query_kfs: list[int] | None = None) -> None:
         """A loop between two map segments waits for a second one: verify the neighbours of
