@@ -31,6 +31,7 @@ source:
   #   depth 585, colour 585 (the file's K for both): 4.37 cm (3.25, 1.051) KinectFusion, 4.56 cm (3.31, 1.054) SfM
   #   depth 585, colour 525.5:                       5.05 cm (5.05, 1.003) KinectFusion, 1.25 cm (1.09, 1.010) SfM
   #   depth 575.8, colour 525.505 (this file):       4.87 cm (4.87, 0.998) KinectFusion, 1.11 cm (1.06, 1.005) SfM
+  #   (4.81 cm and 1.10 cm, 30 loops, after the forward loop expansion by projection)
   # (a colour focal change of 0.3 px moves these figures by up to 6 mm.) The KinectFusion poses
   # track the depth with 585 px and cannot tell anything below about 5 cm (the two references
   # disagree by 4.96 cm); the SfM poses are the colour camera's.
