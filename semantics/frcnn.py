@@ -38,9 +38,9 @@ from slam.errors import InputError
 from slam.types import Detections
 from semantics.boxes import batched_nms, clip_boxes, nms
 from semantics.ssd import (
-    _check_frame,
-    _conv_bn,
-    _separable,
+    check_frame,
+    conv_bn,
+    separable,
     cxcywh_to_xyxy,
     decode_offsets,
     encode_input,
@@ -161,10 +161,10 @@ class _Stack(nn.Module):
 
     def __init__(self, w: Sequence[int]) -> None:
         super().__init__()
-        self.stem = nn.Sequential(_conv_bn(3, w[0], 2), _separable(w[0], w[1], 2), _separable(w[1], w[1], 1))
-        self.stage8 = nn.Sequential(_separable(w[1], w[2], 2), _separable(w[2], w[2], 1))
-        self.stage16 = nn.Sequential(_separable(w[2], w[3], 2), _separable(w[3], w[3], 1), _separable(w[3], w[3], 1))
-        self.stage32 = nn.Sequential(_separable(w[3], w[4], 2), _separable(w[4], w[4], 1))
+        self.stem = nn.Sequential(conv_bn(3, w[0], 2), separable(w[0], w[1], 2), separable(w[1], w[1], 1))
+        self.stage8 = nn.Sequential(separable(w[1], w[2], 2), separable(w[2], w[2], 1))
+        self.stage16 = nn.Sequential(separable(w[2], w[3], 2), separable(w[3], w[3], 1), separable(w[3], w[3], 1))
+        self.stage32 = nn.Sequential(separable(w[3], w[4], 2), separable(w[4], w[4], 1))
         self.lateral = nn.Conv2d(w[4], w[3], 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -184,7 +184,7 @@ class FrcnnNet(nn.Module):
         n = len(arch.encodings)
         self.fuse = nn.Sequential(nn.Conv2d(n * c, c, 1, bias=False), nn.BatchNorm2d(c), nn.ReLU(inplace=True)) if n > 1 else nn.Identity()
         a = arch.anchors_per_cell
-        self.rpn_conv = _separable(c, c, 1)
+        self.rpn_conv = separable(c, c, 1)
         self.rpn_objectness = nn.Conv2d(c, a, 1)
         self.rpn_deltas = nn.Conv2d(c, 4 * a, 1)
         self.reduce = nn.Sequential(nn.Conv2d(c, arch.head_channels, 1), nn.ReLU(inplace=True))
@@ -356,7 +356,7 @@ class FrcnnDetector:
         return rois, torch.softmax(logits, dim=-1).numpy(), box.numpy()
 
     def detect(self, rgb: np.ndarray, depth_m: np.ndarray, stamp_s: float, score_threshold: float | None = None) -> Detections:
-        _check_frame(rgb, depth_m)
+        check_frame(rgb, depth_m)
         rois, probs, deltas = self.outputs(rgb, depth_m)
         thr = self.score_threshold if score_threshold is None else score_threshold
         b, s, c = detections_from_head(probs, deltas, rois, thr, self.nms_iou, self.max_detections, self.input_wh, (rgb.shape[1], rgb.shape[0]))

@@ -200,11 +200,12 @@ def decode_offsets(offsets: np.ndarray, defaults_cxcywh: np.ndarray) -> np.ndarr
     return np.concatenate([c, s], axis=1)
 
 
-def _conv_bn(cin: int, cout: int, stride: int) -> nn.Sequential:
+def conv_bn(cin: int, cout: int, stride: int) -> nn.Sequential:
+    """3x3 convolution (stride) with batch norm and ReLU (the SSD and Faster R-CNN stems)."""
     return nn.Sequential(nn.Conv2d(cin, cout, 3, stride, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
 
 
-def _separable(cin: int, cout: int, stride: int) -> nn.Sequential:
+def separable(cin: int, cout: int, stride: int) -> nn.Sequential:
     """Depthwise 3x3 (stride) + pointwise 1x1, each with batch norm and ReLU (MobileNet)."""
     return nn.Sequential(
         nn.Conv2d(cin, cin, 3, stride, 1, groups=cin, bias=False), nn.BatchNorm2d(cin), nn.ReLU(inplace=True),
@@ -220,12 +221,12 @@ class SsdNet(nn.Module):
         super().__init__()
         self.arch = arch
         w = arch.widths
-        self.stem = nn.Sequential(_conv_bn(3, w[0], 2), _separable(w[0], w[1], 2), _separable(w[1], w[1], 1))
-        self.stage8 = nn.Sequential(_separable(w[1], w[2], 2), _separable(w[2], w[2], 1))
-        self.stage16 = nn.Sequential(_separable(w[2], w[3], 2), _separable(w[3], w[3], 1), _separable(w[3], w[3], 1))
-        self.stage32 = nn.Sequential(_separable(w[3], w[4], 2), _separable(w[4], w[4], 1))
-        self.stage64 = _separable(w[4], w[5], 2)
-        self.stage128 = _separable(w[5], w[6], 2)
+        self.stem = nn.Sequential(conv_bn(3, w[0], 2), separable(w[0], w[1], 2), separable(w[1], w[1], 1))
+        self.stage8 = nn.Sequential(separable(w[1], w[2], 2), separable(w[2], w[2], 1))
+        self.stage16 = nn.Sequential(separable(w[2], w[3], 2), separable(w[3], w[3], 1), separable(w[3], w[3], 1))
+        self.stage32 = nn.Sequential(separable(w[3], w[4], 2), separable(w[4], w[4], 1))
+        self.stage64 = separable(w[4], w[5], 2)
+        self.stage128 = separable(w[5], w[6], 2)
         n_out = 4 + arch.num_classes + 1
         self.heads = nn.ModuleList()
         for cin, b in zip(w[2:], arch.boxes_per_cell):
@@ -416,7 +417,8 @@ class SsdNetwork:
         return loc[0].numpy(), torch.softmax(logits[0], dim=-1).numpy()
 
 
-def _check_frame(rgb: np.ndarray, depth_m: np.ndarray) -> None:
+def check_frame(rgb: np.ndarray, depth_m: np.ndarray) -> None:
+    """ValueError unless `rgb` is HxWx3 and `depth_m` HxW of the same size."""
     if rgb.ndim != 3 or rgb.shape[2] != 3 or depth_m.shape != rgb.shape[:2]:
         raise ValueError(f"need HxWx3 colour and HxW depth of the same size, got {rgb.shape} and {depth_m.shape}")
 
@@ -433,7 +435,7 @@ class SsdDetector:
         self.name = ENCODING_NAMES[self.net.meta.encoding]
 
     def detect(self, rgb: np.ndarray, depth_m: np.ndarray, stamp_s: float) -> Detections:
-        _check_frame(rgb, depth_m)
+        check_frame(rgb, depth_m)
         loc, probs = self.net.outputs(rgb, depth_m)
         b, s, c = detections_from_outputs(loc, probs, self.net.defaults, self.post, (rgb.shape[1], rgb.shape[0]))
         return Detections(b.astype(np.float32), s, c, stamp_s)
@@ -461,7 +463,7 @@ class FusedSsdDetector:
         self.name = f"{self.mode}({ENCODING_NAMES[self.a.meta.encoding]}, {ENCODING_NAMES[self.b.meta.encoding]})"
 
     def detect(self, rgb: np.ndarray, depth_m: np.ndarray, stamp_s: float) -> Detections:
-        _check_frame(rgb, depth_m)
+        check_frame(rgb, depth_m)
         wh = (rgb.shape[1], rgb.shape[0])
         loc_a, p_a = self.a.outputs(rgb, depth_m)
         loc_b, p_b = self.b.outputs(rgb, depth_m)
