@@ -39,7 +39,9 @@ from semantics.frcnn import (
     save_weights,
 )
 from semantics.ssd import normalise, uint8_to_float
-from semantics.ssd_train import Augment, TrainFrame, TrainResult, augment, colour_jitter, learning_rate, prepare_inputs
+from semantics.ssd_train import (
+    Augment, TrainFrame, TrainResult, augment, colour_jitter, learning_rate, load_fitting, prepare_inputs, start_training,
+)
 
 RPN_POS_IOU, RPN_NEG_IOU, RPN_BATCH, RPN_POS_FRACTION = 0.7, 0.3, 128, 0.5
 HEAD_FG_IOU, HEAD_BATCH, HEAD_FG_FRACTION = 0.5, 64, 0.25
@@ -177,19 +179,11 @@ def train_frcnn(
         raise ValueError(f"unknown architecture '{kind}' (expected one of {', '.join(ARCHS)})")
     if not frames:
         raise ValueError("no training frames")
-    epochs = config.ssd_train_epochs if epochs is None else epochs
-    seed = config.ssd_train_seed if seed is None else seed
-    threads = config.ssd_train_threads if threads is None else threads
-    max_minutes = config.ssd_train_max_minutes if max_minutes is None else max_minutes
-    torch.set_num_threads(threads)
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
+    epochs, seed, threads, max_minutes, rng = start_training(config, epochs, seed, threads, max_minutes)
     arch = FrcnnArch(kind, config.frcnn_input_width_px, config.frcnn_input_height_px, len(class_names))
     model = FrcnnNet(arch)
     if init_weights is not None:
-        src, _ = load_weights(init_weights)
-        own = model.state_dict()
-        model.load_state_dict({k: v for k, v in src.state_dict().items() if k in own and own[k].shape == v.shape}, strict=False)
+        load_fitting(model, load_weights(init_weights)[0])
     anchors = anchor_boxes(arch)
     images, boxes, ids = prepare_streams(frames, arch, config)
     aug = Augment.from_config(config)

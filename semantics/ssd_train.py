@@ -235,6 +235,27 @@ def learning_rate(peak: float, iteration: int, warmup: int, progress: float) -> 
     return peak * warm * (0.01 + 0.99 * 0.5 * (1.0 + math.cos(math.pi * min(max(progress, 0.0), 1.0))))
 
 
+def start_training(
+    config: SemanticsConfig, epochs: int | None, seed: int | None, threads: int | None, max_minutes: float | None
+) -> tuple[int, int, int, float, np.random.Generator]:
+    """The training run's (epochs, seed, threads, max_minutes), those left None from `config`
+    (ssd_train_*, shared by both detector families), with torch's threads and seed set and the
+    augmentation's generator: (epochs, seed, threads, max_minutes, rng)."""
+    epochs = config.ssd_train_epochs if epochs is None else epochs
+    seed = config.ssd_train_seed if seed is None else seed
+    threads = config.ssd_train_threads if threads is None else threads
+    max_minutes = config.ssd_train_max_minutes if max_minutes is None else max_minutes
+    torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+    return epochs, seed, threads, max_minutes, np.random.default_rng(seed)
+
+
+def load_fitting(model: torch.nn.Module, source: torch.nn.Module) -> None:
+    """Start `model` from the layers of `source` whose names and shapes fit (--init)."""
+    own = model.state_dict()
+    model.load_state_dict({k: v for k, v in source.state_dict().items() if k in own and own[k].shape == v.shape}, strict=False)
+
+
 def train_ssd(
     frames: Sequence[TrainFrame],
     class_names: Sequence[str],
@@ -259,20 +280,11 @@ def train_ssd(
         raise ValueError(f"unknown encoding '{encoding}' (expected one of {', '.join(ENCODINGS)})")
     if not frames:
         raise ValueError("no training frames")
-    epochs = config.ssd_train_epochs if epochs is None else epochs
-    seed = config.ssd_train_seed if seed is None else seed
-    threads = config.ssd_train_threads if threads is None else threads
-    max_minutes = config.ssd_train_max_minutes if max_minutes is None else max_minutes
-    torch.set_num_threads(threads)
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
+    epochs, seed, threads, max_minutes, rng = start_training(config, epochs, seed, threads, max_minutes)
     arch = SsdArch(config.ssd_input_width_px, config.ssd_input_height_px, len(class_names))
     model = SsdNet(arch)
     if init_weights is not None:
-        src, _ = load_weights(init_weights)
-        own = model.state_dict()
-        fitting = {k: v for k, v in src.state_dict().items() if k in own and own[k].shape == v.shape}
-        model.load_state_dict(fitting, strict=False)
+        load_fitting(model, load_weights(init_weights)[0])
     model = model.to(memory_format=torch.channels_last)  # about 25 % faster on CPU for depthwise convolutions
     defaults = default_boxes(arch)
     images, boxes, ids = prepare_inputs(frames, arch, encoding, config)
