@@ -49,7 +49,7 @@ from semantics.ssd import (
     to_tensor,
     xyxy_to_cxcywh,
 )
-from semantics.weights_file import read_weights_file, save_weights_file
+from semantics.weights_file import load_network, save_weights_file
 
 ARCHS = ("frcnn", "frcnn_d", "frcnn_rgbd_input")
 ARCH_ENCODINGS = {"frcnn": ("rgb",), "frcnn_d": ("rgb", "depth_jet"), "frcnn_rgbd_input": ("rgbd_input_fusion",)}
@@ -293,15 +293,7 @@ def save_weights(path: str | Path, model: FrcnnNet, meta: FrcnnMeta) -> int:
 
 def load_weights(path: str | Path) -> tuple[FrcnnNet, FrcnnMeta]:
     """The network (eval mode) and its metadata; anything else is an InputError naming the file."""
-    path = Path(path)
-    meta_json, state = read_weights_file(path, WEIGHTS_FORMAT, WEIGHTS_VERSION, "F-R-CNN")
-    try:
-        meta = FrcnnMeta.from_json(meta_json)
-        model = FrcnnNet(meta.arch)
-        model.load_state_dict(state, strict=True)
-    except Exception as exc:
-        raise InputError(path, f"weights do not fit their metadata: {str(exc).splitlines()[0][:200]}") from None
-    return model.eval(), meta
+    return load_network(path, WEIGHTS_FORMAT, WEIGHTS_VERSION, "F-R-CNN", FrcnnMeta.from_json, lambda meta: FrcnnNet(meta.arch))
 
 
 def resolve_weights(spec: str) -> Path:

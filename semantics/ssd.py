@@ -36,7 +36,7 @@ from slam.errors import InputError
 from slam.types import Detections
 from semantics.boxes import batched_nms, clip_boxes
 from semantics.encodings import input_fusion_rgbd, jet_depth, rgb_overlaid_jet
-from semantics.weights_file import read_weights_file, save_weights_file
+from semantics.weights_file import load_network, save_weights_file
 
 ENCODINGS = ("rgb", "depth_jet", "depth_overlay", "rgbd_input_fusion")
 ENCODING_NAMES = {"rgb": "SSD-RGB", "depth_jet": "SSD-D", "depth_overlay": "SSD-D+", "rgbd_input_fusion": "SSD-R[GB]-D"}
@@ -380,16 +380,7 @@ def load_weights(path: str | Path) -> tuple[SsdNet, SsdMeta]:
     """The network (in eval mode) and its metadata. Anything but a plain-tensor weights file of
     this format — a pickle that would run code, a truncated file, a state dict that does not fit
     the metadata — is an InputError naming the file."""
-    path = Path(path)
-    meta_json, state = read_weights_file(path, WEIGHTS_FORMAT, WEIGHTS_VERSION, "SSD")
-    try:
-        meta = SsdMeta.from_json(meta_json)
-        model = SsdNet(meta.arch)
-        model.load_state_dict(state, strict=True)
-    except Exception as exc:
-        raise InputError(path, f"weights do not fit their metadata: {str(exc).splitlines()[0][:200]}") from None
-    model.eval()
-    return model, meta
+    return load_network(path, WEIGHTS_FORMAT, WEIGHTS_VERSION, "SSD", SsdMeta.from_json, lambda meta: SsdNet(meta.arch))
 
 
 # ---------------------------------------------------------------------------------------------

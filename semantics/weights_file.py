@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import Callable, TypeVar
 
 import torch
 from torch import nn
 
 from slam.errors import InputError
 from slam.trajectory import write_bytes_atomic
+
+Meta = TypeVar("Meta")
 
 
 def save_weights_file(path: str | Path, fmt: str, version: int, meta_json: str, model: nn.Module) -> int:
@@ -48,3 +51,20 @@ def read_weights_file(path: str | Path, fmt: str, version: int, kind: str) -> tu
     if not isinstance(doc.get("meta"), str) or not isinstance(doc.get("state_dict"), dict):
         raise InputError(path, "weights do not fit their metadata: needs a 'meta' string and a 'state_dict'")
     return doc["meta"], doc["state_dict"]
+
+
+def load_network(
+    path: str | Path, fmt: str, version: int, kind: str, meta_from_json: Callable[[str], Meta], build: Callable[[Meta], nn.Module]
+) -> tuple[nn.Module, Meta]:
+    """(network in eval mode, metadata) of a weights file: `read_weights_file`, the metadata
+    parsed by `meta_from_json`, the network made by `build(meta)` and its state loaded strictly; a
+    state dict that does not fit its metadata is an InputError naming the file."""
+    path = Path(path)
+    meta_json, state = read_weights_file(path, fmt, version, kind)
+    try:
+        meta = meta_from_json(meta_json)
+        model = build(meta)
+        model.load_state_dict(state, strict=True)
+    except Exception as exc:
+        raise InputError(path, f"weights do not fit their metadata: {str(exc).splitlines()[0][:200]}") from None
+    return model.eval(), meta
