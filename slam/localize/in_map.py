@@ -27,7 +27,7 @@ from slam.config import SlamConfig, dump_config
 from slam.localize.map_tracker import MapPose, MapTracker
 from slam.maps.saved_map import SavedMap, check_camera
 from slam.pipeline.clock import StageClock
-from slam.pipeline.stop import RunStopped, StopOnSignal, StopReason, Terminated, stopped_section
+from slam.pipeline.stop import RunStopped, StopOnSignal, Terminated, stop_of, stopped_section
 from slam.se3 import invert
 from slam.sources.base import Source
 from slam.sources.prefetch import Prefetched, prefetched
@@ -287,12 +287,8 @@ def _localise_frames(localiser: MapLocaliser, frames, clock: StageClock, stopper
                 return None
             localiser.on_frame(frame)
         return stopper.signal_name, None
-    except KeyboardInterrupt as exc:  # a second Ctrl-C
-        return StopReason.SIGINT, exc
-    except Terminated as exc:
-        return StopReason.SIGTERM, exc
-    except Exception as exc:  # the source or a stage failed: write what there is, then say why
-        return StopReason.EXCEPTION, exc
+    except (KeyboardInterrupt, Terminated, Exception) as exc:  # write what there is, then say why
+        return stop_of(exc)
 
 
 def localize_in_map(source: Source, config: SlamConfig, saved: SavedMap, map_dir: Path, out: Path) -> str:

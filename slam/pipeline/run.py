@@ -12,7 +12,7 @@ from slam.errors import InputError
 from slam.pipeline.outputs import reset_peak_memory, write_outputs
 from slam.pipeline.recording import Progress, open_recording
 from slam.pipeline.steps import Stages, next_frame, process_frame
-from slam.pipeline.stop import RunStopped, StopOnSignal, StopReason, Terminated, keep_frame_under_way, stopped_section
+from slam.pipeline.stop import RunStopped, StopOnSignal, Terminated, keep_frame_under_way, stop_of, stopped_section
 from slam.sources.base import Source
 from slam.sources.prefetch import Prefetched, prefetched
 from slam.trajectory import write_text_atomic
@@ -80,12 +80,8 @@ def _frame_loop(st: Stages, frames, stopper: StopOnSignal, bar: Progress) -> tup
             bar.advance(f"kf {len(st.records.keyframes)}  loops {st.graph.num_loops_accepted}  {st.records.frames[-1].method}")
             done += 1
         return (stopper.signal_name, None), done
-    except KeyboardInterrupt as exc:  # a second Ctrl-C, or SIGINT with another handler in charge
-        return (StopReason.SIGINT, exc), done
-    except Terminated as exc:
-        return (StopReason.SIGTERM, exc), done
-    except Exception as exc:  # a stage or the source failed: write what there is, then say why
-        return (StopReason.EXCEPTION, exc), done
+    except (KeyboardInterrupt, Terminated, Exception) as exc:  # write what there is, then say why
+        return stop_of(exc), done
     finally:
         bar.close()
         if isinstance(frames, Prefetched):

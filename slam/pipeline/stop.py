@@ -61,6 +61,16 @@ class RunStopped(Exception):
         return STOP_EXIT_STATUS[self.reason]
 
 
+def stop_of(exc: BaseException) -> tuple[StopReason, BaseException]:
+    """The (reason, exception) of a frame loop ended by `exc`: a second Ctrl-C (or SIGINT with
+    another handler in charge), a second SIGTERM, or a stage or the source failing."""
+    if isinstance(exc, KeyboardInterrupt):
+        return StopReason.SIGINT, exc
+    if isinstance(exc, Terminated):
+        return StopReason.SIGTERM, exc
+    return StopReason.EXCEPTION, exc
+
+
 def one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
