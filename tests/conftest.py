@@ -76,6 +76,20 @@ def run_slam(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     return subprocess.run(cmd + args, capture_output=True, text=True, timeout=timeout, env=env)
 
 
+def boxes_found(detector, frames) -> int:
+    """Ground-truth boxes of labelled `frames` that `detector` finds: a detection of the box's
+    class at IoU >= 0.5."""
+    from semantics.boxes import iou_matrix
+
+    found = 0
+    for f in frames:
+        d = detector.detect(f.rgb, f.depth_m, f.stamp_s)
+        for box, cls in zip(f.boxes_xyxy, f.class_ids):
+            same = d.boxes_xyxy[d.class_ids == cls]
+            found += bool(len(same) and iou_matrix(box[None], same).max() >= 0.5)
+    return found
+
+
 SMALL_SYNTH = ["synth.frames=200"]
 
 

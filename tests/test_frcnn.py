@@ -28,7 +28,7 @@ from semantics.frcnn import (
     save_weights,
 )
 from semantics.frcnn_train import RPN_BATCH, head_targets, rpn_targets, train_frcnn
-from tests.conftest import run_slam
+from tests.conftest import boxes_found, run_slam
 from tests.test_ssd import _rectangle_frames
 
 SMALL = ["semantics.frcnn_input_width_px=128", "semantics.frcnn_input_height_px=96", "semantics.frcnn_train_batch_size=4",
@@ -249,10 +249,4 @@ def test_shipped_weights_detect_objects_on_a_synthetic_frame(weights, synth_fold
     cfg = load_config([], [])
     det = make_detector(f"frcnn:{weights}", cfg.semantics)
     _, frames = read_labelled_folders([synth_folder], cfg, class_names=det.class_names)
-    found = 0
-    for f in frames[::2]:
-        d = det.detect(f.rgb, f.depth_m, f.stamp_s)
-        for box, cls in zip(f.boxes_xyxy, f.class_ids):
-            same = d.boxes_xyxy[d.class_ids == cls]
-            found += bool(len(same) and iou_matrix(box[None], same).max() >= 0.5)
-    assert found >= 3  # correct class at IoU >= 0.5 on a house the weights never saw
+    assert boxes_found(det, frames[::2]) >= 3  # correct class at IoU >= 0.5 on a house the weights never saw

@@ -39,7 +39,7 @@ from semantics.ssd import (
     xyxy_to_cxcywh,
 )
 from semantics.ssd_train import MIN_NEGATIVES, Augment, augment, match_defaults, multibox_loss, train_ssd
-from tests.conftest import run_slam
+from tests.conftest import boxes_found, run_slam
 
 SMALL = ["semantics.ssd_input_width_px=128", "semantics.ssd_input_height_px=96", "semantics.ssd_train_batch_size=4",
          "semantics.ssd_train_warmup_iterations=5", "semantics.ssd_train_threads=1"]  # fmt: skip
@@ -431,10 +431,4 @@ def test_shipped_weights_detect_objects_on_a_synthetic_frame(weights, synth_fold
     cfg = load_config([], [])
     det = make_detector(f"ssd:{weights}", cfg.semantics)
     _, frames = read_labelled_folders([synth_folder], cfg, class_names=det.class_names)
-    found = 0
-    for f in frames[::3]:
-        d = det.detect(f.rgb, f.depth_m, f.stamp_s)
-        for box, cls in zip(f.boxes_xyxy, f.class_ids):
-            same = d.boxes_xyxy[d.class_ids == cls]
-            found += bool(len(same) and iou_matrix(box[None], same).max() >= 0.5)
-    assert found >= 3  # correct class at IoU >= 0.5 on a house the weights never saw
+    assert boxes_found(det, frames[::3]) >= 3  # correct class at IoU >= 0.5 on a house the weights never saw
