@@ -28,7 +28,7 @@ from semantics.frcnn import (
     save_weights,
 )
 from semantics.frcnn_train import RPN_BATCH, head_targets, rpn_targets, train_frcnn
-from tests.conftest import boxes_found, run_slam
+from tests.conftest import boxes_found, run_slam, small_synth_config
 from tests.test_ssd import _rectangle_frames
 
 SMALL = ["semantics.frcnn_input_width_px=128", "semantics.frcnn_input_height_px=96", "semantics.frcnn_train_batch_size=4",
@@ -206,10 +206,8 @@ def synth_folder(tmp_path_factory):
     """A 16-frame synthetic sequence at 320 x 240 (about 2 s)."""
     from slam.synth import write_sequence
 
-    cfg = load_config([], ["synth.seed=98", "synth.frames=16", "synth.width_px=320", "synth.height_px=240",
-                           "synth.fx_px=262.5", "synth.fy_px=262.5"])  # fmt: skip
     out = tmp_path_factory.mktemp("synth") / "seq"
-    write_sequence(out, cfg.synth)
+    write_sequence(out, small_synth_config(seed=98, frames=16))
     return out
 
 

@@ -39,7 +39,7 @@ from semantics.ssd import (
     xyxy_to_cxcywh,
 )
 from semantics.ssd_train import MIN_NEGATIVES, Augment, augment, match_defaults, multibox_loss, train_ssd
-from tests.conftest import boxes_found, run_slam
+from tests.conftest import boxes_found, run_slam, small_synth_config
 
 SMALL = ["semantics.ssd_input_width_px=128", "semantics.ssd_input_height_px=96", "semantics.ssd_train_batch_size=4",
          "semantics.ssd_train_warmup_iterations=5", "semantics.ssd_train_threads=1"]  # fmt: skip
@@ -363,10 +363,8 @@ def synth_folder(tmp_path_factory):
     """A 24-frame synthetic sequence at 320 x 240 (about 2 s)."""
     from slam.synth import write_sequence
 
-    cfg = load_config([], ["synth.seed=99", "synth.frames=24", "synth.width_px=320", "synth.height_px=240",
-                           "synth.fx_px=262.5", "synth.fy_px=262.5"])  # fmt: skip
     out = tmp_path_factory.mktemp("synth") / "seq"
-    write_sequence(out, cfg.synth)
+    write_sequence(out, small_synth_config(seed=99, frames=24))
     return out
 
 
