@@ -20,6 +20,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from slam.se3 import invert, transform_points
 from slam.types import CameraIntrinsics
 
 
@@ -47,10 +48,9 @@ def visible_fraction(box_centre_m: np.ndarray, extent_m: np.ndarray, rotation: n
     """The fraction (0..1) of the oriented box's projected bounding rectangle (its 8 corners in the
     image) that lies inside the image; 0 when its centre is nearer than 0.3 m or beyond
     `max_distance_m` along the optical axis, or a corner is not in front of the camera (< 5 cm)."""
-    R, t = T_world_cam[:3, :3], T_world_cam[:3, 3]
     signs = np.array([[sx, sy, sz] for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) for sz in (-0.5, 0.5)])
     corners_w = box_centre_m + (signs * extent_m) @ rotation.T
-    p = (np.vstack([box_centre_m, corners_w]) - t) @ R  # into the camera
+    p = transform_points(invert(T_world_cam), np.vstack([box_centre_m, corners_w]))  # into the camera
     if not 0.3 < p[0, 2] <= max_distance_m or p[1:, 2].min() < 0.05:
         return 0.0
     u = camera.fx * p[:, 0] / p[:, 2] + camera.cx
