@@ -7,7 +7,7 @@ from pathlib import Path
 import gtsam
 from gtsam.symbol_shorthand import X
 
-from slam.trajectory import write_atomic
+from slam.atomic_files import write_atomic
 
 
 class G2oWriter:

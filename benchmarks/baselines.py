@@ -232,7 +232,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.json is not None:
         import json
 
-        from slam.trajectory import write_text_atomic
+        from slam.atomic_files import write_text_atomic
 
         write_text_atomic(args.json, json.dumps({"dataset": str(args.dataset), "results": rows}, indent=2) + "\n")
 

@@ -39,7 +39,8 @@ from slam.config import load_config  # noqa: E402
 from slam.evaluation.loops import evaluate_loops  # noqa: E402
 from slam.evaluation.report import read_loops_csv  # noqa: E402
 from slam.evaluation.trajectory import evaluate_trajectory  # noqa: E402
-from slam.trajectory import read_tum, write_text_atomic  # noqa: E402
+from slam.trajectory import read_tum  # noqa: E402
+from slam.atomic_files import write_text_atomic  # noqa: E402
 import slam.sources.sevenscenes  # noqa: E402,F401  (imported now: the sources' lazy imports)
 import slam.sources.tum  # noqa: E402,F401
 

@@ -42,7 +42,8 @@ from slam.evaluation.report import evaluate_trajectory_files  # noqa: E402
 from slam.pipeline import RunStopped, run_pipeline  # noqa: E402
 from slam.sources.base import Source  # noqa: E402
 from slam.synth.stream import SynthStream  # noqa: E402
-from slam.trajectory import poses_at, read_tum, write_text_atomic  # noqa: E402
+from slam.trajectory import poses_at, read_tum  # noqa: E402
+from slam.atomic_files import write_text_atomic  # noqa: E402
 from slam.types import RGBDFrame  # noqa: E402
 
 

@@ -18,7 +18,7 @@ def write_section(path: str | Path, name: str, text: str) -> None:
     import sys
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from slam.trajectory import write_text_atomic
+    from slam.atomic_files import write_text_atomic
 
     path = Path(path)
     begin, end = markers(name)

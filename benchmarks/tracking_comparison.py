@@ -61,7 +61,7 @@ from slam.config import load_config  # noqa: E402
 from slam.evaluation.detections import DetectionEvaluation, evaluate_detections  # noqa: E402
 from slam.evaluation.tracking import ground_truth_detections, moving_average_detections  # noqa: E402
 from slam.sources import open_dataset  # noqa: E402
-from slam.trajectory import write_text_atomic  # noqa: E402
+from slam.atomic_files import write_text_atomic  # noqa: E402
 from slam.types import Detections, TrackedBoxes  # noqa: E402
 
 

@@ -457,6 +457,7 @@ batch:
   cpus_per_run: 1.0          # Ray CPUs each run reserves (--cpus-per-run): at most C / this runs at once on a node of C CPUs, CPUs
   max_retries: 3             # a run whose worker process dies is started again this many times (Ray max_retries), count
   reuse_workers: true        # a Ray worker runs one sequence after another (imports paid once; peak memory reset per run); false: a fresh process each
+  worker_niceness: 0         # niceness of the local Ray instance's workers (Ray's default 15 yields the CPU to every other process); a cluster keeps its own, nice value
   stop_wait_s: 600.0         # after Ctrl-C, how long running runs may take to write their partial outputs, s
 
 # Baselines of benchmarks/baselines.py, tuned for indoor range.

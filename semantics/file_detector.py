@@ -30,7 +30,7 @@ import numpy as np
 from slam.config import SemanticsConfig
 from slam.errors import InputError
 from slam.jsonio import read_json
-from slam.trajectory import write_text_atomic
+from slam.atomic_files import write_text_atomic
 from slam.types import Detections
 from semantics.classmap import load_class_map
 

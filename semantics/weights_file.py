@@ -16,7 +16,7 @@ import torch
 from torch import nn
 
 from slam.errors import InputError
-from slam.trajectory import write_bytes_atomic
+from slam.atomic_files import write_bytes_atomic
 
 Meta = TypeVar("Meta")
 

@@ -219,9 +219,9 @@ def batch(
     sets = [*(set_ or []), *([f"semantics.detector={detector}"] if detector else [])]
     cfg = _config(config, sets)
     items = expand_inputs(inputs, config or [], sets)
-    result = run_batch(items, out, address=address, cpus_per_run=cpus_per_run or cfg.batch.cpus_per_run,
-                       max_retries=cfg.batch.max_retries, stop_wait_s=cfg.batch.stop_wait_s, reuse_workers=cfg.batch.reuse_workers, resume=resume,
-                       overwrite=overwrite, progress=sys.stderr.isatty(), echo=lambda line: typer.echo(line, err=True))
+    settings = cfg.batch if cpus_per_run is None else cfg.batch.model_copy(update={"cpus_per_run": cpus_per_run})
+    result = run_batch(items, out, settings, address=address, resume=resume, overwrite=overwrite,
+                       progress=sys.stderr.isatty(), echo=lambda line: typer.echo(line, err=True))
     typer.echo(f"{counts_line(result.rows)}; summary in {result.summary_csv} and {result.summary_html}")
     if result.interrupted:
         sys.exit(130)

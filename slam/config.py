@@ -717,6 +717,7 @@ class BatchConfig(_Section):
     max_retries: int = Field(3, ge=0, description="a run whose worker process dies is started again this many times (Ray max_retries), count")
     stop_wait_s: float = Field(600.0, ge=0, description="after Ctrl-C, how long the running runs may take to write their partial outputs before the summary is written without them, s")
     reuse_workers: bool = Field(True, description="a Ray worker process runs one sequence after another (the imports paid once per worker; each run's peak memory is its own: the process's peak is reset at its start); false: a fresh process per sequence")
+    worker_niceness: int = Field(0, ge=-20, le=19, description="niceness of the worker processes of the local Ray instance `slam batch` starts (Ray's own default, 15, lets any other process on the machine take the CPU first, which slows a batch run against a `slam run` beside it); a cluster joined with --address keeps its own (`RAY_worker_niceness` at `ray start`), nice value")
 
 
 class BenchmarksConfig(_Section):

@@ -58,7 +58,7 @@ import numpy as np
 
 from slam.errors import InputError
 from slam.jsonio import read_json
-from slam.trajectory import write_bytes_atomic, write_text_atomic
+from slam.atomic_files import write_bytes_atomic, write_text_atomic
 from slam.types import AXIS_VECTORS
 
 FORMAT = "semantic-slam landmarks"

@@ -71,7 +71,7 @@ import cv2
 import numpy as np
 
 from slam.config import SlamConfig
-from slam.trajectory import write_text_atomic
+from slam.atomic_files import write_text_atomic
 from slam.types import CameraIntrinsics, Detections, RGBDFrame, TrackedBoxes
 
 STAGE_TIMERS = ("detect", "track", "label", "segment", "landmarks", "reanchor", "fuse", "ground", "export", "thumbnails")

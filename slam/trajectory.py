@@ -3,13 +3,12 @@ pose <-> quaternion conversion, and picking ground truth at given stamps."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from slam.atomic_files import write_text_atomic
 from slam.errors import InputError
 from slam.types import Trajectory
 
@@ -35,30 +34,6 @@ def format_tum(traj: Trajectory) -> str:
         r = pose_to_tum_row(T)
         lines.append(f"{stamp:.6f} " + " ".join(f"{v:.9f}" for v in r))
     return "\n".join(lines) + ("\n" if lines else "")
-
-
-def write_atomic(path: str | Path, write: Callable[[Path], object]) -> None:
-    """Write a file through a temporary file and a rename, so a reader never sees half of it:
-    `write(tmp)` writes the temporary file beside `path` (removed when writing fails or is
-    interrupted)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def write_text_atomic(path: str | Path, text: str) -> None:
-    """`write_atomic` of a text."""
-    write_atomic(path, lambda tmp: tmp.write_text(text))
-
-
-def write_bytes_atomic(path: str | Path, data: bytes) -> None:
-    """`write_atomic` of bytes."""
-    write_atomic(path, lambda tmp: tmp.write_bytes(data))
 
 
 def write_tum(path: str | Path, traj: Trajectory) -> None:

@@ -10,7 +10,7 @@ import numpy as np
 
 from slam.config import SlamConfig
 from slam.errors import InputError
-from slam.trajectory import write_bytes_atomic
+from slam.atomic_files import write_bytes_atomic
 
 
 def render_view(run_dir: Path, png: Path, config: SlamConfig | None = None) -> str:

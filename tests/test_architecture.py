@@ -10,7 +10,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("slam", "frontend", "backend", "semantics")
-BASE = {"slam.types", "slam.config", "slam.errors", "slam.trajectory", "slam.jsonio", "slam.se3"}
+BASE = {"slam.types", "slam.config", "slam.errors", "slam.trajectory", "slam.jsonio", "slam.se3", "slam.atomic_files", "slam.progress"}
 STAGES = ("frontend", "backend", "semantics")
 SE3_NAMES = {"skew", "invert", "se3_exp", "se3_log", "exp", "log", "rotation_angle_rad", "rotation_angle_deg", "umeyama_alignment", "transform_points"}
 

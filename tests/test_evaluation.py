@@ -16,7 +16,8 @@ from slam.evaluation.loops import LoopCandidates, evaluate_loops, relative_pose_
 from slam.evaluation.report import evaluate_run_loops, read_loops_csv
 from slam.evaluation.trajectory import associate, evaluate_trajectory
 from slam.se3 import umeyama_alignment
-from slam.trajectory import read_tum, write_text_atomic, write_tum
+from slam.trajectory import read_tum, write_tum
+from slam.atomic_files import write_text_atomic
 from slam.types import Trajectory
 
 from .conftest import REDKITCHEN, run_slam

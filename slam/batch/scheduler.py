@@ -7,6 +7,8 @@ existing cluster, the summary written at the end whatever happened.
   per worker, not once per sequence; each run resets the process's peak-memory mark at its start
   (slam/pipeline/outputs.py), so report.json's peak memory is still that run's own. Without it
   every sequence gets a fresh worker process (`max_calls=1`).
+- The local Ray instance starts its workers at `batch.worker_niceness` (0: as `slam run`), not at
+  Ray's 15, with which any other process on the machine takes the CPU from a run first.
 - A task whose worker process dies (killed, out of memory) is started again by Ray, up to
   `max_retries` times; a sequence that fails (bad input, an exception) is its row with the
   one-line error, and the others go on.
@@ -31,8 +33,9 @@ from typing import Any, Callable, Sequence
 from slam.batch.manifest import BatchItem
 from slam.batch.rows import COMPLETE, read_summary_csv, run_finished, run_row
 from slam.batch.summary import write_summary
-from slam.pipeline.recording import Progress
+from slam.progress import Progress
 from slam.batch.task import run_item
+from slam.config import BatchConfig
 from slam.errors import InputError
 
 INTERRUPTED = "interrupted"  # not run, or no result back, after Ctrl-C
@@ -80,13 +83,15 @@ def _resumed_row(item: BatchItem, batch_dir: Path, earlier: dict[str, dict]) -> 
     return row
 
 
-def _init_ray(address: str | None) -> None:
+def _init_ray(address: str | None, worker_niceness: int) -> None:
+    """Start a local Ray instance (its workers at `worker_niceness`), or join the cluster at
+    `address` (whose workers keep the niceness the cluster was started with)."""
     import ray
 
     kwargs: dict[str, Any] = dict(log_to_driver=False, logging_level="warning")
     try:
         if address is None:
-            ray.init(address="local", include_dashboard=False, **kwargs)
+            ray.init(address="local", include_dashboard=False, _system_config={"worker_niceness": worker_niceness}, **kwargs)
         else:
             ray.init(address=address, **kwargs)
     except (ConnectionError, RuntimeError, ValueError) as exc:
@@ -129,22 +134,22 @@ def _collect(refs: dict, items: dict[Any, BatchItem], rows: dict[str, dict], max
 
 
 def _run_tasks(todo: Sequence[BatchItem], batch_dir: Path, by_name: dict, rows: dict, address: str | None,
-               cpus_per_run: float, max_retries: int, stop_wait_s: float, on_row, echo, reuse_workers: bool = True) -> bool:
+               settings: BatchConfig, on_row, echo) -> bool:
     """Start Ray, run `todo` as tasks, fill `rows`; whether Ctrl-C interrupted it."""
     import ray
 
     refs: dict = {}
     try:
         try:
-            _init_ray(address)
+            _init_ray(address, settings.worker_niceness)
             most = max((n["Resources"].get("CPU", 0.0) for n in ray.nodes() if n.get("Alive")), default=0.0)
-            if cpus_per_run > most:  # such a task would wait for ever
-                raise InputError(None, f"--cpus-per-run {cpus_per_run:g} is more than any Ray node has ({most:g} CPUs)")
-            task = ray.remote(num_cpus=cpus_per_run, max_retries=max_retries, retry_exceptions=False,
-                              max_calls=0 if reuse_workers else 1)(_ray_task)
+            if settings.cpus_per_run > most:  # such a task would wait for ever
+                raise InputError(None, f"--cpus-per-run {settings.cpus_per_run:g} is more than any Ray node has ({most:g} CPUs)")
+            task = ray.remote(num_cpus=settings.cpus_per_run, max_retries=settings.max_retries, retry_exceptions=False,
+                              max_calls=0 if settings.reuse_workers else 1)(_ray_task)
             for it in todo:
                 refs[task.options(name=f"slam-batch-{it.name}").remote(it, batch_dir)] = it.name
-            _collect(refs, by_name, rows, max_retries, on_row, None)
+            _collect(refs, by_name, rows, settings.max_retries, on_row, None)
             return False
         except KeyboardInterrupt:
             if not ray.is_initialized():
@@ -153,7 +158,7 @@ def _run_tasks(todo: Sequence[BatchItem], batch_dir: Path, by_name: dict, rows: 
             for ref in refs:
                 ray.cancel(ref, force=False)
             try:
-                _collect(refs, by_name, rows, max_retries, on_row, stop_wait_s)
+                _collect(refs, by_name, rows, settings.max_retries, on_row, settings.stop_wait_s)
             except KeyboardInterrupt:
                 echo("interrupted again: the summary is written without the runs still under way")
             return True
@@ -165,12 +170,9 @@ def _run_tasks(todo: Sequence[BatchItem], batch_dir: Path, by_name: dict, rows: 
 def run_batch(
     items: Sequence[BatchItem],
     batch_dir: Path,
+    settings: BatchConfig,
     *,
     address: str | None = None,
-    cpus_per_run: float = 1.0,
-    max_retries: int = 3,
-    stop_wait_s: float = 600.0,
-    reuse_workers: bool = True,
     resume: bool = False,
     overwrite: bool = False,
     progress: bool = False,
@@ -202,8 +204,7 @@ def run_batch(
     interrupted = False
     if todo:
         try:
-            interrupted = _run_tasks(todo, batch_dir, by_name, rows, address, cpus_per_run, max_retries,
-                                     stop_wait_s, on_row, echo, reuse_workers)
+            interrupted = _run_tasks(todo, batch_dir, by_name, rows, address, settings, on_row, echo)
         finally:
             bar.close()
     for it in items:  # a run with no result back: what its folder shows, if any

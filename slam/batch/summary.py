@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from slam.batch.rows import COLUMNS, COMPLETE
-from slam.trajectory import write_text_atomic
+from slam.atomic_files import write_text_atomic
 
 
 def _cell(value: Any) -> str:

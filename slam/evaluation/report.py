@@ -13,7 +13,8 @@ from slam.config import EvaluationConfig
 from slam.errors import InputError
 from slam.evaluation.loops import LoopCandidates, LoopEvaluation, evaluate_loops
 from slam.evaluation.trajectory import TrajectoryMetrics, evaluate_trajectory
-from slam.trajectory import read_tum, write_atomic
+from slam.trajectory import read_tum
+from slam.atomic_files import write_atomic
 
 LOOPS_CSV_HEADER = ["query_stamp", "match_stamp", "score", "inliers", "accepted"]
 _TRUE = {"1", "true", "yes"}

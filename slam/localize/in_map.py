@@ -31,7 +31,8 @@ from slam.pipeline.stop import RunStopped, StopOnSignal, Terminated, stop_of, st
 from slam.se3 import invert
 from slam.sources.base import Source
 from slam.sources.prefetch import Prefetched, prefetched
-from slam.trajectory import poses_at, write_text_atomic, write_tum
+from slam.trajectory import poses_at, write_tum
+from slam.atomic_files import write_text_atomic
 from slam.types import CameraIntrinsics, StrEnum, Trajectory
 
 

@@ -33,7 +33,8 @@ from slam.jsonio import read_json
 from slam.localize.constellation import Constellation, MatchParams, MatchResult, match_constellation, pose_covariance
 from slam.localize.visibility import Boxes, DepthView, FreeSpaceCheck
 from slam.sources.base import Source
-from slam.trajectory import poses_at, read_tum, write_text_atomic, write_tum
+from slam.trajectory import poses_at, read_tum, write_tum
+from slam.atomic_files import write_text_atomic
 from slam.types import RGBDFrame, Trajectory
 
 

@@ -25,7 +25,8 @@ import psutil
 from slam.pipeline.records import LOOPS_CSV_HEADER, RunRecords, TrackMethod
 from slam.pipeline.steps import Stages, optimisation
 from slam.pipeline.stop import one_line
-from slam.trajectory import poses_at, write_text_atomic, write_tum
+from slam.trajectory import poses_at, write_tum
+from slam.atomic_files import write_text_atomic
 from slam.types import Trajectory
 
 

@@ -1,4 +1,4 @@
-"""What a run shows while it runs: the progress bar and the rerun recording (`--rerun`, `--rerun-spawn`)."""
+"""What a run shows while it runs besides the progress bar (slam/progress.py): the rerun recording (`--rerun`, `--rerun-spawn`)."""
 
 from __future__ import annotations
 
@@ -7,35 +7,6 @@ from pathlib import Path
 import numpy as np
 
 from slam.config import SlamConfig
-
-
-class Progress:
-    """A rich progress bar on a terminal, nothing otherwise: `slam run`'s over frames (time
-    remaining), `slam batch`'s over runs (`label`, `elapsed`: time elapsed)."""
-
-    def __init__(self, enabled: bool, total: int, label: str = "slam run", elapsed: bool = False) -> None:
-        self._p = None
-        if enabled:
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress as RichProgress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-            self._p = RichProgress(
-                TextColumn(f"[bold]{label}"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TextColumn("{task.fields[info]}"),
-                TimeElapsedColumn() if elapsed else TimeRemainingColumn(),
-                transient=False,
-            )
-            self._p.start()
-            self._task = self._p.add_task("items", total=total or None, info="")
-
-    def advance(self, info: str) -> None:
-        if self._p is not None:
-            self._p.update(self._task, advance=1, info=info)
-
-    def close(self) -> None:
-        if self._p is not None:
-            self._p.stop()
 
 
 def open_recording(config: SlamConfig, path: Path | None, spawn: bool):

@@ -10,12 +10,13 @@ from pathlib import Path
 from slam.config import SlamConfig, dump_config
 from slam.errors import InputError
 from slam.pipeline.outputs import reset_peak_memory, write_outputs
-from slam.pipeline.recording import Progress, open_recording
+from slam.pipeline.recording import open_recording
+from slam.progress import Progress
 from slam.pipeline.steps import Stages, next_frame, process_frame
 from slam.pipeline.stop import RunStopped, StopOnSignal, Terminated, keep_frame_under_way, stop_of, stopped_section
 from slam.sources.base import Source
 from slam.sources.prefetch import Prefetched, prefetched
-from slam.trajectory import write_text_atomic
+from slam.atomic_files import write_text_atomic
 
 
 def prepare_out_dir(out: Path, overwrite: bool) -> Path:

@@ -14,7 +14,7 @@ import numpy as np
 
 from slam.errors import InputError
 from slam.jsonio import read_json
-from slam.trajectory import write_bytes_atomic
+from slam.atomic_files import write_bytes_atomic
 
 THUMBNAIL_DIR = "thumbnails"  # RUN_DIR/thumbnails/<stamp>.jpg, boxes already drawn
 

@@ -19,7 +19,8 @@ from slam.config import SlamConfig, load_config
 from slam.errors import InputError
 from slam.report import plots
 from slam.report.files import read_landmarks, read_report_json, read_semantic_map, thumbnail_paths
-from slam.trajectory import poses_at, read_tum, write_text_atomic
+from slam.trajectory import poses_at, read_tum
+from slam.atomic_files import write_text_atomic
 
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:24px auto;max-width:1100px;color:#222}

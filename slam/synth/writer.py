@@ -28,7 +28,8 @@ from slam.synth.changes import change_objects
 from slam.synth.layout import CLASSES, House, build_house
 from slam.synth.render import Renderer, session_lighting
 from slam.synth.revisits import find_revisits, revisit_events
-from slam.trajectory import format_tum, write_text_atomic
+from slam.trajectory import format_tum
+from slam.atomic_files import write_text_atomic
 from slam.types import CameraIntrinsics, Trajectory
 
 GENERATOR_VERSION = 2  # bump whenever the files of a given configuration change (it keys the demo cache)
