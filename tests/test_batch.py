@@ -188,7 +188,7 @@ def test_batch_refuses_bad_manifests_and_a_used_folder(inputs: Path, tmp_path: P
     assert res.returncode == 2 and res.stderr.startswith(f"error: {bad}: unknown key 'frame'") and res.stderr.count("\n") == 1
     bad.write_text(f"sequences:\n  - {{path: {inputs / 'seq'}, frames: 10-20}}\n")
     res = run_slam("batch", bad, "--out", tmp_path / "b")
-    assert res.returncode == 2 and "a range START-END is not supported" in res.stderr
+    assert res.returncode == 2 and 'a number of frames N or a range "A:B"' in res.stderr
     bad.write_text(f"- {{name: x, path: {inputs / 'seq'}}}\n- {{name: x, path: {inputs / 'seq'}}}\n")
     res = run_slam("batch", bad, "--out", tmp_path / "b")
     assert res.returncode == 2 and "two sequences are named 'x'" in res.stderr
@@ -212,11 +212,13 @@ def test_manifest_names_and_precedence(inputs: Path, tmp_path: Path) -> None:
         f"  - {inputs / 'seq'}\n"
         f"  - {{path: {inputs / 'seq'}, config: fast.yaml, frames: 12}}\n"
         f"  - {{path: {inputs / 'seq'}, name: own, set: [loops.exclude_recent_s=9.0]}}\n"
+        f"  - {{path: {inputs / 'seq'}, name: part, frames: '5:30'}}\n"
     )
     items = expand_inputs([inputs / "seq", manifest], [], ["loops.exclude_recent_s=1.0", "source.max_frames=50"])
-    assert [it.name for it in items] == ["seq", "seq-2", "seq-3", "own"]
+    assert [it.name for it in items] == ["seq", "seq-2", "seq-3", "own", "part"]
     # the command's --set, then the manifest's defaults, then the entry's own keys
-    assert [it.config.loops.exclude_recent_s for it in items] == [1.0, 3.0, 3.0, 9.0]
-    assert [it.config.source.max_frames for it in items] == [50, 50, 12, 50]
+    assert [it.config.loops.exclude_recent_s for it in items] == [1.0, 3.0, 3.0, 9.0, 3.0]
+    assert [it.config.source.max_frames for it in items] == [50, 50, 12, 50, 50]
+    assert [it.config.source.frames for it in items] == [None, None, None, None, "5:30"]  # a range, as --frames 5:30
     # a config file of the entry (relative to the manifest) applies to it alone, below every --set
-    assert [it.config.loops.expand_neighbours == 0 for it in items] == [False, False, True, False]
+    assert [it.config.loops.expand_neighbours == 0 for it in items] == [False, False, True, False, False]

@@ -9,7 +9,8 @@ its own). An entry is a path, or a mapping with
 - `config`: a YAML file or list of them (relative to the manifest, or a name in config/);
 - `set`: a `section.key=value` override or list of them;
 - `detector`: a detector spec (`--detector`);
-- `frames`: read at most this many frames (source.max_frames; a start offset is not supported).
+- `frames`: N, the first N frames (source.max_frames), or a range "A:B" (quoted: YAML reads an
+  unquoted 10:20 as a number), frames A to B-1 as `slam run --frames A:B` (source.frames).
 Precedence, lowest first: config/default.yaml, the command's --config files, the manifest's
 defaults and then the entry's config files, the command's --set and --detector, the defaults' and
 then the entry's set, frames and detector: a sequence's own keys win.
@@ -62,6 +63,16 @@ def _config_path(value: str, base: Path) -> Path:
     return CONFIG_DIR / path  # a name such as 7scenes.yaml, as --config takes it
 
 
+def _frames_override(frames: Any, origin: Path) -> str:
+    """The `--set` of an entry's `frames`: N (the first N frames, source.max_frames) or "A:B"
+    (Python slice rules, as `slam run --frames A:B`, source.frames)."""
+    if isinstance(frames, int) and not isinstance(frames, bool) and frames >= 1:
+        return f"source.max_frames={frames}"
+    if isinstance(frames, str) and re.fullmatch(r"\s*-?\d*\s*:\s*-?\d*\s*", frames):
+        return f"source.frames='{frames.strip()}'"
+    raise InputError(origin, f"'frames' must be a number of frames N or a range \"A:B\", got {frames!r}")
+
+
 def _entry_overrides(entry: dict, base: Path, origin: Path) -> tuple[list[Path], list[str]]:
     """The config files and `--set` overrides an entry (or the defaults) asks for."""
     unknown = sorted(set(entry) - ENTRY_KEYS)
@@ -71,9 +82,7 @@ def _entry_overrides(entry: dict, base: Path, origin: Path) -> tuple[list[Path],
     sets = _as_list(entry.get("set"), "set", origin)
     frames = entry.get("frames")
     if frames is not None:
-        if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
-            raise InputError(origin, f"'frames' must be a positive number of frames, got {frames!r} (a range START-END is not supported)")
-        sets.append(f"source.max_frames={frames}")
+        sets.append(_frames_override(frames, origin))
     detector = entry.get("detector")
     if detector is not None:
         if not isinstance(detector, str):
