@@ -166,6 +166,7 @@ localize:
   max_relocalisation_jump_m: 0.5 # a global relocalisation while odometry carries a map pose counts within this distance of it, m
   anchor_window: 10          # an odometry chain's place in the map: the mean of its last this many map verifications, count
   map_candidates: 2          # nearest map keyframes a localised frame is verified against (by projection from its predicted pose), count
+  local_map_keyframes: 4     # ... first against the points of this many nearest map keyframes together (a local map; 1 = off), count
   map_radius_m: 1.5          # a map keyframe is a candidate within this distance of the predicted camera position, m
   map_max_angle_deg: 60.0    # ... and with its optical axis within this angle of the predicted one, deg
   confirm: true              # a global relocalisation counts once the next frame verifies against the map too

@@ -510,6 +510,7 @@ class LocalizeConfig(_Section):
     max_relocalisation_jump_m: float = Field(0.5, gt=0.0, description="a global relocalisation while the odometry carries a map pose counts only within this distance of it (else it is a new proposal to confirm), m")
     anchor_window: int = Field(10, ge=1, description="an odometry chain's place in the map is the mean of its last this many map verifications (1 = the last alone), count")
     map_candidates: int = Field(2, ge=1, description="nearest map keyframes a localised frame is verified against, by projection from its predicted pose, until one passes, count")
+    local_map_keyframes: int = Field(4, ge=1, description="a localised frame is first registered to the points of this many nearest map keyframes together (a local map; 1 = off), then to single keyframes, count")
     map_radius_m: float = Field(1.5, gt=0.0, description="a map keyframe is a candidate when its position lies this close to the predicted camera position, m")
     map_max_angle_deg: float = Field(60.0, gt=0.0, le=180.0, description="... and its optical axis within this angle of the predicted one, deg")
     confirm: bool = Field(True, description="a global relocalisation counts only once the next frame, predicted from it by the odometry, verifies against the map too (else the first verification counts)")

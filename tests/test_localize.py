@@ -186,3 +186,42 @@ def test_an_interrupted_localisation_writes_the_frames_done(mapped, small_synth,
     assert report["stopped"]["frame_index"] == done - 1
     est = read_tum(out / "trajectory.tum")
     assert len(est) == report["localised_frames"] >= 0.9 * done
+
+
+def test_a_frame_between_map_keyframes_registers_to_their_local_map(mapped, small_synth):
+    """A frame of the mapped walk that is no keyframe, predicted 9 mm and 0.4 deg off, registers to
+    the local map of its nearest map keyframes (their points together, in the first one's frame)
+    at the pose the map run gave it, and so does registration to single keyframes."""
+    from frontend.features import FeatureExtractor
+    from slam.localize.map_tracker import MapTracker
+    from slam.se3 import exp, invert, rotation_angle_rad, transform_points
+    from slam.sources import load_source_config, open_source
+
+    config = load_source_config(small_synth, [], [])
+    saved = read_map(mapped)
+    kf_frames = {k.frame_index for k in saved.keyframes}
+    index = next(i for i in range(70, 120) if i not in kf_frames and i - 1 not in kf_frames)
+    run = read_tum(mapped / "trajectory.tum")
+    source = open_source(small_synth, config)
+    frame = next(f for f in source if f.index == index)
+    features = FeatureExtractor(config.features, source.camera).extract(frame.rgb, frame.depth_m)
+    T_world_true = run.T_world_cam[int(np.argmin(np.abs(run.stamps_s - frame.stamp_s)))]
+    T_pred = T_world_true @ exp(np.array([np.radians(0.3), 0.0, np.radians(-0.2), 0.005, -0.007, 0.003]))
+
+    tracker = MapTracker(saved, config)
+    near = tracker.nearest(T_pred)
+    local = tracker.local_reference(near[:3])
+    own = [tracker.detector.keyframe(k).features for k in near[:3]]
+    assert len(local) == sum(f.num_with_depth for f in own)
+    # the second keyframe's points, carried into the first's frame, are where the world says
+    f1 = own[1]
+    p_world = transform_points(tracker.T_world_kf[near[1]], f1.points_cam_m[f1.has_depth])
+    n0 = own[0].num_with_depth
+    np.testing.assert_allclose(transform_points(tracker.T_world_kf[near[0]], local.points_cam_m[n0:n0 + len(p_world)]), p_world, atol=1e-9)
+
+    for keyframes in (4, 1):
+        c = config.model_copy(update={"localize": config.localize.model_copy(update={"local_map_keyframes": keyframes})})
+        mp = MapTracker(saved, c).track(frame.index, frame.stamp_s, features, T_pred)
+        assert mp is not None, keyframes
+        d = invert(T_world_true) @ mp.T_world_cam
+        assert np.linalg.norm(d[:3, 3]) < 0.01 and np.degrees(rotation_angle_rad(d)) < 0.3, (keyframes, d)

@@ -15,7 +15,7 @@ from frontend.features import FrameFeatures, match_projected
 from frontend.loops import LoopDetector
 from frontend.odometry import Keyframe
 from frontend.pnp import depth_agreement, refine_pose
-from slam.se3 import invert
+from slam.se3 import invert, transform_points
 from slam.config import SlamConfig
 from slam.maps.saved_map import SavedMap
 
@@ -66,7 +66,8 @@ class MapTracker:
         T_kf_cam = lc.T_match_query if got is None else got[0]
         return MapPose(self.T_world_kf[lc.match_kf] @ T_kf_cam, int(lc.match_kf), int(v.inliers))
 
-    def _register(self, kf_id: int, features: FrameFeatures, T_kf_pred: np.ndarray) -> tuple[np.ndarray, int] | None:
+    def _register(self, kf_id: int, features: FrameFeatures, T_kf_pred: np.ndarray,
+                  ref: FrameFeatures | None = None) -> tuple[np.ndarray, int] | None:
         """The frame's pose in map keyframe `kf_id` from a predicted one, as the odometry tracks
         a frame against its keyframe: the keyframe's 3D points matched by projection from the
         prediction (`loops.guided_radius_px`, then twice the RANSAC threshold from the refined
@@ -74,9 +75,10 @@ class MapTracker:
         `depth_residual`, on the frame's own depth too: pixels alone trade rotation for
         translation when the points lie far away on one surface); accepted with at least
         `loops.min_inliers` and `min_inlier_fraction` inliers whose 3D points agree with the
-        frame's depth (`loops.min_depth_agreement`). (T_kf_cam, inliers) or None."""
+        frame's depth (`loops.min_depth_agreement`). `ref`: the points to register to, in map
+        keyframe `kf_id`'s frame (default: that keyframe's own). (T_kf_cam, inliers) or None."""
         lc, oc = self.loops, self.config.odometry
-        ref = self.detector.keyframe(kf_id).features
+        ref = self.detector.keyframe(kf_id).features if ref is None else ref
         idx = np.flatnonzero(ref.has_depth)
         use3 = oc.depth_residual is True
         sigma = self.config.depth_noise
@@ -102,7 +104,7 @@ class MapTracker:
     def nearest(self, T_world_cam: np.ndarray, first: int | None = None) -> list[int]:
         """The map keyframes to verify a frame predicted at `T_world_cam` against: within
         `localize.map_radius_m` and `map_max_angle_deg`, nearest first (`first` ahead of them when
-        it qualifies), at most `localize.map_candidates`."""
+        it qualifies), at most `localize.map_candidates` or `local_map_keyframes`."""
         c = self.config.localize
         dist_m = np.linalg.norm(self._positions_m - T_world_cam[:3, 3], axis=1)
         cos = np.clip(self._axes @ T_world_cam[:3, 2], -1.0, 1.0)
@@ -112,13 +114,41 @@ class MapTracker:
         if first is not None and first in order:
             order.remove(first)
             order.insert(0, first)
-        return order[: c.map_candidates]
+        return order[: max(c.map_candidates, c.local_map_keyframes)]
+
+    def local_reference(self, kf_ids: list[int]) -> FrameFeatures:
+        """The 3D points of map keyframes `kf_ids` as one reference in the first one's frame
+        (its descriptors and pyramid scales; keypoint pixels are the owners' and unused)."""
+        T_first_world = invert(self.T_world_kf[kf_ids[0]])
+        parts = []
+        for kf_id in kf_ids:
+            f = self.detector.keyframe(kf_id).features
+            i = np.flatnonzero(f.has_depth)
+            parts.append((f, i, transform_points(T_first_world @ self.T_world_kf[kf_id], f.points_cam_m[i])))
+        return FrameFeatures(
+            keypoints_px=np.concatenate([f.keypoints_px[i] for f, i, _ in parts]),
+            descriptors=np.concatenate([f.descriptors[i] for f, i, _ in parts]),
+            points_cam_m=np.concatenate([p for _, _, p in parts]),
+            has_depth=np.ones(sum(len(i) for _, i, _ in parts), bool),
+            level_scale=np.concatenate([f.level_scale[i] for f, i, _ in parts]),
+            response=np.concatenate([f.response[i] for f, i, _ in parts]),
+        )
 
     def track(self, frame_index: int, stamp_s: float, features: FrameFeatures, T_world_pred: np.ndarray,
               first: int | None = None) -> MapPose | None:
-        """The frame's pose from the map keyframes near its predicted pose `T_world_pred`
-        (`nearest`), registered to each in turn (`_register`): the first that holds."""
-        for kf_id in self.nearest(T_world_pred, first):
+        """The frame's pose from the map near its predicted pose `T_world_pred`: registered
+        (`_register`) to the local map of the nearest `localize.local_map_keyframes` keyframes
+        (`nearest`: their points together, so the frame is held by points of several views), else
+        to each of the nearest `map_candidates` keyframes alone in turn: the first that holds."""
+        c = self.config.localize
+        near = self.nearest(T_world_pred, first)
+        if c.local_map_keyframes > 1 and len(near) > 1:
+            local = near[: c.local_map_keyframes]
+            self.local_verifications += 1
+            got = self._register(local[0], features, invert(self.T_world_kf[local[0]]) @ T_world_pred, self.local_reference(local))
+            if got is not None:
+                return MapPose(self.T_world_kf[local[0]] @ got[0], local[0], got[1])
+        for kf_id in near[: c.map_candidates]:
             self.local_verifications += 1
             got = self._register(kf_id, features, invert(self.T_world_kf[kf_id]) @ T_world_pred)
             if got is not None:
