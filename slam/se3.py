@@ -16,6 +16,9 @@ from scipy.spatial.transform import Rotation
 def skew(w: np.ndarray) -> np.ndarray:
     """Cross-product matrices of 3-vectors, (..., 3) -> (..., 3, 3): skew(w) @ v = w x v."""
     w = np.asarray(w, np.float64)
+    if w.shape == (3,):  # one vector (the odometry's Gauss-Newton steps): the same entries, built directly
+        x, y, z1 = w
+        return np.array([[0.0, -z1, y], [z1, 0.0, -x], [-y, x, 0.0]])
     z = np.zeros(w.shape[:-1])
     return np.stack([np.stack([z, -w[..., 2], w[..., 1]], -1), np.stack([w[..., 2], z, -w[..., 0]], -1),
                      np.stack([-w[..., 1], w[..., 0], z], -1)], -2)
@@ -26,15 +29,16 @@ def exp(xi: np.ndarray) -> np.ndarray:
     w, v = xi[:3], xi[3:]
     theta = float(np.linalg.norm(w))
     W = skew(w)
+    I = np.eye(3)
     if theta < 1e-10:
-        R = np.eye(3) + W
-        V = np.eye(3) + 0.5 * W
+        R = I + W
+        V = I + 0.5 * W
     else:
         a = np.sin(theta) / theta
         b = (1 - np.cos(theta)) / theta**2
         c = (1 - a) / theta**2
-        R = np.eye(3) + a * W + b * W @ W
-        V = np.eye(3) + b * W + c * W @ W
+        R = I + a * W + b * W @ W  # (b W) @ W, as before: the same rounding
+        V = I + b * W + c * W @ W
     T = np.eye(4)
     T[:3, :3] = R
     T[:3, 3] = V @ v

@@ -47,6 +47,14 @@ def test_transform_points_and_umeyama_recover_a_pose():
     assert np.allclose(se3.skew(np.array([1.0, 2.0, 3.0])) @ pts[0], np.cross([1.0, 2.0, 3.0], pts[0]))
 
 
+def test_skew_of_one_vector_is_the_stacked_one_entry_for_entry():
+    w = np.random.default_rng(6).normal(0.0, 1.0, (20, 3)) * np.logspace(-12, 0, 20)[:, None]
+    stacked = se3.skew(w)
+    for i in range(len(w)):  # the one-vector fast path: the same floats, not merely close ones
+        assert np.array_equal(se3.skew(w[i]), stacked[i])
+        assert np.allclose(se3.skew(w[i]) @ w[(i + 1) % len(w)], np.cross(w[i], w[(i + 1) % len(w)]), rtol=1e-12, atol=0)
+
+
 def test_rotation_angle_resolves_tiny_and_large_angles():
     """atan2 of sine and cosine: arccos of the trace reads a 1e-10 rad rotation as 0 or ~2e-8."""
     for angle in (0.0, 1e-10, 1e-6, 0.5, 3.0, np.pi):
