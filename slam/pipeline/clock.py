@@ -33,6 +33,10 @@ class StageClock:
         yield
         self.seconds[stage] += time.perf_counter() - t0
 
+    def add(self, stage: str, seconds: float) -> None:
+        """Count `seconds` measured elsewhere (another thread) under `stage`."""
+        self.seconds[stage] += seconds
+
     def stage_ms(self) -> dict[str, float]:
         return {k: round(v * 1e3, 1) for k, v in self.seconds.items()}
 

@@ -12,7 +12,7 @@ from slam.errors import InputError
 from slam.pipeline.outputs import reset_peak_memory, write_outputs
 from slam.pipeline.recording import open_recording
 from slam.progress import Progress
-from slam.pipeline.steps import Stages, next_frame, process_frame
+from slam.pipeline.steps import Stages, next_frame, process_frame, with_features
 from slam.pipeline.stop import RunStopped, StopOnSignal, Terminated, keep_frame_under_way, stop_of, stopped_section
 from slam.sources.base import Source
 from slam.sources.prefetch import Prefetched, prefetched
@@ -122,7 +122,7 @@ def run_pipeline(
         st.prior = {"path": str(prior_map), **load_prior_map(st, saved)}
     reset_peak_memory()  # report.json's peak memory is this run's (a batch worker runs several)
     started = (time.perf_counter(), time.process_time())
-    frames = prefetched(iter(source), config.source.prefetch_frames)
+    frames = prefetched(with_features(iter(source), st.extractor), config.source.prefetch_frames)
     stopper = StopOnSignal(st.clock).install()
     try:
         stop, done = _frame_loop(st, frames, stopper, Progress(progress, len(source)))

@@ -1,6 +1,7 @@
 """The named steps of a run, over the stage objects of one run (`Stages`).
 
-Per frame: `tracking` (features, odometry, tracking loss: slam/tracking_loss.py), the semantics
+Per frame: `next_frame` (the frame with its ORB features, extracted in the read-ahead thread by
+`with_features`), `tracking` (odometry, tracking loss: slam/tracking_loss.py), the semantics
 stage's `on_frame`, then for every keyframe the odometry decided on (`TrackResult.new_keyframes`)
 `keyframe` (into the pose graph with its odometry edge, plus covisibility edges), the semantics
 stage's `on_keyframe` and loop closing (slam/pipeline/loop_closing.py); then `reuse_edge` when
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Iterator
 
 import numpy as np
 
@@ -35,12 +36,13 @@ from slam.pipeline.recording import record_frame, record_loop
 from slam.pipeline.records import FrameRecord, RunRecords, TrackMethod
 from slam.pipeline.stop import one_line
 from slam.sources.base import Source
-from slam.types import CameraIntrinsics
+from slam.sources.prefetch import Prefetched
+from slam.types import CameraIntrinsics, RGBDFrame
 
 if TYPE_CHECKING:
     from backend.graph import PoseGraph
     from frontend.covisibility import CovisibilityEdges
-    from frontend.features import FeatureExtractor
+    from frontend.features import FeatureExtractor, FrameFeatures
     from frontend.loops import LoopDetector
     from frontend.odometry import VisualOdometry
     from frontend.reuse import KeyframeReuse
@@ -103,22 +105,48 @@ class Stages:
         )
 
 
+@dataclass(frozen=True)
+class ReadFrame:
+    """A frame as the frame loop reads it: with its ORB features, extracted where it was read."""
+
+    frame: RGBDFrame
+    features: FrameFeatures
+    features_s: float  # the extraction's wall time, s
+
+
+def with_features(frames: Iterator[RGBDFrame], extractor: FeatureExtractor) -> Iterator[ReadFrame]:
+    """Each frame with its features. Wrapped in the read-ahead (slam/sources/prefetch.py), the
+    extraction runs in the reader thread, beside the odometry of the frame before (ORB and the
+    depth lifting release the GIL): off the frame's path on the second core. The features are
+    the same wherever they are extracted (the extractor keeps no state between frames)."""
+    for frame in frames:
+        t0 = time.perf_counter()
+        features = extractor.extract(frame.rgb, frame.depth_m)
+        yield ReadFrame(frame, features, time.perf_counter() - t0)
+
+
 def next_frame(st: Stages, frames):
-    """The next frame to process and its input check, (None, None) at the end of the input;
-    a frame the input checks skip (a duplicate or out-of-order stamp) comes with `check.skip`."""
-    with st.clock("decode"):
-        try:
-            frame = next(frames)
-        except StopIteration:
-            return None, None
-        return frame, st.monitor.check(frame)
+    """The next frame to read and its input check, (None, None) at the end of the input; a
+    frame the input checks skip (a duplicate or out-of-order stamp) comes with `check.skip`.
+    "decode" counts the wait for it, "features" its extraction (which, read ahead, overlapped
+    the stages of the frames before)."""
+    st.clock.stage = "decode"
+    t0 = time.perf_counter()
+    try:
+        item = next(frames)
+    except StopIteration:
+        st.clock.add("decode", time.perf_counter() - t0)
+        return None, None
+    waited_s = time.perf_counter() - t0
+    st.clock.add("features", item.features_s)
+    st.clock.add("decode", waited_s if isinstance(frames, Prefetched) else waited_s - item.features_s)
+    return item, st.monitor.check(item.frame)
 
 
-def tracking(st: Stages, frame, check):
-    """Features, odometry against the current keyframe, and the tracking-loss restart
-    (relocalised or a new segment when lost): the frame's `TrackResult`."""
-    with st.clock("features"):
-        feats = st.extractor.extract(frame.rgb, frame.depth_m)
+def tracking(st: Stages, item: ReadFrame, check):
+    """Odometry against the current keyframe and the tracking-loss restart (relocalised or a
+    new segment when lost): the frame's `TrackResult`."""
+    frame, feats = item.frame, item.features
     with st.clock("odometry"):
         track = st.odometry.track(frame, feats, depth_trusted=check.depth_trusted)
         return st.loss.on_frame(frame, feats, track, st.records.keyframe_frames)
@@ -157,9 +185,10 @@ def reuse_edge(st: Stages, track) -> None:
         st.records.reuse_edges += st.graph.add_edges([e])
 
 
-def process_frame(st: Stages, frame, check) -> None:
+def process_frame(st: Stages, item: ReadFrame, check) -> None:
     """One frame through every step; its `FrameRecord` is written once it is tracked."""
-    track = tracking(st, frame, check)
+    frame = item.frame
+    track = tracking(st, item, check)
     with st.clock("semantics"):
         tracked = st.semantics.on_frame(frame, [kf.frame_index for kf in track.new_keyframes])
     st.records.frames.append(FrameRecord(int(frame.index), frame.stamp_s, track.kf_id, track.T_kf_cam, track.method))
