@@ -13,7 +13,7 @@ source:
   sevenscenes_fps: 30.0      # 7-Scenes folders have no stamps: frame i is at i / fps, s
   sevenscenes_depth_focal_px: null   # 7-Scenes depth camera's focal length (fx = fy); null = camera-intrinsics.txt's, px
   sevenscenes_colour_focal_px: null  # 7-Scenes colour camera's focal length (fx = fy, same principal point); null = the depth camera's, px
-  prefetch_frames: 4         # frames decoded ahead by a background thread (0 = in the main loop), frames
+  prefetch_frames: 4         # frames decoded (and their ORB features extracted) ahead by a background thread (0 = in the main loop), frames
 
 # Fallback intrinsics, used only when the source carries none (no CameraInfo, no
 # camera-intrinsics.txt). null = none; a source without intrinsics is then an error.

@@ -76,7 +76,7 @@ class SourceConfig(_Section):
         None, gt=0, description="7-Scenes: the colour camera's focal length (fx = fy, the depth camera's principal point, zero baseline), px; null = the depth camera's (features.colour_focal_scale then applies)"
     )
     prefetch_frames: int = Field(
-        4, ge=0, le=64, description="frames decoded ahead by a background thread (0 = in the main loop), frames"
+        4, ge=0, le=64, description="frames decoded, and their ORB features extracted, ahead by a background thread (0 = in the main loop), frames"
     )
 
 
