@@ -27,6 +27,7 @@ from slam.config import SlamConfig, dump_config
 from slam.localize.map_tracker import MapPose, MapTracker
 from slam.maps.saved_map import SavedMap, check_camera
 from slam.pipeline.clock import StageClock
+from slam.pipeline.reading import ReadFrame, read_next, with_features
 from slam.pipeline.stop import RunStopped, StopOnSignal, Terminated, stop_of, stopped_section
 from slam.se3 import invert
 from slam.sources.base import Source
@@ -212,9 +213,9 @@ class MapLocaliser:
             return self._posed(frame, LocaliseMethod.UNLOCALISED, None)
         return self._posed(frame, LocaliseMethod.RELOCALISED, mp)
 
-    def on_frame(self, frame) -> LocalisedFrame:
-        with self.clock("features"):
-            feats = self.extractor.extract(frame.rgb, frame.depth_m)
+    def on_frame(self, item: ReadFrame) -> LocalisedFrame:
+        """Localise one frame (read with its features: slam/pipeline/reading.py)."""
+        frame, feats = item.frame, item.features
         with self.clock("odometry"):
             track = self.odometry.restart(frame, feats) if self.odometry.lost else self.odometry.track(frame, feats)
             self.chains.add(track)
@@ -278,15 +279,14 @@ def summary_line(report: dict, out: Path) -> str:
 
 
 def _localise_frames(localiser: MapLocaliser, frames, clock: StageClock, stopper: StopOnSignal) -> tuple[str, BaseException | None] | None:
-    """Every frame through the localiser until the input ends (None) or a stop: (reason,
+    """Every frame (read with its features) through the localiser until the input ends (None) or a stop: (reason,
     exception or None). A frame stopped half way leaves nothing in `localiser.frames`."""
     try:
         while stopper.signal_name is None:
-            with clock("decode"):
-                frame = next(frames, None)
-            if frame is None:
+            item = read_next(frames, clock)
+            if item is None:
                 return None
-            localiser.on_frame(frame)
+            localiser.on_frame(item)
         return stopper.signal_name, None
     except (KeyboardInterrupt, Terminated, Exception) as exc:  # write what there is, then say why
         return stop_of(exc)
@@ -306,7 +306,7 @@ def localize_in_map(source: Source, config: SlamConfig, saved: SavedMap, map_dir
     tracker = MapTracker(saved, config)
     localiser = MapLocaliser(tracker, config, source.camera, clock)
     started = (time.perf_counter(), time.process_time())
-    frames = prefetched(iter(source), config.source.prefetch_frames)
+    frames = prefetched(with_features(iter(source), localiser.extractor), config.source.prefetch_frames)
     stopper = StopOnSignal(clock).install()
     try:
         stop = _localise_frames(localiser, frames, clock, stopper)

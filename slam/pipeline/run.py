@@ -12,7 +12,8 @@ from slam.errors import InputError
 from slam.pipeline.outputs import reset_peak_memory, write_outputs
 from slam.pipeline.recording import open_recording
 from slam.progress import Progress
-from slam.pipeline.steps import Stages, next_frame, process_frame, with_features
+from slam.pipeline.reading import with_features
+from slam.pipeline.steps import Stages, next_frame, process_frame
 from slam.pipeline.stop import RunStopped, StopOnSignal, Terminated, keep_frame_under_way, stop_of, stopped_section
 from slam.sources.base import Source
 from slam.sources.prefetch import Prefetched, prefetched

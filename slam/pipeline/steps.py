@@ -1,7 +1,7 @@
 """The named steps of a run, over the stage objects of one run (`Stages`).
 
 Per frame: `next_frame` (the frame with its ORB features, extracted in the read-ahead thread by
-`with_features`), `tracking` (odometry, tracking loss: slam/tracking_loss.py), the semantics
+`slam.pipeline.reading.with_features`), `tracking` (odometry, tracking loss: slam/tracking_loss.py), the semantics
 stage's `on_frame`, then for every keyframe the odometry decided on (`TrackResult.new_keyframes`)
 `keyframe` (into the pose graph with its odometry edge, plus covisibility edges), the semantics
 stage's `on_keyframe` and loop closing (slam/pipeline/loop_closing.py); then `reuse_edge` when
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Iterator
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -33,16 +33,16 @@ from slam.config import BundleConfig, DepthNoiseConfig, SlamConfig
 from slam.pipeline.clock import StageClock
 from slam.pipeline.loop_closing import LoopCloser
 from slam.pipeline.recording import record_frame, record_loop
+from slam.pipeline.reading import ReadFrame, read_next
 from slam.pipeline.records import FrameRecord, RunRecords, TrackMethod
 from slam.pipeline.stop import one_line
 from slam.sources.base import Source
-from slam.sources.prefetch import Prefetched
-from slam.types import CameraIntrinsics, RGBDFrame
+from slam.types import CameraIntrinsics
 
 if TYPE_CHECKING:
     from backend.graph import PoseGraph
     from frontend.covisibility import CovisibilityEdges
-    from frontend.features import FeatureExtractor, FrameFeatures
+    from frontend.features import FeatureExtractor
     from frontend.loops import LoopDetector
     from frontend.odometry import VisualOdometry
     from frontend.reuse import KeyframeReuse
@@ -105,42 +105,12 @@ class Stages:
         )
 
 
-@dataclass(frozen=True)
-class ReadFrame:
-    """A frame as the frame loop reads it: with its ORB features, extracted where it was read."""
-
-    frame: RGBDFrame
-    features: FrameFeatures
-    features_s: float  # the extraction's wall time, s
-
-
-def with_features(frames: Iterator[RGBDFrame], extractor: FeatureExtractor) -> Iterator[ReadFrame]:
-    """Each frame with its features. Wrapped in the read-ahead (slam/sources/prefetch.py), the
-    extraction runs in the reader thread, beside the odometry of the frame before (ORB and the
-    depth lifting release the GIL): off the frame's path on the second core. The features are
-    the same wherever they are extracted (the extractor keeps no state between frames)."""
-    for frame in frames:
-        t0 = time.perf_counter()
-        features = extractor.extract(frame.rgb, frame.depth_m)
-        yield ReadFrame(frame, features, time.perf_counter() - t0)
-
-
 def next_frame(st: Stages, frames):
-    """The next frame to read and its input check, (None, None) at the end of the input; a
-    frame the input checks skip (a duplicate or out-of-order stamp) comes with `check.skip`.
-    "decode" counts the wait for it, "features" its extraction (which, read ahead, overlapped
-    the stages of the frames before)."""
-    st.clock.stage = "decode"
-    t0 = time.perf_counter()
-    try:
-        item = next(frames)
-    except StopIteration:
-        st.clock.add("decode", time.perf_counter() - t0)
-        return None, None
-    waited_s = time.perf_counter() - t0
-    st.clock.add("features", item.features_s)
-    st.clock.add("decode", waited_s if isinstance(frames, Prefetched) else waited_s - item.features_s)
-    return item, st.monitor.check(item.frame)
+    """The next frame to process (a `ReadFrame`: with its features) and its input check, (None,
+    None) at the end of the input; a frame the input checks skip (a duplicate or out-of-order
+    stamp) comes with `check.skip`."""
+    item = read_next(frames, st.clock)
+    return (None, None) if item is None else (item, st.monitor.check(item.frame))
 
 
 def tracking(st: Stages, item: ReadFrame, check):
