@@ -21,8 +21,9 @@ no detection confirmed are halved). Conditions, per detector and NMS threshold o
   since W does not change what is tracked; checked against a BoxTracker run with the default
   W = semantics.track_window_frames).
 
-SPEC: a shipped network (`rgb`, `depth_jet`, `depth_overlay`, `rgbd_input_fusion`) or a fusion
-`decision:A,B` / `detection:A,B` (semantics.ssd_fusion), built by semantics.detector.make_detector
+SPEC: a shipped network (`rgb`, `depth_jet`, `depth_overlay`, `rgbd_input_fusion`), a fusion
+`decision:A,B` / `detection:A,B` (semantics.ssd_fusion), or a Faster R-CNN `frcnn:WEIGHTS`
+(`frcnn:d`: the thesis' F-R-CNN-D, as in its Tables 5.5-5.8), built by semantics.detector.make_detector
 like `--detector ssd:...`. The first detector gets every --nms-before value, Table 5.6 and the
 per-class table (5.8); the others only the first value. Detections down to --score-floor (0.05 =
 semantics.track_min_score, the threshold py-faster-rcnn evaluates F-R-CNN at; lower boxes would
@@ -68,6 +69,10 @@ from slam.types import Detections, TrackedBoxes  # noqa: E402
 def detector_label(spec: str) -> str:
     """SSD-RGB, decision(SSD-RGB, SSD-D), ... for a SPEC."""
     level, sep, pair = spec.partition(":")
+    if level == "frcnn":
+        from semantics.frcnn import ARCH_NAMES, resolve_weights
+
+        return ARCH_NAMES.get(resolve_weights(pair).stem, pair)
     if sep:
         a, b = pair.split(",")
         return f"{level} {ENCODING_NAMES[a]} + {ENCODING_NAMES[b]}"
@@ -77,6 +82,8 @@ def detector_label(spec: str) -> str:
 def detector_for(spec: str, cfg, score_floor: float, nms_iou: float):
     level, sep, pair = spec.partition(":")
     over = {"score_threshold": score_floor, "nms_iou": nms_iou}
+    if level == "frcnn":  # a Faster R-CNN (docs/frcnn.md), e.g. frcnn:d, the thesis' F-R-CNN-D
+        return make_detector(spec, cfg.semantics.model_copy(update=over))
     if sep:
         over["ssd_fusion"] = level
     return make_detector(f"ssd:{pair if sep else spec}", cfg.semantics.model_copy(update=over))

@@ -304,8 +304,9 @@ semantics:
   ssd_threads: 1                 # ssd and frcnn detectors: torch threads when built (0 = torch default), threads
   ssd_top_k: 200                 # ssd detector: candidates per class before NMS, boxes
   ssd_max_detections: 100        # ssd and frcnn detectors: detections per frame after NMS, boxes
-  ssd_fusion: detection          # ssd:A,B fusion: detection (NMS over the union) | decision (average per default box)
+  ssd_fusion: detection          # ssd:A,B fusion: detection (one NMS over both networks' boxes) | decision (average per default box)
   ssd_decision_weight: 0.5       # decision-level fusion: weight of network A, [0, 1]
+  ssd_decision_class_weights: auto  # decision-level fusion: per-class weights of A: auto (A+B.fusion.json beside A) | none | PATH
   ssd_input_width_px: 160        # train-detector: network input width (frames are resized to it), px
   ssd_input_height_px: 120       # train-detector: network input height, px
   ssd_train_epochs: 30           # train-detector: passes over the training frames, epochs

@@ -8,8 +8,9 @@
 - Default boxes (cx, cy, w, h), normalised by the input width and height; box offsets are
   encoded as in SSD: ((g_c - d_c) / (0.1 d_wh), log(g_wh / d_wh) / 0.2).
 - Fusions of two networks (§4.1.2): decision level — weighted average of the two networks'
-  class probabilities and box offsets per default box, then one NMS; detection level — each
-  network's detections (after its own NMS), then NMS over their union.
+  class probabilities and box offsets per default box (one weight, or one per class learned on
+  held-out frames: `semantics.fusion_weights`), then one NMS; detection level — both networks'
+  candidate boxes pooled into one NMS.
 - Weights: `torch.save` of a dict of plain values (format tag, JSON metadata string, state
   dict of tensors), read back with `torch.load(weights_only=True)`, so a file that would run
   code is refused (InputError).
@@ -269,17 +270,17 @@ class PostProcess:
         return PostProcess(config.score_threshold, config.nms_iou, config.ssd_top_k, config.ssd_max_detections)
 
 
-def detections_from_outputs(
+def candidates_from_outputs(
     offsets: np.ndarray,
     probs: np.ndarray,
     defaults_cxcywh: np.ndarray,
     post: PostProcess,
     image_wh: tuple[int, int],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Boxes (N, 4) image px (clipped), scores (N,), class ids (N,) (0-based object classes)
-    from one image's offsets (A, 4) and class probabilities (A, C + 1; column 0 background):
-    candidates per class above the threshold (at most top_k per class), per-class NMS, the
-    max_detections best."""
+    """The candidates before NMS: boxes (N, 4) image px (clipped), scores (N,), class ids (N,)
+    (0-based object classes) of every (default box, class) whose probability is at least the
+    threshold, at most top_k per class. `offsets` are (A, 4), or (A, C, 4) with one box per
+    object class (class-specific decision-level fusion); `probs` (A, C + 1), column 0 background."""
     obj = np.asarray(probs, np.float64)[:, 1:]
     anchor_idx, cls = np.nonzero(obj >= post.score_threshold)
     scores = obj[anchor_idx, cls]
@@ -291,37 +292,76 @@ def detections_from_outputs(
         keep.append(sel[np.argsort(-scores[sel], kind="stable")[: post.top_k]])
     sel = np.concatenate(keep)
     anchor_idx, cls, scores = anchor_idx[sel], cls[sel], scores[sel]
-    boxes = cxcywh_to_xyxy(decode_offsets(np.asarray(offsets)[anchor_idx], defaults_cxcywh[anchor_idx]))
+    off = np.asarray(offsets)
+    off = off[anchor_idx, cls] if off.ndim == 3 else off[anchor_idx]
+    boxes = cxcywh_to_xyxy(decode_offsets(off, defaults_cxcywh[anchor_idx]))
     boxes = boxes * np.array([image_wh[0], image_wh[1], image_wh[0], image_wh[1]], np.float64)
     boxes = clip_boxes(boxes, image_wh[0], image_wh[1])
-    kept = batched_nms(boxes, scores, cls, post.nms_iou)[: post.max_detections]
-    return boxes[kept], scores[kept].astype(np.float32), cls[kept].astype(np.int64)
+    return boxes, scores.astype(np.float32), cls.astype(np.int64)
+
+
+def nms_detections(
+    boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, nms_iou: float, max_detections: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-class NMS at `nms_iou` over (boxes (N, 4) px, scores (N,), class ids (N,)); the
+    max_detections best survivors, highest score first."""
+    boxes = np.asarray(boxes).reshape(-1, 4)
+    scores, class_ids = np.asarray(scores, np.float32), np.asarray(class_ids, np.int64)
+    if len(scores) == 0:
+        return boxes, scores, class_ids
+    kept = batched_nms(boxes, scores, class_ids, nms_iou)[:max_detections]
+    return boxes[kept], scores[kept], class_ids[kept]
+
+
+def detections_from_outputs(
+    offsets: np.ndarray,
+    probs: np.ndarray,
+    defaults_cxcywh: np.ndarray,
+    post: PostProcess,
+    image_wh: tuple[int, int],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Boxes (N, 4) image px (clipped), scores (N,), class ids (N,) (0-based object classes)
+    from one image's offsets and class probabilities (`candidates_from_outputs`), then per-class
+    NMS and the max_detections best."""
+    b, s, c = candidates_from_outputs(offsets, probs, defaults_cxcywh, post, image_wh)
+    return nms_detections(b, s, c, post.nms_iou, post.max_detections)
 
 
 def fuse_decision(
-    offsets_a: np.ndarray, probs_a: np.ndarray, offsets_b: np.ndarray, probs_b: np.ndarray, weight_a: float
+    offsets_a: np.ndarray, probs_a: np.ndarray, offsets_b: np.ndarray, probs_b: np.ndarray, weight_a: float | np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Decision-level fusion (§4.1.2.1): per default box, the weighted average of the two
     networks' box offsets and of their class probabilities (weight_a for network a, 1 - weight_a
-    for b). Both networks must share the default boxes and the classes."""
+    for b). `weight_a` is one number, or one per object class (C,) (the class-specific relation
+    of §5.1.2, `semantics.fusion_weights`): then class c's probability and its own box offsets
+    (A, C, 4) use weight_a[c], the background column their mean. Both networks must share the
+    default boxes and the classes."""
     if np.shape(offsets_a) != np.shape(offsets_b) or np.shape(probs_a) != np.shape(probs_b):
         raise ValueError("decision-level fusion needs two networks with the same default boxes and classes")
-    wa, wb = float(weight_a), 1.0 - float(weight_a)
-    return wa * np.asarray(offsets_a) + wb * np.asarray(offsets_b), wa * np.asarray(probs_a) + wb * np.asarray(probs_b)
+    oa, ob, pa, pb = (np.asarray(x) for x in (offsets_a, offsets_b, probs_a, probs_b))
+    w = np.asarray(weight_a, np.float64)
+    if w.ndim == 0:
+        wa = float(w)
+        return wa * oa + (1.0 - wa) * ob, wa * pa + (1.0 - wa) * pb
+    if w.shape != (pa.shape[1] - 1,):
+        raise ValueError(f"{w.shape[0]} class weights for {pa.shape[1] - 1} classes")
+    w_cols = np.concatenate([[w.mean()], w])  # background, then the object classes
+    wo = w[None, :, None]
+    offsets = wo * oa[:, None, :] + (1.0 - wo) * ob[:, None, :]
+    return offsets.astype(np.float32), (w_cols * pa + (1.0 - w_cols) * pb).astype(np.float32)
 
 
 def fuse_detections(
     a: tuple[np.ndarray, np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray, np.ndarray], nms_iou: float, max_detections: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Detection-level fusion (§4.1.2.2): the union of both networks' (boxes, scores, class ids),
-    then per-class NMS over the union; the max_detections best, highest score first."""
+    """Detection-level fusion (§4.1.2.2): both networks' (boxes, scores, class ids) pooled into
+    one per-class NMS; the max_detections best, highest score first. The detector pools the
+    candidates before any NMS (`candidates_from_outputs`), so each box competes with both
+    networks' boxes at once (the thesis' single NMS over all boxes)."""
     boxes = np.concatenate([np.asarray(a[0], np.float32).reshape(-1, 4), np.asarray(b[0], np.float32).reshape(-1, 4)])
     scores = np.concatenate([np.asarray(a[1], np.float32), np.asarray(b[1], np.float32)])
     cls = np.concatenate([np.asarray(a[2], np.int64), np.asarray(b[2], np.int64)])
-    if len(scores) == 0:
-        return boxes, scores, cls
-    kept = batched_nms(boxes, scores, cls, nms_iou)[:max_detections]
-    return boxes[kept], scores[kept], cls[kept]
+    return nms_detections(boxes, scores, cls, nms_iou, max_detections)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -434,7 +474,8 @@ class SsdDetector:
 
 class FusedSsdDetector:
     """`--detector ssd:A,B`: two SSD networks fused at the decision or the detection level
-    (§4.1.2; `semantics.ssd_fusion`, `semantics.ssd_decision_weight` for network A)."""
+    (§4.1.2; `semantics.ssd_fusion`; decision: `semantics.ssd_decision_class_weights` per class
+    where learned, else `semantics.ssd_decision_weight` for network A)."""
 
     def __init__(self, weights_a: str | Path, weights_b: str | Path, config: SemanticsConfig, mode: str | None = None) -> None:
         if config.ssd_threads > 0:
@@ -449,9 +490,26 @@ class FusedSsdDetector:
         if self.mode == "decision" and self.a.meta.arch != self.b.meta.arch:
             raise InputError(self.b.path, f"architecture differs from {self.a.path}'s; decision-level fusion needs the same default boxes")
         self.class_names: tuple[str, ...] = self.a.meta.class_names
-        self.weight_a = config.ssd_decision_weight
+        self.weight_a: float | np.ndarray = config.ssd_decision_weight
+        self.class_weights_path: Path | None = None
         self.post = PostProcess.from_config(config)
         self.name = f"{self.mode}({ENCODING_NAMES[self.a.meta.encoding]}, {ENCODING_NAMES[self.b.meta.encoding]})"
+        if self.mode == "decision":
+            self._use_class_weights(config.ssd_decision_class_weights)
+
+    def _use_class_weights(self, setting: str) -> None:
+        """`semantics.ssd_decision_class_weights`: auto (the pair's file beside A's weights when
+        present), none, or a path; the file must have been learned for these two networks."""
+        from semantics.fusion_weights import default_path, fitting_class_weights
+
+        if setting == "none":
+            return
+        path = default_path(self.a.path, self.b.path) if setting == "auto" else Path(setting)
+        if setting == "auto" and not path.exists():
+            return
+        self.weight_a = fitting_class_weights(path, self.a.path, self.b.path, self.class_names)
+        self.class_weights_path = path
+        self.name = f"decision-learned({ENCODING_NAMES[self.a.meta.encoding]}, {ENCODING_NAMES[self.b.meta.encoding]})"
 
     def detect(self, rgb: np.ndarray, depth_m: np.ndarray, stamp_s: float) -> Detections:
         check_frame(rgb, depth_m)
@@ -462,9 +520,9 @@ class FusedSsdDetector:
             loc, p = fuse_decision(loc_a, p_a, loc_b, p_b, self.weight_a)
             b, s, c = detections_from_outputs(loc, p, self.a.defaults, self.post, wh)
         else:
-            da = detections_from_outputs(loc_a, p_a, self.a.defaults, self.post, wh)
-            db = detections_from_outputs(loc_b, p_b, self.b.defaults, self.post, wh)
-            b, s, c = fuse_detections(da, db, self.post.nms_iou, self.post.max_detections)
+            ca = candidates_from_outputs(loc_a, p_a, self.a.defaults, self.post, wh)
+            cb = candidates_from_outputs(loc_b, p_b, self.b.defaults, self.post, wh)
+            b, s, c = fuse_detections(ca, cb, self.post.nms_iou, self.post.max_detections)
         return Detections(np.asarray(b, np.float32).reshape(-1, 4), np.asarray(s, np.float32), np.asarray(c, np.int64), stamp_s)
 
 

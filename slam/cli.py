@@ -17,7 +17,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-ConfigOpt = typer.Option(None, "--config", "-c", help="YAML file(s) overriding config/default.yaml (a name such as 7scenes.yaml is looked up in config/).")
+ConfigOpt = typer.Option(None, "--config", "-c", help="YAML file(s) overriding config/default.yaml (a name such as 7scenes.yaml or thesis-mapping is looked up in config/).")
 FramesOpt = typer.Option(None, "--frames", help="Use frames A:B of the source only (Python slice rules: A included, B not, either may be empty or negative; stamps unchanged).")
 SetOpt = typer.Option(None, "--set", help="Override one key: section.key=value (repeatable).")
 
@@ -303,6 +303,22 @@ def train_detector(
     cfg = _config(config, set_)
     typer.echo(run_train_detector(data, out, encoding, cfg, arch=arch, epochs=epochs, seed=seed, threads=threads,
                                   max_minutes=max_minutes, init=init, overwrite=overwrite))
+
+
+@app.command("learn-fusion")
+def learn_fusion(
+    a: str = typer.Option(..., "--a", help="Network A: SSD weights path or shipped name (rgb, depth_jet, depth_overlay, rgbd_input_fusion)."),
+    b: str = typer.Option(..., "--b", help="Network B, same architecture and classes as A."),
+    data: List[Path] = typer.Option(..., "--data", help="Labelled validation folder (not a test house; repeatable)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="JSON to write (default: A_STEM+B_STEM.fusion.json beside A's weights, where ssd:A,B finds it)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+    config: Optional[List[Path]] = ConfigOpt,
+    set_: Optional[List[str]] = SetOpt,
+) -> None:
+    """Learn class-specific decision-level fusion weights of two SSDs on validation frames (thesis §4.1.2.1, docs/ssd.md)."""
+    from semantics.fusion_weights import run_learn_fusion
+
+    typer.echo(run_learn_fusion(a, b, data, out, _config(config, set_), overwrite))
 
 
 @app.command()

@@ -285,9 +285,12 @@ class SemanticsConfig(_Section):
     ssd_top_k: int = Field(200, ge=1, description="ssd detector: candidates per class before NMS, boxes")
     ssd_max_detections: int = Field(100, ge=1, description="ssd and frcnn detectors: detections per frame after NMS, boxes")
     ssd_fusion: Literal["detection", "decision"] = Field(
-        "detection", description="ssd:A,B fusion: NMS over both networks' boxes (detection) or weighted average per default box (decision), -"
+        "detection", description="ssd:A,B fusion: both networks' candidate boxes pooled into one NMS (detection) or weighted average per default box (decision), -"
     )
-    ssd_decision_weight: float = Field(0.5, ge=0, le=1, description="decision-level fusion: weight of network A (B gets 1 - this), -")
+    ssd_decision_weight: float = Field(0.5, ge=0, le=1, description="decision-level fusion: weight of network A (B gets 1 - this) where no class weights are used, -")
+    ssd_decision_class_weights: str = Field(
+        "auto", description="decision-level fusion: per-class weights of network A (`slam learn-fusion`'s JSON): auto (A_STEM+B_STEM.fusion.json beside A's weights when present), none (ssd_decision_weight for every class), or a path, -"
+    )
     ssd_input_width_px: int = Field(160, ge=32, description="train-detector: network input width (stored in the weights), px")
     ssd_input_height_px: int = Field(120, ge=32, description="train-detector: network input height (stored in the weights), px")
     ssd_train_epochs: int = Field(30, ge=1, description="train-detector: passes over the training frames, epochs")
@@ -886,6 +889,18 @@ def _validate(data: dict[str, Any], origin: str) -> SlamConfig:
         raise InputError(origin, problem) from None
 
 
+def config_file(name: str | Path) -> Path:
+    """A `--config` argument as a file: the path itself when it exists, else `config/NAME`, else
+    `config/NAME.yaml` (`--config 7scenes.yaml` and `--config thesis-mapping` find the files in config/)."""
+    path = Path(name)
+    if path.exists() or path.is_absolute():
+        return path
+    for candidate in (CONFIG_DIR / path, CONFIG_DIR / f"{path}.yaml"):
+        if candidate.is_file():
+            return candidate
+    return path
+
+
 def load_config(
     files: Iterable[str | Path] = (), overrides: Iterable[str] = (), *, use_default: bool = True
 ) -> SlamConfig:
@@ -894,9 +909,7 @@ def load_config(
     origin = str(DEFAULT_CONFIG)
     _validate(data, origin)
     for f in files:
-        path = Path(f)
-        if not path.exists() and not path.is_absolute() and (CONFIG_DIR / path).exists():
-            path = CONFIG_DIR / path  # `--config 7scenes.yaml` finds config/7scenes.yaml
+        path = config_file(f)
         data = _merge(data, _read_yaml(path))
         origin = str(path)
         _validate(data, origin)

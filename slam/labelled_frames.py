@@ -133,3 +133,16 @@ def read_labelled_folders(
     for p in paths:
         frames += read_labelled_folder(p, config, names, size_wh)
     return names, frames
+
+
+def ground_truth_detections(frames: Sequence[LabelledFrame], min_gt_px: float = 12.0) -> list:
+    """The frames' boxes as `Detections` (score 1) for `slam.evaluation.detections`, leaving out
+    boxes narrower or lower than `min_gt_px` (image px), as the detector benchmarks score them."""
+    from slam.types import Detections
+
+    out = []
+    for f in frames:
+        b = f.boxes_xyxy
+        big = ((b[:, 2] - b[:, 0]) >= min_gt_px) & ((b[:, 3] - b[:, 1]) >= min_gt_px)
+        out.append(Detections(b[big], np.ones(int(big.sum()), np.float32), f.class_ids[big], f.stamp_s))
+    return out

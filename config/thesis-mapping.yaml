@@ -1,0 +1,11 @@
+# The thesis' 3D semantic mapping setting (§5.2.3): the detector runs on keyframes only, and it is
+# SSD-RGB fused with SSD-D at the detection level (Table 5.3's best: both networks' boxes pooled
+# into one NMS); median-flow tracking still carries the boxes between keyframes.
+#   slam run --dataset SEQ --out OUT --config thesis-mapping
+# (or --config config/thesis-mapping.yaml); benchmarks/thesis_mapping.py runs it on the demo house.
+semantics:
+  detector: ssd:rgb,depth_jet
+  ssd_fusion: detection
+  detect_every_n_frames: 1000000   # no periodic detection: only on keyframes (and the first frame)
+semantic_stage:
+  detect_on_keyframes: true
