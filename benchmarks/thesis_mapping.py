@@ -2,14 +2,15 @@
 
     nice -n 5 python benchmarks/thesis_mapping.py [--out runs/bench-thesis-mapping] [--set section.key=value ...]
 
-`slam demo`'s sequence (generated once, reused; 360 frames, 640x480) run three times:
+`slam demo`'s sequence (generated once, reused; 360 frames, 640x480) run four times:
 
 - default: `slam demo`'s setting, `--detector ssd:rgb`, the detector every
   `semantics.detect_every_n_frames` (5) frames and on keyframes, median flow in between;
 - SSD-RGB on keyframes only: the preset's cadence with the default detector (separates the two
   changes);
 - thesis-mapping: `--config thesis-mapping` (config/thesis-mapping.yaml): SSD-RGB + SSD-D fused at
-  the detection level, on keyframes only.
+  the detection level, on keyframes only;
+- the same at the decision level with the shipped class weights (`--set semantics.ssd_fusion=decision`).
 
 Each is scored as `slam eval semantics` scores it: landmarks (precision, recall, median box-centre
 error, duplicates) and the semantic map's point class accuracy and mean IoU (with chair IoU, the
@@ -34,6 +35,7 @@ ROWS = (
     ("default (ssd:rgb, every 5 frames + keyframes)", [], ["semantics.detector=ssd:rgb"]),
     ("ssd:rgb, keyframes only", ["thesis-mapping"], ["semantics.detector=ssd:rgb"]),
     ("thesis-mapping (ssd:rgb,depth_jet detection fusion, keyframes only)", ["thesis-mapping"], []),
+    ("thesis-mapping with decision fusion (learned class weights)", ["thesis-mapping"], ["semantics.ssd_fusion=decision"]),
 )
 
 
