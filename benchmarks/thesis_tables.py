@@ -165,15 +165,20 @@ def timings(still: Still, n_frames: int, overrides: list[str]) -> list[tuple[str
 
 
 def tracking_results(args) -> dict:
+    """tracking_comparison.py's JSON (its own --json path left out of the command it records)."""
     if args.tracking_json:
-        return json.loads(Path(args.tracking_json).read_text())
+        doc = json.loads(Path(args.tracking_json).read_text())
+        doc["command"] = doc["command"].split(" --json")[0]
+        return doc
     import tracking_comparison
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "trk.json"
         tracking_comparison.main(["--video", args.video, "--detector", "frcnn:d", "--nms-before", "0.3,0.1,0.05", "--json", str(out)]
                                  + sum((["--set", s] for s in args.set), []))  # fmt: skip
-        return json.loads(out.read_text())
+        doc = json.loads(out.read_text())
+        doc["command"] = doc["command"].split(" --json")[0]
+        return doc
 
 
 def table_51(ev, classes) -> list[str]:
@@ -223,7 +228,8 @@ def table_52_54(ev) -> list[str]:
         out.append(f"| {level}{' (weight 0.5)' if level == 'decision' else ' (one NMS)'} | {nets} | {th:.2f} | {pct(e.mAP) if e else '-'} | {why} |")
         if level == "decision" and f"decision learned|{nets}" in ev:
             out.append(f"| decision (class weights learned on seeds 203, 204) | {nets} | {th:.2f} | {pct(ev[f'decision learned|{nets}'].mAP)} | |")
-    extra = [k for k in ev if "|" in k and not any(k in (f"{lv}{' 0.5' if lv == 'decision' else ''}|{n}", f"decision learned|{n}") for lv, n in T53)]
+    shown = {f"{lv}{' 0.5' if lv == 'decision' else ''}|{n}" for lv, n in T53} | {f"decision learned|{n}" for lv, n in T53 if lv == "decision"}
+    extra = [k for k in ev if "|" in k and k not in shown]
     for k in extra:
         level, nets = k.split("|")
         label = {"decision 0.5": "decision (weight 0.5)", "decision learned": "decision (class weights learned on seeds 203, 204)",

@@ -316,7 +316,7 @@ def learn_fusion(
     set_: Optional[List[str]] = SetOpt,
 ) -> None:
     """Learn class-specific decision-level fusion weights of two SSDs on validation frames (thesis §4.1.2.1, docs/ssd.md)."""
-    from semantics.fusion_weights import run_learn_fusion
+    from slam.learn_fusion import run_learn_fusion
 
     typer.echo(run_learn_fusion(a, b, data, out, _config(config, set_), overwrite))
 

@@ -16,7 +16,6 @@ from semantics.fusion_weights import (
     choose_class_weights,
     default_path,
     file_sha256,
-    learn_fusion_weights,
     load_fusion_weights,
     save_fusion_weights,
 )
@@ -30,6 +29,7 @@ from semantics.ssd import (
     fuse_detections,
     nms_detections,
 )
+from slam.learn_fusion import learn_fusion_weights
 from tests.conftest import run_slam, small_synth_config
 
 RGB, DEPTH, OVERLAY = (WEIGHTS_DIR / f"ssd_{e}.pt" for e in ("rgb", "depth_jet", "depth_overlay"))
