@@ -10,11 +10,12 @@ Parts (`--parts`, default all):
   localised in it, speed against `slam run` of session 2; a different house (seed 1) localised in
   the same map (nothing may be localised).
 - `sessions`: sessions 1 and 2 (with `--moved`) merged by `slam run --map` with the shipped SSD
-  detector: landmark precision / recall against session 2's objects.json, duplicates, the moved
-  objects' landmarks.
+  detector (`--sessions-detector`; `gt`: each session's ground-truth boxes as a file detector, the
+  session logic measured without the detector's misses): landmark precision / recall against
+  session 2's objects.json, duplicates, the moved objects' landmarks.
 
 Every run is detector-free except `sessions`. Prints the CPU model beside the figures.
-Usage: python benchmarks/localisation.py [--out DIR] [--parts 7scenes,synth,sessions] [--moved 3]
+Usage: python benchmarks/localisation.py [--out DIR] [--parts 7scenes,synth,sessions] [--moved 3] [--sessions-detector ssd:rgb|gt|SPEC]
 """
 from __future__ import annotations
 
@@ -94,17 +95,31 @@ def part_synth(out: Path) -> list[dict]:
             localisation_row("synth other house (seed 1) in session 1", out / "s1_map", out / "other_loc", {})]
 
 
-def part_sessions(out: Path, moved: int) -> list[dict]:
+def _session_detector(seq: Path, detector: str) -> str:
+    """`--detector` of a session's run: the spec itself, or for `gt` the sequence's own
+    ground-truth boxes as a file detector (the session logic measured without the detector)."""
+    if detector != "gt":
+        return detector
+    from slam.config import load_config
+    from slam.synth.detections import write_ground_truth_detections
+
+    path = write_ground_truth_detections(seq, seq.parent / f"{seq.name}_gt_boxes.json", load_config().semantics.classes)
+    return f"file:{path}"
+
+
+def part_sessions(out: Path, moved: int, detector: str) -> list[dict]:
     s1, s2 = out / "s1", out / f"s2_moved{moved}"
     if not (s1 / "rgb.txt").exists():
         slam("synth", "--out", s1, "--overwrite")
     if not (s2 / "rgb.txt").exists():
         slam("synth", "--out", s2, "--session", "2", "--moved", moved, "--overwrite")
-    slam("run", "--dataset", s1, "--detector", "ssd:rgb", "--out", out / "m1", "--overwrite")
-    slam("run", "--map", out / "m1", "--dataset", s2, "--detector", "ssd:rgb", "--out", out / "m12", "--overwrite")
-    _, text = slam("eval", "semantics", out / "m12", "--gt", s2)
-    r = report(out / "m12")
-    return [{"case": f"sessions 1+2 (moved {moved})", "prior_map": r["prior_map"], "eval_semantics": text}]
+    tag = detector.replace(":", "_")
+    m1, m12 = out / f"m1_{tag}", out / f"m12_{tag}"
+    slam("run", "--dataset", s1, "--detector", _session_detector(s1, detector), "--out", m1, "--overwrite")
+    slam("run", "--map", m1, "--dataset", s2, "--detector", _session_detector(s2, detector), "--out", m12, "--overwrite")
+    _, text = slam("eval", "semantics", m12, "--gt", s2)
+    r = report(m12)
+    return [{"case": f"sessions 1+2 (moved {moved}, detector {detector})", "prior_map": r["prior_map"], "eval_semantics": text}]
 
 
 def main() -> None:
@@ -112,6 +127,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "bench_localisation")
     ap.add_argument("--parts", default="7scenes,synth,sessions")
     ap.add_argument("--moved", type=int, default=3)
+    ap.add_argument("--sessions-detector", default="ssd:rgb", help="detector of the sessions part: a --detector spec, or gt (the generator's boxes)")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     print(f"CPU: {cpu_model()}")
@@ -122,7 +138,7 @@ def main() -> None:
     if "synth" in parts:
         rows += part_synth(a.out)
     if "sessions" in parts:
-        rows += part_sessions(a.out, a.moved)
+        rows += part_sessions(a.out, a.moved, a.sessions_detector)
     for row in rows:
         print(json.dumps(row))
 

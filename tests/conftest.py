@@ -117,17 +117,9 @@ def small_synth(tmp_path_factory) -> Path:
 
 
 def gt_detections(seq: Path, out: Path, min_visible: float = 0.3, classes=None) -> Path:
-    """The synthetic sequence's ground-truth boxes (boxes.json) of the project's classes as a
-    `file:` detector's detections (semantics/file_detector.py), score 0.9, boxes at least
-    `min_visible` visible (of `classes` when given)."""
-    import json
-
+    """The synthetic sequence's ground-truth boxes of the project's classes (of `classes` when
+    given) as a `file:` detector's detections (slam/synth/detections.py)."""
     from slam.config import load_config
+    from slam.synth.detections import write_ground_truth_detections
 
-    classes = set(classes or load_config().semantics.classes)  # the project's (file detector) classes by default
-    doc = json.loads((Path(seq) / "boxes.json").read_text())
-    frames = [{"stamp_s": f["stamp_s"], "boxes": [{"xyxy": b["box_xyxy"], "score": 0.9, "class": b["class"]}
-                                                for b in f["boxes"] if b["visible_fraction"] >= min_visible and b["class"] in classes]}
-              for f in doc["frames"]]
-    out.write_text(json.dumps({"frames": frames}))
-    return out
+    return write_ground_truth_detections(seq, out, classes or load_config().semantics.classes, min_visible)
