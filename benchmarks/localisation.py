@@ -95,16 +95,18 @@ def part_synth(out: Path) -> list[dict]:
             localisation_row("synth other house (seed 1) in session 1", out / "s1_map", out / "other_loc", {})]
 
 
-def _session_detector(seq: Path, detector: str) -> str:
-    """`--detector` of a session's run: the spec itself, or for `gt` the sequence's own
-    ground-truth boxes as a file detector (the session logic measured without the detector)."""
+def _session_detector(seq: Path, detector: str) -> list[str]:
+    """The `--detector` arguments of a session's run: the spec itself, or for `gt` the sequence's
+    own ground-truth boxes of the shipped SSD's classes as a file detector, with those classes
+    (the session logic measured without the detector's misses, on the same classes)."""
     if detector != "gt":
-        return detector
-    from slam.config import load_config
+        return ["--detector", detector]
+    from semantics.ssd import load_weights, resolve_weights
     from slam.synth.detections import write_ground_truth_detections
 
-    path = write_ground_truth_detections(seq, seq.parent / f"{seq.name}_gt_boxes.json", load_config().semantics.classes)
-    return f"file:{path}"
+    classes = [c for c in load_weights(resolve_weights("rgb"))[1].class_names if c != "background"]
+    path = write_ground_truth_detections(seq, seq.parent / f"{seq.name}_gt_boxes.json", classes)
+    return ["--detector", f"file:{path}", "--set", f"semantics.classes=[{', '.join(classes)}]"]
 
 
 def part_sessions(out: Path, moved: int, detector: str) -> list[dict]:
@@ -115,8 +117,8 @@ def part_sessions(out: Path, moved: int, detector: str) -> list[dict]:
         slam("synth", "--out", s2, "--session", "2", "--moved", moved, "--overwrite")
     tag = detector.replace(":", "_")
     m1, m12 = out / f"m1_{tag}", out / f"m12_{tag}"
-    slam("run", "--dataset", s1, "--detector", _session_detector(s1, detector), "--out", m1, "--overwrite")
-    slam("run", "--map", m1, "--dataset", s2, "--detector", _session_detector(s2, detector), "--out", m12, "--overwrite")
+    slam("run", "--dataset", s1, *_session_detector(s1, detector), "--out", m1, "--overwrite")
+    slam("run", "--map", m1, "--dataset", s2, *_session_detector(s2, detector), "--out", m12, "--overwrite")
     _, text = slam("eval", "semantics", m12, "--gt", s2)
     r = report(m12)
     return [{"case": f"sessions 1+2 (moved {moved}, detector {detector})", "prior_map": r["prior_map"], "eval_semantics": text}]
