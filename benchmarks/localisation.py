@@ -102,11 +102,13 @@ def _session_detector(seq: Path, detector: str) -> list[str]:
     if detector != "gt":
         return ["--detector", detector]
     from semantics.ssd import load_weights, resolve_weights
+    from slam.config import load_config
     from slam.synth.detections import write_ground_truth_detections
 
-    classes = [c for c in load_weights(resolve_weights("rgb"))[1].class_names if c != "background"]
-    path = write_ground_truth_detections(seq, seq.parent / f"{seq.name}_gt_boxes.json", classes)
-    return ["--detector", f"file:{path}", "--set", f"semantics.classes=[{', '.join(classes)}]"]
+    ssd = [c for c in load_weights(resolve_weights("rgb"))[1].class_names if c != "background"]
+    path = write_ground_truth_detections(seq, seq.parent / f"{seq.name}_gt_boxes.json", ssd)
+    project = list(load_config().semantics.classes)  # kept: the COCO class map names them
+    return ["--detector", f"file:{path}", "--set", f"semantics.classes=[{', '.join(project + [c for c in ssd if c not in project])}]"]
 
 
 def part_sessions(out: Path, moved: int, detector: str) -> list[dict]:
