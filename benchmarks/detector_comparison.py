@@ -65,6 +65,21 @@ def wh_text(frames) -> str:
     return ", ".join(sorted({f"{f.rgb.shape[1]}x{f.rgb.shape[0]}" for f in frames}))
 
 
+def detect_times_ms(det, frames: list, warmup: int = 3) -> tuple[float, float]:
+    """(median wall ms, median CPU ms of this process) of `det.detect` per (rgb, depth) frame, on
+    one torch thread, after `warmup` untimed frames."""
+    torch.set_num_threads(1)
+    for rgb, depth in frames[:warmup]:
+        det.detect(rgb, depth, 0.0)
+    wall, cpu = [], []
+    for rgb, depth in frames:
+        t0, c0 = time.perf_counter(), time.process_time()
+        det.detect(rgb, depth, 0.0)
+        wall.append((time.perf_counter() - t0) * 1000.0)
+        cpu.append((time.process_time() - c0) * 1000.0)
+    return float(np.median(wall)), float(np.median(cpu))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--test", action="append", required=True, help="held-out labelled folder (repeatable)")
@@ -136,17 +151,8 @@ def main() -> None:
         over = [f"semantics.ssd_fusion={level}"] if level != "single" else []
         full = spec if spec.startswith("frcnn:") else f"ssd:{','.join(str(wdir / f'ssd_{e}.pt') for e in spec.split(','))}"
         det = make_detector(full, load_config([], args.set + over).semantics)
-        torch.set_num_threads(1)
-        for rgb, depth in timing[:3]:
-            det.detect(rgb, depth, 0.0)
-        ts, cs = [], []
-        for rgb, depth in timing:
-            t0, c0 = time.perf_counter(), time.process_time()
-            det.detect(rgb, depth, 0.0)
-            ts.append((time.perf_counter() - t0) * 1000.0)
-            cs.append((time.process_time() - c0) * 1000.0)
-        times_ms[label + level] = float(np.median(ts))
-        cpu_ms[label + level] = float(np.median(cs))  # this process's CPU time: robust to other load on the machine
+        # CPU time is this process's: robust to other load on the machine
+        times_ms[label + level], cpu_ms[label + level] = detect_times_ms(det, timing)
 
     present = [c for c in classes if any(r[3].per_class[c].n_ground_truth for r in rows[:1])]
     print(f"\nmAP (VOC {s.eval_ap_method}, IoU {s.eval_iou_threshold}) on {len(frames)} frames; ms per {args.timing_size} keyframe on 1 core\n")

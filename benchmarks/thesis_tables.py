@@ -37,6 +37,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from compare import cpu_model  # noqa: E402
+from detector_comparison import detect_times_ms  # noqa: E402
 from semantics.detector import make_detector  # noqa: E402
 from semantics.frcnn import ARCH_NAMES, ARCHS, FrcnnDetector  # noqa: E402
 from semantics.fusion_weights import default_path, fitting_class_weights  # noqa: E402
@@ -151,16 +152,7 @@ def timings(still: Still, n_frames: int, overrides: list[str]) -> list[tuple[str
     out = []
     for label, spec, over in specs:
         det = make_detector(spec, load_config([], overrides + over).semantics)
-        torch.set_num_threads(1)
-        for rgb, depth in frames[:3]:
-            det.detect(rgb, depth, 0.0)
-        ts, cs = [], []
-        for rgb, depth in frames:
-            t0, c0 = time.perf_counter(), time.process_time()
-            det.detect(rgb, depth, 0.0)
-            ts.append(1000 * (time.perf_counter() - t0))
-            cs.append(1000 * (time.process_time() - c0))
-        out.append((label, float(np.median(ts)), float(np.median(cs))))
+        out.append((label, *detect_times_ms(det, frames)))
     return out
 
 
