@@ -212,6 +212,26 @@ covisibility:
   min_sigma_rot_rad: 0.002   # floor of an edge's rotation sigma, rad
   min_sigma_trans_m: 0.003   # floor of an edge's translation sigma, m
 
+# Dense refinement (frontend/dense.py): each new keyframe aligned with its recent predecessors by
+# Open3D's RGB-D odometry (hybrid photometric + depth term, image pyramid), from the sparse pose;
+# a result that agrees with it replaces the sparse relative pose in the pose graph (docs/dense.md).
+dense:
+  enabled: true              # align each new keyframe densely with its recent predecessors
+  neighbours: 2              # earlier keyframes each new keyframe is aligned with (the odometry predecessor first), count
+  refine_frames: false       # also align every tracked frame with its keyframe (one alignment per frame)
+  scale: 0.5                 # image scale of the alignment (0.5: 320x240 from 640x480), ratio
+  iterations_per_level: [5, 5, 5]  # Gauss-Newton iterations per pyramid level, coarsest first, count
+  max_depth_spread_m: 0.05   # a downsampled depth pixel is dropped when its source depths spread (std) more than this (a depth edge), m
+  depth_diff_max_m: 0.03     # largest depth difference of a correspondence, m
+  min_depth_m: 0.3           # depth below this is ignored, m
+  max_depth_m: 4.0           # depth beyond this is ignored, m
+  min_correspondence_fraction: 0.2  # refuse an alignment with fewer pixels in correspondence, fraction of the image
+  max_correction_m: 0.03     # refuse an alignment moving the sparse estimate farther than this, m
+  max_correction_deg: 1.5    # refuse an alignment turning the sparse estimate more than this, deg
+  point_sigma_m: 0.01        # per-pixel sigma scaling Open3D's information matrix into edge sigmas, m
+  min_sigma_rot_rad: 0.0005  # floor of a dense edge's rotation sigma, rad
+  min_sigma_trans_m: 0.001   # floor of a dense edge's translation sigma, m
+
 # The final bundle adjustment (frontend/tracks.py, backend/graph.py): the keyframe pairs joined in
 # the graph are matched again, matches that agree with the graph's poses form point tracks, and
 # keyframe poses and track points are optimised together with the pose graph once at the end.

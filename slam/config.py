@@ -618,6 +618,27 @@ class CovisibilityConfig(_Section):
     min_sigma_trans_m: float = Field(0.003, gt=0.0, description="floor of an edge's translation sigma, m")
 
 
+class DenseConfig(_Section):
+    """Dense refinement (frontend.dense): Open3D's hybrid photometric + depth RGB-D odometry on
+    an image pyramid, from the sparse estimate, for keyframe edges and optionally every frame."""
+
+    enabled: bool = Field(True, description="align each new keyframe densely with its recent predecessors")
+    neighbours: int = Field(2, ge=1, description="earlier keyframes each new keyframe is aligned with (the odometry predecessor first), count")
+    refine_frames: bool = Field(False, description="also align every tracked frame with its keyframe (costs one alignment per frame)")
+    scale: float = Field(0.5, gt=0.0, le=1.0, description="image scale of the alignment (0.5: 320x240 from 640x480), ratio")
+    iterations_per_level: list[int] = Field([5, 5, 5], min_length=1, description="Gauss-Newton iterations per pyramid level, coarsest first, count")
+    max_depth_spread_m: float = Field(0.05, gt=0.0, description="a downsampled depth pixel is dropped when its source pixels' depths spread (std) more than this (a depth edge), m")
+    depth_diff_max_m: float = Field(0.03, gt=0.0, description="largest depth difference of a correspondence, m")
+    min_depth_m: float = Field(0.3, ge=0.0, description="depth below this is ignored, m")
+    max_depth_m: float = Field(4.0, gt=0.0, description="depth beyond this is ignored, m")
+    min_correspondence_fraction: float = Field(0.2, ge=0.0, le=1.0, description="refuse an alignment with fewer pixels in correspondence, fraction of the image")
+    max_correction_m: float = Field(0.03, gt=0.0, description="refuse an alignment moving the sparse estimate farther than this, m")
+    max_correction_deg: float = Field(1.5, gt=0.0, description="refuse an alignment turning the sparse estimate more than this, deg")
+    point_sigma_m: float = Field(0.01, gt=0.0, description="per-pixel sigma scaling Open3D's information matrix into edge sigmas, m")
+    min_sigma_rot_rad: float = Field(0.0005, gt=0.0, description="floor of a dense edge's rotation sigma, rad")
+    min_sigma_trans_m: float = Field(0.001, gt=0.0, description="floor of a dense edge's translation sigma, m")
+
+
 class BundleConfig(_Section):
     """The final bundle adjustment: keyframe poses and the world points of ORB tracks across
     keyframes, jointly with the pose graph (frontend.tracks, backend.graph)."""
@@ -811,6 +832,7 @@ class SlamConfig(_Section):
     relocalisation: RelocalisationConfig = RelocalisationConfig()
     localize: LocalizeConfig = LocalizeConfig()
     covisibility: CovisibilityConfig = CovisibilityConfig()
+    dense: DenseConfig = DenseConfig()
     bundle: BundleConfig = BundleConfig()
     backend: BackendConfig = BackendConfig()
     evaluation: EvaluationConfig = EvaluationConfig()

@@ -6,7 +6,7 @@ import time
 from contextlib import contextmanager
 from typing import Iterator
 
-STAGES = ("decode", "features", "odometry", "semantics", "backend", "loops", "output")
+STAGES = ("decode", "features", "odometry", "dense", "semantics", "backend", "loops", "output")
 
 
 class StageClock:

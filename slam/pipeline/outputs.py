@@ -143,6 +143,14 @@ def odometry_section(st: Stages) -> dict:
     }
 
 
+def dense_section(st: Stages) -> dict:
+    """report.json's `dense`: keyframe pairs aligned and believed, extra edges, frames refined, refusals by reason."""
+    if st.dense is None:
+        return {"enabled": False}
+    return {"enabled": True, **st.dense.stats, "refused": dict(st.dense.stats["refused"]), "extra_edges": st.dense_edges,
+            "ms": round(1000 * st.clock.seconds.get("dense", 0.0), 1)}
+
+
 def build_report(st: Stages, stopped: dict, sections: dict, timing: dict, attempt: _Attempts) -> dict:
     """report.json (its schema: README "What a run writes"). `sections`: bundle_adjustment,
     semantics, tracking, keyframes, frames_with_pose, groundtruth_frames; `timing`: seconds and cpu_seconds of the run."""
@@ -159,9 +167,10 @@ def build_report(st: Stages, stopped: dict, sections: dict, timing: dict, attemp
         "tracking": sections["tracking"],
         "covisibility": {
             "attempts": st.covisibility.attempts,
-            "edges": graph.num_extra_edges - records.reuse_edges,
+            "edges": graph.num_extra_edges - records.reuse_edges - st.dense_edges,
             "failures": dict(st.covisibility.failures),
         },
+        "dense": dense_section(st),
         "bundle_adjustment": sections["bundle_adjustment"],
         "loops": st.closer.report(),
         "graph_error": attempt("graph error", graph.total_error),

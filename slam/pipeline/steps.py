@@ -21,6 +21,7 @@ import numpy as np
 # (benchmarks/long_run.py)
 import backend.graph  # noqa: F401
 import frontend.covisibility  # noqa: F401
+import frontend.dense  # noqa: F401
 import frontend.features  # noqa: F401
 import frontend.loops  # noqa: F401
 import frontend.odometry  # noqa: F401
@@ -40,6 +41,7 @@ from slam.types import CameraIntrinsics
 if TYPE_CHECKING:
     from backend.graph import PoseGraph
     from frontend.covisibility import CovisibilityEdges
+    from frontend.dense import DenseAligner
     from frontend.features import FeatureExtractor
     from frontend.loops import LoopDetector
     from frontend.odometry import VisualOdometry
@@ -71,6 +73,8 @@ class Stages:
     records: RunRecords
     recording: RerunLogger | None  # --rerun / --rerun-spawn
     prior: dict | None = None  # the saved map this session extends (report.json prior_map), slam/pipeline/prior_map.py
+    dense: DenseAligner | None = None  # dense refinement (dense.enabled), frontend/dense.py
+    dense_edges: int = 0  # extra graph edges from dense alignment with older keyframes
 
     @classmethod
     def build(cls, source: Source, config: SlamConfig, semantics: SemanticStage, recording: RerunLogger | None = None) -> "Stages":
@@ -96,10 +100,16 @@ class Stages:
             after_correction=[("semantics", semantics.on_optimised)],
             on_decided=None if recording is None else (lambda r, stamp_s: record_loop(recording, r, stamp_s, graph)),
         )
+        dense = None
+        if config.dense.enabled:
+            from frontend.dense import DenseAligner
+
+            dense = DenseAligner(config.dense, colour, camera)
         return cls(
             config, source, colour, FeatureExtractor(config.features, camera), odometry, detector,
             CovisibilityEdges(config.covisibility, colour), graph, reuse, InputMonitor(config.input_checks),
             TrackingLoss(config.relocalisation, odometry, detector, graph), semantics, closer, clock, records, recording,
+            dense=dense,
         )
 
 
@@ -141,10 +151,67 @@ def keyframe(st: Stages, kf, track, edge) -> None:
             guess, lost_from, max_offset_m = start["guess"], start["lost_from"], start["max_offset_m"]
         else:
             guess = np.eye(4)
+    dense_more = []
+    if st.dense is not None:
+        with st.clock("dense"):
+            edge, dense_more = dense_keyframe_edges(st, kf, edge)
+    with st.clock("backend"):
         graph.add_keyframe(kf.kf_id, guess, edge, new_segment=new_segment, lost_from=lost_from, max_offset_m=max_offset_m)
+        if dense_more:
+            n = graph.add_edges(dense_more)
+            st.dense_edges += n
         st.records.add_keyframe(kf.kf_id, kf.frame_index, kf.stamp_s)
         window_poses = {k: graph.pose(k) for k in (*st.covisibility.recent_kf_ids, kf.kf_id) if graph.has_keyframe(k)}
         graph.add_edges(st.covisibility.process(kf, window_poses))
+
+
+def dense_keyframe_edges(st: Stages, kf, edge):
+    """Dense alignment of keyframe `kf` with the kept earlier keyframes (frontend/dense.py), each
+    started from the graph's relative pose through the odometry `edge`: the believed alignment
+    with the edge's own keyframe replaces the edge's relative pose and sigmas; those with older
+    keyframes become extra edges. Returns (edge, extra edges)."""
+    from dataclasses import replace
+
+    from frontend.dense import dense_edge
+    from slam.se3 import invert
+
+    guesses = {}
+    if edge is not None and st.graph.has_keyframe(edge.from_kf):
+        T_world_new = st.graph.pose(edge.from_kf) @ edge.T_from_to
+        for k in st.dense.neighbour_ids():
+            if k == edge.from_kf:
+                guesses[k] = np.asarray(edge.T_from_to)
+            elif st.graph.has_keyframe(k):
+                guesses[k] = invert(st.graph.pose(k)) @ T_world_new
+    if st.dense.config.neighbours < len(guesses):  # the odometry predecessor and the latest others
+        keep = [edge.from_kf] + [k for k in reversed(list(guesses)) if k != edge.from_kf][: st.dense.config.neighbours - 1]
+        guesses = {k: guesses[k] for k in keep}
+    results = st.dense.keyframe_edges(kf.kf_id, kf.frame_index, guesses)
+    more = []
+    for k, r in results.items():
+        if not r.ok:
+            continue
+        if k == edge.from_kf:
+            edge = replace(edge, T_from_to=r.T_target_source.copy(), sigmas=r.sigmas.copy())
+        else:
+            more.append(dense_edge(k, kf.kf_id, r))
+    return edge, more
+
+
+def dense_frame(st: Stages, frame, track) -> None:
+    """`dense.refine_frames`: the frame's record gets its densely refined pose in its keyframe."""
+    from dataclasses import replace
+
+    rec = st.records.frames[-1]
+    if rec.T_kf_cam is None or rec.frame_index != frame.index:
+        return
+    if any(kf.frame_index == frame.index for kf in track.new_keyframes):
+        return
+    with st.clock("dense"):
+        img = st.dense.frame_image(frame.index)
+        r = st.dense.refine_frame(rec.kf_id, img, rec.T_kf_cam) if img is not None else None
+    if r is not None and r.ok:
+        st.records.frames[-1] = replace(rec, T_kf_cam=r.T_target_source.copy())
 
 
 def reuse_edge(st: Stages, track) -> None:
@@ -160,6 +227,8 @@ def reuse_edge(st: Stages, track) -> None:
 def process_frame(st: Stages, frame, check) -> None:
     """One frame through every step; its `FrameRecord` is written once it is tracked."""
     track = tracking(st, frame, check)
+    if st.dense is not None:
+        st.dense.remember_frame(frame.index, frame.rgb, frame.depth_m)
     with st.clock("semantics"):
         tracked = st.semantics.on_frame(frame, [kf.frame_index for kf in track.new_keyframes])
     st.records.frames.append(FrameRecord(int(frame.index), frame.stamp_s, track.kf_id, track.T_kf_cam, track.method))
@@ -172,6 +241,8 @@ def process_frame(st: Stages, frame, check) -> None:
             st.recording.log_keyframe(kf.kf_id, kf.stamp_s, st.graph.pose(kf.kf_id))
         st.closer.on_keyframe(kf, frame.stamp_s)
     reuse_edge(st, track)
+    if st.dense is not None and st.config.dense.refine_frames:
+        dense_frame(st, frame, track)
     if st.recording is not None and track.T_kf_cam is not None:
         record_frame(st.recording, frame, tracked, st.graph.pose(track.kf_id) @ track.T_kf_cam)
 

@@ -1,0 +1,199 @@
+"""Dense refinement of relative poses: every pixel with depth, not only ORB keypoints.
+
+Open3D's RGB-D odometry (`open3d.pipelines.odometry.compute_rgbd_odometry`, the hybrid
+photometric + depth term, coarse-to-fine on an image pyramid) aligns a new keyframe with each of
+its recent predecessors, started from the sparse (PnP) estimate, and optionally every tracked
+frame with its keyframe. A result is believed only when it agrees with the sparse estimate (its
+correction stays under `max_correction_m` / `max_correction_deg`) and enough pixels found a
+correspondence (`min_correspondence_fraction`); the pipeline then uses it instead of the sparse
+relative pose (slam/pipeline/steps.py). Depth not registered to the colour camera (7-Scenes) is
+first resampled onto the colour camera's pixel grid (zero baseline, as `frontend.features.lift_to_3d`).
+
+Images are kept at `scale` of the source resolution, for a window of the last
+`neighbours` keyframes only, so memory does not grow with the map.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from slam.config import DenseConfig
+from slam.se3 import invert, rotation_angle_rad
+from slam.types import CameraIntrinsics, OdometryEdge
+
+
+@dataclass(frozen=True)
+class DenseResult:
+    """One dense alignment: `T_target_source` (4x4, m) when `ok`, the correction it makes to the
+    guess (m, deg), the fraction of the source's pixels with a correspondence, the 6 sigmas
+    (rad x3, m x3) for the pose graph and why it was refused when not `ok`."""
+
+    ok: bool
+    T_target_source: np.ndarray
+    correction_m: float
+    correction_deg: float
+    correspondence_fraction: float
+    sigmas: np.ndarray
+    reason: str = ""
+
+
+def scaled_camera(camera: CameraIntrinsics, scale: float) -> CameraIntrinsics:
+    """`camera` for images resized by `scale` (pixel centres kept: u' = (u + 0.5) s - 0.5)."""
+    w, h = int(round(camera.width * scale)), int(round(camera.height * scale))
+    return CameraIntrinsics(camera.fx * scale, camera.fy * scale, (camera.cx + 0.5) * scale - 0.5,
+                            (camera.cy + 0.5) * scale - 0.5, w, h)
+
+
+def depth_on_colour_grid(depth_m: np.ndarray, depth_camera: CameraIntrinsics, colour: CameraIntrinsics) -> np.ndarray:
+    """Depth image (m) resampled onto the colour camera's pixel grid, nearest neighbour: each
+    colour pixel reads the depth where its ray meets the depth image (zero baseline)."""
+    if depth_camera == colour:
+        return depth_m
+    u = (np.arange(colour.width, dtype=np.float32) - colour.cx) / colour.fx * depth_camera.fx + depth_camera.cx
+    v = (np.arange(colour.height, dtype=np.float32) - colour.cy) / colour.fy * depth_camera.fy + depth_camera.cy
+    map_u, map_v = np.meshgrid(u, v)
+    return cv2.remap(depth_m.astype(np.float32), map_u, map_v, cv2.INTER_NEAREST, borderValue=0.0)
+
+
+def downsample_depth(depth_m: np.ndarray, width: int, height: int, max_spread_m: float) -> np.ndarray:
+    """Depth (m, 0 = none) resized to width x height by area averaging, as the colour is (so
+    both keep the same pixel centres; nearest-neighbour depth would sit half a source pixel off):
+    a target pixel keeps the mean of its source pixels when all have depth and their standard
+    deviation is under `max_spread_m` (not across a depth edge), else 0."""
+    d = np.asarray(depth_m, np.float32)
+    area = lambda x: cv2.resize(x, (width, height), interpolation=cv2.INTER_AREA)  # noqa: E731
+    valid, mean, mean_sq = area((d > 0).astype(np.float32)), area(d), area(d * d)
+    mu = mean / np.maximum(valid, 1e-6)
+    spread = np.sqrt(np.maximum(mean_sq / np.maximum(valid, 1e-6) - mu * mu, 0.0))
+    return np.where((valid > 0.999) & (spread < max_spread_m), mu, 0.0).astype(np.float32)
+
+
+class DenseAligner:
+    """Dense relative poses of keyframes and frames (see the module docstring)."""
+
+    def __init__(self, config: DenseConfig, colour: CameraIntrinsics, depth_camera: CameraIntrinsics | None = None) -> None:
+        import open3d as o3d
+
+        self.o3d = o3d
+        self.config = config
+        self.colour = colour
+        self.depth_camera = depth_camera or colour
+        self.camera = scaled_camera(colour, config.scale)
+        c = self.camera
+        self._intrinsic = o3d.camera.PinholeCameraIntrinsic(c.width, c.height, c.fx, c.fy, c.cx, c.cy)
+        self._option = o3d.pipelines.odometry.OdometryOption(
+            iteration_number_per_pyramid_level=o3d.utility.IntVector(config.iterations_per_level),
+            depth_diff_max=config.depth_diff_max_m, depth_min=config.min_depth_m, depth_max=config.max_depth_m,
+        )
+        self._jacobian = o3d.pipelines.odometry.RGBDOdometryJacobianFromHybridTerm()
+        self._keyframes: OrderedDict[int, object] = OrderedDict()  # kf_id -> RGBD image, the last `neighbours`
+        self._recent: OrderedDict[int, object] = OrderedDict()  # frame index -> RGBD image, the last two frames
+        self.stats = {"keyframe_pairs": 0, "keyframe_pairs_used": 0, "frames": 0, "frames_used": 0, "refused": {}}
+
+    def image(self, rgb: np.ndarray, depth_m: np.ndarray):
+        """The Open3D RGB-D image of a frame at `scale` (grey intensity, depth in m on the colour grid)."""
+        c = self.camera
+        depth = depth_on_colour_grid(np.asarray(depth_m, np.float32), self.depth_camera, self.colour)
+        if self.config.scale != 1.0:
+            rgb = cv2.resize(rgb, (c.width, c.height), interpolation=cv2.INTER_AREA)
+            depth = downsample_depth(depth, c.width, c.height, self.config.max_depth_spread_m)
+        o3d = self.o3d
+        return o3d.geometry.RGBDImage.create_from_color_and_depth(
+            o3d.geometry.Image(np.ascontiguousarray(rgb)), o3d.geometry.Image(np.ascontiguousarray(depth, np.float32)),
+            depth_scale=1.0, depth_trunc=self.config.max_depth_m, convert_rgb_to_intensity=True,
+        )
+
+    def align(self, source, target, T_target_source_guess: np.ndarray) -> DenseResult:
+        """Dense alignment of RGB-D image `source` to `target` from the guess; gated (module docstring)."""
+        c = self.config
+        guess = np.asarray(T_target_source_guess, np.float64)
+        ok, T, info = self.o3d.pipelines.odometry.compute_rgbd_odometry(
+            source, target, self._intrinsic, guess, self._jacobian, self._option)
+        T, info = np.asarray(T), np.asarray(info)
+        correction = invert(guess) @ T
+        corr_m, corr_deg = float(np.linalg.norm(correction[:3, 3])), float(np.degrees(rotation_angle_rad(correction)))
+        fraction = float(info[5, 5]) / float(self.camera.width * self.camera.height) if ok else 0.0
+        reason = ""
+        if not ok:
+            reason = "open3d"
+        elif fraction < c.min_correspondence_fraction:
+            reason = "correspondences"
+        elif corr_m > c.max_correction_m or corr_deg > c.max_correction_deg:
+            reason = "correction"
+        sigmas = self._sigmas(info) if not reason else np.zeros(6)
+        if reason:
+            self.stats["refused"][reason] = self.stats["refused"].get(reason, 0) + 1
+        return DenseResult(not reason, T if not reason else guess, corr_m, corr_deg, fraction, sigmas, reason)
+
+    def _sigmas(self, info: np.ndarray) -> np.ndarray:
+        """Pose-graph sigmas (rad x3, m x3) from Open3D's information matrix (point-to-point,
+        unit weights, rotation first as GTSAM's Pose3): sqrt(diag(info^-1)) x `point_sigma_m`,
+        floored at `min_sigma_rot_rad` / `min_sigma_trans_m`."""
+        c = self.config
+        try:
+            s = np.sqrt(np.clip(np.diag(np.linalg.inv(info)), 0.0, None)) * c.point_sigma_m
+        except np.linalg.LinAlgError:
+            s = np.zeros(6)
+        return np.maximum(s, np.array([c.min_sigma_rot_rad] * 3 + [c.min_sigma_trans_m] * 3))
+
+    # --- the pipeline's use --------------------------------------------------------------------
+
+    def remember_frame(self, frame_index: int, rgb: np.ndarray, depth_m: np.ndarray) -> None:
+        """Keep the frame just tracked (a keyframe is this frame or the one before); its RGB-D
+        image is made only when an alignment needs it (`frame_image`)."""
+        self._recent[int(frame_index)] = [rgb, depth_m, None]
+        while len(self._recent) > 2:
+            self._recent.popitem(last=False)
+
+    def frame_image(self, frame_index: int):
+        """The RGB-D image of a remembered frame (None: not among the last two)."""
+        entry = self._recent.get(int(frame_index))
+        if entry is None:
+            return None
+        if entry[2] is None:
+            entry[2] = self.image(entry[0], entry[1])
+        return entry[2]
+
+    def keyframe_edges(self, kf_id: int, frame_index: int, guesses: dict[int, np.ndarray]) -> dict[int, DenseResult]:
+        """Align keyframe `kf_id` (made from frame `frame_index`, remembered) with every kept
+        earlier keyframe that `guesses` gives a `T_earlier_new` guess for; then keep it. Returns
+        the results by earlier keyframe id (refused ones included)."""
+        img = self.frame_image(frame_index)
+        if img is None:
+            return {}
+        out = {}
+        for k, guess in guesses.items():
+            target = self._keyframes.get(int(k))
+            if target is None:
+                continue
+            r = self.align(img, target, guess)
+            self.stats["keyframe_pairs"] += 1
+            self.stats["keyframe_pairs_used"] += int(r.ok)
+            out[int(k)] = r
+        self._keyframes[int(kf_id)] = img
+        while len(self._keyframes) > max(1, self.config.neighbours):
+            self._keyframes.popitem(last=False)
+        return out
+
+    def neighbour_ids(self) -> list[int]:
+        """The keyframes kept for alignment, oldest first."""
+        return list(self._keyframes)
+
+    def refine_frame(self, kf_id: int, frame_img, T_kf_cam: np.ndarray) -> DenseResult | None:
+        """A tracked frame's pose in its keyframe, refined densely (None: keyframe not kept)."""
+        target = self._keyframes.get(int(kf_id))
+        if target is None:
+            return None
+        r = self.align(frame_img, target, T_kf_cam)
+        self.stats["frames"] += 1
+        self.stats["frames_used"] += int(r.ok)
+        return r
+
+
+def dense_edge(from_kf: int, to_kf: int, result: DenseResult) -> OdometryEdge:
+    """The pose-graph edge of a believed keyframe alignment (source `to_kf`, target `from_kf`)."""
+    return OdometryEdge(int(from_kf), int(to_kf), result.T_target_source.copy(), result.sigmas.copy())
