@@ -1,0 +1,109 @@
+"""Dense refinement (frontend/dense.py) on a small real synthetic sequence: the refined relative
+poses are closer to ground truth than the sparse (PnP) ones, and a far-off guess is refused."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from slam.se3 import exp, invert, rotation_angle_rad
+
+from .conftest import small_synth_config
+
+
+@pytest.fixture(scope="module")
+def walk(tmp_path_factory):
+    """12 frames of the default walk at 320x240, with their ground-truth poses."""
+    from slam.config import load_config
+    from slam.sources import open_dataset
+    from slam.synth import write_sequence
+    from slam.trajectory import read_tum
+
+    out = tmp_path_factory.mktemp("dense") / "seq"
+    write_sequence(out, small_synth_config(frames=12))
+    frames = list(open_dataset(out, load_config()))
+    gt = read_tum(out / "groundtruth.tum")
+    return frames, list(gt.T_world_cam)
+
+
+def _aligner(frames, **overrides):
+    from frontend.dense import DenseAligner
+    from slam.config import load_config
+
+    cfg = load_config().dense.model_copy(update=overrides)
+    return DenseAligner(cfg, frames[0].camera)
+
+
+def _error_cm(T_est, T_gt):
+    E = invert(T_gt) @ T_est
+    return 100 * float(np.linalg.norm(E[:3, 3])), float(np.degrees(rotation_angle_rad(E)))
+
+
+def test_dense_frames_closer_to_ground_truth_than_sparse(walk):
+    """The real ORB + PnP odometry tracks frames 1-11 against keyframe 0 (or later keyframes);
+    every dense refinement of a frame's pose in its keyframe beats the sparse pose, and on
+    average by more than 3x."""
+    from frontend.features import FeatureExtractor
+    from frontend.odometry import VisualOdometry
+    from slam.config import load_config
+
+    frames, gt = walk
+    cfg = load_config()
+    cam = frames[0].camera
+    extractor = FeatureExtractor(cfg.features, cam)
+    odometry = VisualOdometry(cfg.odometry, cfg.keyframes, cam, depth_camera=cam, depth_noise=cfg.depth_noise)
+    dense = _aligner(frames, scale=1.0)
+    kf_frame, sparse_cm, dense_cm = {}, [], []
+    for f in frames:
+        dense.remember_frame(f.index, f.rgb, f.depth_m)
+        track = odometry.track(f, extractor.extract(f.rgb, f.depth_m))
+        for kf in track.new_keyframes:
+            kf_frame[kf.kf_id] = kf.frame_index
+            dense.keyframe_edges(kf.kf_id, kf.frame_index, {})
+        if track.T_kf_cam is None or kf_frame.get(track.kf_id) == f.index:
+            continue
+        T_gt = invert(gt[kf_frame[track.kf_id]]) @ gt[f.index]
+        r = dense.refine_frame(track.kf_id, dense.frame_image(f.index), track.T_kf_cam)
+        assert r is not None and r.ok, r
+        sparse_cm.append(_error_cm(track.T_kf_cam, T_gt)[0])
+        dense_cm.append(_error_cm(r.T_target_source, T_gt)[0])
+    assert len(dense_cm) >= 8
+    sparse_cm, dense_cm = np.array(sparse_cm), np.array(dense_cm)
+    assert np.all(dense_cm <= sparse_cm + 0.02), (sparse_cm, dense_cm)
+    assert dense_cm.mean() * 3 < sparse_cm.mean(), (sparse_cm, dense_cm)
+    assert dense_cm.max() < 0.2  # cm
+
+
+def test_dense_keyframe_pair_recovers_perturbed_guess_and_refuses_a_far_one(walk):
+    """Frames 0 and 6 as keyframes: from a guess 1.5 cm and 0.5 deg off the ground truth the
+    alignment returns it within 1 mm; a guess 12 cm off is not believed (the gate: a correction over dense.max_correction_m)."""
+    frames, gt = walk
+    dense = _aligner(frames, scale=1.0)
+    for i in (0, 6):
+        dense.remember_frame(i, frames[i].rgb, frames[i].depth_m)
+    dense.keyframe_edges(0, 0, {})
+    T_gt = invert(gt[0]) @ gt[6]
+    near = T_gt @ exp(np.array([0.005, -0.006, 0.004, 0.009, -0.008, 0.009]))
+    res = dense.keyframe_edges(1, 6, {0: near})
+    assert res[0].ok
+    t_cm, r_deg = _error_cm(res[0].T_target_source, T_gt)
+    assert t_cm < 0.1 and r_deg < 0.05, (t_cm, r_deg)
+    assert np.all(res[0].sigmas > 0)
+    far = T_gt @ exp(np.array([0.0, 0.0, 0.0, 0.12, 0.0, 0.0]))
+    r = dense.align(dense.frame_image(6), dense._keyframes[0], far)
+    assert not r.ok and r.reason in ("correction", "correspondences", "open3d")
+    np.testing.assert_allclose(r.T_target_source, far)  # the guess is kept
+
+
+def test_downsampled_depth_keeps_pixel_centres():
+    """A depth ramp downsampled by 2 equals the ramp at the 2x2 blocks' centres (area mean, not
+    the top-left pixel), and a block across a depth edge is dropped."""
+    from frontend.dense import downsample_depth
+
+    u = np.arange(64, dtype=np.float32)
+    ramp = np.tile(1.0 + 0.01 * u, (48, 1))
+    small = downsample_depth(ramp, 32, 24, 0.05)
+    np.testing.assert_allclose(small[0], 1.0 + 0.01 * (2 * np.arange(32) + 0.5), atol=1e-5)
+    step = ramp.copy()
+    step[:, 33:] += 1.0
+    assert downsample_depth(step, 32, 24, 0.05)[0, 16] == 0.0
