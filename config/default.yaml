@@ -217,10 +217,12 @@ covisibility:
 # a result that agrees with it replaces the sparse relative pose in the pose graph (docs/dense.md).
 dense:
   enabled: true              # align each new keyframe densely with its recent predecessors
+  unregistered_depth: false  # align also where depth is not registered to colour (7-Scenes: follows the depth camera, SfM ATE 1.10 -> 3.86 cm)
   neighbours: 2              # earlier keyframes each new keyframe is aligned with (the odometry predecessor first), count
   refine_frames: false       # also align every tracked frame with its keyframe (one alignment per frame)
   scale: 0.5                 # image scale of the alignment (0.5: 320x240 from 640x480), ratio
-  iterations_per_level: [5, 5, 5]  # Gauss-Newton iterations per pyramid level, coarsest first, count
+  iterations_per_level: [3, 3]  # keyframe alignment: Gauss-Newton iterations per pyramid level, coarsest first (its length: the levels), count
+  frame_iterations_per_level: [3]  # frame alignment (refine_frames): iterations per pyramid level, coarsest first, count
   max_depth_spread_m: 0.05   # a downsampled depth pixel is dropped when its source depths spread (std) more than this (a depth edge), m
   depth_diff_max_m: 0.03     # largest depth difference of a correspondence, m
   min_depth_m: 0.3           # depth below this is ignored, m

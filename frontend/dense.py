@@ -85,10 +85,12 @@ class DenseAligner:
         self.camera = scaled_camera(colour, config.scale)
         c = self.camera
         self._intrinsic = o3d.camera.PinholeCameraIntrinsic(c.width, c.height, c.fx, c.fy, c.cx, c.cy)
-        self._option = o3d.pipelines.odometry.OdometryOption(
-            iteration_number_per_pyramid_level=o3d.utility.IntVector(config.iterations_per_level),
+        options = lambda iterations: o3d.pipelines.odometry.OdometryOption(  # noqa: E731
+            iteration_number_per_pyramid_level=o3d.utility.IntVector(iterations),
             depth_diff_max=config.depth_diff_max_m, depth_min=config.min_depth_m, depth_max=config.max_depth_m,
         )
+        self._option = options(config.iterations_per_level)
+        self._frame_option = options(config.frame_iterations_per_level)
         self._jacobian = o3d.pipelines.odometry.RGBDOdometryJacobianFromHybridTerm()
         self._keyframes: OrderedDict[int, object] = OrderedDict()  # kf_id -> RGBD image, the last `neighbours`
         self._recent: OrderedDict[int, object] = OrderedDict()  # frame index -> RGBD image, the last two frames
@@ -107,12 +109,13 @@ class DenseAligner:
             depth_scale=1.0, depth_trunc=self.config.max_depth_m, convert_rgb_to_intensity=True,
         )
 
-    def align(self, source, target, T_target_source_guess: np.ndarray) -> DenseResult:
-        """Dense alignment of RGB-D image `source` to `target` from the guess; gated (module docstring)."""
+    def align(self, source, target, T_target_source_guess: np.ndarray, frame: bool = False) -> DenseResult:
+        """Dense alignment of RGB-D image `source` to `target` from the guess, with the keyframe
+        (or, `frame`, the frame) iterations; gated (module docstring)."""
         c = self.config
         guess = np.asarray(T_target_source_guess, np.float64)
         ok, T, info = self.o3d.pipelines.odometry.compute_rgbd_odometry(
-            source, target, self._intrinsic, guess, self._jacobian, self._option)
+            source, target, self._intrinsic, guess, self._jacobian, self._frame_option if frame else self._option)
         T, info = np.asarray(T), np.asarray(info)
         correction = invert(guess) @ T
         corr_m, corr_deg = float(np.linalg.norm(correction[:3, 3])), float(np.degrees(rotation_angle_rad(correction)))
@@ -188,7 +191,7 @@ class DenseAligner:
         target = self._keyframes.get(int(kf_id))
         if target is None:
             return None
-        r = self.align(frame_img, target, T_kf_cam)
+        r = self.align(frame_img, target, T_kf_cam, frame=True)
         self.stats["frames"] += 1
         self.stats["frames_used"] += int(r.ok)
         return r

@@ -623,10 +623,12 @@ class DenseConfig(_Section):
     an image pyramid, from the sparse estimate, for keyframe edges and optionally every frame."""
 
     enabled: bool = Field(True, description="align each new keyframe densely with its recent predecessors")
+    unregistered_depth: bool = Field(False, description="align also where depth is not registered to colour (7-Scenes: the hybrid term then follows the depth camera, 1.10 -> 3.86 cm against the colour SfM reference)")
     neighbours: int = Field(2, ge=1, description="earlier keyframes each new keyframe is aligned with (the odometry predecessor first), count")
     refine_frames: bool = Field(False, description="also align every tracked frame with its keyframe (costs one alignment per frame)")
     scale: float = Field(0.5, gt=0.0, le=1.0, description="image scale of the alignment (0.5: 320x240 from 640x480), ratio")
-    iterations_per_level: list[int] = Field([5, 5, 5], min_length=1, description="Gauss-Newton iterations per pyramid level, coarsest first, count")
+    iterations_per_level: list[int] = Field([3, 3], min_length=1, description="keyframe alignment: Gauss-Newton iterations per pyramid level, coarsest first (its length: the levels), count")
+    frame_iterations_per_level: list[int] = Field([3], min_length=1, description="frame alignment (refine_frames): iterations per pyramid level, coarsest first, count")
     max_depth_spread_m: float = Field(0.05, gt=0.0, description="a downsampled depth pixel is dropped when its source pixels' depths spread (std) more than this (a depth edge), m")
     depth_diff_max_m: float = Field(0.03, gt=0.0, description="largest depth difference of a correspondence, m")
     min_depth_m: float = Field(0.3, ge=0.0, description="depth below this is ignored, m")

@@ -101,7 +101,7 @@ class Stages:
             on_decided=None if recording is None else (lambda r, stamp_s: record_loop(recording, r, stamp_s, graph)),
         )
         dense = None
-        if config.dense.enabled:
+        if config.dense.enabled and (source.depth_registered or config.dense.unregistered_depth):
             from frontend.dense import DenseAligner
 
             dense = DenseAligner(config.dense, colour, camera)
