@@ -221,7 +221,7 @@ dense:
   neighbours: 2              # earlier keyframes each new keyframe is aligned with (the odometry predecessor first), count
   refine_frames: false       # also align every tracked frame with its keyframe (one alignment per frame)
   scale: 0.5                 # image scale of the alignment (0.5: 320x240 from 640x480), ratio
-  iterations_per_level: [3, 3]  # keyframe alignment: Gauss-Newton iterations per pyramid level, coarsest first (its length: the levels), count
+  iterations_per_level: [5, 3, 3]  # keyframe alignment: Gauss-Newton iterations per pyramid level, coarsest first (its length: the levels), count
   frame_iterations_per_level: [3]  # frame alignment (refine_frames): iterations per pyramid level, coarsest first, count
   max_depth_spread_m: 0.05   # a downsampled depth pixel is dropped when its source depths spread (std) more than this (a depth edge), m
   depth_diff_max_m: 0.03     # largest depth difference of a correspondence, m
@@ -230,6 +230,8 @@ dense:
   min_correspondence_fraction: 0.2  # refuse an alignment with fewer pixels in correspondence, fraction of the image
   max_correction_m: 0.03     # refuse an alignment moving the sparse estimate farther than this, m
   max_correction_deg: 1.5    # refuse an alignment turning the sparse estimate more than this, deg
+  max_final_step_m: 0.002    # refuse a keyframe alignment that one more pass moves farther than this (not converged), m
+  max_final_step_deg: 0.05   # refuse a keyframe alignment that one more pass turns more than this (not converged), deg
   point_sigma_m: 0.01        # per-pixel sigma scaling Open3D's information matrix into edge sigmas, m
   min_sigma_rot_rad: 0.0005  # floor of a dense edge's rotation sigma, rad
   min_sigma_trans_m: 0.001   # floor of a dense edge's translation sigma, m

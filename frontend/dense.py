@@ -127,10 +127,24 @@ class DenseAligner:
             reason = "correspondences"
         elif corr_m > c.max_correction_m or corr_deg > c.max_correction_deg:
             reason = "correction"
+        elif not frame and not self._converged(source, target, T):
+            reason = "not converged"
         sigmas = self._sigmas(info) if not reason else np.zeros(6)
         if reason:
             self.stats["refused"][reason] = self.stats["refused"].get(reason, 0) + 1
         return DenseResult(not reason, T if not reason else guess, corr_m, corr_deg, fraction, sigmas, reason)
+
+    def _converged(self, source, target, T_target_source: np.ndarray) -> bool:
+        """Whether a keyframe alignment had converged: one more pass from its result (the frame
+        iterations, finest level first) moves it by at most `max_final_step_m` and
+        `max_final_step_deg` (an alignment stopped short of a far optimum still moves)."""
+        c = self.config
+        ok, T, _ = self.o3d.pipelines.odometry.compute_rgbd_odometry(
+            source, target, self._intrinsic, T_target_source, self._jacobian, self._frame_option)
+        if not ok:
+            return False
+        step = invert(T_target_source) @ np.asarray(T)
+        return bool(np.linalg.norm(step[:3, 3]) <= c.max_final_step_m and np.degrees(rotation_angle_rad(step)) <= c.max_final_step_deg)
 
     def _sigmas(self, info: np.ndarray) -> np.ndarray:
         """Pose-graph sigmas (rad x3, m x3) from Open3D's information matrix (point-to-point,

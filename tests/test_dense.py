@@ -91,7 +91,7 @@ def test_dense_keyframe_pair_recovers_perturbed_guess_and_refuses_a_far_one(walk
     assert np.all(res[0].sigmas > 0)
     far = T_gt @ exp(np.array([0.0, 0.0, 0.0, 0.12, 0.0, 0.0]))
     r = dense.align(dense.frame_image(6), dense._keyframes[0], far)
-    assert not r.ok and r.reason in ("correction", "correspondences", "open3d")
+    assert not r.ok and r.reason in ("correction", "not converged", "correspondences", "open3d"), r
     np.testing.assert_allclose(r.T_target_source, far)  # the guess is kept
 
 

@@ -62,7 +62,7 @@ def _check_outputs(out: Path, reason: str) -> dict:
     assert 0 < n < FRAMES
     assert stopped["frame_index"] == n - 1  # 7-Scenes frames are indexed from 0, none skipped
     assert stopped["stamp_s"] == pytest.approx((n - 1) / 30.0, abs=1e-6)
-    assert stopped["stage"] in ("decode", "features", "odometry", "semantics", "backend", "loops")
+    assert stopped["stage"] in ("decode", "features", "odometry", "dense", "semantics", "backend", "loops")
     est = read_tum(out / "trajectory.tum")
     assert len(est) == n
     assert np.allclose(est.stamps_s, np.arange(n) / 30.0, atol=1e-6)
