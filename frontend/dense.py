@@ -127,7 +127,7 @@ class DenseAligner:
             reason = "correspondences"
         elif corr_m > c.max_correction_m or corr_deg > c.max_correction_deg:
             reason = "correction"
-        elif not frame and not self._converged(source, target, T):
+        elif not frame and c.convergence_check and not self._converged(source, target, T):
             reason = "not converged"
         sigmas = self._sigmas(info) if not reason else np.zeros(6)
         if reason:

@@ -636,6 +636,7 @@ class DenseConfig(_Section):
     min_correspondence_fraction: float = Field(0.2, ge=0.0, le=1.0, description="refuse an alignment with fewer pixels in correspondence, fraction of the image")
     max_correction_m: float = Field(0.03, gt=0.0, description="refuse an alignment moving the sparse estimate farther than this, m")
     max_correction_deg: float = Field(1.5, gt=0.0, description="refuse an alignment turning the sparse estimate more than this, deg")
+    convergence_check: bool = Field(False, description="run one more pass after each keyframe alignment and refuse it when that still moves it (max_final_step_m/deg); about 130 ms of CPU more per keyframe")
     max_final_step_m: float = Field(0.002, gt=0.0, description="refuse a keyframe alignment that one more pass moves farther than this (not converged), m")
     max_final_step_deg: float = Field(0.05, gt=0.0, description="refuse a keyframe alignment that one more pass turns more than this (not converged), deg")
     point_sigma_m: float = Field(0.01, gt=0.0, description="per-pixel sigma scaling Open3D's information matrix into edge sigmas, m")
