@@ -183,9 +183,6 @@ def dense_keyframe_edges(st: Stages, kf, edge):
                 guesses[k] = np.asarray(edge.T_from_to)
             elif st.graph.has_keyframe(k):
                 guesses[k] = invert(st.graph.pose(k)) @ T_world_new
-    if st.dense.config.neighbours < len(guesses):  # the odometry predecessor and the latest others
-        keep = [edge.from_kf] + [k for k in reversed(list(guesses)) if k != edge.from_kf][: st.dense.config.neighbours - 1]
-        guesses = {k: guesses[k] for k in keep}
     results = st.dense.keyframe_edges(kf.kf_id, kf.frame_index, guesses)
     more = []
     for k, r in results.items():
