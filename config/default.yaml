@@ -218,7 +218,7 @@ covisibility:
 dense:
   enabled: true              # align each new keyframe densely with its recent predecessors
   unregistered_depth: false  # align also where depth is not registered to colour (7-Scenes: follows the depth camera, SfM ATE 1.10 -> 3.86 cm)
-  neighbours: 1              # last keyframes kept and aligned with each new keyframe (1: its odometry predecessor; 2: the same ATE on the synthetic walks at twice the cost), count
+  neighbours: 2              # last keyframes kept and aligned with each new keyframe (the predecessor; the older one bridges a refused edge: seed-1 keyframe ATE 0.30 cm with 1, 0.11 with 2), count
   refine_frames: false       # also align every tracked frame with its keyframe (one alignment per frame)
   scale: 0.5                 # image scale of the alignment (0.5: 320x240 from 640x480), ratio
   iterations_per_level: [5, 3, 3]  # keyframe alignment: Gauss-Newton iterations per pyramid level, coarsest first (its length: the levels), count

@@ -624,7 +624,7 @@ class DenseConfig(_Section):
 
     enabled: bool = Field(True, description="align each new keyframe densely with its recent predecessors")
     unregistered_depth: bool = Field(False, description="align also where depth is not registered to colour (7-Scenes: the hybrid term then follows the depth camera, 1.10 -> 3.86 cm against the colour SfM reference)")
-    neighbours: int = Field(1, ge=1, description="last keyframes kept and aligned with each new keyframe (1: its odometry predecessor; more add extra edges), count")
+    neighbours: int = Field(2, ge=1, description="last keyframes kept and aligned with each new keyframe (the odometry predecessor; each older one adds an edge), count")
     refine_frames: bool = Field(False, description="also align every tracked frame with its keyframe (costs one alignment per frame)")
     scale: float = Field(0.5, gt=0.0, le=1.0, description="image scale of the alignment (0.5: 320x240 from 640x480), ratio")
     iterations_per_level: list[int] = Field([5, 3, 3], min_length=1, description="keyframe alignment: Gauss-Newton iterations per pyramid level, coarsest first (its length: the levels), count")
