@@ -107,3 +107,40 @@ def test_downsampled_depth_keeps_pixel_centres():
     step = ramp.copy()
     step[:, 33:] += 1.0
     assert downsample_depth(step, 32, 24, 0.05)[0, 16] == 0.0
+
+
+def test_slam_run_with_dense_refinement_is_closer_to_ground_truth(tmp_path):
+    """`slam run` on 40 frames of the walk at 320x240: with dense keyframes and frames aligned at
+    full resolution (the default's 320x240 pixels for 640x480 input) and the gate widened to
+    8 cm / 3 deg (the sparse keyframe edges of these small images are 2.6-4.7 cm off, which the
+    default 3 cm gate refuses to correct), every keyframe pair and frame is aligned and believed
+    (report.json `dense`) and the trajectory's ATE is under a fifth of the sparse run's
+    (measured: 2.01 -> 0.06 cm)."""
+    import json
+
+    from slam.evaluation.trajectory import evaluate_trajectory
+    from slam.synth import write_sequence
+    from slam.trajectory import read_tum
+
+    from .conftest import run_slam
+
+    seq = tmp_path / "seq"
+    write_sequence(seq, small_synth_config(frames=40))
+    ate = {}
+    for name, sets in (("sparse", ["dense.enabled=false"]), ("dense", ["dense.refine_frames=true", "dense.scale=1.0",
+                                                                     "dense.max_correction_m=0.08", "dense.max_correction_deg=3"])):
+        out = tmp_path / name
+        args = ["run", "--dataset", seq, "--out", out, "--detector", "none", "--set", "bundle.enabled=false"]
+        res = run_slam(*args, *(x for s in sets for x in ("--set", s)))
+        assert res.returncode == 0, res.stderr
+        m = evaluate_trajectory(read_tum(out / "trajectory.tum"), read_tum(out / "groundtruth.tum"))
+        ate[name] = m.ate_rmse_m
+        report = json.loads((out / "report.json").read_text())
+        if name == "dense":
+            d = report["dense"]
+            assert d["enabled"] and d["keyframe_pairs"] >= 3 and d["keyframe_pairs_used"] == d["keyframe_pairs"], d
+            assert d["frames_used"] >= 30 and d["extra_edges"] >= 1, d
+            assert report["stage_ms"]["dense"] > 0
+        else:
+            assert report["dense"] == {"enabled": False}
+    assert ate["dense"] < 0.2 * ate["sparse"], ate
