@@ -228,8 +228,8 @@ dense:
   min_depth_m: 0.3           # depth below this is ignored, m
   max_depth_m: 4.0           # depth beyond this is ignored, m
   min_correspondence_fraction: 0.2  # refuse an alignment with fewer pixels in correspondence, fraction of the image
-  max_correction_m: 0.03     # refuse an alignment moving the sparse estimate farther than this, m
-  max_correction_deg: 1.5    # refuse an alignment turning the sparse estimate more than this, deg
+  max_correction_m: 0.08     # refuse an alignment moving the sparse estimate farther than this (3 cm refused true corrections of 3-4 cm sparse errors), m
+  max_correction_deg: 3.0    # refuse an alignment turning the sparse estimate more than this, deg
   convergence_check: false   # one more pass after each keyframe alignment; refuse it when that still moves it (+130 ms CPU per keyframe; refused none on the synthetic walks)
   max_final_step_m: 0.002    # refuse a keyframe alignment that one more pass moves farther than this (not converged), m
   max_final_step_deg: 0.05   # refuse a keyframe alignment that one more pass turns more than this (not converged), deg
