@@ -13,7 +13,7 @@ source:
   sevenscenes_fps: 30.0      # 7-Scenes folders have no stamps: frame i is at i / fps, s
   sevenscenes_depth_focal_px: null   # 7-Scenes depth camera's focal length (fx = fy); null = camera-intrinsics.txt's, px
   sevenscenes_colour_focal_px: null  # 7-Scenes colour camera's focal length (fx = fy, same principal point); null = the depth camera's, px
-  prefetch_frames: 4         # frames decoded ahead by a background thread (0 = in the main loop), frames
+  prefetch_frames: 4         # frames decoded (and their ORB features extracted) ahead by a background thread (0 = in the main loop), frames
 
 # Fallback intrinsics, used only when the source carries none (no CameraInfo, no
 # camera-intrinsics.txt). null = none; a source without intrinsics is then an error.
@@ -166,6 +166,7 @@ localize:
   max_relocalisation_jump_m: 0.5 # a global relocalisation while odometry carries a map pose counts within this distance of it, m
   anchor_window: 10          # an odometry chain's place in the map: the mean of its last this many map verifications, count
   map_candidates: 2          # nearest map keyframes a localised frame is verified against (by projection from its predicted pose), count
+  local_map_keyframes: 4     # ... first against the points of this many nearest map keyframes together (a local map; 1 = off), count
   map_radius_m: 1.5          # a map keyframe is a candidate within this distance of the predicted camera position, m
   map_max_angle_deg: 60.0    # ... and with its optical axis within this angle of the predicted one, deg
   confirm: true              # a global relocalisation counts once the next frame verifies against the map too
@@ -329,8 +330,9 @@ semantics:
   ssd_threads: 1                 # ssd and frcnn detectors: torch threads when built (0 = torch default), threads
   ssd_top_k: 200                 # ssd detector: candidates per class before NMS, boxes
   ssd_max_detections: 100        # ssd and frcnn detectors: detections per frame after NMS, boxes
-  ssd_fusion: detection          # ssd:A,B fusion: detection (NMS over the union) | decision (average per default box)
+  ssd_fusion: detection          # ssd:A,B fusion: detection (one NMS over both networks' boxes) | decision (average per default box)
   ssd_decision_weight: 0.5       # decision-level fusion: weight of network A, [0, 1]
+  ssd_decision_class_weights: auto  # decision-level fusion: per-class weights of A: auto (A+B.fusion.json beside A) | none | PATH
   ssd_input_width_px: 160        # train-detector: network input width (frames are resized to it), px
   ssd_input_height_px: 120       # train-detector: network input height, px
   ssd_train_epochs: 30           # train-detector: passes over the training frames, epochs
@@ -482,6 +484,7 @@ batch:
   cpus_per_run: 1.0          # Ray CPUs each run reserves (--cpus-per-run): at most C / this runs at once on a node of C CPUs, CPUs
   max_retries: 3             # a run whose worker process dies is started again this many times (Ray max_retries), count
   reuse_workers: true        # a Ray worker runs one sequence after another (imports paid once; peak memory reset per run); false: a fresh process each
+  worker_niceness: 0         # niceness of the local Ray instance's workers (Ray's default 15 yields the CPU to every other process); a cluster keeps its own, nice value
   stop_wait_s: 600.0         # after Ctrl-C, how long running runs may take to write their partial outputs, s
 
 # Baselines of benchmarks/baselines.py, tuned for indoor range.

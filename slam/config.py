@@ -76,7 +76,7 @@ class SourceConfig(_Section):
         None, gt=0, description="7-Scenes: the colour camera's focal length (fx = fy, the depth camera's principal point, zero baseline), px; null = the depth camera's (features.colour_focal_scale then applies)"
     )
     prefetch_frames: int = Field(
-        4, ge=0, le=64, description="frames decoded ahead by a background thread (0 = in the main loop), frames"
+        4, ge=0, le=64, description="frames decoded, and their ORB features extracted, ahead by a background thread (0 = in the main loop), frames"
     )
 
 
@@ -285,9 +285,12 @@ class SemanticsConfig(_Section):
     ssd_top_k: int = Field(200, ge=1, description="ssd detector: candidates per class before NMS, boxes")
     ssd_max_detections: int = Field(100, ge=1, description="ssd and frcnn detectors: detections per frame after NMS, boxes")
     ssd_fusion: Literal["detection", "decision"] = Field(
-        "detection", description="ssd:A,B fusion: NMS over both networks' boxes (detection) or weighted average per default box (decision), -"
+        "detection", description="ssd:A,B fusion: both networks' candidate boxes pooled into one NMS (detection) or weighted average per default box (decision), -"
     )
-    ssd_decision_weight: float = Field(0.5, ge=0, le=1, description="decision-level fusion: weight of network A (B gets 1 - this), -")
+    ssd_decision_weight: float = Field(0.5, ge=0, le=1, description="decision-level fusion: weight of network A (B gets 1 - this) where no class weights are used, -")
+    ssd_decision_class_weights: str = Field(
+        "auto", description="decision-level fusion: per-class weights of network A (`slam learn-fusion`'s JSON): auto (A_STEM+B_STEM.fusion.json beside A's weights when present), none (ssd_decision_weight for every class), or a path, -"
+    )
     ssd_input_width_px: int = Field(160, ge=32, description="train-detector: network input width (stored in the weights), px")
     ssd_input_height_px: int = Field(120, ge=32, description="train-detector: network input height (stored in the weights), px")
     ssd_train_epochs: int = Field(30, ge=1, description="train-detector: passes over the training frames, epochs")
@@ -510,6 +513,7 @@ class LocalizeConfig(_Section):
     max_relocalisation_jump_m: float = Field(0.5, gt=0.0, description="a global relocalisation while the odometry carries a map pose counts only within this distance of it (else it is a new proposal to confirm), m")
     anchor_window: int = Field(10, ge=1, description="an odometry chain's place in the map is the mean of its last this many map verifications (1 = the last alone), count")
     map_candidates: int = Field(2, ge=1, description="nearest map keyframes a localised frame is verified against, by projection from its predicted pose, until one passes, count")
+    local_map_keyframes: int = Field(4, ge=1, description="a localised frame is first registered to the points of this many nearest map keyframes together (a local map; 1 = off), then to single keyframes, count")
     map_radius_m: float = Field(1.5, gt=0.0, description="a map keyframe is a candidate when its position lies this close to the predicted camera position, m")
     map_max_angle_deg: float = Field(60.0, gt=0.0, le=180.0, description="... and its optical axis within this angle of the predicted one, deg")
     confirm: bool = Field(True, description="a global relocalisation counts only once the next frame, predicted from it by the odometry, verifies against the map too (else the first verification counts)")
@@ -743,6 +747,7 @@ class BatchConfig(_Section):
     max_retries: int = Field(3, ge=0, description="a run whose worker process dies is started again this many times (Ray max_retries), count")
     stop_wait_s: float = Field(600.0, ge=0, description="after Ctrl-C, how long the running runs may take to write their partial outputs before the summary is written without them, s")
     reuse_workers: bool = Field(True, description="a Ray worker process runs one sequence after another (the imports paid once per worker; each run's peak memory is its own: the process's peak is reset at its start); false: a fresh process per sequence")
+    worker_niceness: int = Field(0, ge=-20, le=19, description="niceness of the worker processes of the local Ray instance `slam batch` starts (Ray's own default, 15, lets any other process on the machine take the CPU first, which slows a batch run against a `slam run` beside it); a cluster joined with --address keeps its own (`RAY_worker_niceness` at `ray start`), nice value")
 
 
 class BenchmarksConfig(_Section):
@@ -913,6 +918,18 @@ def _validate(data: dict[str, Any], origin: str) -> SlamConfig:
         raise InputError(origin, problem) from None
 
 
+def config_file(name: str | Path) -> Path:
+    """A `--config` argument as a file: the path itself when it exists, else `config/NAME`, else
+    `config/NAME.yaml` (`--config 7scenes.yaml` and `--config thesis-mapping` find the files in config/)."""
+    path = Path(name)
+    if path.exists() or path.is_absolute():
+        return path
+    for candidate in (CONFIG_DIR / path, CONFIG_DIR / f"{path}.yaml"):
+        if candidate.is_file():
+            return candidate
+    return path
+
+
 def load_config(
     files: Iterable[str | Path] = (), overrides: Iterable[str] = (), *, use_default: bool = True
 ) -> SlamConfig:
@@ -921,9 +938,7 @@ def load_config(
     origin = str(DEFAULT_CONFIG)
     _validate(data, origin)
     for f in files:
-        path = Path(f)
-        if not path.exists() and not path.is_absolute() and (CONFIG_DIR / path).exists():
-            path = CONFIG_DIR / path  # `--config 7scenes.yaml` finds config/7scenes.yaml
+        path = config_file(f)
         data = _merge(data, _read_yaml(path))
         origin = str(path)
         _validate(data, origin)

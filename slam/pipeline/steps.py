@@ -1,6 +1,7 @@
 """The named steps of a run, over the stage objects of one run (`Stages`).
 
-Per frame: `tracking` (features, odometry, tracking loss: slam/tracking_loss.py), the semantics
+Per frame: `next_frame` (the frame with its ORB features, extracted in the read-ahead thread by
+`slam.pipeline.reading.with_features`), `tracking` (odometry, tracking loss: slam/tracking_loss.py), the semantics
 stage's `on_frame`, then for every keyframe the odometry decided on (`TrackResult.new_keyframes`)
 `keyframe` (into the pose graph with its odometry edge, plus covisibility edges), the semantics
 stage's `on_keyframe` and loop closing (slam/pipeline/loop_closing.py); then `reuse_edge` when
@@ -33,6 +34,7 @@ from slam.config import BundleConfig, DepthNoiseConfig, SlamConfig
 from slam.pipeline.clock import StageClock
 from slam.pipeline.loop_closing import LoopCloser
 from slam.pipeline.recording import record_frame, record_loop
+from slam.pipeline.reading import ReadFrame, read_next
 from slam.pipeline.records import FrameRecord, RunRecords, TrackMethod
 from slam.pipeline.stop import one_line
 from slam.sources.base import Source
@@ -114,21 +116,17 @@ class Stages:
 
 
 def next_frame(st: Stages, frames):
-    """The next frame to process and its input check, (None, None) at the end of the input;
-    a frame the input checks skip (a duplicate or out-of-order stamp) comes with `check.skip`."""
-    with st.clock("decode"):
-        try:
-            frame = next(frames)
-        except StopIteration:
-            return None, None
-        return frame, st.monitor.check(frame)
+    """The next frame to process (a `ReadFrame`: with its features) and its input check, (None,
+    None) at the end of the input; a frame the input checks skip (a duplicate or out-of-order
+    stamp) comes with `check.skip`."""
+    item = read_next(frames, st.clock)
+    return (None, None) if item is None else (item, st.monitor.check(item.frame))
 
 
-def tracking(st: Stages, frame, check):
-    """Features, odometry against the current keyframe, and the tracking-loss restart
-    (relocalised or a new segment when lost): the frame's `TrackResult`."""
-    with st.clock("features"):
-        feats = st.extractor.extract(frame.rgb, frame.depth_m)
+def tracking(st: Stages, item: ReadFrame, check):
+    """Odometry against the current keyframe and the tracking-loss restart (relocalised or a
+    new segment when lost): the frame's `TrackResult`."""
+    frame, feats = item.frame, item.features
     with st.clock("odometry"):
         track = st.odometry.track(frame, feats, depth_trusted=check.depth_trusted)
         return st.loss.on_frame(frame, feats, track, st.records.keyframe_frames)
@@ -221,9 +219,10 @@ def reuse_edge(st: Stages, track) -> None:
         st.records.reuse_edges += st.graph.add_edges([e])
 
 
-def process_frame(st: Stages, frame, check) -> None:
+def process_frame(st: Stages, item: ReadFrame, check) -> None:
     """One frame through every step; its `FrameRecord` is written once it is tracked."""
-    track = tracking(st, frame, check)
+    frame = item.frame
+    track = tracking(st, item, check)
     if st.dense is not None:
         st.dense.remember_frame(frame.index, frame.rgb, frame.depth_m)
     with st.clock("semantics"):
