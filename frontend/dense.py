@@ -93,7 +93,7 @@ class DenseAligner:
         self._frame_option = options(config.frame_iterations_per_level)
         self._jacobian = o3d.pipelines.odometry.RGBDOdometryJacobianFromHybridTerm()
         self._keyframes: OrderedDict[int, object] = OrderedDict()  # kf_id -> RGBD image, the last `neighbours`
-        self._recent: OrderedDict[int, object] = OrderedDict()  # frame index -> RGBD image, the last two frames
+        self._recent: OrderedDict[int, list] = OrderedDict()  # frame index -> [rgb, depth_m, RGB-D image or None], the last two
         self.stats = {"keyframe_pairs": 0, "keyframe_pairs_used": 0, "frames": 0, "frames_used": 0, "refused": {}}
 
     def image(self, rgb: np.ndarray, depth_m: np.ndarray):
@@ -136,7 +136,7 @@ class DenseAligner:
 
     def _converged(self, source, target, T_target_source: np.ndarray) -> bool:
         """Whether a keyframe alignment had converged: one more pass from its result (the frame
-        iterations, finest level first) moves it by at most `max_final_step_m` and
+        iterations: `frame_iterations_per_level`) moves it by at most `max_final_step_m` and
         `max_final_step_deg` (an alignment stopped short of a far optimum still moves)."""
         c = self.config
         ok, T, _ = self.o3d.pipelines.odometry.compute_rgbd_odometry(
