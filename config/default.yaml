@@ -213,6 +213,31 @@ covisibility:
   min_sigma_rot_rad: 0.002   # floor of an edge's rotation sigma, rad
   min_sigma_trans_m: 0.003   # floor of an edge's translation sigma, m
 
+# Dense refinement (frontend/dense.py): each new keyframe aligned with its recent predecessors by
+# Open3D's RGB-D odometry (hybrid photometric + depth term, image pyramid), from the sparse pose;
+# a result that agrees with it replaces the sparse relative pose in the pose graph (docs/dense.md).
+dense:
+  enabled: true              # align each new keyframe densely with its recent predecessors
+  unregistered_depth: false  # align also where depth is not registered to colour (7-Scenes: follows the depth camera, SfM ATE 1.10 -> 3.86 cm)
+  neighbours: 2              # last keyframes kept and aligned with each new keyframe (the predecessor; the older one bridges a refused edge: seed-1 keyframe ATE 0.30 cm with 1, 0.11 with 2), count
+  refine_frames: false       # also align every tracked frame with its keyframe (one alignment per frame)
+  scale: 0.5                 # image scale of the alignment (0.5: 320x240 from 640x480), ratio
+  iterations_per_level: [5, 3, 3]  # keyframe alignment: Gauss-Newton iterations per pyramid level, coarsest first (its length: the levels), count
+  frame_iterations_per_level: [3]  # frame alignment (refine_frames): iterations per pyramid level, coarsest first, count
+  max_depth_spread_m: 0.05   # a downsampled depth pixel is dropped when its source depths spread (std) more than this (a depth edge), m
+  depth_diff_max_m: 0.03     # largest depth difference of a correspondence, m
+  min_depth_m: 0.3           # depth below this is ignored, m
+  max_depth_m: 4.0           # depth beyond this is ignored, m
+  min_correspondence_fraction: 0.2  # refuse an alignment with fewer pixels in correspondence, fraction of the image
+  max_correction_m: 0.08     # refuse an alignment moving the sparse estimate farther than this (3 cm refused true corrections of 3-4 cm sparse errors), m
+  max_correction_deg: 3.0    # refuse an alignment turning the sparse estimate more than this, deg
+  convergence_check: false   # one more pass after each keyframe alignment; refuse it when that still moves it (+130 ms CPU per keyframe; refused none on the synthetic walks)
+  max_final_step_m: 0.002    # refuse a keyframe alignment that one more pass moves farther than this (not converged), m
+  max_final_step_deg: 0.05   # refuse a keyframe alignment that one more pass turns more than this (not converged), deg
+  point_sigma_m: 0.01        # per-pixel sigma scaling Open3D's information matrix into edge sigmas, m
+  min_sigma_rot_rad: 0.0005  # floor of a dense edge's rotation sigma, rad
+  min_sigma_trans_m: 0.001   # floor of a dense edge's translation sigma, m
+
 # The final bundle adjustment (frontend/tracks.py, backend/graph.py): the keyframe pairs joined in
 # the graph are matched again, matches that agree with the graph's poses form point tracks, and
 # keyframe poses and track points are optimised together with the pose graph once at the end.

@@ -622,6 +622,32 @@ class CovisibilityConfig(_Section):
     min_sigma_trans_m: float = Field(0.003, gt=0.0, description="floor of an edge's translation sigma, m")
 
 
+class DenseConfig(_Section):
+    """Dense refinement (frontend.dense): Open3D's hybrid photometric + depth RGB-D odometry on
+    an image pyramid, from the sparse estimate, for keyframe edges and optionally every frame."""
+
+    enabled: bool = Field(True, description="align each new keyframe densely with its recent predecessors")
+    unregistered_depth: bool = Field(False, description="align also where depth is not registered to colour (7-Scenes: the hybrid term then follows the depth camera, 1.10 -> 3.86 cm against the colour SfM reference)")
+    neighbours: int = Field(2, ge=1, description="last keyframes kept and aligned with each new keyframe (the odometry predecessor; each older one adds an edge), count")
+    refine_frames: bool = Field(False, description="also align every tracked frame with its keyframe (costs one alignment per frame)")
+    scale: float = Field(0.5, gt=0.0, le=1.0, description="image scale of the alignment (0.5: 320x240 from 640x480), ratio")
+    iterations_per_level: list[int] = Field([5, 3, 3], min_length=1, description="keyframe alignment: Gauss-Newton iterations per pyramid level, coarsest first (its length: the levels), count")
+    frame_iterations_per_level: list[int] = Field([3], min_length=1, description="frame alignment (refine_frames): iterations per pyramid level, coarsest first, count")
+    max_depth_spread_m: float = Field(0.05, gt=0.0, description="a downsampled depth pixel is dropped when its source pixels' depths spread (std) more than this (a depth edge), m")
+    depth_diff_max_m: float = Field(0.03, gt=0.0, description="largest depth difference of a correspondence, m")
+    min_depth_m: float = Field(0.3, ge=0.0, description="depth below this is ignored, m")
+    max_depth_m: float = Field(4.0, gt=0.0, description="depth beyond this is ignored, m")
+    min_correspondence_fraction: float = Field(0.2, ge=0.0, le=1.0, description="refuse an alignment with fewer pixels in correspondence, fraction of the image")
+    max_correction_m: float = Field(0.08, gt=0.0, description="refuse an alignment moving the sparse estimate farther than this, m")
+    max_correction_deg: float = Field(3.0, gt=0.0, description="refuse an alignment turning the sparse estimate more than this, deg")
+    convergence_check: bool = Field(False, description="run one more pass after each keyframe alignment and refuse it when that still moves it (max_final_step_m/deg); about 130 ms of CPU more per keyframe")
+    max_final_step_m: float = Field(0.002, gt=0.0, description="refuse a keyframe alignment that one more pass moves farther than this (not converged), m")
+    max_final_step_deg: float = Field(0.05, gt=0.0, description="refuse a keyframe alignment that one more pass turns more than this (not converged), deg")
+    point_sigma_m: float = Field(0.01, gt=0.0, description="per-pixel sigma scaling Open3D's information matrix into edge sigmas, m")
+    min_sigma_rot_rad: float = Field(0.0005, gt=0.0, description="floor of a dense edge's rotation sigma, rad")
+    min_sigma_trans_m: float = Field(0.001, gt=0.0, description="floor of a dense edge's translation sigma, m")
+
+
 class BundleConfig(_Section):
     """The final bundle adjustment: keyframe poses and the world points of ORB tracks across
     keyframes, jointly with the pose graph (frontend.tracks, backend.graph)."""
@@ -816,6 +842,7 @@ class SlamConfig(_Section):
     relocalisation: RelocalisationConfig = RelocalisationConfig()
     localize: LocalizeConfig = LocalizeConfig()
     covisibility: CovisibilityConfig = CovisibilityConfig()
+    dense: DenseConfig = DenseConfig()
     bundle: BundleConfig = BundleConfig()
     backend: BackendConfig = BackendConfig()
     evaluation: EvaluationConfig = EvaluationConfig()
