@@ -114,8 +114,7 @@ class DenseAligner:
         (or, `frame`, the frame) iterations; gated (module docstring)."""
         c = self.config
         guess = np.asarray(T_target_source_guess, np.float64)
-        ok, T, info = self.o3d.pipelines.odometry.compute_rgbd_odometry(
-            source, target, self._intrinsic, guess, self._jacobian, self._frame_option if frame else self._option)
+        ok, T, info = self._odometry(source, target, guess, self._frame_option if frame else self._option)
         T, info = np.asarray(T), np.asarray(info)
         correction = invert(guess) @ T
         corr_m, corr_deg = float(np.linalg.norm(correction[:3, 3])), float(np.degrees(rotation_angle_rad(correction)))
@@ -134,13 +133,23 @@ class DenseAligner:
             self.stats["refused"][reason] = self.stats["refused"].get(reason, 0) + 1
         return DenseResult(not reason, T if not reason else guess, corr_m, corr_deg, fraction, sigmas, reason)
 
+    def _odometry(self, source, target, guess: np.ndarray, option):
+        """Open3D's RGB-D odometry on one thread: its sums over pixels are OpenMP reductions whose
+        rounding depends on the thread count, so with the machine's threads a run on 2 cores and
+        one in a 1-CPU Ray task (OMP_NUM_THREADS=1) gave other trajectories. (success, T, info)."""
+        threads = self.o3d.utility.get_max_threads()
+        self.o3d.utility.set_max_threads(1)
+        try:
+            return self.o3d.pipelines.odometry.compute_rgbd_odometry(source, target, self._intrinsic, guess, self._jacobian, option)
+        finally:
+            self.o3d.utility.set_max_threads(threads)
+
     def _converged(self, source, target, T_target_source: np.ndarray) -> bool:
         """Whether a keyframe alignment had converged: one more pass from its result (the frame
         iterations: `frame_iterations_per_level`) moves it by at most `max_final_step_m` and
         `max_final_step_deg` (an alignment stopped short of a far optimum still moves)."""
         c = self.config
-        ok, T, _ = self.o3d.pipelines.odometry.compute_rgbd_odometry(
-            source, target, self._intrinsic, T_target_source, self._jacobian, self._frame_option)
+        ok, T, _ = self._odometry(source, target, T_target_source, self._frame_option)
         if not ok:
             return False
         step = invert(T_target_source) @ np.asarray(T)

@@ -144,3 +144,29 @@ def test_slam_run_with_dense_refinement_is_closer_to_ground_truth(tmp_path):
         else:
             assert report["dense"] == {"enabled": False}
     assert ate["dense"] < 0.2 * ate["sparse"], ate
+
+
+def test_dense_runs_do_not_depend_on_the_thread_count(tmp_path):
+    """`slam run` with dense keyframes believed, under OMP_NUM_THREADS=1 and =2 (a 1-CPU Ray task
+    against a 2-core machine): byte-identical trajectories. Open3D's odometry sums pixels with
+    OpenMP reductions whose rounding follows the thread count; frontend/dense.py runs it on one
+    thread (before that, these two runs differed from the first keyframe pair on)."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from slam.synth import write_sequence
+
+    seq = tmp_path / "seq"
+    write_sequence(seq, small_synth_config(frames=24))
+    exe = Path(sys.executable).parent / "slam"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "slam.cli"]
+    for threads in ("1", "2"):
+        args = ["run", "--dataset", str(seq), "--out", str(tmp_path / threads), "--detector", "none",
+                "--set", "dense.scale=1.0", "--set", "bundle.enabled=false"]
+        res = subprocess.run(cmd + args, capture_output=True, text=True, timeout=600, env=dict(os.environ, OMP_NUM_THREADS=threads))
+        assert res.returncode == 0, res.stderr
+    assert json.loads((tmp_path / "1" / "report.json").read_text())["dense"]["keyframe_pairs_used"] >= 1
+    assert (tmp_path / "1" / "trajectory.tum").read_bytes() == (tmp_path / "2" / "trajectory.tum").read_bytes()
