@@ -41,13 +41,6 @@ class DenseResult:
     reason: str = ""
 
 
-def scaled_camera(camera: CameraIntrinsics, scale: float) -> CameraIntrinsics:
-    """`camera` for images resized by `scale` (pixel centres kept: u' = (u + 0.5) s - 0.5)."""
-    w, h = int(round(camera.width * scale)), int(round(camera.height * scale))
-    return CameraIntrinsics(camera.fx * scale, camera.fy * scale, (camera.cx + 0.5) * scale - 0.5,
-                            (camera.cy + 0.5) * scale - 0.5, w, h)
-
-
 def depth_on_colour_grid(depth_m: np.ndarray, depth_camera: CameraIntrinsics, colour: CameraIntrinsics) -> np.ndarray:
     """Depth image (m) resampled onto the colour camera's pixel grid, nearest neighbour: each
     colour pixel reads the depth where its ray meets the depth image (zero baseline)."""
@@ -82,7 +75,7 @@ class DenseAligner:
         self.config = config
         self.colour = colour
         self.depth_camera = depth_camera or colour
-        self.camera = scaled_camera(colour, config.scale)
+        self.camera = colour.scaled(config.scale)
         c = self.camera
         self._intrinsic = o3d.camera.PinholeCameraIntrinsic(c.width, c.height, c.fx, c.fy, c.cx, c.cy)
         options = lambda iterations: o3d.pipelines.odometry.OdometryOption(  # noqa: E731
