@@ -47,7 +47,7 @@ from semantics.ssd import (  # noqa: E402
 )
 from slam.config import load_config  # noqa: E402
 from slam.evaluation.detections import evaluate_detections  # noqa: E402
-from slam.labelled_frames import read_labelled_folders  # noqa: E402
+from slam.labelled_frames import ground_truth_detections, read_labelled_folders  # noqa: E402
 from slam.types import Detections  # noqa: E402
 
 SINGLE_ORDER = ("rgb", "depth_jet", "depth_overlay", "rgbd_input_fusion")
@@ -103,11 +103,7 @@ def main() -> None:
     assert all(m.class_names == classes for m in metas), "all networks need the same classes"
     a = metas[0].arch
     names, frames = read_labelled_folders(args.test, cfg, classes)  # at their own resolution
-    gt = []
-    for f in frames:
-        b = f.boxes_xyxy
-        big = ((b[:, 2] - b[:, 0]) >= args.min_gt_px) & ((b[:, 3] - b[:, 1]) >= args.min_gt_px)
-        gt.append(Detections(b[big], np.ones(int(big.sum()), np.float32), f.class_ids[big], f.stamp_s))
+    gt = ground_truth_detections(frames, args.min_gt_px)
     n_gt = sum(len(g) for g in gt)
     print(f"{len(frames)} held-out frames ({wh_text(frames)}) from {', '.join(args.test)}; {n_gt} ground-truth boxes "
           f"(sides >= {args.min_gt_px:g} px) of {len(classes)} classes; networks' input {a.input_width_px}x{a.input_height_px}")

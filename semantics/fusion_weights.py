@@ -69,7 +69,7 @@ def default_path(weights_a: str | Path, weights_b: str | Path) -> Path:
 
 def save_fusion_weights(path: str | Path, weights: FusionWeights) -> None:
     """Write the JSON file atomically."""
-    from slam.trajectory import write_text_atomic
+    from slam.atomic_files import write_text_atomic
 
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(path, weights.to_json())
