@@ -918,16 +918,22 @@ def _validate(data: dict[str, Any], origin: str) -> SlamConfig:
         raise InputError(origin, problem) from None
 
 
+def named_config_file(name: str | Path) -> Path | None:
+    """The file in config/ that a name means: `config/NAME`, else `config/NAME.yaml` (7scenes.yaml,
+    thesis-mapping); None when neither is a file."""
+    for candidate in (CONFIG_DIR / name, CONFIG_DIR / f"{name}.yaml"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
 def config_file(name: str | Path) -> Path:
-    """A `--config` argument as a file: the path itself when it exists, else `config/NAME`, else
-    `config/NAME.yaml` (`--config 7scenes.yaml` and `--config thesis-mapping` find the files in config/)."""
+    """A `--config` argument as a file: the path itself when it exists, else the file in config/
+    it names (`named_config_file`), else the path (whose reading then fails naming it)."""
     path = Path(name)
     if path.exists() or path.is_absolute():
         return path
-    for candidate in (CONFIG_DIR / path, CONFIG_DIR / f"{path}.yaml"):
-        if candidate.is_file():
-            return candidate
-    return path
+    return named_config_file(path) or path
 
 
 def load_config(

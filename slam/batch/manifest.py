@@ -25,7 +25,7 @@ from typing import Any, Sequence
 
 import yaml
 
-from slam.config import CONFIG_DIR, SlamConfig, load_config
+from slam.config import SlamConfig, load_config, named_config_file
 from slam.sources import sensor_config_files
 from slam.errors import InputError
 
@@ -57,10 +57,12 @@ def _as_list(value: Any, key: str, origin: Path) -> list[str]:
 
 
 def _config_path(value: str, base: Path) -> Path:
+    """An entry's config file: relative to the manifest's folder, else a name in config/ as
+    --config takes it (slam.config.named_config_file: 7scenes.yaml, thesis-mapping)."""
     path = Path(value)
-    if path.is_absolute() or (base / path).exists() or not (CONFIG_DIR / path).exists():
+    if path.is_absolute() or (base / path).exists():
         return path if path.is_absolute() else base / path
-    return CONFIG_DIR / path  # a name such as 7scenes.yaml, as --config takes it
+    return named_config_file(path) or base / path
 
 
 def _frames_override(frames: Any, origin: Path) -> str:
