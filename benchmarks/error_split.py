@@ -15,16 +15,17 @@ import sys
 
 import numpy as np
 
-from slam.se3 import invert, rotation_angle_rad, umeyama_alignment
+from slam.evaluation.trajectory import evaluate_trajectory
+from slam.se3 import invert, rotation_angle_rad
 from slam.trajectory import read_tum
+from slam.types import Trajectory
 
 
 def ate_cm(est: list[np.ndarray], ref: list[np.ndarray]) -> float:
-    """SE(3)-aligned position RMSE of two pose lists, cm."""
-    P, Q = np.array([T[:3, 3] for T in est]), np.array([T[:3, 3] for T in ref])
-    R, t, _ = umeyama_alignment(P, Q)
-    e = (R @ P.T).T + t - Q
-    return 100 * float(np.sqrt(np.mean(np.sum(e * e, 1))))
+    """SE(3)-aligned position RMSE of two pose lists of the same frames (slam.evaluation's ATE), cm."""
+    index = np.arange(len(est), dtype=np.float64)  # pose i against pose i
+    m = evaluate_trajectory(Trajectory(index, np.array(est)), Trajectory(index, np.array(ref)))
+    return 100 * m.ate_rmse_m
 
 
 def stats(errors_cm: list[float]) -> str:
