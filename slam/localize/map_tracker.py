@@ -49,6 +49,7 @@ class MapTracker:
         self.image_size = (saved.colour_camera.width, saved.colour_camera.height)
         self.global_queries = 0
         self.local_verifications = 0
+        self._local: tuple[tuple[int, ...], FrameFeatures] | None = None  # (keyframe ids, local_reference of them)
 
     def __len__(self) -> int:
         return len(self._ids)
@@ -118,7 +119,14 @@ class MapTracker:
 
     def local_reference(self, kf_ids: list[int]) -> FrameFeatures:
         """The 3D points of map keyframes `kf_ids` as one reference in the first one's frame
-        (its descriptors and pyramid scales; keypoint pixels are the owners' and unused)."""
+        (its descriptors and pyramid scales; keypoint pixels are the owners' and unused). The map
+        is fixed, so the last one made is kept: successive frames mostly share their nearest."""
+        key = tuple(kf_ids)
+        if self._local is None or self._local[0] != key:
+            self._local = (key, self._build_local_reference(kf_ids))
+        return self._local[1]
+
+    def _build_local_reference(self, kf_ids: list[int]) -> FrameFeatures:
         T_first_world = invert(self.T_world_kf[kf_ids[0]])
         parts = []
         for kf_id in kf_ids:
