@@ -43,7 +43,7 @@ def main() -> int:
     ap.add_argument("--set", dest="sets", action="append", default=[], help="configuration override section.key=value (synth.* too)")
     args = ap.parse_args()
 
-    from slam.config import load_config
+    from slam.config import load_configs
     from slam.evaluation.report import evaluate_run_loops
     from slam.se3 import rotation_angle_deg
     from slam.errors import InputError
@@ -55,12 +55,12 @@ def main() -> int:
 
     sets = ["synth.identical_rooms=true", f"synth.frames={args.frames}", f"synth.rooms={args.rooms}", f"synth.seed={args.seed}",
             "semantics.detector=none", *args.sets]  # fmt: skip
-    cfg = load_config([], sets)
+    cfg, tools = load_configs([], sets)
     seq, run = args.out / "sequence", args.out / "run"
     t0 = time.perf_counter()
     meta = seq / "synth.json"
-    if not (args.reuse and meta.exists() and json.loads(meta.read_text())["config"] == cfg.synth.model_dump(mode="json")):
-        print(write_sequence(seq, cfg.synth, overwrite=True).text())
+    if not (args.reuse and meta.exists() and json.loads(meta.read_text())["config"] == tools.synth.model_dump(mode="json")):
+        print(write_sequence(seq, tools.synth, overwrite=True).text())
     t1 = time.perf_counter()
     faults = [parse_fault(f) for f in args.faults]
     for f in faults:
@@ -72,7 +72,7 @@ def main() -> int:
 
     rooms = json.loads((seq / "objects.json").read_text())["rooms"]
     T = read_tum(seq / "groundtruth.tum").T_world_cam
-    ev = cfg.evaluation
+    ev = tools.evaluation
     report = json.loads((run / "report.json").read_text())
 
     def room(frame: int) -> int:
@@ -102,7 +102,7 @@ def main() -> int:
         return ", ".join(f"{k} {v}" for k, v in counter.most_common()) or "-"
 
     rows = [
-        ("sequence", f"{args.frames} frames, {len(rooms)} identical rooms, {cfg.synth.width_px}x{cfg.synth.height_px} at {cfg.synth.fps_hz:g} Hz"
+        ("sequence", f"{args.frames} frames, {len(rooms)} identical rooms, {tools.synth.width_px}x{tools.synth.height_px} at {tools.synth.fps_hz:g} Hz"
                      + (f"; faults {' '.join(args.faults)}" if args.faults else "")),
         ("loop candidates verified", f"{len(cands)}: {len(between)} between rooms, {len(within)} within a room, {len(corridor)} with a corridor frame"),
         ("between rooms: verification", fmt(Counter(c["result"] for c in between))),

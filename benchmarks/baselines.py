@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from slam.config import BenchmarksConfig, SlamConfig, load_config  # noqa: E402
+from slam.config import BenchmarksConfig, SlamConfig, ToolsConfig, load_configs  # noqa: E402
 from slam.evaluation.trajectory import TrajectoryMetrics, evaluate_trajectory  # noqa: E402
 from slam.trajectory import write_tum  # noqa: E402
 from slam.types import CameraIntrinsics, RGBDFrame, Trajectory  # noqa: E402
@@ -132,14 +132,14 @@ _FACTORIES: dict[str, Callable[[CameraIntrinsics, BenchmarksConfig], object]] = 
 
 
 def run_baseline(
-    method: str, frames: Iterable[RGBDFrame], camera: CameraIntrinsics, config: SlamConfig, gt: Trajectory | None
+    method: str, frames: Iterable[RGBDFrame], camera: CameraIntrinsics, tools: ToolsConfig, gt: Trajectory | None
 ) -> BaselineResult:
     """Run one baseline over `frames` and score it against `gt` (when given)."""
     if method not in _FACTORIES:
         raise ValueError(f"unknown baseline {method!r}; known: {', '.join(METHODS)}")
     proc = psutil.Process()
     peak = proc.memory_info().rss
-    est = _FACTORIES[method](camera, config.benchmarks)
+    est = _FACTORIES[method](camera, tools.benchmarks)
     stamps, poses = [], []
     work_s = 0.0
     for frame in frames:
@@ -150,7 +150,7 @@ def run_baseline(
         poses.append(T)
         peak = max(peak, proc.memory_info().rss)
     traj = Trajectory(np.array(stamps, dtype=np.float64), np.array(poses).reshape(-1, 4, 4))
-    ev = config.evaluation
+    ev = tools.evaluation
     metrics = None
     if gt is not None and len(traj) >= 3:
         metrics = evaluate_trajectory(
@@ -170,7 +170,7 @@ def run_baseline(
 
 
 def run_baselines(
-    dataset: Path, config: SlamConfig, methods: Iterable[str] = METHODS, out: Path | None = None
+    dataset: Path, config: SlamConfig, tools: ToolsConfig, methods: Iterable[str] = METHODS, out: Path | None = None
 ) -> list[BaselineResult]:
     """Every baseline in `methods` on the same frames of `dataset` (one pass of the source each),
     the trajectories written to OUT/<method>.tum when `out` is given."""
@@ -179,7 +179,7 @@ def run_baselines(
     results = []
     for method in methods:
         source = open_dataset(dataset, config)
-        res = run_baseline(method, iter(source), source.camera, config, source.ground_truth)
+        res = run_baseline(method, iter(source), source.camera, tools, source.ground_truth)
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
             write_tum(out / f"{method}.tum", res.trajectory)
@@ -224,9 +224,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--set", dest="sets", action="append", default=[], help="config override section.key=value")
     args = ap.parse_args(argv)
     sets = list(args.sets) + ([f"source.max_frames={args.frames}"] if args.frames else [])
-    config = load_config([], sets)
+    config, tools = load_configs([], sets)
     rows = []
-    for r in run_baselines(args.dataset, config, [m.strip() for m in args.methods.split(",") if m.strip()], args.out):
+    for r in run_baselines(args.dataset, config, tools, [m.strip() for m in args.methods.split(",") if m.strip()], args.out):
         print(format_result(r), flush=True)
         rows.append(result_row(r))
     if args.json is not None:

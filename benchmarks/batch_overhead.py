@@ -25,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from slam.config import load_config  # noqa: E402
+from slam.config import load_tools_config  # noqa: E402
 from slam.synth import write_sequence  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -48,7 +48,7 @@ def timed(cmd: list[str]) -> float:
 
 
 def make_sequences(out: Path, frames: int, width: int, height: int) -> list[Path]:
-    base = load_config().synth
+    base = load_tools_config().synth
     scale = width / base.width_px
     seqs = []
     for seed in range(1, 5):

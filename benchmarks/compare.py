@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from baselines import METHODS, result_row, run_baselines  # noqa: E402
 
-from slam.config import load_config  # noqa: E402
+from slam.config import load_configs  # noqa: E402
 from slam.evaluation.loops import evaluate_loops  # noqa: E402
 from slam.evaluation.report import read_loops_csv  # noqa: E402
 from slam.evaluation.trajectory import evaluate_trajectory  # noqa: E402
@@ -72,7 +72,7 @@ def machine() -> str:
             f"Python {platform.python_version()}")
 
 
-def run_project(dataset: Path, out: Path, frames: int | None, cfg) -> dict:
+def run_project(dataset: Path, out: Path, frames: int | None, cfg, evaluation) -> dict:
     """`slam run` on the dataset in a subprocess; its figures from the run folder."""
     extra = ["--overwrite"] + (["--set", f"source.max_frames={frames}"] if frames else [])
     cmd = _slam_exe() + ["run", "--dataset", str(dataset), "--out", str(out), *extra]
@@ -82,7 +82,7 @@ def run_project(dataset: Path, out: Path, frames: int | None, cfg) -> dict:
     wall = time.perf_counter() - t0
     if res.returncode != 0:
         raise RuntimeError(f"slam run failed ({res.returncode}): {res.stderr[-2000:]}")
-    ev = cfg.evaluation
+    ev = evaluation
     report = json.loads((out / "report.json").read_text())
     est, gt = read_tum(out / "trajectory.tum"), read_tum(out / "groundtruth.tum")
     m = evaluate_trajectory(est, gt, ev.association_max_dt_s, rpe_delta_frames=ev.rpe_delta_frames, rpe_delta_s=ev.rpe_delta_s)
@@ -105,7 +105,7 @@ def run_project(dataset: Path, out: Path, frames: int | None, cfg) -> dict:
     }
 
 
-def standing_still(dataset: Path, frames: int | None, cfg) -> dict:
+def standing_still(dataset: Path, frames: int | None, cfg, evaluation) -> dict:
     """The ground-truth-only reference: the camera never moves. Its best rigid alignment puts the
     one position at the ground truth's centroid, so the ATE is the RMS distance of the ground-truth
     positions from their centroid; the RPE is the ground truth's own motion between frames."""
@@ -116,7 +116,7 @@ def standing_still(dataset: Path, frames: int | None, cfg) -> dict:
     Q = gt.T_world_cam[:frames] if frames else gt.T_world_cam
     pos = Q[:, :3, 3]
     ate = float(np.sqrt(np.mean(np.sum((pos - pos.mean(axis=0)) ** 2, axis=1))))
-    pairs = pairs_by_frames(len(Q), cfg.evaluation.rpe_delta_frames)
+    pairs = pairs_by_frames(len(Q), evaluation.rpe_delta_frames)
     tr, rot = relative_pose_errors(Q, np.repeat(np.eye(4)[None], len(Q), axis=0), pairs)
     return {"method": "standing still (GT-only reference)", "frames": len(Q), "ate_rmse_m": ate,
             "rpe_trans_rmse_m": float(np.sqrt(np.mean(tr**2))), "rpe_rot_rmse_deg": float(np.sqrt(np.mean(rot**2))),
@@ -176,9 +176,9 @@ def make_synth(out: Path, frames: int | None) -> Path | None:
 
 def compare(name: str, dataset: Path, out: Path, frames: int | None, reuse: Path | None) -> tuple[list[dict], dict]:
     print(f"== {name}: {dataset}", flush=True)
-    # loaded once: other edits of config/default.yaml during a long comparison do not reach it
-    cfg = load_config([], [f"source.max_frames={frames}"] if frames else [])
-    project = run_project(dataset, out / f"{name}-slam", frames, cfg)
+    # loaded once: other edits of slam/config.py during a long comparison do not reach it
+    cfg, tools = load_configs([], [f"source.max_frames={frames}"] if frames else [])
+    project = run_project(dataset, out / f"{name}-slam", frames, cfg, tools.evaluation)
     print(f"slam run: ATE {100 * project['ate_rmse_m']:.2f} cm, {project['frames_per_second']:.1f} frames/s", flush=True)
     rows = [project]
     if reuse is not None:
@@ -189,14 +189,14 @@ def compare(name: str, dataset: Path, out: Path, frames: int | None, reuse: Path
         print(f"baselines reused from {reuse}", flush=True)
         project["baselines_from"] = str(reuse)
     else:
-        base = [result_row(r) for r in run_baselines(dataset, cfg, METHODS, out / f"{name}-baselines")]
+        base = [result_row(r) for r in run_baselines(dataset, cfg, tools, METHODS, out / f"{name}-baselines")]
         saved = out / f"{name}-baselines.json"  # for --reuse-baselines NAME=FILE
         write_text_atomic(saved, json.dumps({"dataset": str(dataset), "results": base}, indent=2) + "\n")
         print(f"baseline figures saved to {saved}", flush=True)
     names = {"open3d": "Open3D RGB-D odometry, chained", "kiss-icp": "KISS-ICP on depth clouds"}
     for b in base:
         rows.append(dict(b, method=names.get(b["method"], b["method"])))
-    rows.append(standing_still(dataset, frames, cfg))
+    rows.append(standing_still(dataset, frames, cfg, tools.evaluation))
     return rows, project
 
 

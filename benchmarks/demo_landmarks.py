@@ -30,18 +30,18 @@ MAX_MEDIAN_M, MIN_PR = 0.045, 0.90
 
 
 def run_one(seq: Path, out: Path, overrides: list[str]) -> dict:
-    from slam.config import load_config
+    from slam.config import load_configs
     from slam.evaluation.report import evaluate_trajectory_files
     from slam.evaluation.semantics import evaluate_semantics_run
     from slam.pipeline import run_pipeline
     from slam.sources import open_dataset
 
-    cfg = load_config(overrides=overrides)
+    cfg, tools = load_configs(overrides=overrides)
     t0 = time.perf_counter()
     run_pipeline(open_dataset(seq, cfg), cfg, out, overwrite=True)
     wall_s = time.perf_counter() - t0
-    lm = evaluate_semantics_run(out, seq, cfg.evaluation, cfg.semantics.classes).landmarks
-    ate = evaluate_trajectory_files(out / "trajectory.tum", seq / "groundtruth.tum", cfg.evaluation).ate_rmse_m
+    lm = evaluate_semantics_run(out, seq, tools.evaluation, cfg.semantics.classes).landmarks
+    ate = evaluate_trajectory_files(out / "trajectory.tum", seq / "groundtruth.tum", tools.evaluation).ate_rmse_m
     ok = lm.median_error_m <= MAX_MEDIAN_M and lm.duplicates == 0 and lm.precision >= MIN_PR and lm.recall >= MIN_PR
     return {"max_features": cfg.features.max_features, "landmarks": lm.n_landmarks, "precision": lm.precision,
             "recall": lm.recall, "median_m": lm.median_error_m, "duplicates": lm.duplicates, "ate_m": ate,
@@ -56,12 +56,12 @@ def main() -> int:
     ap.add_argument("--set", dest="sets", action="append", default=[])
     args = ap.parse_args()
 
-    from slam.config import load_config
+    from slam.config import load_configs
     from slam.demo import prepare_sequence
 
-    base = load_config(overrides=args.sets)
+    base, tools = load_configs(overrides=args.sets)
     seq = args.out / "sequence"
-    prepare_sequence(seq, base.synth)
+    prepare_sequence(seq, tools.synth)
     env = " ".join(f"{k}={os.environ[k]}" for k in ("OPENCV_CPU_DISABLE", "OPENBLAS_CORETYPE") if os.environ.get(k)) or "none"
     print(f"CPU: {cpu_model()}; numeric environment: {env}; detector {args.detector}")
     print("| max_features | landmarks | precision | recall | median error, cm | duplicates | ATE, cm | run, s | within bounds |")

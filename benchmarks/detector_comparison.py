@@ -7,10 +7,10 @@ DIR are labelled folders (slam synth output, see slam/labelled_frames.py) the we
 Every network in the weights folder (ssd_<encoding>.pt, and the Faster R-CNNs frcnn.pt,
 frcnn_d.pt, frcnn_rgbd_input.pt of docs/frcnn.md) is evaluated alone; then the fusions of
 §4.1.2 of the pairs present: decision level (weighted average per default box,
-semantics.ssd_decision_weight) of SSD-RGB with SSD-D and with SSD-D+, detection level (NMS over
+semantics.fusion.decision_weight) of SSD-RGB with SSD-D and with SSD-D+, detection level (NMS over
 the union) of SSD-RGB with SSD-D, with SSD-D+, with R[GB]-D, and of SSD-D with SSD-D+.
 
-mAP: VOC AP at IoU 0.5 (semantics.eval_iou_threshold, eval_ap_method: 11-point as the thesis)
+mAP: VOC AP at IoU 0.5 (evaluation.detection_iou_threshold, evaluation.detection_ap_method: 11-point as the thesis)
 over the classes with ground truth, from detections down to score 0.01 (so the whole
 precision-recall curve counts), top 200 per class, at most 100 per frame, on the frames at
 their own resolution (the detectors resize them). Ground truth: every box of the weights'
@@ -45,7 +45,7 @@ from semantics.ssd import (  # noqa: E402
     fuse_detections,
     resize_frame,
 )
-from slam.config import load_config  # noqa: E402
+from slam.config import load_config, load_tools_config  # noqa: E402
 from slam.evaluation.detections import evaluate_detections  # noqa: E402
 from slam.labelled_frames import ground_truth_detections, read_labelled_folders  # noqa: E402
 from slam.types import Detections  # noqa: E402
@@ -92,7 +92,7 @@ def main() -> None:
     args = ap.parse_args()
 
     cfg = load_config([], args.set)
-    s = cfg.semantics
+    s, ev_cfg = cfg.semantics, load_tools_config([], args.set).evaluation
     wdir = Path(args.weights_dir)
     nets = {e: SsdNetwork(wdir / f"ssd_{e}.pt") for e in SINGLE_ORDER if (wdir / f"ssd_{e}.pt").exists()}
     frcnns = {k: FrcnnDetector(wdir / f"{k}.pt", s) for k in ARCHS if (wdir / f"{k}.pt").exists()}
@@ -108,7 +108,7 @@ def main() -> None:
     print(f"{len(frames)} held-out frames ({wh_text(frames)}) from {', '.join(args.test)}; {n_gt} ground-truth boxes "
           f"(sides >= {args.min_gt_px:g} px) of {len(classes)} classes; networks' input {a.input_width_px}x{a.input_height_px}")
 
-    post = PostProcess(0.01, s.nms_iou, s.ssd_top_k, s.ssd_max_detections)
+    post = PostProcess(0.01, s.detection.nms_iou, s.network.ssd_top_k, s.network.max_detections)
     wh = [(f.rgb.shape[1], f.rgb.shape[0]) for f in frames]
     torch.set_num_threads(1)
     outputs = {e: [n.outputs(f.rgb, f.depth_m) for f in frames] for e, n in nets.items()}
@@ -118,7 +118,7 @@ def main() -> None:
     def evaluate(dets: list[tuple[np.ndarray, np.ndarray, np.ndarray]]):
         preds = [Detections(np.asarray(b, np.float32).reshape(-1, 4), np.asarray(sc, np.float32), np.asarray(c, np.int64), f.stamp_s)
                  for (b, sc, c), f in zip(dets, frames)]  # fmt: skip
-        return evaluate_detections(preds, gt, classes, s.eval_iou_threshold, s.eval_ap_method)
+        return evaluate_detections(preds, gt, classes, ev_cfg.detection_iou_threshold, ev_cfg.detection_ap_method)
 
     rows = []  # (level, networks, spec, evaluation)
     for e in nets:
@@ -132,10 +132,10 @@ def main() -> None:
         if level == "decision":
             dets = []
             for (la, pa), (lb, pb), sz in zip(outputs[ea], outputs[eb], wh):
-                l, p = fuse_decision(la, pa, lb, pb, s.ssd_decision_weight)
+                l, p = fuse_decision(la, pa, lb, pb, s.fusion.decision_weight)
                 dets.append(detections_from_outputs(l, p, nets[ea].defaults, post, sz))
         else:
-            dets = [fuse_detections(da, db, s.nms_iou, s.ssd_max_detections) for da, db in zip(singles[ea], singles[eb])]
+            dets = [fuse_detections(da, db, s.detection.nms_iou, s.network.max_detections) for da, db in zip(singles[ea], singles[eb])]
         rows.append((level, f"{ENCODING_NAMES[ea]} and {ENCODING_NAMES[eb]}", f"{ea},{eb}", evaluate(dets)))
 
     # time per keyframe on one core, through the detector interface (pipeline thresholds)
@@ -144,14 +144,14 @@ def main() -> None:
     timing = [resize_frame(f.rgb, f.depth_m, tw, th) for f in frames[:n_t]]
     times_ms, cpu_ms = {}, {}
     for level, label, spec, _ in rows:
-        over = [f"semantics.ssd_fusion={level}"] if level != "single" else []
+        over = [f"semantics.fusion.level={level}"] if level != "single" else []
         full = spec if spec.startswith("frcnn:") else f"ssd:{','.join(str(wdir / f'ssd_{e}.pt') for e in spec.split(','))}"
         det = make_detector(full, load_config([], args.set + over).semantics)
         # CPU time is this process's: robust to other load on the machine
         times_ms[label + level], cpu_ms[label + level] = detect_times_ms(det, timing)
 
     present = [c for c in classes if any(r[3].per_class[c].n_ground_truth for r in rows[:1])]
-    print(f"\nmAP (VOC {s.eval_ap_method}, IoU {s.eval_iou_threshold}) on {len(frames)} frames; ms per {args.timing_size} keyframe on 1 core\n")
+    print(f"\nmAP (VOC {ev_cfg.detection_ap_method}, IoU {ev_cfg.detection_iou_threshold}) on {len(frames)} frames; ms per {args.timing_size} keyframe on 1 core\n")
     print(f"| fusion | networks | mAP % | ms/frame | CPU ms/frame |")
     print("| --- | --- | ---: | ---: | ---: |")
     for level, label, _, ev in rows:
@@ -165,7 +165,7 @@ def main() -> None:
     if args.json:
         doc = {
             "test": args.test, "frames": len(frames), "ground_truth_boxes": n_gt, "classes": list(classes),
-            "input_px": [a.input_width_px, a.input_height_px], "min_gt_px": args.min_gt_px, "ap_method": s.eval_ap_method, "iou": s.eval_iou_threshold,
+            "input_px": [a.input_width_px, a.input_height_px], "min_gt_px": args.min_gt_px, "ap_method": ev_cfg.detection_ap_method, "iou": ev_cfg.detection_iou_threshold,
             "results": [{"level": lv, "networks": lb, "spec": sp, "mAP": ev.mAP, "ms_per_keyframe_1_core": times_ms[lb + lv], "cpu_ms_per_keyframe": cpu_ms[lb + lv], "timing_size": args.timing_size,
                          "ap": {c: ev.per_class[c].ap for c in present}} for lv, lb, sp, ev in rows],
             "weights": {**{e: n.meta.training for e, n in nets.items()}, **{k: d.meta.training for k, d in frcnns.items()}},

@@ -76,7 +76,7 @@ def lost_reported(run: Path, source_frames: int) -> bool:
     return posed + lost == report["frames"]
 
 
-def run_case(name: str, spec: str | None, seq: Path, out: Path, cfg, with_det: bool, sets: list[str]) -> dict:
+def run_case(name: str, spec: str | None, seq: Path, out: Path, cfg, tools, with_det: bool, sets: list[str]) -> dict:
     from slam.perturb import parse_fault, plan_frames
     from slam.sources import open_source
 
@@ -99,12 +99,12 @@ def run_case(name: str, spec: str | None, seq: Path, out: Path, cfg, with_det: b
         black = {i for f in faults if f.kind == "black" for i in range(len(base)) if f.covers(i)}
         det = out / "detections" / f"{name}.json"
         det.parent.mkdir(parents=True, exist_ok=True)
-        det.write_text(json.dumps(oracle_detections(seq, plan, cfg, black)))
+        det.write_text(json.dumps(oracle_detections(seq, plan, cfg, black, tools.evaluation)))
         r_args += ["--detector", f"file:{det}"]
     rc, secs = run_cli(r_args, out / f"run-{name}.log")
     res = {"spec": spec, "rc": rc, "run_s": round(secs, 1)}
     if (run / "report.json").exists():
-        res.update(evaluate_run(run, seq, cfg, with_det))
+        res.update(evaluate_run(run, seq, cfg, with_det, tools.evaluation))
         res["lost_reported"] = lost_reported(run, len(base))
     if spec is not None:
         shutil.rmtree(src, ignore_errors=True)
@@ -164,7 +164,7 @@ def main() -> int:
     ap.add_argument("--set", dest="sets", action="append", default=[])
     args = ap.parse_args()
 
-    from slam.config import load_config
+    from slam.config import load_configs
     from slam.demo import prepare_sequence
 
     t_start = time.time()
@@ -172,21 +172,21 @@ def main() -> int:
     with_det = not args.no_detector
     for seed in [int(s) for s in args.seeds.split(",")]:
         sets = list(args.sets) + ([f"synth.seed={seed}"] if seed else [])
-        cfg = load_config(overrides=sets)
+        cfg, tools = load_configs(overrides=sets)
         out = args.out / f"seed{seed}"
         out.mkdir(parents=True, exist_ok=True)
         seq = out / "sequence"
-        prepare_sequence(seq, cfg.synth)
+        prepare_sequence(seq, tools.synth)
         set_args = [x for s in args.sets for x in ("--set", s)]
-        specs = args.cases.split(",") if args.cases else cases(args.kinds.split(","), cfg.synth.frames, args.every)
+        specs = args.cases.split(",") if args.cases else cases(args.kinds.split(","), tools.synth.frames, args.every)
         if args.limit and len(specs) > args.limit:
             specs = [specs[i] for i in np.linspace(0, len(specs) - 1, args.limit).round().astype(int)]
-        clean = run_case("clean", None, seq, out, cfg, with_det, set_args)
+        clean = run_case("clean", None, seq, out, cfg, tools, with_det, set_args)
         print(f"seed {seed} clean: ATE {100 * clean.get('ate_m', math.nan):.2f} cm, {len(specs)} cases", flush=True)
         results[f"seed{seed}/clean"] = clean
         for spec in specs:
             name = spec.replace(":", "_").replace("@", "_").replace("+", "_and_")
-            r = run_case(name, spec, seq, out, cfg, with_det, set_args)
+            r = run_case(name, spec, seq, out, cfg, tools, with_det, set_args)
             bad = verdict(r, clean, with_det)
             results[f"seed{seed}/{name}"] = dict(r, failed=bad)
             eps = ", ".join(f"{e['first_frame']}-{e['last_frame']} {e['outcome']}" for e in (r.get("tracking") or {}).get("lost_episodes", [])) or "-"

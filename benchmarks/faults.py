@@ -100,11 +100,11 @@ def run_cli(args: list[str], log: Path) -> tuple[int, float]:
     return rc, time.perf_counter() - t0
 
 
-def oracle_detections(seq: Path, plan, cfg, black_frames: set[int]) -> dict:
+def oracle_detections(seq: Path, plan, cfg, black_frames: set[int], evaluation) -> dict:
     """The detections file of a (damaged) copy: for each written frame (stamp), the boxes of the
     source frame it shows, in the project's classes (evaluation.semantic_class_aliases)."""
     boxes = json.loads((seq / "boxes.json").read_text())["frames"]
-    alias, classes = cfg.evaluation.semantic_class_aliases, cfg.semantics.classes
+    alias, classes = evaluation.semantic_class_aliases, cfg.semantics.classes
     frames = []
     for o in plan:
         out = []
@@ -131,7 +131,7 @@ def offline_monitor(path: Path, cfg) -> dict:
     return mon.report()
 
 
-def evaluate_run(run: Path, seq: Path, cfg, with_detector: bool) -> dict:
+def evaluate_run(run: Path, seq: Path, cfg, with_detector: bool, evaluation) -> dict:
     from slam.evaluation.report import evaluate_run_loops
     from slam.evaluation.trajectory import evaluate_trajectory
     from slam.trajectory import read_tum
@@ -147,12 +147,12 @@ def evaluate_run(run: Path, seq: Path, cfg, with_detector: bool) -> dict:
     res["loops_accepted"] = report.get("loops", {}).get("accepted")
     try:
         est, gt = read_tum(run / "trajectory.tum"), read_tum(run / "groundtruth.tum")
-        m = evaluate_trajectory(est, gt, cfg.evaluation.association_max_dt_s)
+        m = evaluate_trajectory(est, gt, evaluation.association_max_dt_s)
         res.update(ate_m=m.ate_rmse_m, matched=m.matched, estimated=len(est), gt_frames=len(gt))
     except Exception as exc:  # reported in the table, a failed check
         res.update(ate_m=math.nan, ate_error=f"{type(exc).__name__}: {exc}")
     try:
-        ev = evaluate_run_loops(run, cfg.evaluation)
+        ev = evaluate_run_loops(run, evaluation)
         res.update(loops_true=ev.true_positives, loops_false=ev.false_positives)
     except Exception as exc:
         res.update(loops_false=None, loops_error=f"{type(exc).__name__}: {exc}")
@@ -164,7 +164,7 @@ def evaluate_run(run: Path, seq: Path, cfg, with_detector: bool) -> dict:
         shutil.copy2(run / "groundtruth.tum", gt_dir / "groundtruth.tum")
         shutil.copy2(seq / "objects.json", gt_dir / "objects.json")
         try:
-            sem = evaluate_semantics_run(run, gt_dir, cfg.evaluation, cfg.semantics.classes)
+            sem = evaluate_semantics_run(run, gt_dir, evaluation, cfg.semantics.classes)
             lm = sem.landmarks
             res.update(landmarks=lm.n_landmarks, landmarks_matched=lm.true_positives, duplicates=lm.duplicates)
         except Exception as exc:
@@ -239,12 +239,12 @@ def main() -> int:
     ap.add_argument("--set", dest="sets", action="append", default=[], help="section.key=value for every run (and the sequence)")
     args = ap.parse_args()
 
-    from slam.config import load_config
+    from slam.config import load_configs
     from slam.demo import prepare_sequence
     from slam.perturb import BAG_ONLY, parse_fault, plan_frames
     from slam.sources import open_source
 
-    cfg = load_config(overrides=args.sets)
+    cfg, tools = load_configs(overrides=args.sets)
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
     for k in kinds:
         if k not in FAULTS:
@@ -252,7 +252,7 @@ def main() -> int:
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     seq = out / "sequence"
-    how, gen_s = prepare_sequence(seq, cfg.synth)
+    how, gen_s = prepare_sequence(seq, tools.synth)
     print(f"sequence {seq}: {how}, {gen_s:.1f} s", flush=True)
     with_det = not args.no_detector
     sets = [x for s in args.sets for x in ("--set", s)]
@@ -304,7 +304,7 @@ def main() -> int:
         if with_det:
             det = out / "detections" / f"{name}.json"
             det.parent.mkdir(parents=True, exist_ok=True)
-            det.write_text(json.dumps(oracle_detections(seq, plan, cfg, black)))
+            det.write_text(json.dumps(oracle_detections(seq, plan, cfg, black, tools.evaluation)))
             run_args += ["--detector", f"file:{det}"]
         src_flag = "--bag" if str(src_path).endswith(".bag") else "--dataset"
         r_args = ["run", src_flag, src_path, "--out", run, "--overwrite", *run_args, *sets]
@@ -312,7 +312,7 @@ def main() -> int:
         rc, secs = run_cli(r_args, out / f"run-{name}.log")
         res = {"spec": spec, "rc": rc, "run_s": round(secs, 1)}
         if (run / "report.json").exists():
-            res.update(evaluate_run(run, seq, cfg, with_det))
+            res.update(evaluate_run(run, seq, cfg, with_det, tools.evaluation))
         if name != "clean":
             res["offline_input_checks"] = offline_monitor(src_path, cfg)
             if not args.keep_damaged:  # 0.8 GB a bag, 0.2 GB a folder at 640x480

@@ -2,7 +2,7 @@
 
     python benchmarks/landmarks_kitchen.py [--every 10] [--set key=value ...]
 
-ONNX YOLOX-nano every `semantics.detect_every_n_frames` frames, median flow between, a keyframe
+ONNX YOLOX-nano every `semantics.detection.every_n_frames` frames, median flow between, a keyframe
 every `--every` frames (labelled points, object segmentation, landmark association with the
 frame's ground-truth pose), over frames 0-150 and 900-999 (the start and the end of the loop).
 Prints the confirmed landmarks and the time per keyframe of labelling, segmentation and
@@ -56,11 +56,11 @@ def main() -> int:
     t = {"detect": 0.0, "track": 0.0, "label": 0.0, "segment": 0.0, "associate": 0.0}
     n_kf = 0
     for frames in (range(151), range(900, 1000)):
-        tracker = BoxTracker(sc)
+        tracker = BoxTracker(sc.tracking)
         for i in frames:
             rgb = read_rgb(DATA / f"frame-{i:06d}.color.jpg")
             t0 = time.perf_counter()
-            d = det.detect(rgb, None, i / 30) if i % sc.detect_every_n_frames == 0 else None
+            d = det.detect(rgb, None, i / 30) if i % sc.detection.every_n_frames == 0 else None
             t1 = time.perf_counter()
             boxes = tracker.update(rgb, d, i / 30)
             t2 = time.perf_counter()

@@ -33,7 +33,7 @@ def main() -> int:
     ap.add_argument("--set", dest="sets", action="append", default=[])
     args = ap.parse_args()
 
-    from slam.config import load_config
+    from slam.config import load_configs
     from slam.evaluation.semantics import evaluate_semantics_run, format_semantics_evaluation
     from slam.export import export_semantics
     from slam.sources import open_dataset
@@ -42,8 +42,8 @@ def main() -> int:
     from semantics.labels import fuse, label_keyframe_with_config
     from semantics.landmarks import LandmarkMap, segment_objects
 
-    cfg = load_config(overrides=args.sets)
-    sc, alias = cfg.semantics, cfg.evaluation.semantic_class_aliases
+    cfg, tools = load_configs(overrides=args.sets)
+    sc, alias = cfg.semantics, tools.evaluation.semantic_class_aliases
     src = open_dataset(args.synth, cfg)
     gt = src.ground_truth
     frames_boxes = json.loads((args.synth / "boxes.json").read_text())["frames"]
@@ -66,11 +66,11 @@ def main() -> int:
         lmap.update(k, segment_objects(observations[k], det, frame.camera, cfg.landmarks, cfg.depth_noise), poses)
         t_label += t1 - t0
         t_land += time.perf_counter() - t1
-    points, dist = fuse(observations, poses, sc.label_voxel_size_m)
+    points, dist = fuse(observations, poses, sc.labels.voxel_size_m)
     args.out.mkdir(parents=True, exist_ok=True)
     write_tum(args.out / "trajectory.tum", gt)
     export_semantics(args.out, lmap.landmarks(), points, dist, sc.classes, up_axis=cfg.landmarks.up_axis)
-    print(format_semantics_evaluation(evaluate_semantics_run(args.out, args.synth, cfg.evaluation, sc.classes)))
+    print(format_semantics_evaluation(evaluate_semantics_run(args.out, args.synth, tools.evaluation, sc.classes)))
     n = len(poses)
     print(f"{n} keyframes; per keyframe: label {1e3 * t_label / n:.1f} ms, segment + associate {1e3 * t_land / n:.1f} ms")
     return 0

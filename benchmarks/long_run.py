@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 import psutil  # noqa: E402
 
-from slam.config import load_config  # noqa: E402
+from slam.config import load_configs  # noqa: E402
 from slam.evaluation.report import evaluate_trajectory_files  # noqa: E402
 from slam.pipeline import RunStopped, run_pipeline  # noqa: E402
 from slam.sources.base import Source  # noqa: E402
@@ -363,17 +363,17 @@ def main() -> None:
         print(f"written to {args.write}", flush=True)
         return
 
-    config = load_config(overrides=["semantics.detector=none", *args.set])
+    config, tools = load_configs(overrides=["semantics.detector=none", *args.set])
     update = {"frames": args.frames, "seed": args.seed, "width_px": args.width, "height_px": args.height,
-              "fx_px": config.synth.fx_px * args.width / 640.0, "fy_px": config.synth.fy_px * args.height / 480.0}  # fmt: skip
+              "fx_px": tools.synth.fx_px * args.width / 640.0, "fy_px": tools.synth.fy_px * args.height / 480.0}  # fmt: skip
     if args.rooms is not None:
         update["rooms"] = args.rooms
-    synth_cfg = config.synth.model_copy(update=update)
+    synth_cfg = tools.synth.model_copy(update=update)
     if args.from_log is not None:  # no run: the checkpoints printed by an earlier one, its results in OUT/run
         rows = [json.loads(line) for line in args.from_log.read_text().splitlines() if line.startswith('{"frames"')]
         if not rows:
             ap.error(f"{args.from_log}: no checkpoint lines")
-        finish(args, config, synth_cfg, rows, None, None, None, None, None)
+        finish(args, tools.evaluation, synth_cfg, rows, None, None, None, None, None)
         return
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -397,7 +397,7 @@ def main() -> None:
             metered.close_block(exc.frame_index)  # frames before the stopping one went all through
     total_s = time.perf_counter() - t_run
     print(summary_line, flush=True)
-    finish(args, config, synth_cfg, metered.checkpoints, total_s, setup_s, stream.render_seconds, metered.stopped_early_at, stopped)
+    finish(args, tools.evaluation, synth_cfg, metered.checkpoints, total_s, setup_s, stream.render_seconds, metered.stopped_early_at, stopped)
 
 
 def block_ate_cm(run: Path, rows: list[dict], T_gt_est: np.ndarray, max_dt_s: float) -> list[float | None]:
@@ -415,7 +415,7 @@ def block_ate_cm(run: Path, rows: list[dict], T_gt_est: np.ndarray, max_dt_s: fl
     return out
 
 
-def finish(args, config, synth_cfg, rows, total_s, setup_s, render_s, stopped_early_at, stopped) -> None:
+def finish(args, evaluation, synth_cfg, rows, total_s, setup_s, render_s, stopped_early_at, stopped) -> None:
     """Keyframes per checkpoint, slopes, ATE; writes long_run.json / .md (and the BENCHMARKS section)."""
     run = args.out / "run"
     report = json.loads((run / "report.json").read_text())
@@ -439,10 +439,10 @@ def finish(args, config, synth_cfg, rows, total_s, setup_s, render_s, stopped_ea
         stopped=stopped,
     )
     try:
-        m = evaluate_trajectory_files(run / "trajectory.tum", run / "groundtruth.tum", config.evaluation)
+        m = evaluate_trajectory_files(run / "trajectory.tum", run / "groundtruth.tum", evaluation)
         summary["ate_rmse_cm"] = round(m.ate_rmse_m * 100, 2)
         summary["ate_max_cm"] = round(m.ate_max_m * 100, 2)
-        summary["ate_block_cm"] = block_ate_cm(run, rows, m.T_gt_est, config.evaluation.association_max_dt_s)
+        summary["ate_block_cm"] = block_ate_cm(run, rows, m.T_gt_est, evaluation.association_max_dt_s)
     except Exception as exc:  # an evaluation failure must not lose the timing table
         summary["ate_error"] = str(exc)
     argv = sys.argv[1:]

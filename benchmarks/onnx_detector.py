@@ -5,7 +5,7 @@
 Reads ../shared/data/7scenes-redkitchen and ../shared/models/yolox-nano (skips when absent).
 Images are decoded before timing; the detector time is letterbox + forward + decode + NMS; the
 tracker time is one BoxTracker.update (grey conversion, LK forward + backward over every box,
-update rule) with the detector run every `semantics.detect_every_n_frames` frames; labelling
+update rule) with the detector run every `semantics.detection.every_n_frames` frames; labelling
 is `label_keyframe` (back-projection, voxels, class update) with the tracked boxes of a frame,
 and fusion is `fuse` over every 10th frame as a keyframe at its ground-truth pose, first from
 scratch and then after one keyframe's pose moved (what a re-anchoring after an optimisation costs).
@@ -59,10 +59,10 @@ def main() -> int:
         det_ms.append((time.perf_counter() - t0) * 1e3)
         dets.append(d)
 
-    tracker = BoxTracker(cfg)
+    tracker = BoxTracker(cfg.tracking)
     trk_ms, n_boxes, tracked = [], [], []
     for i, rgb in enumerate(frames):
-        d = dets[i] if i % cfg.detect_every_n_frames == 0 else None
+        d = dets[i] if i % cfg.detection.every_n_frames == 0 else None
         t0 = time.perf_counter()
         out = tracker.update(rgb, d, i / 30.0)
         trk_ms.append((time.perf_counter() - t0) * 1e3)
@@ -80,13 +80,13 @@ def main() -> int:
         poses[i] = np.loadtxt(KITCHEN / f"frame-{i:06d}.pose.txt")
     cache = FusionCache()
     t0 = time.perf_counter()
-    pts, _ = fuse(obs, poses, cfg.label_voxel_size_m, cache)
+    pts, _ = fuse(obs, poses, cfg.labels.voxel_size_m, cache)
     fuse_ms = (time.perf_counter() - t0) * 1e3
     moved = dict(poses)
     moved[0] = poses[0].copy()
     moved[0][0, 3] += 0.01
     t0 = time.perf_counter()
-    fuse(obs, moved, cfg.label_voxel_size_m, cache)
+    fuse(obs, moved, cfg.labels.voxel_size_m, cache)
     refuse_ms = (time.perf_counter() - t0) * 1e3
 
     def line(name, ms):
@@ -95,9 +95,9 @@ def main() -> int:
 
     print(f"{args.frames} frames of {KITCHEN.name} (640x480), cv2 threads={cv2.getNumThreads()}")
     print(line("onnx yolox-nano detect", det_ms), f"({np.mean([len(d) for d in dets]):.1f} boxes/frame)")
-    print(line(f"median-flow tracking (detector every {cfg.detect_every_n_frames})", trk_ms),
+    print(line(f"median-flow tracking (detector every {cfg.detection.every_n_frames})", trk_ms),
           f"({np.mean(n_boxes):.1f} tracked boxes/frame)")
-    print(line("label_keyframe (stride %d px, voxel %.2f m)" % (cfg.label_pixel_stride, cfg.label_voxel_size_m), lab_ms),
+    print(line("label_keyframe (stride %d px, voxel %.2f m)" % (cfg.labels.pixel_stride, cfg.labels.voxel_size_m), lab_ms),
           f"({np.mean([len(o) for o in obs.values()]):.0f} points/keyframe)")
     print(f"fuse {len(obs)} keyframes: {fuse_ms:.1f} ms from scratch, {refuse_ms:.1f} ms after one pose moved "
           f"({len(pts)} map points)")

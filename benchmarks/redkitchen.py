@@ -42,22 +42,24 @@ def main() -> int:
     from slam.evaluation.report import read_loops_csv
     from slam.evaluation.references import format_reference_table, score_against
     from slam.pipeline import run_pipeline
+    from slam.config import load_tools_config
     from slam.sources import load_source_config, open_dataset
     from slam.trajectory import read_tum
 
     cfg = load_source_config(args.data, [], args.sets)  # with config/7scenes.yaml, as `slam run`
+    ev_cfg = load_tools_config([], args.sets).evaluation
     source = open_dataset(args.data, cfg)
     summary = run_pipeline(source, cfg, args.out, overwrite=True, progress=sys.stderr.isatty())
     print(summary)
     report = json.loads((args.out / "report.json").read_text())
     est = read_tum(args.out / "trajectory.tum")
     gt = read_tum(args.out / "groundtruth.tum")
-    scores = [score_against(est, gt, "KinectFusion (groundtruth.tum)", cfg.evaluation)]
+    scores = [score_against(est, gt, "KinectFusion (groundtruth.tum)", ev_cfg)]
     sfm_path = args.data / "pgt-sfm.tum"
     if sfm_path.is_file():
-        scores.append(score_against(est, read_tum(sfm_path), "COLMAP SfM (pgt-sfm.tum)", cfg.evaluation))
+        scores.append(score_against(est, read_tum(sfm_path), "COLMAP SfM (pgt-sfm.tum)", ev_cfg))
     print(format_reference_table(scores))
-    ev = evaluate_loops(read_loops_csv(args.out / "loops.csv"), read_tum(args.out / "keyframes.tum"), gt, cfg.evaluation)
+    ev = evaluate_loops(read_loops_csv(args.out / "loops.csv"), read_tum(args.out / "keyframes.tum"), gt, ev_cfg)
 
     closing = [
         d for d in report["loops"]["decisions"] if d["accepted"] and d["query_frame"] >= 940 and d["match_frame"] <= 60

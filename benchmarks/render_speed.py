@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import psutil  # noqa: E402
 
-from slam.config import load_config  # noqa: E402
+from slam.config import load_tools_config  # noqa: E402
 from slam.synth.render import Renderer  # noqa: E402
 from slam.synth.writer import frame_rng, make_world, synth_camera, write_sequence  # noqa: E402
 
@@ -33,7 +33,7 @@ def main() -> None:
     ap.add_argument("--write", action="store_true", help="also time write_sequence (PNGs, ground truth)")
     ap.add_argument("--threads", type=int, default=0, help="ray-casting threads (0 = all cores)")
     args = ap.parse_args()
-    cfg = load_config().synth.model_copy(update={"frames": max(args.frames, 2)})
+    cfg = load_tools_config().synth.model_copy(update={"frames": max(args.frames, 2)})
     t0 = time.perf_counter()
     house, stamps, T = make_world(cfg)
     renderer = Renderer(house, synth_camera(cfg), cfg, threads=args.threads)

@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from slam.config import load_config  # noqa: E402
+from slam.config import load_config, load_tools_config  # noqa: E402
 from slam.sources import open_dataset  # noqa: E402
 from slam.synth import write_sequence  # noqa: E402
 from slam.synth.render import Renderer  # noqa: E402
@@ -102,9 +102,9 @@ def main() -> None:
     ap.add_argument("--keep", type=Path, help="write the two sequences here (default: a temporary folder)")
     ap.add_argument("--set", dest="sets", action="append", default=[], help="synth.KEY=VALUE")
     args = ap.parse_args()
-    config = load_config(overrides=[f"synth.seed={args.seed}", f"synth.frames={args.frames}", *args.sets])
-    cfg1 = config.synth
-    cfg2 = load_config(overrides=[*(f"synth.{k}={getattr(args, k)}" for k in ("seed", "frames", "session", "moved", "removed")), *args.sets]).synth
+    overrides = [f"synth.seed={args.seed}", f"synth.frames={args.frames}", *args.sets]
+    config, cfg1 = load_config(overrides=overrides), load_tools_config(overrides=overrides).synth
+    cfg2 = load_tools_config(overrides=[*(f"synth.{k}={getattr(args, k)}" for k in ("seed", "frames", "session", "moved", "removed")), *args.sets]).synth
     with tempfile.TemporaryDirectory() as tmp:
         root = args.keep or Path(tmp)
         t0 = time.perf_counter()

@@ -102,18 +102,18 @@ def main() -> int:
     from frontend.icp import depth_to_cloud
     from frontend.pnp import project
     from slam.se3 import invert, rotation_angle_rad
-    from slam.config import load_config
+    from slam.config import load_configs
     from slam.evaluation.trajectory import evaluate_trajectory
     from slam.sources import open_dataset
     from slam.trajectory import poses_at, read_tum
     from slam.types import CameraIntrinsics, Trajectory
 
-    cfg = load_config([], [])
+    cfg, tools = load_configs([], [])
     source = open_dataset(args.data, cfg)
     cam = source.camera
     gt = source.ground_truth
     run = read_tum(args.run / "trajectory.tum")
-    found, T_run = poses_at(run, gt.stamps_s, cfg.evaluation.association_max_dt_s)
+    found, T_run = poses_at(run, gt.stamps_s, tools.evaluation.association_max_dt_s)
     if not np.all(found):
         print(f"{args.run / 'trajectory.tum'}: {int((~found).sum())} ground-truth frames have no pose", file=sys.stderr)
         return 2
@@ -182,13 +182,13 @@ def main() -> int:
         return float(g @ e / (g @ g))
 
     # 3. what the scale alone costs
-    sim3 = evaluate_trajectory(Trajectory(gt.stamps_s, T_run), gt, cfg.evaluation.association_max_dt_s, with_scale=True)
+    sim3 = evaluate_trajectory(Trajectory(gt.stamps_s, T_run), gt, tools.evaluation.association_max_dt_s, with_scale=True)
     p = gt.positions_m
 
     def scale_cost_m(factor: float) -> float:
         shrunk = T_gt.copy()
         shrunk[:, :3, 3] = (p - p.mean(axis=0)) * factor + p.mean(axis=0)
-        return evaluate_trajectory(Trajectory(gt.stamps_s, shrunk), gt, cfg.evaluation.association_max_dt_s).ate_rmse_m
+        return evaluate_trajectory(Trajectory(gt.stamps_s, shrunk), gt, tools.evaluation.association_max_dt_s).ate_rmse_m
 
     print(f"7-Scenes consistency: {args.data}, run {args.run}, {len(firsts)} pairs of frames {args.gap} apart")
     print(f"colour edges vs depth edges: colour px = (depth px - c) x {s:.3f} + c + ({du}, {dv}) px, "

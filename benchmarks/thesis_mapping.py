@@ -5,12 +5,12 @@
 `slam demo`'s sequence (generated once, reused; 360 frames, 640x480) run four times:
 
 - default: `slam demo`'s setting, `--detector ssd:rgb`, the detector every
-  `semantics.detect_every_n_frames` (5) frames and on keyframes, median flow in between;
+  `semantics.detection.every_n_frames` (5) frames and on keyframes, median flow in between;
 - SSD-RGB on keyframes only: the preset's cadence with the default detector (separates the two
   changes);
 - thesis-mapping: `--config thesis-mapping` (config/thesis-mapping.yaml): SSD-RGB + SSD-D fused at
   the detection level, on keyframes only;
-- the same at the decision level with the shipped class weights (`--set semantics.ssd_fusion=decision`).
+- the same at the decision level with the shipped class weights (`--set semantics.fusion.level=decision`).
 
 Each is scored as `slam eval semantics` scores it: landmarks (precision, recall, median box-centre
 error, duplicates) and the semantic map's point class accuracy and mean IoU (with chair IoU, the
@@ -35,21 +35,21 @@ ROWS = (
     ("default (ssd:rgb, every 5 frames + keyframes)", [], ["semantics.detector=ssd:rgb"]),
     ("ssd:rgb, keyframes only", ["thesis-mapping"], ["semantics.detector=ssd:rgb"]),
     ("thesis-mapping (ssd:rgb,depth_jet detection fusion, keyframes only)", ["thesis-mapping"], []),
-    ("thesis-mapping with decision fusion (learned class weights)", ["thesis-mapping"], ["semantics.ssd_fusion=decision"]),
+    ("thesis-mapping with decision fusion (learned class weights)", ["thesis-mapping"], ["semantics.fusion.level=decision"]),
 )
 
 
 def run_one(seq: Path, out: Path, files: list[str], overrides: list[str]) -> dict:
-    from slam.config import load_config
+    from slam.config import load_configs
     from slam.evaluation.semantics import evaluate_semantics_run
     from slam.pipeline import run_pipeline
     from slam.sources import open_dataset
 
-    cfg = load_config(files, overrides)
+    cfg, tools = load_configs(files, overrides)
     t0 = time.perf_counter()
     run_pipeline(open_dataset(seq, cfg), cfg, out, overwrite=True)
     wall_s = time.perf_counter() - t0
-    ev = evaluate_semantics_run(out, seq, cfg.evaluation, cfg.semantics.classes)
+    ev = evaluate_semantics_run(out, seq, tools.evaluation, cfg.semantics.classes)
     sem = json.loads((out / "report.json").read_text()).get("semantics", {})
     lm, pts = ev.landmarks, ev.points
     return {"detector": cfg.semantics.detector, "landmarks": lm.n_landmarks, "precision": lm.precision, "recall": lm.recall,
@@ -65,11 +65,11 @@ def main() -> int:
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
 
-    from slam.config import load_config
+    from slam.config import load_tools_config
     from slam.demo import prepare_sequence
 
     seq = args.out / "sequence"
-    prepare_sequence(seq, load_config(overrides=args.sets).synth)
+    prepare_sequence(seq, load_tools_config(overrides=args.sets).synth)
     print(f"CPU: {cpu_model()}; demo house {seq}")
     print("| setting | landmarks | precision | recall | median error, cm | duplicates | point class accuracy | mean IoU | chair IoU | ATE, cm | frames detected | run, s |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")

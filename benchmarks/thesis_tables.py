@@ -52,7 +52,7 @@ from semantics.ssd import (  # noqa: E402
     fuse_detections,
     resize_frame,
 )
-from slam.config import load_config  # noqa: E402
+from slam.config import load_config, load_tools_config  # noqa: E402
 from slam.evaluation.detections import evaluate_detections  # noqa: E402
 from slam.labelled_frames import ground_truth_detections, read_labelled_folders  # noqa: E402
 from slam.trajectory import write_text_atomic  # noqa: E402
@@ -87,7 +87,7 @@ class Still:
         self.classes = self.nets["rgb"].meta.class_names
         _, self.frames = read_labelled_folders(tests, cfg, self.classes)
         self.gt = ground_truth_detections(self.frames, 12.0)
-        self.post = PostProcess(0.01, s.nms_iou, s.ssd_top_k, s.ssd_max_detections)
+        self.post = PostProcess(0.01, s.detection.nms_iou, s.network.ssd_top_k, s.network.max_detections)
         self.wh = [(f.rgb.shape[1], f.rgb.shape[0]) for f in self.frames]
         torch.set_num_threads(1)
         self.outputs = {e: [n.outputs(f.rgb, f.depth_m) for f in self.frames] for e, n in self.nets.items()}
@@ -101,10 +101,10 @@ class Still:
         return nms_detections(*cand, self.post.nms_iou, self.post.max_detections)
 
     def evaluate(self, dets):
-        s = self.cfg.semantics
+        ev_cfg = load_tools_config().evaluation
         preds = [Detections(np.asarray(b, np.float32).reshape(-1, 4), np.asarray(sc, np.float32), np.asarray(c, np.int64), f.stamp_s)
                  for (b, sc, c), f in zip(dets, self.frames)]  # fmt: skip
-        return evaluate_detections(preds, self.gt, self.classes, s.eval_iou_threshold, s.eval_ap_method)
+        return evaluate_detections(preds, self.gt, self.classes, ev_cfg.detection_iou_threshold, ev_cfg.detection_ap_method)
 
     def decision(self, a: str, b: str, weight):
         out = []
@@ -147,8 +147,8 @@ def timings(still: Still, n_frames: int, overrides: list[str]) -> list[tuple[str
     """(detector, median wall ms, median CPU ms) of detect() per 640x480 keyframe, one thread."""
     frames = [resize_frame(f.rgb, f.depth_m, 640, 480) for f in still.frames[:n_frames]]
     specs = [(ENCODING_NAMES[e], f"ssd:{e}", []) for e in SSDS] + [(ARCH_NAMES[k], f"frcnn:{WEIGHTS_DIR / f'{k}.pt'}", []) for k in ARCHS]
-    specs += [(f"decision {ENCODING_NAMES[a]} + {ENCODING_NAMES[b]}", f"ssd:{a},{b}", ["semantics.ssd_fusion=decision"]) for a, b in DECISION_PAIRS]
-    specs += [(f"detection {ENCODING_NAMES[a]} + {ENCODING_NAMES[b]}", f"ssd:{a},{b}", ["semantics.ssd_fusion=detection"]) for a, b in DETECTION_PAIRS]
+    specs += [(f"decision {ENCODING_NAMES[a]} + {ENCODING_NAMES[b]}", f"ssd:{a},{b}", ["semantics.fusion.level=decision"]) for a, b in DECISION_PAIRS]
+    specs += [(f"detection {ENCODING_NAMES[a]} + {ENCODING_NAMES[b]}", f"ssd:{a},{b}", ["semantics.fusion.level=detection"]) for a, b in DETECTION_PAIRS]
     out = []
     for label, spec, over in specs:
         det = make_detector(spec, load_config([], overrides + over).semantics)

@@ -19,17 +19,17 @@ no detection confirmed are halved). Conditions, per detector and NMS threshold o
 - MF + moving average over W frames: the tracked boxes scored by the mean of their last W scores,
   Table 5.7 (slam.evaluation.tracking.moving_average_detections: one tracker run gives every W,
   since W does not change what is tracked; checked against a BoxTracker run with the default
-  W = semantics.track_window_frames).
+  W = semantics.tracking.window_frames).
 
 SPEC: a shipped network (`rgb`, `depth_jet`, `depth_overlay`, `rgbd_input_fusion`), a fusion
-`decision:A,B` / `detection:A,B` (semantics.ssd_fusion), or a Faster R-CNN `frcnn:WEIGHTS`
+`decision:A,B` / `detection:A,B` (semantics.fusion.level), or a Faster R-CNN `frcnn:WEIGHTS`
 (`frcnn:d`: the thesis' F-R-CNN-D, as in its Tables 5.5-5.8), built by semantics.detector.make_detector
 like `--detector ssd:...`. The first detector gets every --nms-before value, Table 5.6 and the
 per-class table (5.8); the others only the first value. Detections down to --score-floor (0.05 =
-semantics.track_min_score, the threshold py-faster-rcnn evaluates F-R-CNN at; lower boxes would
+semantics.tracking.min_score, the threshold py-faster-rcnn evaluates F-R-CNN at; lower boxes would
 not survive a tracker step) feed both the no-tracking rows and the trackers.
 
-mAP: VOC AP at IoU 0.5 (semantics.eval_iou_threshold, eval_ap_method: 11-point as the thesis)
+mAP: VOC AP at IoU 0.5 (evaluation.detection_iou_threshold, evaluation.detection_ap_method: 11-point as the thesis)
 over the classes with ground truth, on every frame, against the generator's boxes.json (boxes of
 the detector's classes with both sides >= --min-gt-px: 24 px of a 640x480 frame, the same
 fraction of the image as detector_comparison.py's 12 px of 320x240). Time: wall time per frame of
@@ -58,7 +58,7 @@ from semantics.boxes import batched_nms  # noqa: E402
 from semantics.detector import make_detector  # noqa: E402
 from semantics.ssd import ENCODING_NAMES  # noqa: E402
 from semantics.tracking import BoxTracker, to_grey  # noqa: E402
-from slam.config import load_config  # noqa: E402
+from slam.config import load_config, load_tools_config  # noqa: E402
 from slam.evaluation.detections import DetectionEvaluation, evaluate_detections  # noqa: E402
 from slam.evaluation.tracking import ground_truth_detections, moving_average_detections  # noqa: E402
 from slam.sources import open_dataset  # noqa: E402
@@ -81,12 +81,13 @@ def detector_label(spec: str) -> str:
 
 def detector_for(spec: str, cfg, score_floor: float, nms_iou: float):
     level, sep, pair = spec.partition(":")
-    over = {"score_threshold": score_floor, "nms_iou": nms_iou}
+    sc = cfg.semantics
+    over = {"detection": sc.detection.model_copy(update={"score_threshold": score_floor, "nms_iou": nms_iou})}
     if level == "frcnn":  # a Faster R-CNN (docs/frcnn.md), e.g. frcnn:d, the thesis' F-R-CNN-D
-        return make_detector(spec, cfg.semantics.model_copy(update=over))
+        return make_detector(spec, sc.model_copy(update=over))
     if sep:
-        over["ssd_fusion"] = level
-    return make_detector(f"ssd:{pair if sep else spec}", cfg.semantics.model_copy(update=over))
+        over["fusion"] = sc.fusion.model_copy(update={"level": level})
+    return make_detector(f"ssd:{pair if sep else spec}", sc.model_copy(update=over))
 
 
 class NmsAfterTracking:
@@ -141,15 +142,15 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
 
     cfg = load_config([], args.set)
-    s = cfg.semantics
+    s, ev_cfg = cfg.semantics, load_tools_config([], args.set).evaluation
     specs = args.detector or ["rgb"]
     nms_list = [float(v) for v in args.nms_before.split(",")]
     windows = [int(v) for v in args.windows.split(",")]
-    default_w = s.track_window_frames
+    default_w = s.tracking.window_frames
     torch.set_num_threads(1)
 
     def tracker(w: int) -> BoxTracker:
-        return BoxTracker(s.model_copy(update={"track_window_frames": w}))
+        return BoxTracker(s.tracking.model_copy(update={"window_frames": w}))
 
     conds: list[Condition] = []
     for k, spec in enumerate(specs):
@@ -185,13 +186,13 @@ def main(argv: list[str] | None = None) -> None:
         stamps.append(frame.stamp_s)
         if (n + 1) % 200 == 0:
             print(f"  {n + 1} frames, {time.time() - t_start:.0f} s", flush=True)
-    tol = s.ssd_labels_stamp_tolerance_s
+    tol = load_tools_config([], args.set).training.labels_stamp_tolerance_s
     gt = [g for g in ground_truth_detections(video / "boxes.json", classes, args.min_gt_px)
           if stamps and stamps[0] - tol <= g.stamp_s <= stamps[-1] + tol]  # fmt: skip
     n_gt = sum(len(g) for g in gt)
 
     def ev(preds) -> DetectionEvaluation:
-        return evaluate_detections(preds, gt, classes, s.eval_iou_threshold, s.eval_ap_method, tol)
+        return evaluate_detections(preds, gt, classes, ev_cfg.detection_iou_threshold, ev_cfg.detection_ap_method, tol)
 
     # every condition's evaluations: name -> DetectionEvaluation
     results = []
@@ -224,8 +225,8 @@ def main(argv: list[str] | None = None) -> None:
     load = os.getloadavg()
     say(f"{len(stamps)} frames ({wh[0]}x{wh[1]}) of `{video}`; {n_gt} ground-truth boxes (sides >= {args.min_gt_px:g} px) "
         f"of {sum(1 for c in classes if any((g.class_ids == classes.index(c)).any() for g in gt))} classes; detections "
-        f"down to score {args.score_floor:g}, detector on every frame; mAP: VOC {s.eval_ap_method} AP at IoU "
-        f"{s.eval_iou_threshold:g}, %. Load average at the end {load[0]:.1f} on {os.cpu_count()} CPUs, {platform.processor() or platform.machine()}.")  # fmt: skip
+        f"down to score {args.score_floor:g}, detector on every frame; mAP: VOC {ev_cfg.detection_ap_method} AP at IoU "
+        f"{ev_cfg.detection_iou_threshold:g}, %. Load average at the end {load[0]:.1f} on {os.cpu_count()} CPUs, {platform.processor() or platform.machine()}.")  # fmt: skip
     prim = [r for r in results if r["spec"] == specs[0]]
     say("")
     say(f"**Table 5.6 (NMS before and after tracking), {prim[0]['detector']}**: mAP %")
@@ -283,7 +284,7 @@ def main(argv: list[str] | None = None) -> None:
         doc = {
             "command": cmd, "video": str(video), "frames": len(stamps), "size_px": list(wh), "ground_truth_boxes": n_gt,
             "classes": list(classes), "min_gt_px": args.min_gt_px, "score_floor": args.score_floor, "nms_after": args.nms_after,
-            "ap_method": s.eval_ap_method, "iou": s.eval_iou_threshold, "windows": windows,
+            "ap_method": ev_cfg.detection_ap_method, "iou": ev_cfg.detection_iou_threshold, "windows": windows,
             "results": [{**{k: v for k, v in r.items() if k != "eval"},
                          "mAP": {k: e.mAP for k, e in r["eval"].items()},
                          "ap": {k: {c: e.per_class[c].ap for c in classes if e.per_class[c].n_ground_truth} for k, e in r["eval"].items()}}

@@ -5,7 +5,9 @@
 # (or --config config/thesis-mapping.yaml); benchmarks/thesis_mapping.py runs it on the demo house.
 semantics:
   detector: ssd:rgb,depth_jet
-  ssd_fusion: detection
-  detect_every_n_frames: 1000000   # no periodic detection: only on keyframes (and the first frame)
+  fusion:
+    level: detection
+  detection:
+    every_n_frames: 1000000   # no periodic detection: only on keyframes (and the first frame)
 semantic_stage:
   detect_on_keyframes: true

@@ -41,7 +41,7 @@ def make_detector(spec: str | None, config: SemanticsConfig) -> Detector | None:
         from semantics.file_detector import FileDetector
 
         return FileDetector(arg, config)
-    if sep and arg and kind == "ssd":  # one SSD network, or two fused (semantics.ssd_fusion)
+    if sep and arg and kind == "ssd":  # one SSD network, or two fused (semantics.fusion.level)
         from semantics.ssd import make_ssd_detector
 
         return make_ssd_detector(arg, config)

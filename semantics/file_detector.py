@@ -14,7 +14,7 @@ Any outside detector can be plugged in by writing this file. Schema (units in th
       ]                                         #   indexing "classes"
     }
 
-A frame gets the boxes of the nearest stamp within `semantics.file_stamp_tolerance_s`, else
+A frame gets the boxes of the nearest stamp within `semantics.detection.file_stamp_tolerance_s`, else
 none. Boxes of classes the class map drops (COCO "person", ...) are skipped; names that are
 neither project classes nor in the class map, bad numbers and bad shapes are InputErrors.
 """
@@ -131,7 +131,7 @@ class FileDetector:
         class_map = load_class_map(config.class_map, config.classes)
         self._frames = read_detections_json(self.path, self.class_names, class_map)
         self._stamps = np.array([d.stamp_s for d in self._frames], dtype=np.float64)
-        self._tolerance_s = config.file_stamp_tolerance_s
+        self._tolerance_s = config.detection.file_stamp_tolerance_s
 
     def __len__(self) -> int:
         return len(self._frames)

@@ -321,16 +321,16 @@ class FrcnnDetector:
     """`--detector frcnn:WEIGHTS`: one Faster R-CNN of any of the three architectures."""
 
     def __init__(self, weights: str | Path, config: SemanticsConfig) -> None:
-        if config.ssd_threads > 0:
-            torch.set_num_threads(config.ssd_threads)
+        if config.network.threads > 0:
+            torch.set_num_threads(config.network.threads)
         self.path = resolve_weights(str(weights))
         self.model, self.meta = load_weights(self.path)
         a = self.meta.arch
         self.anchors = anchor_boxes(a)
         self.input_wh = (a.input_width_px, a.input_height_px)
         self.class_names: tuple[str, ...] = self.meta.class_names
-        self.proposal_params = ProposalParams(post_nms=config.frcnn_proposals)
-        self.score_threshold, self.nms_iou, self.max_detections = config.score_threshold, config.nms_iou, config.ssd_max_detections
+        self.proposal_params = ProposalParams(post_nms=config.network.frcnn_proposals)
+        self.score_threshold, self.nms_iou, self.max_detections = config.detection.score_threshold, config.detection.nms_iou, config.network.max_detections
         self.name = ARCH_NAMES[a.kind]
 
     def prepare(self, rgb: np.ndarray, depth_m: np.ndarray) -> torch.Tensor:

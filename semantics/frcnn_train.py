@@ -24,7 +24,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from slam.config import SemanticsConfig
+from slam.config import TrainingConfig
 from semantics.boxes import iou_matrix
 from semantics.frcnn import (
     ARCHS,
@@ -132,21 +132,21 @@ def frcnn_loss(
     return {"rpn_objectness": rpn_obj, "rpn_box": rpn_box, "head_class": head_cls, "head_box": head_box}
 
 
-def prepare_streams(frames: Sequence[TrainFrame], arch: FrcnnArch, config: SemanticsConfig) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+def prepare_streams(frames: Sequence[TrainFrame], arch: FrcnnArch, config: TrainingConfig) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
     """Per frame the H x W x (3 * streams) input at the network size and its boxes (input px)."""
     per_stream = [prepare_inputs(frames, arch, e, config) for e in arch.encodings]  # type: ignore[arg-type]
     images = [np.concatenate(parts, axis=-1) for parts in zip(*(p[0] for p in per_stream))]
     return images, per_stream[0][1], per_stream[0][2]
 
 
-def _batch(images, boxes, ids, index, arch: FrcnnArch, aug: Augment | None, rng, config: SemanticsConfig):
+def _batch(images, boxes, ids, index, arch: FrcnnArch, aug: Augment | None, rng, config: TrainingConfig):
     xs, bs, cs = [], [], []
     for i in index:
         img, b, c = images[i], boxes[i], ids[i]
         if aug is not None:
             img, b, c = augment(img, b, c, arch.encodings[0], aug, rng)
         b = np.asarray(b, np.float64).reshape(-1, 4)
-        big = ((b[:, 2] - b[:, 0]) >= config.ssd_min_box_px) & ((b[:, 3] - b[:, 1]) >= config.ssd_min_box_px)
+        big = ((b[:, 2] - b[:, 0]) >= config.min_box_px) & ((b[:, 3] - b[:, 1]) >= config.min_box_px)
         xs.append(img)
         bs.append(b[big].astype(np.float32))
         cs.append(np.asarray(c, np.int64)[big])
@@ -160,7 +160,7 @@ def train_frcnn(
     frames: Sequence[TrainFrame],
     class_names: Sequence[str],
     kind: str,
-    config: SemanticsConfig,
+    config: TrainingConfig,
     *,
     epochs: int | None = None,
     seed: int | None = None,
@@ -187,11 +187,11 @@ def train_frcnn(
     anchors = anchor_boxes(arch)
     images, boxes, ids = prepare_streams(frames, arch, config)
     aug = Augment.from_config(config)
-    batch = min(config.frcnn_train_batch_size, len(images))
+    batch = min(config.frcnn_batch_size, len(images))
     per_epoch = max(1, len(images) // batch)
     total = epochs * per_epoch if max_iterations is None else min(epochs * per_epoch, max_iterations)
-    lr_peak = config.frcnn_train_lr
-    opt = torch.optim.AdamW(model.parameters(), lr=lr_peak, weight_decay=config.ssd_train_weight_decay)
+    lr_peak = config.frcnn_lr
+    opt = torch.optim.AdamW(model.parameters(), lr=lr_peak, weight_decay=config.weight_decay)
     result = TrainResult(model, FrcnnMeta(arch, tuple(class_names), config.encoding_max_depth_m))  # type: ignore[arg-type]
     t0, it, lr = time.perf_counter(), 0, lr_peak
     limit_s = max_minutes * 60.0 if max_minutes else math.inf
@@ -212,7 +212,7 @@ def train_frcnn(
             if it >= total or elapsed >= limit_s:
                 result.stopped_by_time = elapsed >= limit_s
                 break
-            lr = learning_rate(lr_peak, it, config.ssd_train_warmup_iterations, max(it / total, elapsed / limit_s))
+            lr = learning_rate(lr_peak, it, config.warmup_iterations, max(it / total, elapsed / limit_s))
             for g in opt.param_groups:
                 g["lr"] = lr
             x, bs, cs = _batch(images, boxes, ids, order[k * batch : (k + 1) * batch], arch, aug, rng, config)

@@ -15,7 +15,7 @@ used only with the very networks it was learned for:
      "class_names": [...], "weight_a": [w_c per class],
      "learned_on": [folders], "validation": {grid, AP per class and grid weight, mAP}}
 
-`FusedSsdDetector` in decision mode reads it through `semantics.ssd_decision_class_weights`
+`FusedSsdDetector` in decision mode reads it through `semantics.fusion.decision_class_weights`
 (`auto`: `<A stem>+<B stem>.fusion.json` beside A's weights when present). Learning them on
 labelled frames: `slam/learn_fusion.py` (`slam learn-fusion`).
 """

@@ -153,9 +153,9 @@ def label_keyframe_with_config(kf_id, depth_m, camera, detections, config) -> Ke
     """`label_keyframe` with the numbers of a SemanticsConfig."""
     return label_keyframe(
         kf_id, depth_m, camera, detections, len(config.classes),
-        voxel_size_m=config.label_voxel_size_m, max_distance_m=config.label_max_distance_m,
-        background_boost=config.label_background_boost, stride_px=config.label_pixel_stride,
-        max_box_score=config.label_max_box_score,
+        voxel_size_m=config.labels.voxel_size_m, max_distance_m=config.labels.max_distance_m,
+        background_boost=config.labels.background_boost, stride_px=config.labels.pixel_stride,
+        max_box_score=config.labels.max_box_score,
     )
 
 

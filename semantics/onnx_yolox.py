@@ -103,7 +103,7 @@ class OnnxYoloxDetector:
 
     def raw_output(self, rgb: np.ndarray) -> tuple[np.ndarray, float]:
         """The network's (A, 5 + C) output rows for an RGB image, and the letterbox ratio."""
-        blob, ratio = letterbox(rgb, self._config.onnx_input_size_px, self._config.onnx_pad_value)
+        blob, ratio = letterbox(rgb, self._config.onnx.input_size_px, self._config.onnx.pad_value)
         self._net.setInput(blob)
         out = np.asarray(self._net.forward())
         out = out.reshape(-1, out.shape[-1])
@@ -119,19 +119,19 @@ class OnnxYoloxDetector:
         after per-class NMS, highest score first."""
         raw, ratio = self.raw_output(rgb)
         c = self._config
-        boxes, scores, cls = decode(raw, c.onnx_input_size_px, ratio, c.score_threshold,
+        boxes, scores, cls = decode(raw, c.onnx.input_size_px, ratio, c.detection.score_threshold,
                                     (rgb.shape[1], rgb.shape[0]))
-        idx = batched_nms(boxes, scores, cls, c.nms_iou)
+        idx = batched_nms(boxes, scores, cls, c.detection.nms_iou)
         return boxes[idx], scores[idx], cls[idx]
 
     def detect(self, rgb: np.ndarray, depth_m: np.ndarray | None, stamp_s: float) -> Detections:
         """Detections in the project's classes (depth is not used by an RGB model)."""
         raw, ratio = self.raw_output(rgb)
         c = self._config
-        boxes, scores, model_cls = decode(raw, c.onnx_input_size_px, ratio, c.score_threshold,
+        boxes, scores, model_cls = decode(raw, c.onnx.input_size_px, ratio, c.detection.score_threshold,
                                           (rgb.shape[1], rgb.shape[0]))
         project = self._to_project[model_cls]
         keep = project >= 0
         boxes, scores, project = boxes[keep], scores[keep], project[keep]
-        idx = batched_nms(boxes, scores, project, c.nms_iou)  # NMS among the project's classes
+        idx = batched_nms(boxes, scores, project, c.detection.nms_iou)  # NMS among the project's classes
         return Detections(boxes[idx], scores[idx], project[idx], float(stamp_s))

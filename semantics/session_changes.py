@@ -4,7 +4,7 @@ from their place, and where the ones that moved went.
 A landmark the prior sessions saw is *gone* when at least `landmarks.session_min_expected_views`
 keyframes of the new session had it in view (at least `session_min_visible_fraction` of its box's
 projected rectangle inside the image, the box in front of the camera, its centre within
-`semantics.label_max_distance_m`) and at most `session_max_seen_fraction` of them observed it (a stray box on the spot where it stood is
+`semantics.labels.max_distance_m`) and at most `session_max_seen_fraction` of them observed it (a stray box on the spot where it stood is
 not the object). A gone landmark has *moved*
 when a landmark of its class that only the new session saw lies within `session_max_move_m`
 (the nearest such, each used once): the object is then kept once, at its new place (the new

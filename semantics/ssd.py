@@ -267,7 +267,7 @@ class PostProcess:
 
     @staticmethod
     def from_config(config: SemanticsConfig) -> "PostProcess":
-        return PostProcess(config.score_threshold, config.nms_iou, config.ssd_top_k, config.ssd_max_detections)
+        return PostProcess(config.detection.score_threshold, config.detection.nms_iou, config.network.ssd_top_k, config.network.max_detections)
 
 
 def candidates_from_outputs(
@@ -458,8 +458,8 @@ class SsdDetector:
     """`--detector ssd:WEIGHTS`: one SSD network (any encoding). `class_names` are the weights'."""
 
     def __init__(self, weights: str | Path, config: SemanticsConfig) -> None:
-        if config.ssd_threads > 0:
-            torch.set_num_threads(config.ssd_threads)
+        if config.network.threads > 0:
+            torch.set_num_threads(config.network.threads)
         self.net = SsdNetwork(resolve_weights(str(weights)))
         self.class_names: tuple[str, ...] = self.net.meta.class_names
         self.post = PostProcess.from_config(config)
@@ -474,13 +474,13 @@ class SsdDetector:
 
 class FusedSsdDetector:
     """`--detector ssd:A,B`: two SSD networks fused at the decision or the detection level
-    (§4.1.2; `semantics.ssd_fusion`; decision: `semantics.ssd_decision_class_weights` per class
-    where learned, else `semantics.ssd_decision_weight` for network A)."""
+    (§4.1.2; `semantics.fusion.level`; decision: `semantics.fusion.decision_class_weights` per class
+    where learned, else `semantics.fusion.decision_weight` for network A)."""
 
     def __init__(self, weights_a: str | Path, weights_b: str | Path, config: SemanticsConfig, mode: str | None = None) -> None:
-        if config.ssd_threads > 0:
-            torch.set_num_threads(config.ssd_threads)
-        self.mode = mode or config.ssd_fusion
+        if config.network.threads > 0:
+            torch.set_num_threads(config.network.threads)
+        self.mode = mode or config.fusion.level
         if self.mode not in ("decision", "detection"):
             raise InputError("--detector", f"unknown SSD fusion '{self.mode}' (expected decision or detection)")
         self.a = SsdNetwork(resolve_weights(str(weights_a)))
@@ -490,15 +490,15 @@ class FusedSsdDetector:
         if self.mode == "decision" and self.a.meta.arch != self.b.meta.arch:
             raise InputError(self.b.path, f"architecture differs from {self.a.path}'s; decision-level fusion needs the same default boxes")
         self.class_names: tuple[str, ...] = self.a.meta.class_names
-        self.weight_a: float | np.ndarray = config.ssd_decision_weight
+        self.weight_a: float | np.ndarray = config.fusion.decision_weight
         self.class_weights_path: Path | None = None
         self.post = PostProcess.from_config(config)
         self.name = f"{self.mode}({ENCODING_NAMES[self.a.meta.encoding]}, {ENCODING_NAMES[self.b.meta.encoding]})"
         if self.mode == "decision":
-            self._use_class_weights(config.ssd_decision_class_weights)
+            self._use_class_weights(config.fusion.decision_class_weights)
 
     def _use_class_weights(self, setting: str) -> None:
-        """`semantics.ssd_decision_class_weights`: auto (the pair's file beside A's weights when
+        """`semantics.fusion.decision_class_weights`: auto (the pair's file beside A's weights when
         present), none, or a path; the file must have been learned for these two networks."""
         from semantics.fusion_weights import default_path, fitting_class_weights
 
@@ -527,7 +527,7 @@ class FusedSsdDetector:
 
 
 def make_ssd_detector(spec: str, config: SemanticsConfig) -> SsdDetector | FusedSsdDetector:
-    """`A` -> one network; `A,B` -> two networks fused (semantics.ssd_fusion). A and B are weights
+    """`A` -> one network; `A,B` -> two networks fused (semantics.fusion.level). A and B are weights
     paths or shipped names (rgb, depth_jet, depth_overlay, rgbd_input_fusion)."""
     parts = [p.strip() for p in spec.split(",")]
     if len(parts) == 1 and parts[0]:

@@ -1,10 +1,10 @@
 """Training of the SSD networks (`slam train-detector`): default-box matching, the multibox loss with hard negative mining, augmentation, the loop.
 
 - Matching (SSD): every ground-truth box takes its best default box; every other default box
-  whose best IoU with a ground-truth box reaches `ssd_match_iou` is a positive of that box's
+  whose best IoU with a ground-truth box reaches `training.ssd_match_iou` is a positive of that box's
   class; the rest are background.
 - Loss: smooth-L1 on the positives' offsets plus cross-entropy on the positives and on the
-  hardest negatives (`ssd_neg_pos_ratio` per positive, at least `MIN_NEGATIVES` per frame, so
+  hardest negatives (`training.ssd_neg_pos_ratio` per positive, at least `MIN_NEGATIVES` per frame, so
   frames without objects still teach background), both divided by the number of positives.
 - Augmentation (on the encoded input): random crop that zooms in (boxes kept when their centre
   lies in the crop), horizontal flip, and for the colour encodings gain / contrast / saturation
@@ -26,7 +26,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from slam.config import SemanticsConfig
+from slam.config import TrainingConfig
 from semantics.ssd import (
     ENCODINGS,
     SsdArch,
@@ -59,7 +59,7 @@ class TrainFrame(Protocol):
 
 @dataclass(frozen=True)
 class Augment:
-    """Augmentation parameters (from SemanticsConfig)."""
+    """Augmentation parameters (from TrainingConfig)."""
 
     crop_prob: float = 0.5
     crop_min_scale: float = 0.5
@@ -69,9 +69,9 @@ class Augment:
     saturation: float = 0.25
 
     @staticmethod
-    def from_config(c: SemanticsConfig) -> "Augment":
-        return Augment(c.ssd_aug_crop_prob, c.ssd_aug_crop_min_scale, c.ssd_aug_flip_prob,
-                       c.ssd_aug_brightness, c.ssd_aug_contrast, c.ssd_aug_saturation)  # fmt: skip
+    def from_config(c: TrainingConfig) -> "Augment":
+        return Augment(c.aug_crop_prob, c.aug_crop_min_scale, c.aug_flip_prob,
+                       c.aug_brightness, c.aug_contrast, c.aug_saturation)  # fmt: skip
 
 
 def _iou_against(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -193,7 +193,7 @@ class TrainResult:
 
 
 def prepare_inputs(
-    frames: Sequence[TrainFrame], arch: SsdArch, encoding: str, config: SemanticsConfig
+    frames: Sequence[TrainFrame], arch: SsdArch, encoding: str, config: TrainingConfig
 ) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
     """Encoded input images at the network size and their boxes (px at that size), once per frame."""
     W, H = arch.input_width_px, arch.input_height_px
@@ -209,7 +209,7 @@ def prepare_inputs(
 
 def _batch_targets(
     images: list[np.ndarray], boxes: list[np.ndarray], ids: list[np.ndarray], index: np.ndarray, defaults: np.ndarray,
-    encoding: str, aug: Augment | None, rng: np.random.Generator, config: SemanticsConfig,
+    encoding: str, aug: Augment | None, rng: np.random.Generator, config: TrainingConfig,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     H, W = images[0].shape[:2]
     xs, locs, labs = [], [], []
@@ -218,7 +218,7 @@ def _batch_targets(
         if aug is not None:
             img, b, c = augment(img, b, c, encoding, aug, rng)
         b = np.asarray(b, np.float64).reshape(-1, 4)
-        big = ((b[:, 2] - b[:, 0]) >= config.ssd_min_box_px) & ((b[:, 3] - b[:, 1]) >= config.ssd_min_box_px)
+        big = ((b[:, 2] - b[:, 0]) >= config.min_box_px) & ((b[:, 3] - b[:, 1]) >= config.min_box_px)
         loc, lab = match_defaults(b[big] / [W, H, W, H], np.asarray(c)[big], defaults, config.ssd_match_iou)
         xs.append(img)
         locs.append(loc)
@@ -236,15 +236,15 @@ def learning_rate(peak: float, iteration: int, warmup: int, progress: float) -> 
 
 
 def start_training(
-    config: SemanticsConfig, epochs: int | None, seed: int | None, threads: int | None, max_minutes: float | None
+    config: TrainingConfig, epochs: int | None, seed: int | None, threads: int | None, max_minutes: float | None
 ) -> tuple[int, int, int, float, np.random.Generator]:
     """The training run's (epochs, seed, threads, max_minutes), those left None from `config`
     (ssd_train_*, shared by both detector families), with torch's threads and seed set and the
     augmentation's generator: (epochs, seed, threads, max_minutes, rng)."""
-    epochs = config.ssd_train_epochs if epochs is None else epochs
-    seed = config.ssd_train_seed if seed is None else seed
-    threads = config.ssd_train_threads if threads is None else threads
-    max_minutes = config.ssd_train_max_minutes if max_minutes is None else max_minutes
+    epochs = config.epochs if epochs is None else epochs
+    seed = config.seed if seed is None else seed
+    threads = config.threads if threads is None else threads
+    max_minutes = config.max_minutes if max_minutes is None else max_minutes
     torch.set_num_threads(threads)
     torch.manual_seed(seed)
     return epochs, seed, threads, max_minutes, np.random.default_rng(seed)
@@ -260,7 +260,7 @@ def train_ssd(
     frames: Sequence[TrainFrame],
     class_names: Sequence[str],
     encoding: str,
-    config: SemanticsConfig,
+    config: TrainingConfig,
     *,
     epochs: int | None = None,
     seed: int | None = None,
@@ -289,12 +289,12 @@ def train_ssd(
     defaults = default_boxes(arch)
     images, boxes, ids = prepare_inputs(frames, arch, encoding, config)
     aug = Augment.from_config(config)
-    batch = min(config.ssd_train_batch_size, len(images))
+    batch = min(config.ssd_batch_size, len(images))
     per_epoch = max(1, len(images) // batch)
     total = epochs * per_epoch
     if max_iterations is not None:
         total = min(total, max_iterations)
-    opt = torch.optim.AdamW(model.parameters(), lr=config.ssd_train_lr, weight_decay=config.ssd_train_weight_decay)
+    opt = torch.optim.AdamW(model.parameters(), lr=config.ssd_lr, weight_decay=config.weight_decay)
     result = TrainResult(model, SsdMeta(arch, encoding, tuple(class_names), config.encoding_max_depth_m,
                                         config.overlay_grey_min, config.overlay_grey_max))  # fmt: skip
     t0 = time.perf_counter()
@@ -303,7 +303,7 @@ def train_ssd(
 
     def meta_now() -> SsdMeta:
         training = {"frames": len(images), "epochs": result.epochs_done, "iterations": it, "seed": seed,
-                    "threads": threads, "batch_size": batch, "lr": config.ssd_train_lr,
+                    "threads": threads, "batch_size": batch, "lr": config.ssd_lr,
                     "seconds": round(time.perf_counter() - t0, 1), "stopped_by_time": result.stopped_by_time,
                     "final_loss": round(float(np.mean(result.losses[-per_epoch:])), 4) if result.losses else None,
                     **(notes or {})}  # fmt: skip
@@ -321,7 +321,7 @@ def train_ssd(
             if elapsed >= limit_s:
                 result.stopped_by_time = True
                 break
-            lr = learning_rate(config.ssd_train_lr, it, config.ssd_train_warmup_iterations, max(it / total, elapsed / limit_s))
+            lr = learning_rate(config.ssd_lr, it, config.warmup_iterations, max(it / total, elapsed / limit_s))
             for g in opt.param_groups:
                 g["lr"] = lr
             x, loc_t, lab_t = _batch_targets(images, boxes, ids, order[k * batch : (k + 1) * batch], defaults, encoding, aug, rng, config)

@@ -9,13 +9,13 @@ median ratio of their pairwise distances. A track fails when too few points surv
 displacements disagree (median residual too large).
 
 Update rule (thesis §4.2), on frames where the detector ran: a detection of the same class
-whose IoU with a tracked box is above `track_match_iou` (0.7) and the highest among that class's
+whose IoU with a tracked box is above `semantics.tracking.match_iou` (0.7) and the highest among that class's
 tracked boxes gains half the tracked box's score (capped at 1, so scores stay probabilities)
 and replaces the tracked box (the track keeps its id and score history); tracked boxes no
 detection confirmed have their scores halved; other detections start new tracks. On frames
 without a detector run the boxes are only carried by the tracker, scores unchanged. Tracks
-below `track_min_score` are dropped. Every frame each track's score enters a moving average
-over the last W (`track_window_frames`, 15) frames.
+below `semantics.tracking.min_score` are dropped. Every frame each track's score enters a moving average
+over the last W (`semantics.tracking.window_frames`, 15) frames.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from slam.config import SemanticsConfig
+from slam.config import BoxTrackingConfig
 from slam.types import Detections, TrackedBox, TrackedBoxes
 from semantics.boxes import inside_fraction_matrix, iou_matrix
 
@@ -53,20 +53,20 @@ def _pairwise_ratio_median(p0: np.ndarray, p1: np.ndarray) -> float:
 
 
 def median_flow(
-    prev_grey: np.ndarray, next_grey: np.ndarray, boxes_xyxy: np.ndarray, config: SemanticsConfig
+    prev_grey: np.ndarray, next_grey: np.ndarray, boxes_xyxy: np.ndarray, config: BoxTrackingConfig
 ) -> tuple[np.ndarray, np.ndarray]:
     """Boxes (N, 4) px of `prev_grey` moved into `next_grey`, and (N,) bool: tracking succeeded
     (failed boxes are returned unchanged). One LK call forward and one backward for all boxes."""
     boxes = np.asarray(boxes_xyxy, dtype=np.float32).reshape(-1, 4)
-    n = config.track_grid_points
+    n = config.grid_points
     out = boxes.copy()
     ok = np.zeros(len(boxes), dtype=bool)
     if len(boxes) == 0:
         return out, ok
     p0 = np.concatenate([grid_points(b, n) for b in boxes]).reshape(-1, 1, 2)
     lk = dict(
-        winSize=(config.track_lk_window_px, config.track_lk_window_px),
-        maxLevel=config.track_lk_levels,
+        winSize=(config.lk_window_px, config.lk_window_px),
+        maxLevel=config.lk_levels,
         criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03),
     )
     p1, st1, err1 = cv2.calcOpticalFlowPyrLK(prev_grey, next_grey, p0, None, **lk)
@@ -75,23 +75,23 @@ def median_flow(
     fb = np.linalg.norm(p0 - p0b, axis=1)
     good = (
         (st1.ravel() == 1) & (st0.ravel() == 1) & np.isfinite(fb)
-        & (fb <= config.track_fb_error_max_px)
-        & (err1.ravel() <= config.track_lk_error_max)  # patch no longer looks like itself
+        & (fb <= config.fb_error_max_px)
+        & (err1.ravel() <= config.lk_error_max)  # patch no longer looks like itself
     )
     h, w = next_grey.shape[:2]
     per = n * n
     for k, box in enumerate(boxes):
         sl = slice(k * per, (k + 1) * per)
         g = good[sl]
-        if g.sum() < config.track_min_points:
+        if g.sum() < config.min_points:
             continue
         g &= fb[sl] <= np.median(fb[sl][g])  # keep the better half, as MedianFlow does
-        if g.sum() < config.track_min_points:
+        if g.sum() < config.min_points:
             continue
         a, b = p0[sl][g], p1[sl][g]
         disp = b - a
         d = np.median(disp, axis=0)
-        if np.median(np.linalg.norm(disp - d, axis=1)) > config.track_max_residual_px:
+        if np.median(np.linalg.norm(disp - d, axis=1)) > config.max_residual_px:
             continue
         s = _pairwise_ratio_median(a, b)
         cx, cy = (box[0] + box[2]) / 2 + d[0], (box[1] + box[3]) / 2 + d[1]
@@ -99,7 +99,7 @@ def median_flow(
         nb = np.array([cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2], np.float32)
         nb[[0, 2]] = np.clip(nb[[0, 2]], 0, w)
         nb[[1, 3]] = np.clip(nb[[1, 3]], 0, h)
-        if nb[2] - nb[0] < config.track_min_box_px or nb[3] - nb[1] < config.track_min_box_px:
+        if nb[2] - nb[0] < config.min_box_px or nb[3] - nb[1] < config.min_box_px:
             continue
         out[k] = nb
         ok[k] = True
@@ -137,7 +137,7 @@ class Track:
 
 
 def apply_update_rule(
-    tracks: list[Track], detections: Detections | None, config: SemanticsConfig, next_id: int
+    tracks: list[Track], detections: Detections | None, config: BoxTrackingConfig, next_id: int
 ) -> tuple[list[Track], int]:
     """The thesis' rule on tracks already moved into the current frame (see the module docstring);
     returns the surviving tracks (matched and carried ones first, then new ones) and the next
@@ -153,7 +153,7 @@ def apply_update_rule(
         classes_t = np.array([t.class_id for t in tracks], np.int64)
         for i in order:
             cls, score = int(detections.class_ids[i]), float(detections.scores[i])
-            cand = (classes_t == cls) & ~matched & (ious[i] > config.track_match_iou)
+            cand = (classes_t == cls) & ~matched & (ious[i] > config.match_iou)
             if np.any(cand):
                 j = int(np.argmax(np.where(cand, ious[i], -1.0)))
                 t = tracks[j]
@@ -164,7 +164,7 @@ def apply_update_rule(
             else:
                 new_tracks.append(
                     Track(np.asarray(detections.boxes_xyxy[i], np.float32).copy(), cls, score,
-                          next_id, config.track_window_frames)
+                          next_id, config.window_frames)
                 )
                 next_id += 1
         for t, m in zip(tracks, matched):
@@ -174,7 +174,7 @@ def apply_update_rule(
     else:
         for t in tracks:
             t.detected = False
-    tracks = [t for t in tracks if t.score >= config.track_min_score]
+    tracks = [t for t in tracks if t.score >= config.min_score]
     for t in tracks:
         t.history.append(t.score)
     return tracks, next_id
@@ -186,7 +186,7 @@ def without_stale_copies(boxes: TrackedBoxes, min_inside_fraction: float) -> Tra
     (one lies mostly inside the other): a track that drifted off its object, or grew or shrank
     round it (median flow over a gap of dropped frames, a partly occluded object), while a new
     detection of the same object started a new track, since their IoU stayed under
-    `track_match_iou`. The update rule keeps such a track alive (its score halved per detector
+    `semantics.tracking.match_iou`. The update rule keeps such a track alive (its score halved per detector
     run); the keyframe's labels and object observations must not see the object twice. Frames
     without a detector run have no confirmed box and keep all their boxes."""
     confirmed = [b for b in boxes.boxes if b.detected]
@@ -213,7 +213,7 @@ def to_grey(image: np.ndarray) -> np.ndarray:
 class BoxTracker:
     """Frame-to-frame tracking of detection boxes: `update(rgb, detections | None, stamp_s)`."""
 
-    def __init__(self, config: SemanticsConfig) -> None:
+    def __init__(self, config: BoxTrackingConfig) -> None:
         self.config = config
         self.tracks: list[Track] = []
         self._prev_grey: np.ndarray | None = None

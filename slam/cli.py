@@ -17,13 +17,13 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-ConfigOpt = typer.Option(None, "--config", "-c", help="YAML file(s) overriding config/default.yaml (a name such as 7scenes.yaml or thesis-mapping is looked up in config/).")
+ConfigOpt = typer.Option(None, "--config", "-c", help="YAML file(s) overriding the defaults (config/default.yaml lists them; files in $SLAM_CONFIG come first; a name such as 7scenes.yaml or thesis-mapping is looked up in config/).")
 FramesOpt = typer.Option(None, "--frames", help="Use frames A:B of the source only (Python slice rules: A included, B not, either may be empty or negative; stamps unchanged).")
 SetOpt = typer.Option(None, "--set", help="Override one key: section.key=value (repeatable).")
 
 
 def _config(config: Optional[List[Path]], overrides: Optional[List[str]], path: Optional[Path] = None, **topics: Optional[str]):
-    """The configuration: default.yaml, the sensor file of the sequence at `path` (7-Scenes:
+    """The configuration: the defaults, $SLAM_CONFIG, the sensor file of the sequence at `path` (7-Scenes:
     config/7scenes.yaml), --config files, --set overrides (topic options as source.* sets)."""
     from slam.sources import load_source_config
 
@@ -32,6 +32,14 @@ def _config(config: Optional[List[Path]], overrides: Optional[List[str]], path: 
         if value:
             sets.append(f"source.{name}={value}")
     return load_source_config(path, config or [], sets)
+
+
+def _tools(config: Optional[List[Path]], overrides: Optional[List[str]]):
+    """The tools' configuration (synth, evaluation, training, benchmarks) from the same
+    --config files and --set overrides."""
+    from slam.config import load_tools_config
+
+    return load_tools_config(config or [], overrides or [])
 
 
 @app.command()
@@ -250,15 +258,15 @@ def synth(
     for key, value in (("seed", seed), ("frames", frames), ("rooms", rooms), ("session", session), ("moved", moved), ("removed", removed)):
         if value is not None:
             sets.append(f"synth.{key}={value}")
-    cfg = _config(config, sets)
+    cfg, synth_cfg = _config(config, sets), _tools(config, sets).synth
     if sys.stderr.isatty():
         from rich.progress import Progress
 
         with Progress(transient=True) as bar:
-            task = bar.add_task("rendering", total=cfg.synth.frames)
-            summary = write_sequence(out, cfg.synth, overwrite=overwrite, progress=lambda k, n: bar.update(task, completed=k))
+            task = bar.add_task("rendering", total=synth_cfg.frames)
+            summary = write_sequence(out, synth_cfg, overwrite=overwrite, progress=lambda k, n: bar.update(task, completed=k))
     else:
-        summary = write_sequence(out, cfg.synth, overwrite=overwrite)
+        summary = write_sequence(out, synth_cfg, overwrite=overwrite)
     typer.echo(summary.text())
     if bag is not None:
         from slam.sources import open_dataset
@@ -275,11 +283,10 @@ def demo(
     detector: str = typer.Option("ssd:rgb", help="Object detector for the run: the shipped SSD-RGB weights (trained on other synthetic houses), another spec, or none; with one the summary scores the landmarks against the generator's objects."),
 ) -> None:
     """Generate the default sequence (no network, no data needed), run the pipeline on it and print a summary."""
-    from slam.config import load_config
+    from slam.config import load_configs
     from slam.demo import run_demo
 
-    cfg = load_config(overrides=[f"semantics.detector={detector}"])
-    typer.echo(run_demo(out, cfg))
+    typer.echo(run_demo(out, *load_configs(overrides=[f"semantics.detector={detector}"])))
 
 
 @app.command("train-detector")
@@ -288,9 +295,9 @@ def train_detector(
     out: Path = typer.Option(..., "--out", help="Weights file to write (.pt; saved after every epoch)."),
     arch: str = typer.Option("ssd", "--arch", help="Network: ssd (docs/ssd.md), or a Faster R-CNN (docs/frcnn.md): frcnn (F-R-CNN, colour), frcnn_d (F-R-CNN-D, colour + depth middle fusion), frcnn_rgbd_input (R[GB]-D input fusion)."),
     encoding: Optional[str] = typer.Option(None, "--encoding", help="SSD input: rgb (SSD-RGB, default), depth_jet (SSD-D), depth_overlay (SSD-D+), rgbd_input_fusion (R[GB]-D)."),
-    epochs: Optional[int] = typer.Option(None, "--epochs", help="Passes over the frames (default semantics.ssd_train_epochs)."),
-    seed: Optional[int] = typer.Option(None, "--seed", help="Seed of initialisation, order and augmentation (default semantics.ssd_train_seed)."),
-    threads: Optional[int] = typer.Option(None, "--threads", help="torch threads (default semantics.ssd_train_threads)."),
+    epochs: Optional[int] = typer.Option(None, "--epochs", help="Passes over the frames (default training.epochs)."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Seed of initialisation, order and augmentation (default training.seed)."),
+    threads: Optional[int] = typer.Option(None, "--threads", help="torch threads (default training.threads)."),
     max_minutes: Optional[float] = typer.Option(None, "--max-minutes", help="Stop and save after this wall time, min (default: no limit)."),
     init: Optional[Path] = typer.Option(None, "--init", help="Start from these weights (the layers whose shapes fit), e.g. SSD-RGB for SSD-D."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
@@ -301,7 +308,7 @@ def train_detector(
     from slam.train_detector import run_train_detector
 
     cfg = _config(config, set_)
-    typer.echo(run_train_detector(data, out, encoding, cfg, arch=arch, epochs=epochs, seed=seed, threads=threads,
+    typer.echo(run_train_detector(data, out, encoding, cfg, _tools(config, set_).training, arch=arch, epochs=epochs, seed=seed, threads=threads,
                                   max_minutes=max_minutes, init=init, overwrite=overwrite))
 
 
@@ -318,7 +325,7 @@ def learn_fusion(
     """Learn class-specific decision-level fusion weights of two SSDs on validation frames (thesis §4.1.2.1, docs/ssd.md)."""
     from slam.learn_fusion import run_learn_fusion
 
-    typer.echo(run_learn_fusion(a, b, data, out, _config(config, set_), overwrite))
+    typer.echo(run_learn_fusion(a, b, data, out, _config(config, set_), overwrite, _tools(config, set_)))
 
 
 @app.command()
@@ -331,7 +338,7 @@ def report(
     from slam.report import write_report
 
     cfg = _config(config, set_) if (config or set_) else None
-    typer.echo(f"report written to {write_report(run_dir, cfg)}")
+    typer.echo(f"report written to {write_report(run_dir, cfg, _tools(config, set_).evaluation)}")
 
 
 @app.command()
@@ -345,7 +352,7 @@ def view(
     from slam.view import render_view
 
     cfg = _config(config, set_) if (config or set_) else None
-    what = render_view(run_dir, png, cfg)
+    what = render_view(run_dir, png, cfg, _tools(config, set_).evaluation)
     typer.echo(f"{what}; written to {png}")
 
 
@@ -366,16 +373,16 @@ def eval_traj(
     from slam.errors import InputError
     from slam.evaluation.report import evaluate_trajectory_files, format_trajectory_metrics
 
-    cfg = _config(config, set_)
+    ev_cfg = _tools(config, set_).evaluation
     refs = ([gt] if gt is not None else []) + list(gts or [])
     if not refs:
         raise InputError(est, "no reference trajectory: give GT or --gt FILE (repeatable)")
     if gt is not None and not gts:
-        typer.echo(format_trajectory_metrics(evaluate_trajectory_files(est, gt, cfg.evaluation, with_scale=sim3)))
+        typer.echo(format_trajectory_metrics(evaluate_trajectory_files(est, gt, ev_cfg, with_scale=sim3)))
         return
     from slam.evaluation.references import format_reference_table, score_files
 
-    typer.echo(format_reference_table(score_files(est, refs, cfg.evaluation)))
+    typer.echo(format_reference_table(score_files(est, refs, ev_cfg)))
 
 
 @eval_app.command("loops")
@@ -397,8 +404,7 @@ def eval_loops(
         if len(paths) != 1:
             raise InputError(None, "several inputs are pooled into one PR curve: give --png FILE")
         png = paths[0] / "loops_pr.png" if paths[0].is_dir() else paths[0].with_name(paths[0].stem + "_pr.png")
-    cfg = _config(config, set_)
-    found = evaluate_loop_paths(paths, cfg.evaluation, gt=gt, matrix=matrix, one_based=one_based)
+    found = evaluate_loop_paths(paths, _tools(config, set_).evaluation, gt=gt, matrix=matrix, one_based=one_based)
     for name, why in found.skipped:
         typer.echo(f"left out {name}: {why}")
     if found.pooled is None:
@@ -423,7 +429,8 @@ def eval_semantics(
     from slam.evaluation.semantics import evaluate_semantics_run, format_semantics_evaluation
 
     cfg = _config(config, set_)
-    typer.echo(format_semantics_evaluation(evaluate_semantics_run(run_dir, gt, cfg.evaluation, cfg.semantics.classes)))
+    ev_cfg = _tools(config, set_).evaluation
+    typer.echo(format_semantics_evaluation(evaluate_semantics_run(run_dir, gt, ev_cfg, cfg.semantics.classes)))
 
 
 @eval_app.command("detections")
@@ -433,14 +440,13 @@ def eval_detections(
     config: Optional[List[Path]] = ConfigOpt,
     set_: Optional[List[str]] = SetOpt,
 ) -> None:
-    """VOC-style AP per class at semantics.eval_iou_threshold and mAP (thesis §3.1.4)."""
+    """VOC-style AP per class at evaluation.detection_iou_threshold and mAP (thesis §3.1.4)."""
     from semantics.classmap import load_class_map
     from slam.evaluation.detections import evaluate_detection_files
 
-    cfg = _config(config, set_)
-    sc = cfg.semantics
+    sc, ev_cfg = _config(config, set_).semantics, _tools(config, set_).evaluation
     ev = evaluate_detection_files(pred, gt, sc.classes, load_class_map(sc.class_map, sc.classes),
-                                  sc.eval_iou_threshold, sc.eval_ap_method, sc.file_stamp_tolerance_s)
+                                  ev_cfg.detection_iou_threshold, ev_cfg.detection_ap_method, sc.detection.file_stamp_tolerance_s)
     typer.echo(f"{'class':<16} {'AP':>8} {'GT boxes':>9} {'detections':>11}")
     for name, ap, n_gt, n_det in ev.table():
         typer.echo(f"{name:<16} {'n/a' if ap != ap else f'{100 * ap:.2f} %':>8} {n_gt:>9} {n_det:>11}")
@@ -460,6 +466,14 @@ def config_reference(
         return
     for key, default, desc in reference_table():
         typer.echo(f"{key:<40} {default:<12} {desc}")
+
+
+@app.command("config-defaults")
+def config_defaults() -> None:
+    """Every key with its default and description as commented YAML: config/default.yaml is this output (the models in slam/config.py are the one source)."""
+    from slam.config import defaults_yaml
+
+    typer.echo(defaults_yaml(), nl=False)
 
 
 def main() -> None:

@@ -1,13 +1,18 @@
 """Configuration: the pydantic models of every section, YAML loading and `--set` overrides.
 
-This is the one place in code where configuration is defined. `config/default.yaml` holds the
-defaults (with units); sensor files and `--config FILE` override them, then `--set a.b=v`.
+This is the one place where configuration is defined, defaults included: the models below are
+their one source (`config/default.yaml` is generated from them, `defaults_yaml`). Two trees:
+`SlamConfig`, what a run uses (written as every run's config.yaml), and `ToolsConfig`, what the
+tools beside a run use (synthetic worlds, evaluation, detector training, benchmark baselines).
+A file may hold sections of both; each command reads the tree(s) it needs. On top of the
+defaults: the files in $SLAM_CONFIG, sensor files, `--config FILE`, then `--set a.b=v`.
 Unknown keys, wrong types and out-of-range values are `InputError`s that name the file and key.
 Stages receive their own section (a frozen pydantic model) as a typed value.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any, Iterable, Literal
 
@@ -17,7 +22,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from slam.errors import InputError
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
-DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"
+DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"  # generated from the models (defaults_yaml), never read
+ENV_CONFIG = "SLAM_CONFIG"  # environment variable: configuration files read before --config
 
 
 class _Section(BaseModel):
@@ -177,11 +183,126 @@ class EvaluationConfig(_Section):
         {"desk": "table", "tv": "monitor"},
         description="ground-truth class -> project class for semantic evaluation (others by equal name), -",
     )
+    detection_iou_threshold: float = Field(
+        0.5, gt=0, le=1, description="`slam eval detections`: a detection matches ground truth at this IoU, -"
+    )
+    detection_ap_method: Literal["11point", "area"] = Field(
+        "11point", description="AP: mean of the max-precision envelope at recall 0, 0.1, ..., 1 (thesis), or its area, -"
+    )
+
+
+class DetectionConfig(_Section):
+    """When the detector runs and which of its boxes are kept (every detector)."""
+
+    score_threshold: float = Field(
+        0.3, ge=0, le=1, description="detections below this score are dropped, -"
+    )
+    nms_iou: float = Field(
+        0.45, gt=0, le=1, description="per-class NMS: boxes overlapping more than this IoU are removed, -"
+    )
+    file_stamp_tolerance_s: float = Field(
+        0.02, gt=0, description="file detector: a frame gets the boxes of the nearest stamp within this, s"
+    )
+    every_n_frames: int = Field(
+        5, ge=1, description="run the detector every N frames (and on keyframes); tracking in between, frames"
+    )
+
+
+class OnnxConfig(_Section):
+    """YOLOX-style ONNX detectors (semantics/onnx_yolox.py)."""
+
+    input_size_px: int = Field(
+        416, gt=0, description="square network input of YOLOX-style ONNX models, px"
+    )
+    pad_value: int = Field(
+        114, ge=0, le=255, description="letterbox padding value of the ONNX input, grey level 0-255"
+    )
+
+
+class BoxTrackingConfig(_Section):
+    """Median-flow box tracking between detections (thesis §4.2, semantics/tracking.py)."""
+
+    match_iou: float = Field(
+        0.7, gt=0, le=1, description="a same-class detection above this IoU replaces a tracked box, -"
+    )
+    window_frames: int = Field(
+        15, ge=1, description="moving average of tracked-box scores over this many frames (W), frames"
+    )
+    min_score: float = Field(
+        0.05, ge=0, le=1, description="tracked boxes whose score falls below this are dropped, -"
+    )
+    grid_points: int = Field(
+        10, ge=2, description="median flow: grid of N x N points inside each box, points per side"
+    )
+    lk_window_px: int = Field(
+        11, ge=3, description="Lucas-Kanade window side, px"
+    )
+    lk_levels: int = Field(
+        3, ge=0, description="Lucas-Kanade pyramid levels above the full image, levels"
+    )
+    fb_error_max_px: float = Field(
+        2.0, gt=0, description="median flow: points with forward-backward error above this are dropped, px"
+    )
+    lk_error_max: float = Field(
+        20.0, gt=0, description="median flow: points whose LK patch error (mean |grey difference|) exceeds this are dropped, grey levels 0-255"
+    )
+    max_residual_px: float = Field(
+        10.0, gt=0, description="median flow fails when the median |displacement - median| exceeds this, px"
+    )
+    min_points: int = Field(
+        4, ge=2, description="median flow fails with fewer surviving points than this, points"
+    )
+    min_box_px: float = Field(
+        4.0, gt=0, description="tracked boxes narrower or lower than this (after clipping) are dropped, px"
+    )
+
+
+class LabelsConfig(_Section):
+    """Per-point class distributions from the tracked boxes (thesis §4.3, semantics/labels.py) and the live map."""
+
+    max_distance_m: float = Field(
+        4.0, gt=0, description="depth beyond this gets no class distribution, m"
+    )
+    voxel_size_m: float = Field(
+        0.05, gt=0, description="voxel size of keyframe points and of the fused map, m"
+    )
+    pixel_stride: int = Field(
+        2, ge=1, description="back-project every N-th depth pixel in u and v before voxelising, px"
+    )
+    background_boost: float = Field(
+        0.10, ge=0, description="pixels in no box: background score raised by this fraction, -"
+    )
+    max_box_score: float = Field(
+        0.99, gt=0, lt=1, description="box scores are clipped to this in the class update, so no class reaches probability 0, -"
+    )
+    reanchor_tolerance_m: float = Field(
+        0.002, ge=0, description="live semantic map: after an optimisation, a keyframe whose pose moved (origin or the point 1 m in front) by more than this is re-fused at its new pose, the others are reused (the map written at the end is re-fused at the final poses exactly), m"
+    )
+
+
+class NetworkConfig(_Section):
+    """The project's torch detectors, ssd and frcnn (semantics/ssd.py, semantics/frcnn.py)."""
+
+    threads: int = Field(1, ge=0, description="ssd and frcnn detectors: torch.set_num_threads when it is built (0 = leave torch's default), threads")
+    ssd_top_k: int = Field(200, ge=1, description="ssd detector: candidates per class before NMS, boxes")
+    max_detections: int = Field(100, ge=1, description="ssd and frcnn detectors: detections per frame after NMS, boxes")
+    frcnn_proposals: int = Field(40, ge=1, description="frcnn detector: RPN proposals (after NMS at IoU 0.7) the box head scores per frame, boxes")
+
+
+class FusionConfig(_Section):
+    """Two SSD networks fused, `ssd:A,B` (thesis §4.1.2)."""
+
+    level: Literal["detection", "decision"] = Field(
+        "detection", description="ssd:A,B fusion: both networks' candidate boxes pooled into one NMS (detection) or weighted average per default box (decision), -"
+    )
+    decision_weight: float = Field(0.5, ge=0, le=1, description="decision-level fusion: weight of network A (B gets 1 - this) where no class weights are used, -")
+    decision_class_weights: str = Field(
+        "auto", description="decision-level fusion: per-class weights of network A (`slam learn-fusion`'s JSON): auto (A_STEM+B_STEM.fusion.json beside A's weights when present), none (decision_weight for every class), or a path, -"
+    )
 
 
 class SemanticsConfig(_Section):
-    """Detectors, box tracking (thesis §4.2), per-point class distributions (§4.3), depth
-    encodings (§4.1) — semantics/."""
+    """Detectors, box tracking (thesis §4.2), per-point class distributions (§4.3) — semantics/."""
 
     detector: str = Field(
         "none", description="detector: none | onnx:MODEL.onnx | file:DETECTIONS.json, -"
@@ -197,126 +318,12 @@ class SemanticsConfig(_Section):
         "coco_classes.yaml",
         description="COCO name -> project class map for onnx detectors (path, or a file in config/), -",
     )
-    score_threshold: float = Field(
-        0.3, ge=0, le=1, description="detections below this score are dropped, -"
-    )
-    nms_iou: float = Field(
-        0.45, gt=0, le=1, description="per-class NMS: boxes overlapping more than this IoU are removed, -"
-    )
-    onnx_input_size_px: int = Field(
-        416, gt=0, description="square network input of YOLOX-style ONNX models, px"
-    )
-    onnx_pad_value: int = Field(
-        114, ge=0, le=255, description="letterbox padding value of the ONNX input, grey level 0-255"
-    )
-    file_stamp_tolerance_s: float = Field(
-        0.02, gt=0, description="file detector: a frame gets the boxes of the nearest stamp within this, s"
-    )
-    detect_every_n_frames: int = Field(
-        5, ge=1, description="run the detector every N frames (and on keyframes); tracking in between, frames"
-    )
-    track_match_iou: float = Field(
-        0.7, gt=0, le=1, description="a same-class detection above this IoU replaces a tracked box, -"
-    )
-    track_window_frames: int = Field(
-        15, ge=1, description="moving average of tracked-box scores over this many frames (W), frames"
-    )
-    track_min_score: float = Field(
-        0.05, ge=0, le=1, description="tracked boxes whose score falls below this are dropped, -"
-    )
-    track_grid_points: int = Field(
-        10, ge=2, description="median flow: grid of N x N points inside each box, points per side"
-    )
-    track_lk_window_px: int = Field(
-        11, ge=3, description="Lucas-Kanade window side, px"
-    )
-    track_lk_levels: int = Field(
-        3, ge=0, description="Lucas-Kanade pyramid levels above the full image, levels"
-    )
-    track_fb_error_max_px: float = Field(
-        2.0, gt=0, description="median flow: points with forward-backward error above this are dropped, px"
-    )
-    track_lk_error_max: float = Field(
-        20.0, gt=0, description="median flow: points whose LK patch error (mean |grey difference|) exceeds this are dropped, grey levels 0-255"
-    )
-    track_max_residual_px: float = Field(
-        10.0, gt=0, description="median flow fails when the median |displacement - median| exceeds this, px"
-    )
-    track_min_points: int = Field(
-        4, ge=2, description="median flow fails with fewer surviving points than this, points"
-    )
-    track_min_box_px: float = Field(
-        4.0, gt=0, description="tracked boxes narrower or lower than this (after clipping) are dropped, px"
-    )
-    label_max_distance_m: float = Field(
-        4.0, gt=0, description="depth beyond this gets no class distribution, m"
-    )
-    label_voxel_size_m: float = Field(
-        0.05, gt=0, description="voxel size of keyframe points and of the fused map, m"
-    )
-    label_pixel_stride: int = Field(
-        2, ge=1, description="back-project every N-th depth pixel in u and v before voxelising, px"
-    )
-    label_background_boost: float = Field(
-        0.10, ge=0, description="pixels in no box: background score raised by this fraction, -"
-    )
-    label_max_box_score: float = Field(
-        0.99, gt=0, lt=1, description="box scores are clipped to this in the class update, so no class reaches probability 0, -"
-    )
-    label_reanchor_tolerance_m: float = Field(
-        0.002, ge=0, description="live semantic map: after an optimisation, a keyframe whose pose moved (origin or the point 1 m in front) by more than this is re-fused at its new pose, the others are reused (the map written at the end is re-fused at the final poses exactly), m"
-    )
-    eval_iou_threshold: float = Field(
-        0.5, gt=0, le=1, description="`slam eval detections`: a detection matches ground truth at this IoU, -"
-    )
-    eval_ap_method: Literal["11point", "area"] = Field(
-        "11point", description="AP: mean of the max-precision envelope at recall 0, 0.1, ..., 1 (thesis), or its area, -"
-    )
-    encoding_max_depth_m: float = Field(
-        8.0, gt=0, description="depth encodings map [0, this] onto the colour scale, m"
-    )
-    overlay_grey_min: float = Field(
-        0.6, gt=0, description="RGB-overlaid depth: grey image shifted into [min, max], lower end, -"
-    )
-    overlay_grey_max: float = Field(
-        1.4, gt=0, description="RGB-overlaid depth: upper end of the grey interval, -"
-    )
-    ssd_threads: int = Field(1, ge=0, description="ssd and frcnn detectors: torch.set_num_threads when it is built (0 = leave torch's default), threads")
-    ssd_top_k: int = Field(200, ge=1, description="ssd detector: candidates per class before NMS, boxes")
-    ssd_max_detections: int = Field(100, ge=1, description="ssd and frcnn detectors: detections per frame after NMS, boxes")
-    ssd_fusion: Literal["detection", "decision"] = Field(
-        "detection", description="ssd:A,B fusion: both networks' candidate boxes pooled into one NMS (detection) or weighted average per default box (decision), -"
-    )
-    ssd_decision_weight: float = Field(0.5, ge=0, le=1, description="decision-level fusion: weight of network A (B gets 1 - this) where no class weights are used, -")
-    ssd_decision_class_weights: str = Field(
-        "auto", description="decision-level fusion: per-class weights of network A (`slam learn-fusion`'s JSON): auto (A_STEM+B_STEM.fusion.json beside A's weights when present), none (ssd_decision_weight for every class), or a path, -"
-    )
-    ssd_input_width_px: int = Field(160, ge=32, description="train-detector: network input width (stored in the weights), px")
-    ssd_input_height_px: int = Field(120, ge=32, description="train-detector: network input height (stored in the weights), px")
-    ssd_train_epochs: int = Field(30, ge=1, description="train-detector: passes over the training frames, epochs")
-    ssd_train_batch_size: int = Field(16, ge=1, description="train-detector: frames per iteration, frames")
-    ssd_train_lr: float = Field(0.01, gt=0, description="train-detector: AdamW peak learning rate (cosine decay to 1 %), 1/iteration")
-    ssd_train_weight_decay: float = Field(0.0001, ge=0, description="train-detector: AdamW weight decay, -")
-    ssd_train_warmup_iterations: int = Field(100, ge=0, description="train-detector: linear learning-rate warm-up, iterations")
-    ssd_train_seed: int = Field(0, ge=0, description="train-detector: seed of initialisation, order and augmentation, -")
-    ssd_train_threads: int = Field(2, ge=1, description="train-detector: torch.set_num_threads, threads")
-    ssd_train_max_minutes: float = Field(0.0, ge=0, description="train-detector: stop (and save) after this wall time, 0 = no limit (then not reproducible), min")
-    ssd_match_iou: float = Field(0.5, gt=0, le=1, description="train-detector: default boxes with IoU above this with a ground-truth box are positives, -")
-    ssd_neg_pos_ratio: float = Field(3.0, gt=0, description="train-detector: hard negatives per positive in the class loss, ratio")
-    ssd_min_box_px: float = Field(6.0, ge=0, description="train-detector: ground-truth boxes narrower or lower than this at the input size are ignored, px")
-    ssd_aug_crop_prob: float = Field(0.5, ge=0, le=1, description="train-detector: probability of a random crop (zoom in), probability")
-    ssd_aug_crop_min_scale: float = Field(0.5, gt=0, le=1, description="train-detector: smallest crop side, fraction of the image side")
-    ssd_aug_flip_prob: float = Field(0.5, ge=0, le=1, description="train-detector: probability of a horizontal flip, probability")
-    ssd_aug_brightness: float = Field(0.25, ge=0, lt=1, description="train-detector: colour gain drawn in [1 - this, 1 + this], fraction")
-    ssd_aug_contrast: float = Field(0.25, ge=0, lt=1, description="train-detector: contrast factor drawn in [1 - this, 1 + this], fraction")
-    ssd_aug_saturation: float = Field(0.25, ge=0, lt=1, description="train-detector: saturation factor drawn in [1 - this, 1 + this], fraction")
-    ssd_labels_stamp_tolerance_s: float = Field(0.02, gt=0, description="labelled folders: a frame gets the boxes.json entry of the nearest stamp within this, s")
-    frcnn_proposals: int = Field(40, ge=1, description="frcnn detector: RPN proposals (after NMS at IoU 0.7) the box head scores per frame, boxes")
-    frcnn_input_width_px: int = Field(160, ge=32, description="train-detector --arch frcnn*: network input width (stored in the weights), px")
-    frcnn_input_height_px: int = Field(120, ge=32, description="train-detector --arch frcnn*: network input height (stored in the weights), px")
-    frcnn_train_batch_size: int = Field(8, ge=1, description="train-detector --arch frcnn*: frames per iteration, frames")
-    frcnn_train_lr: float = Field(0.01, gt=0, description="train-detector --arch frcnn*: AdamW peak learning rate (cosine decay to 1 %), 1/iteration")
-
+    detection: DetectionConfig = DetectionConfig()
+    onnx: OnnxConfig = OnnxConfig()
+    tracking: BoxTrackingConfig = BoxTrackingConfig()
+    labels: LabelsConfig = LabelsConfig()
+    network: NetworkConfig = NetworkConfig()
+    fusion: FusionConfig = FusionConfig()
 
 
 class LandmarksConfig(_Section):
@@ -326,7 +333,7 @@ class LandmarksConfig(_Section):
     session_min_expected_views: int = Field(3, ge=1, description="a prior session's landmark counts as gone from its place when this many keyframes of the new session had it in view and none observed it, count")
     session_max_seen_fraction: float = Field(0.2, ge=0.0, lt=1.0, description="... and at most this fraction of those keyframes observed it, fraction")
     session_max_move_m: float = Field(8.0, gt=0.0, description="a gone landmark has moved to a new-session landmark of its class first seen within this distance (the nearest), m")
-    session_min_visible_fraction: float = Field(0.5, gt=0.0, le=1.0, description="in view = at least this fraction of the landmark box's projected rectangle inside the image, the box in front of the camera, its centre within semantics.label_max_distance_m, fraction")
+    session_min_visible_fraction: float = Field(0.5, gt=0.0, le=1.0, description="in view = at least this fraction of the landmark box's projected rectangle inside the image, the box in front of the camera, its centre within semantics.labels.max_distance_m, fraction")
     min_box_score: float = Field(
         0.3, ge=0, le=1, description="boxes whose (moving-average) score is below this make no object observation, -"
     )
@@ -666,6 +673,44 @@ class BundleConfig(_Section):
     outlier_passes: int = Field(0, ge=0, description="passes followed by outlier removal before the last one (the 1 px gate leaves almost none: 1 of 20,579 on 7-Scenes), count")
 
 
+class TrainingConfig(_Section):
+    """`slam train-detector` (semantics/ssd_train.py, semantics/frcnn_train.py): network input, depth encodings, optimiser, augmentation; `ssd_*` and `frcnn_*` keys belong to that architecture only."""
+
+    encoding_max_depth_m: float = Field(
+        8.0, gt=0, description="depth encodings map [0, this] onto the colour scale, m"
+    )
+    overlay_grey_min: float = Field(
+        0.6, gt=0, description="RGB-overlaid depth: grey image shifted into [min, max], lower end, -"
+    )
+    overlay_grey_max: float = Field(
+        1.4, gt=0, description="RGB-overlaid depth: upper end of the grey interval, -"
+    )
+    ssd_input_width_px: int = Field(160, ge=32, description="network input width (stored in the weights), px")
+    ssd_input_height_px: int = Field(120, ge=32, description="network input height (stored in the weights), px")
+    epochs: int = Field(30, ge=1, description="passes over the training frames, epochs")
+    ssd_batch_size: int = Field(16, ge=1, description="frames per iteration, frames")
+    ssd_lr: float = Field(0.01, gt=0, description="AdamW peak learning rate (cosine decay to 1 %), 1/iteration")
+    weight_decay: float = Field(0.0001, ge=0, description="AdamW weight decay, -")
+    warmup_iterations: int = Field(100, ge=0, description="linear learning-rate warm-up, iterations")
+    seed: int = Field(0, ge=0, description="seed of initialisation, order and augmentation, -")
+    threads: int = Field(2, ge=1, description="torch.set_num_threads, threads")
+    max_minutes: float = Field(0.0, ge=0, description="stop (and save) after this wall time, 0 = no limit (then not reproducible), min")
+    ssd_match_iou: float = Field(0.5, gt=0, le=1, description="default boxes with IoU above this with a ground-truth box are positives, -")
+    ssd_neg_pos_ratio: float = Field(3.0, gt=0, description="hard negatives per positive in the class loss, ratio")
+    min_box_px: float = Field(6.0, ge=0, description="ground-truth boxes narrower or lower than this at the input size are ignored, px")
+    aug_crop_prob: float = Field(0.5, ge=0, le=1, description="probability of a random crop (zoom in), probability")
+    aug_crop_min_scale: float = Field(0.5, gt=0, le=1, description="smallest crop side, fraction of the image side")
+    aug_flip_prob: float = Field(0.5, ge=0, le=1, description="probability of a horizontal flip, probability")
+    aug_brightness: float = Field(0.25, ge=0, lt=1, description="colour gain drawn in [1 - this, 1 + this], fraction")
+    aug_contrast: float = Field(0.25, ge=0, lt=1, description="contrast factor drawn in [1 - this, 1 + this], fraction")
+    aug_saturation: float = Field(0.25, ge=0, lt=1, description="saturation factor drawn in [1 - this, 1 + this], fraction")
+    labels_stamp_tolerance_s: float = Field(0.02, gt=0, description="labelled folders: a frame gets the boxes.json entry of the nearest stamp within this, s")
+    frcnn_input_width_px: int = Field(160, ge=32, description="frcnn: network input width (stored in the weights), px")
+    frcnn_input_height_px: int = Field(120, ge=32, description="frcnn: network input height (stored in the weights), px")
+    frcnn_batch_size: int = Field(8, ge=1, description="frcnn: frames per iteration, frames")
+    frcnn_lr: float = Field(0.01, gt=0, description="frcnn: AdamW peak learning rate (cosine decay to 1 %), 1/iteration")
+
+
 class SynthConfig(_Section):
     """The synthetic world generator (`slam synth`, `slam demo`): house, camera path, renderer,
     Kinect-like depth model and the ground truth it derives."""
@@ -780,7 +825,7 @@ class SemanticStageConfig(_Section):
     the box tracker's image size, the landmarks' world up axis, keyframe thumbnails."""
 
     detect_on_keyframes: bool = Field(
-        True, description="also run the detector on every frame that becomes a keyframe (besides every semantics.detect_every_n_frames), -"
+        True, description="also run the detector on every frame that becomes a keyframe (besides every semantics.detection.every_n_frames), -"
     )
     track_image_scale: float = Field(
         1.0, gt=0, le=1, description="box tracking runs on the grey image resized by this factor (boxes scaled back), -"
@@ -830,7 +875,8 @@ class InputChecksConfig(_Section):
 
 
 class SlamConfig(_Section):
-    """The whole configuration."""
+    """What a run uses (`slam run`, `slam localize`, `slam batch`, the report of a run): the
+    configuration every run writes as its config.yaml."""
 
     source: SourceConfig = SourceConfig()
     camera: CameraConfig | None = Field(None, description="fallback intrinsics")
@@ -845,16 +891,28 @@ class SlamConfig(_Section):
     dense: DenseConfig = DenseConfig()
     bundle: BundleConfig = BundleConfig()
     backend: BackendConfig = BackendConfig()
-    evaluation: EvaluationConfig = EvaluationConfig()
     semantics: SemanticsConfig = SemanticsConfig()
     landmarks: LandmarksConfig = LandmarksConfig()
     semantic_stage: SemanticStageConfig = SemanticStageConfig()
-    synth: SynthConfig = SynthConfig()
     report: ReportConfig = ReportConfig()
     batch: BatchConfig = BatchConfig()
-    benchmarks: BenchmarksConfig = BenchmarksConfig()
     rerun: RerunConfig = RerunConfig()
     input_checks: InputChecksConfig = InputChecksConfig()
+
+
+class ToolsConfig(_Section):
+    """What the tools beside a run use: the synthetic world generator (`slam synth`, `slam
+    perturb`, `slam demo`), the evaluation (`slam eval`, the scores in a run's report), detector
+    training (`slam train-detector`) and the benchmarks' baselines. A run never reads it."""
+
+    synth: SynthConfig = SynthConfig()
+    evaluation: EvaluationConfig = EvaluationConfig()
+    training: TrainingConfig = TrainingConfig()
+    benchmarks: BenchmarksConfig = BenchmarksConfig()
+
+
+class _FileConfig(SlamConfig, ToolsConfig):
+    """Every section a configuration file may hold: those of a run and those of the tools."""
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:
@@ -902,9 +960,9 @@ def _apply_override(data: dict[str, Any], override: str) -> dict[str, Any]:
     return _merge(data, update)
 
 
-def _validate(data: dict[str, Any], origin: str) -> SlamConfig:
+def _validate(data: dict[str, Any], origin: str) -> _FileConfig:
     try:
-        return SlamConfig.model_validate(data)
+        return _FileConfig.model_validate(data)
     except ValidationError as exc:
         err = exc.errors()[0]
         key = ".".join(str(p) for p in err["loc"]) or "(top level)"
@@ -936,23 +994,50 @@ def config_file(name: str | Path) -> Path:
     return named_config_file(path) or path
 
 
-def load_config(
-    files: Iterable[str | Path] = (), overrides: Iterable[str] = (), *, use_default: bool = True
-) -> SlamConfig:
-    """default.yaml, then each file in order, then each `section.key=value` override."""
-    data: dict[str, Any] = _read_yaml(DEFAULT_CONFIG) if use_default else {}
-    origin = str(DEFAULT_CONFIG)
-    _validate(data, origin)
-    for f in files:
+def base_config_files() -> list[Path]:
+    """The files named by the environment variable SLAM_CONFIG (separated by the OS path
+    separator), read before every command's own --config files: a machine's or a test
+    session's settings."""
+    raw = os.environ.get(ENV_CONFIG, "")
+    return [Path(p) for p in raw.split(os.pathsep) if p.strip()]
+
+
+def _load(files: Iterable[str | Path], overrides: Iterable[str]) -> _FileConfig:
+    """The defaults (the models'), then $SLAM_CONFIG's files, then each file in order, then each
+    `section.key=value` override, every step checked (the error names the file or override)."""
+    data: dict[str, Any] = {}
+    origin = "defaults"
+    for f in [*base_config_files(), *files]:
         path = config_file(f)
         data = _merge(data, _read_yaml(path))
         origin = str(path)
         _validate(data, origin)
-    overrides = list(overrides)
     for ov in overrides:
         data = _apply_override(data, ov)
         _validate(data, f"--set {ov}")
     return _validate(data, origin)
+
+
+def _part(full: _FileConfig, model: type[_Section]):
+    return model.model_validate({name: getattr(full, name) for name in model.model_fields})
+
+
+def load_config(files: Iterable[str | Path] = (), overrides: Iterable[str] = ()) -> SlamConfig:
+    """A run's configuration: the defaults, $SLAM_CONFIG, the files in order, the overrides. The
+    files and overrides may also set tool sections (`load_tools_config` reads those)."""
+    return _part(_load(files, list(overrides)), SlamConfig)
+
+
+def load_tools_config(files: Iterable[str | Path] = (), overrides: Iterable[str] = ()) -> ToolsConfig:
+    """The tools' configuration (synth, evaluation, training, benchmarks) from the same files
+    and overrides as `load_config`."""
+    return _part(_load(files, list(overrides)), ToolsConfig)
+
+
+def load_configs(files: Iterable[str | Path] = (), overrides: Iterable[str] = ()) -> tuple[SlamConfig, ToolsConfig]:
+    """Both, from one reading: for the commands that run SLAM and score or generate around it."""
+    full = _load(files, list(overrides))
+    return _part(full, SlamConfig), _part(full, ToolsConfig)
 
 
 def sensor_config(name: str) -> SlamConfig:
@@ -960,32 +1045,77 @@ def sensor_config(name: str) -> SlamConfig:
     return load_config([CONFIG_DIR / f"{name}.yaml"])
 
 
-def dump_config(config: SlamConfig) -> str:
-    """The configuration actually used, as YAML (written as `config.yaml` by every run)."""
+def dump_config(config: SlamConfig | ToolsConfig) -> str:
+    """The configuration actually used, as YAML (a run writes its SlamConfig as `config.yaml`)."""
     return yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False)
 
 
-def reference_table(model: type[BaseModel] = SlamConfig, prefix: str = "") -> list[tuple[str, str, str]]:
-    """(key, default, description) for every key, for documentation that cannot drift."""
-    rows: list[tuple[str, str, str]] = []
-    defaults = load_config().model_dump(mode="json")
+def _fields(model: type[BaseModel], prefix: str = "") -> list[tuple[str, Any, str, bool]]:
+    """(dotted key, field, description, is a section) of `model`, depth first."""
+    rows: list[tuple[str, Any, str, bool]] = []
     for name, field in model.model_fields.items():
         key = f"{prefix}{name}"
         ann = field.annotation
         if isinstance(ann, type) and issubclass(ann, BaseModel):
-            rows.extend(reference_table(ann, key + "."))
+            rows.append((key, ann, ann.__doc__ or "", True))
+            rows.extend(_fields(ann, key + "."))
+        else:
+            rows.append((key, field, field.description or "", False))
+    return rows
+
+
+def reference_table(model: type[BaseModel] = _FileConfig) -> list[tuple[str, str, str]]:
+    """(key, default, description) for every key, for documentation that cannot drift."""
+    defaults = model().model_dump(mode="json")
+    rows: list[tuple[str, str, str]] = []
+    for key, _, desc, is_section in _fields(model):
+        if is_section:
             continue
         value: Any = defaults
         for part in key.split("."):
             value = value.get(part) if isinstance(value, dict) else None
-        rows.append((key, repr(value), field.description or ""))
+        rows.append((key, repr(value), desc))
     return rows
 
 
 def reference_markdown() -> str:
-    """The configuration reference as a markdown table: the README embeds exactly this text
-    between its `config-reference` markers, and a test checks that it has not drifted."""
-    lines = ["| key | default | meaning, unit |", "|---|---|---|"]
-    for key, default, desc in reference_table():
-        lines.append(f"| `{key}` | `{default}` | {desc.replace('|', '/')} |")
-    return "\n".join(lines) + "\n"
+    """The configuration reference as markdown tables, a run's keys then the tools': the README
+    embeds exactly this text between its `config-reference` markers, and a test checks that it
+    has not drifted."""
+    lines = []
+    for title, model in (("A run's configuration (`SlamConfig`)", SlamConfig), ("The tools' configuration (`ToolsConfig`)", ToolsConfig)):
+        lines += ["", f"{title}:", "", "| key | default | meaning, unit |", "|---|---|---|"]
+        for key, default, desc in reference_table(model):
+            lines.append(f"| `{key}` | `{default}` | {desc.replace('|', '/')} |")
+    return "\n".join(lines[1:]) + "\n"
+
+
+def _yaml_value(value: Any) -> str:
+    return yaml.safe_dump(value, default_flow_style=True, width=10**6).strip().removesuffix("...").strip()
+
+
+def defaults_yaml() -> str:
+    """Every key with its default and its description, as the commented YAML of
+    config/default.yaml: generated from the models, which are the one source of the defaults
+    (tests/test_config.py checks the file against this text)."""
+    out = ["# The defaults of every configuration key, with units: GENERATED from the models in",
+           "# slam/config.py (`slam config-defaults > config/default.yaml`); edit those, not this file.",
+           "# A file given with --config (or in $SLAM_CONFIG) overrides any subset of these keys."]
+    for title, model in (("A run's configuration", SlamConfig), ("The tools' configuration", ToolsConfig)):
+        out += ["", f"# ==== {title} ({model.__name__}) ===="]
+        defaults = model().model_dump(mode="json")
+        for key, _, desc, is_section in _fields(model):
+            depth = key.count(".")
+            pad, name = "  " * depth, key.rsplit(".", 1)[-1]
+            if is_section:
+                blank = [""] if depth == 0 else []
+                out += blank + [f"{pad}# {line.strip()}" for line in desc.strip().splitlines()] + [f"{pad}{name}:"]
+                continue
+            value: Any = defaults
+            for part in key.split("."):
+                value = value[part]
+            if depth == 0 and value is None:
+                out += ["", f"{name}: null  # {desc}"]
+                continue
+            out.append(f"{pad}{name}: {_yaml_value(value)}  # {desc}")
+    return "\n".join(out) + "\n"

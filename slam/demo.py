@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from slam.config import SlamConfig, load_config
+from slam.config import SlamConfig, ToolsConfig, load_config, load_tools_config
 
 
 def cache_root() -> Path:
@@ -97,17 +97,19 @@ def _rows_table(rows: list[tuple[str, str]]) -> str:
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
 
 
-def run_demo(out: Path, config: SlamConfig | None = None) -> str:
-    """Generate/reuse the default sequence, run the pipeline, evaluate; returns the summary table."""
+def run_demo(out: Path, config: SlamConfig | None = None, tools: ToolsConfig | None = None) -> str:
+    """Generate/reuse the default sequence (`tools.synth`), run the pipeline (`config`), evaluate
+    (`tools.evaluation`); returns the summary table."""
     from slam.pipeline import run_pipeline
     from slam.sources import open_dataset
 
     cfg = config or load_config()
+    tools = tools or load_tools_config()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     log = (lambda m: print(m, file=sys.stderr)) if sys.stderr.isatty() else None
     seq = out / "sequence"
-    how, gen_s = prepare_sequence(seq, cfg.synth, log)
+    how, gen_s = prepare_sequence(seq, tools.synth, log)
     meta = json.loads((seq / "synth.json").read_text())
     t0 = time.perf_counter()
     run_summary = run_pipeline(open_dataset(seq, cfg), cfg, out / "run", overwrite=True, progress=sys.stderr.isatty())
@@ -115,8 +117,8 @@ def run_demo(out: Path, config: SlamConfig | None = None) -> str:
     report = json.loads((out / "run" / "report.json").read_text())
     events = meta.get("revisit_events", [])
     rows = [
-        ("sequence", f"{seq} ({meta['frames']} frames, {cfg.synth.width_px}x{cfg.synth.height_px}, {cfg.synth.fps_hz:g} Hz, "
-                     f"{cfg.synth.rooms} rooms, seed {cfg.synth.seed})"),
+        ("sequence", f"{seq} ({meta['frames']} frames, {tools.synth.width_px}x{tools.synth.height_px}, {tools.synth.fps_hz:g} Hz, "
+                     f"{tools.synth.rooms} rooms, seed {tools.synth.seed})"),
         ("objects", f"{meta['objects']} of {len(meta['classes_present'])} classes: {', '.join(meta['classes_present'])}"),
         ("ground-truth revisits", f"{len(events)} revisits ({meta['revisit_pairs']} frame pairs, revisits.csv)"),
         ("generation", f"{how}, {gen_s:.1f} s"),
@@ -129,7 +131,7 @@ def run_demo(out: Path, config: SlamConfig | None = None) -> str:
         try:
             from slam.evaluation.report import evaluate_trajectory_files
 
-            m = evaluate_trajectory_files(traj, seq / "groundtruth.tum", cfg.evaluation)
+            m = evaluate_trajectory_files(traj, seq / "groundtruth.tum", tools.evaluation)
             rows.append(("ATE RMSE", f"{m.ate_rmse_m:.4f} m (SE(3) aligned, {m.matched} poses; max {m.ate_max_m:.4f} m)"))
             rows.append((f"RPE {m.rpe_delta_s:g} s", f"{m.rpe_time_trans_rmse_m:.4f} m, {m.rpe_time_rot_rmse_deg:.3f} deg RMSE"))
         except Exception as exc:  # evaluation is reported, never fatal for the demo
@@ -138,7 +140,7 @@ def run_demo(out: Path, config: SlamConfig | None = None) -> str:
         try:
             from slam.evaluation.report import evaluate_run_loops
 
-            ev = evaluate_run_loops(out / "run", cfg.evaluation, seq / "groundtruth.tum")
+            ev = evaluate_run_loops(out / "run", tools.evaluation, seq / "groundtruth.tum")
             prec = "-" if ev.accepted == 0 else f"{100 * ev.precision:.0f} %"
             rows.append(("loops", f"{ev.accepted} accepted ({ev.true_positives} true, {ev.false_positives} false; precision {prec}), "
                                   f"{ev.loop_queries} keyframes with a true earlier partner"))  # fmt: skip
@@ -154,7 +156,7 @@ def run_demo(out: Path, config: SlamConfig | None = None) -> str:
         try:
             from slam.evaluation.semantics import evaluate_semantics_run
 
-            lm = evaluate_semantics_run(out / "run", seq, cfg.evaluation, cfg.semantics.classes).landmarks
+            lm = evaluate_semantics_run(out / "run", seq, tools.evaluation, cfg.semantics.classes).landmarks
             pct = lambda x: "n/a" if x != x else f"{100 * x:.0f} %"  # noqa: E731
             err = "n/a" if lm.median_error_m != lm.median_error_m else f"{100 * lm.median_error_m:.1f} cm"
             rows.append(("landmarks", f"{lm.n_landmarks} (detector {cfg.semantics.detector}): precision {pct(lm.precision)}, "

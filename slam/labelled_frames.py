@@ -11,7 +11,7 @@ Format (what `slam synth` writes; any folder in this form can be used with
 
 `box_xyxy` are inclusive pixel indices (the bounding box of the object's pixels), so the box
 covers the continuous area [x_min, x_max + 1) x [y_min, y_max + 1). A frame gets the entry with
-the nearest `stamp_s` (within `semantics.ssd_labels_stamp_tolerance_s`); frames without an entry
+the nearest `stamp_s` (within `training.labels_stamp_tolerance_s`); frames without an entry
 are skipped, an entry with no boxes is a frame without objects. Optional per-box keys
 (`visible_fraction`, `truncated`, `instance_id`) are kept where useful and otherwise ignored.
 """
@@ -83,10 +83,15 @@ def folder_classes(paths: Sequence[str | Path]) -> list[str]:
 
 
 def read_labelled_folder(
-    path: str | Path, config: SlamConfig, class_names: Sequence[str], size_wh: tuple[int, int] | None = None
+    path: str | Path, config: SlamConfig, class_names: Sequence[str], size_wh: tuple[int, int] | None = None,
+    stamp_tolerance_s: float | None = None,
 ) -> list[LabelledFrame]:
     """The labelled frames of one folder; boxes of classes not in `class_names` are dropped.
-    With `size_wh`, images are resized (depth by nearest neighbour) and boxes scaled."""
+    With `size_wh`, images are resized (depth by nearest neighbour) and boxes scaled. A frame
+    gets the boxes.json entry of the nearest stamp within `stamp_tolerance_s` (None: the tools'
+    `training.labels_stamp_tolerance_s`)."""
+    from slam.config import load_tools_config
+
     import cv2
 
     from slam.sources import open_dataset
@@ -95,7 +100,7 @@ def read_labelled_folder(
     _, entries = read_boxes_json(path / "boxes.json")
     index = {c: i for i, c in enumerate(class_names)}
     stamps = np.array([s for s, _ in entries], np.float64)
-    tol = config.semantics.ssd_labels_stamp_tolerance_s
+    tol = load_tools_config().training.labels_stamp_tolerance_s if stamp_tolerance_s is None else stamp_tolerance_s
     out = []
     for frame in open_dataset(path, config):
         if len(stamps) == 0:
@@ -123,15 +128,17 @@ def read_labelled_folder(
 
 
 def read_labelled_folders(
-    paths: Sequence[str | Path], config: SlamConfig, class_names: Sequence[str] | None = None, size_wh: tuple[int, int] | None = None
+    paths: Sequence[str | Path], config: SlamConfig, class_names: Sequence[str] | None = None, size_wh: tuple[int, int] | None = None,
+    stamp_tolerance_s: float | None = None,
 ) -> tuple[tuple[str, ...], list[LabelledFrame]]:
-    """(class names, frames of all folders); the classes default to those in the folders' boxes."""
+    """(class names, frames of all folders, read by `read_labelled_folder`); the classes default
+    to those in the folders' boxes."""
     names = tuple(class_names) if class_names is not None else tuple(folder_classes(paths))
     if not names:
         raise InputError(paths[0] if paths else None, "the labelled folders have no boxes, so no classes to train")
     frames: list[LabelledFrame] = []
     for p in paths:
-        frames += read_labelled_folder(p, config, names, size_wh)
+        frames += read_labelled_folder(p, config, names, size_wh, stamp_tolerance_s)
     return names, frames
 
 

@@ -14,10 +14,14 @@ from semantics.fusion_weights import WEIGHT_GRID, FusionWeights, choose_class_we
 from slam.errors import InputError
 
 
-def learn_fusion_weights(weights_a: str | Path, weights_b: str | Path, data: Sequence[str | Path], config, min_gt_px: float = 12.0) -> FusionWeights:
+def learn_fusion_weights(weights_a: str | Path, weights_b: str | Path, data: Sequence[str | Path], config,
+                         min_gt_px: float = 12.0, tools=None) -> FusionWeights:
     """Learn network A's per-class weights on the labelled folders `data` (ground truth: boxes
     with both sides >= min_gt_px): every grid weight's fused detections (down to score 0.01, as
-    the benchmarks score them) evaluated per class, the best weight per class kept."""
+    the benchmarks score them) evaluated per class (`tools.evaluation`, default the tools'
+    configuration), the best weight per class kept."""
+    from slam.config import load_tools_config
+
     import torch
 
     from semantics.ssd import PostProcess, SsdNetwork, detections_from_outputs, fuse_decision, resolve_weights
@@ -30,11 +34,12 @@ def learn_fusion_weights(weights_a: str | Path, weights_b: str | Path, data: Seq
     if a.meta.class_names != b.meta.class_names or a.meta.arch != b.meta.arch:
         raise InputError(pb, f"classes or architecture differ from {pa}'s; decision-level fusion needs the same default boxes and classes")
     classes = a.meta.class_names
-    _, frames = read_labelled_folders(list(data), config, classes)
+    tools = tools or load_tools_config()
+    _, frames = read_labelled_folders(list(data), config, classes, stamp_tolerance_s=tools.training.labels_stamp_tolerance_s)
     gt = ground_truth_detections(frames, min_gt_px)
     s = config.semantics
-    post = PostProcess(0.01, s.nms_iou, s.ssd_top_k, s.ssd_max_detections)
-    torch.set_num_threads(max(1, s.ssd_threads))
+    post = PostProcess(0.01, s.detection.nms_iou, s.network.ssd_top_k, s.network.max_detections)
+    torch.set_num_threads(max(1, s.network.threads))
     outs = [(a.outputs(f.rgb, f.depth_m), b.outputs(f.rgb, f.depth_m)) for f in frames]
 
     def evaluate(weight):
@@ -43,7 +48,7 @@ def learn_fusion_weights(weights_a: str | Path, weights_b: str | Path, data: Seq
             loc, p = fuse_decision(la, qa, lb, qb, weight)
             bx, sc, c = detections_from_outputs(loc, p, a.defaults, post, (f.rgb.shape[1], f.rgb.shape[0]))
             preds.append(Detections(np.asarray(bx, np.float32).reshape(-1, 4), sc, c, f.stamp_s))
-        return evaluate_detections(preds, gt, classes, s.eval_iou_threshold, s.eval_ap_method)
+        return evaluate_detections(preds, gt, classes, tools.evaluation.detection_iou_threshold, tools.evaluation.detection_ap_method)
 
     ap_by_weight = {}
     for w in WEIGHT_GRID:
@@ -61,7 +66,8 @@ def learn_fusion_weights(weights_a: str | Path, weights_b: str | Path, data: Seq
                          tuple(str(Path(d).resolve()) for d in data), validation)  # fmt: skip
 
 
-def run_learn_fusion(weights_a: str, weights_b: str, data: Sequence[Path], out: Path | None, config, overwrite: bool = False) -> str:
+def run_learn_fusion(weights_a: str, weights_b: str, data: Sequence[Path], out: Path | None, config, overwrite: bool = False,
+                     tools=None) -> str:
     """`slam learn-fusion`: learn, write (beside A's weights unless `out`), and a summary."""
     from semantics.ssd import resolve_weights
 
@@ -71,7 +77,7 @@ def run_learn_fusion(weights_a: str, weights_b: str, data: Sequence[Path], out: 
     target = Path(out) if out is not None else default_path(resolve_weights(weights_a), resolve_weights(weights_b))
     if target.exists() and not overwrite:
         raise InputError(target, "exists (use --overwrite to replace it)")
-    fw = learn_fusion_weights(weights_a, weights_b, data, config)
+    fw = learn_fusion_weights(weights_a, weights_b, data, config, tools=tools)
     save_fusion_weights(target, fw)
     v = fw.validation
     per_class = ", ".join(f"{c} {w:.1f}" for c, w in zip(fw.class_names, fw.weight_a))

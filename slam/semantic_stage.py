@@ -4,7 +4,7 @@
 
 * `on_frame(frame, keyframe_frames)` on every frame, after odometry: the detector runs on the
   frames that became keyframes (`semantic_stage.detect_on_keyframes`) and whenever
-  `semantics.detect_every_n_frames` frames passed since its last run; median-flow tracking
+  `semantics.detection.every_n_frames` frames passed since its last run; median-flow tracking
   (semantics/tracking.py) carries the boxes on every frame, on the grey image resized by
   `semantic_stage.track_image_scale`. The last two frames (depth and tracked boxes) are kept,
   because odometry may promote the previous frame to a keyframe.
@@ -14,7 +14,7 @@
   label the keyframe's depth (semantics/labels.py: a keyframe-local observation, kept by
   keyframe id), which joins the live semantic map (semantics/live_map.py) at the keyframe's
   pose, after the map's keyframes that the graph updates since the last keyframe moved by more
-  than `semantics.label_reanchor_tolerance_m` were re-fused; the labels are segmented into
+  than `semantics.labels.reanchor_tolerance_m` were re-fused; the labels are segmented into
   object observations, which are associated with the landmarks; those enter the graph as
   `L(k)` with one factor per observation (slam/objects.py `add_keyframe_objects`).
 * `on_optimised(graph)` after an accepted loop: the landmarks are re-anchored to the new poses
@@ -162,11 +162,11 @@ class SemanticStage:
             from semantics.live_map import LiveSemanticMap
             from semantics.tracking import BoxTracker
 
-            self._tracker = BoxTracker(self.sc)
+            self._tracker = BoxTracker(self.sc.tracking)
             names = getattr(self.detector, "class_names", None)
             if names:
                 self.class_names = tuple(names)
-            self.live_map = LiveSemanticMap(self.sc.label_voxel_size_m, len(self.class_names) + 1)
+            self.live_map = LiveSemanticMap(self.sc.labels.voxel_size_m, len(self.class_names) + 1)
 
     @property
     def enabled(self) -> bool:
@@ -189,7 +189,7 @@ class SemanticStage:
         self.frames += 1
         self._last_frame = (int(frame.index), float(frame.stamp_s))
         t0 = time.perf_counter()
-        due = self._since_detection is None or self._since_detection + 1 >= self.sc.detect_every_n_frames
+        due = self._since_detection is None or self._since_detection + 1 >= self.sc.detection.every_n_frames
         if self.stc.detect_on_keyframes and frame.index in keyframe_frames:
             due = True
         dets = None
@@ -248,9 +248,9 @@ class SemanticStage:
         boxes = without_stale_copies(memo.boxes, self.stc.stale_box_inside_fraction)
         kobs = label_keyframe(  # over the detector's classes (the project's for onnx/file detectors)
             int(kf_id), memo.depth_m, self.camera, boxes.as_detections(), len(self.class_names),
-            voxel_size_m=sc.label_voxel_size_m, max_distance_m=sc.label_max_distance_m,
-            background_boost=sc.label_background_boost, stride_px=sc.label_pixel_stride,
-            max_box_score=sc.label_max_box_score,
+            voxel_size_m=sc.labels.voxel_size_m, max_distance_m=sc.labels.max_distance_m,
+            background_boost=sc.labels.background_boost, stride_px=sc.labels.pixel_stride,
+            max_box_score=sc.labels.max_box_score,
         )
         t1 = time.perf_counter()
         objects = segment_objects(kobs, boxes, self.camera, self._lmap.config, self.config.depth_noise)
@@ -293,7 +293,7 @@ class SemanticStage:
     def _fuse_live(self, kobs, poses) -> None:
         """The live map follows the poses (the keyframes the last graph updates moved are
         re-fused), then keyframe `kobs.kf_id`'s observation joins it at its pose."""
-        self._reanchor_live(poses, self.sc.label_reanchor_tolerance_m, "keyframe")
+        self._reanchor_live(poses, self.sc.labels.reanchor_tolerance_m, "keyframe")
         t0 = time.perf_counter()
         self.live_map.add(kobs, poses[kobs.kf_id])
         self.seconds["fuse"] += time.perf_counter() - t0
@@ -301,7 +301,7 @@ class SemanticStage:
     def on_optimised(self, graph) -> None:
         """After an optimisation that moved poses (an accepted loop): re-anchor the landmarks to
         the graph's poses and merge the duplicates that now coincide (map and graph); re-fuse the
-        keyframes of the live map that moved (`semantics.label_reanchor_tolerance_m`)."""
+        keyframes of the live map that moved (`semantics.labels.reanchor_tolerance_m`)."""
         if self.detector is None or self._lmap is None:
             return
         from slam.objects import reanchor_objects
@@ -310,7 +310,7 @@ class SemanticStage:
         self.merges += len(reanchor_objects(self._lmap, graph))
         self.reanchors += 1
         self.seconds["reanchor"] += time.perf_counter() - t0
-        if self._reanchor_live(graph.poses(), self.sc.label_reanchor_tolerance_m, "loop") and self._recorder is not None:
+        if self._reanchor_live(graph.poses(), self.sc.labels.reanchor_tolerance_m, "loop") and self._recorder is not None:
             self._log_live_map()
 
     def attach_recorder(self, recorder) -> None:
@@ -388,7 +388,7 @@ class SemanticStage:
 
             lc = self.config.landmarks
             landmarks, changes = session_changes(landmarks, self.session_first_kf, poses, self.camera, lc.session_min_expected_views,
-                                                 lc.session_max_move_m, lc.session_min_visible_fraction, self.sc.label_max_distance_m,
+                                                 lc.session_max_move_m, lc.session_min_visible_fraction, self.sc.labels.max_distance_m,
                                                  lc.session_max_seen_fraction)
         t_ground = time.perf_counter()
         self.seconds["ground"] += t_ground - t2
@@ -437,7 +437,7 @@ class SemanticStage:
                 "horizontal_points": ground.horizontal_points,
             },
             "reanchoring": {
-                "tolerance_m": self.sc.label_reanchor_tolerance_m,
+                "tolerance_m": self.sc.labels.reanchor_tolerance_m,
                 "checks": self._reanchor_checks,
                 "events": self.reanchor_events,
                 "ms": round(self._reanchor_s * 1e3, 1),

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 from typing import Callable, Sequence
 
-from slam.config import SlamConfig
+from slam.config import SlamConfig, TrainingConfig
 from slam.errors import InputError
 
 ARCHS = ("ssd", "frcnn", "frcnn_d", "frcnn_rgbd_input")
@@ -17,6 +17,7 @@ def run_train_detector(
     out: Path,
     encoding: str | None,
     config: SlamConfig,
+    training: TrainingConfig,
     *,
     arch: str = "ssd",
     epochs: int | None = None,
@@ -28,7 +29,7 @@ def run_train_detector(
     overwrite: bool = False,
     log: Callable[[str], None] | None = None,
 ) -> str:
-    """Train on the folders' frames (resized to semantics.ssd_input_*_px, or frcnn_input_*_px for
+    """Train on the folders' frames (resized to training.ssd_input_*_px, or training.frcnn_input_*_px for
     the Faster R-CNNs) and save to `out` (after every epoch, and at the end); returns a one-line
     summary. `encoding` (default rgb) picks the SSD's input; a Faster R-CNN's inputs follow from
     its architecture."""
@@ -50,9 +51,9 @@ def run_train_detector(
         raise InputError(out, "exists (use --overwrite to replace it)")
     if out.suffix != ".pt":
         raise InputError(out, "weights files end in .pt")
-    s = config.semantics
-    size = (s.ssd_input_width_px, s.ssd_input_height_px) if arch == "ssd" else (s.frcnn_input_width_px, s.frcnn_input_height_px)
-    names, frames = read_labelled_folders(list(data), config, classes, size)
+    t = training
+    size = (t.ssd_input_width_px, t.ssd_input_height_px) if arch == "ssd" else (t.frcnn_input_width_px, t.frcnn_input_height_px)
+    names, frames = read_labelled_folders(list(data), config, classes, size, t.labels_stamp_tolerance_s)
     n_boxes = sum(len(f.class_ids) for f in frames)
     log(f"{len(frames)} frames with {n_boxes} boxes of {len(names)} classes ({', '.join(names)}) from {len(data)} folder(s)")
     kwargs = dict(epochs=epochs, seed=seed, threads=threads, max_minutes=max_minutes, init_weights=init, out=out, log=log,
@@ -60,13 +61,13 @@ def run_train_detector(
     if arch == "ssd":
         from semantics.ssd_train import train_ssd
 
-        result = train_ssd(frames, names, encoding, s, **kwargs)
+        result = train_ssd(frames, names, encoding, t, **kwargs)
         name = ENCODING_NAMES[encoding]
     else:
         from semantics.frcnn import ARCH_NAMES
         from semantics.frcnn_train import train_frcnn
 
-        result = train_frcnn(frames, names, arch, s, **kwargs)
+        result = train_frcnn(frames, names, arch, t, **kwargs)
         name = ARCH_NAMES[arch]
     size_kb = out.stat().st_size / 1024
     stop = " (stopped by the time limit)" if result.stopped_by_time else ""

@@ -8,13 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
-from slam.config import SlamConfig
+from slam.config import EvaluationConfig, SlamConfig, load_tools_config
 from slam.errors import InputError
 from slam.atomic_files import write_bytes_atomic
 
 
-def render_view(run_dir: Path, png: Path, config: SlamConfig | None = None) -> str:
-    """Write the top-down view of RUN_DIR to `png`; returns what was drawn (one line)."""
+def render_view(run_dir: Path, png: Path, config: SlamConfig | None = None, evaluation: EvaluationConfig | None = None) -> str:
+    """Write the top-down view of RUN_DIR to `png`; returns what was drawn (one line). Loops are
+    matched to keyframes within `evaluation.association_max_dt_s` (default: the tools')."""
     from slam.report import plots
     from slam.report.files import SemanticMap, read_landmarks, read_semantic_map
     from slam.report.html import run_config
@@ -44,7 +45,7 @@ def render_view(run_dir: Path, png: Path, config: SlamConfig | None = None) -> s
         )
         what = f"semantic map: {len(smap)} points, {len(landmarks or [])} landmarks"
     elif est is not None:
-        data = _trajectory_view(run_dir, est, rc.dpi, size_in, cfg)
+        data = _trajectory_view(run_dir, est, rc.dpi, size_in, evaluation or load_tools_config().evaluation)
         what = f"trajectory: {len(est)} poses (the run has no semantic map)"
     else:
         raise InputError(run_dir, "nothing to view: no semantic_map.ply, landmarks.json or trajectory.tum")
@@ -52,7 +53,7 @@ def render_view(run_dir: Path, png: Path, config: SlamConfig | None = None) -> s
     return what
 
 
-def _trajectory_view(run_dir: Path, est, dpi: int, size_in: tuple[float, float], cfg: SlamConfig) -> bytes:
+def _trajectory_view(run_dir: Path, est, dpi: int, size_in: tuple[float, float], evaluation: EvaluationConfig) -> bytes:
     """Top-down trajectory with its keyframes and the loop closures (run world frame)."""
     from slam.evaluation.report import read_loops_csv
     from slam.report import plots
@@ -71,7 +72,7 @@ def _trajectory_view(run_dir: Path, est, dpi: int, size_in: tuple[float, float],
         ax.plot(k[:, 0], k[:, 1], "s", ms=3, color="tab:purple", label="keyframes")
         if loops_path.exists():
             c = read_loops_csv(loops_path)
-            tol = cfg.evaluation.association_max_dt_s
+            tol = evaluation.association_max_dt_s
             mq, Tq = poses_at(kf, c.query_stamps_s, tol)
             mm, Tm = poses_at(kf, c.match_stamps_s, tol)
             both = mq & mm

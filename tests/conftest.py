@@ -13,24 +13,21 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 REDKITCHEN = SHARED / "data" / "7scenes-redkitchen"
 YOLOX = SHARED / "models" / "yolox-nano" / "yolox_nano.onnx"
-# CLI commands that take --set: those the --slam-set / --opencv-threads overrides are passed to
-_SET_COMMANDS = {"run", "localize", "batch", "synth", "perturb", "convert", "info", "report", "view", "train-detector"}
-_OVERRIDES: list[str] = []
 
 
 def pytest_addoption(parser):
     parser.addoption("--slam-set", action="append", default=[], metavar="KEY=VALUE",
                      help="run the tests with this config override (repeatable), e.g. features.max_features=950: in "
-                          "the configs the tests load in process and in the `slam` commands they run. For the pipeline "
-                          "tests (tests/test_config.py compares default.yaml with the model and fails under it).")
+                          "the configs the tests load in process and in the `slam` commands they run ($SLAM_CONFIG). For "
+                          "the pipeline tests (tests/test_config.py compares the loaded defaults with the models and fails under it).")
     parser.addoption("--opencv-threads", type=int, default=None, metavar="N",
                      help="--slam-set features.opencv_threads=N, and OpenCV's own default thread count N in every "
                           "process (OPENCV_FOR_THREADS_NUM: in-process rendering, subprocesses)")
 
 
 def pytest_configure(config):
-    """With overrides: load_config (in this process) reads a copy of default.yaml with them applied,
-    and `run_slam` passes each as `--set` to the commands that take it."""
+    """With overrides: a YAML file holding them is put first in $SLAM_CONFIG, so every
+    load_config in this process and in the `slam` commands the tests run reads it."""
     overrides = list(config.getoption("--slam-set"))
     n = config.getoption("--opencv-threads")
     if n is not None:
@@ -44,14 +41,13 @@ def pytest_configure(config):
 
     import slam.config
 
-    data = yaml.safe_load(slam.config.DEFAULT_CONFIG.read_text())
+    data: dict = {}
     for ov in overrides:
         data = slam.config._apply_override(data, ov)
     slam.config._validate(data, "--slam-set")
-    copy = Path(tempfile.mkdtemp(prefix="slam-test-config-")) / "default.yaml"
-    copy.write_text(yaml.safe_dump(data, sort_keys=False))
-    slam.config.DEFAULT_CONFIG = copy
-    _OVERRIDES[:] = overrides
+    path = Path(tempfile.mkdtemp(prefix="slam-test-config-")) / "overrides.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    os.environ[slam.config.ENV_CONFIG] = os.pathsep.join([str(path), *filter(None, [os.environ.get(slam.config.ENV_CONFIG)])])
     if n is not None:
         import cv2
 
@@ -71,8 +67,6 @@ def run_slam(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "slam.cli"]
     env = dict(os.environ, COLUMNS="200")
     args = [str(a) for a in args]
-    if _OVERRIDES and args and args[0] in _SET_COMMANDS:
-        args = [args[0], *(x for ov in _OVERRIDES for x in ("--set", ov)), *args[1:]]
     return subprocess.run(cmd + args, capture_output=True, text=True, timeout=timeout, env=env)
 
 
@@ -96,11 +90,11 @@ SMALL_SYNTH = ["synth.frames=200"]
 def small_synth_config(**overrides):
     """The default synth section at 320x240 (focal length scaled with it), 24 frames, with
     `overrides` (SynthConfig fields) on top: the small worlds the generator and stream tests render."""
-    from slam.config import load_config
+    from slam.config import load_tools_config
 
     base = dict(frames=24, width_px=320, height_px=240, fx_px=262.5, fy_px=262.5)
     base.update(overrides)
-    return load_config().synth.model_copy(update=base)
+    return load_tools_config().synth.model_copy(update=base)
 
 
 @pytest.fixture(scope="session")
@@ -108,11 +102,11 @@ def small_synth(tmp_path_factory) -> Path:
     """The first 200 frames of the default synthetic walk (640x480, 15 Hz; frames 167-183
     revisit frames 0-11), rendered once per test session (about 25 s on an idle 2-core
     machine): the sequence the robustness tests damage and run."""
-    from slam.config import load_config
+    from slam.config import load_tools_config
     from slam.synth import write_sequence
 
     out = tmp_path_factory.mktemp("small_synth") / "seq"
-    write_sequence(out, load_config(overrides=SMALL_SYNTH).synth)
+    write_sequence(out, load_tools_config(overrides=SMALL_SYNTH).synth)
     return out
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slam.config import load_config
+from slam.config import load_config, load_tools_config
 from slam.se3 import rotation_angle_deg
 from slam.pipeline import run_pipeline
 from slam.sources import open_dataset
@@ -27,7 +27,7 @@ def twin_cfg(**kw):
     corridor and both loops of the second."""
     base = dict(identical_rooms=True, rooms=2, frames=330, width_px=320, height_px=240, fx_px=262.5, fy_px=262.5, fps_hz=5.0)
     base.update(kw)
-    return load_config().synth.model_copy(update=base)
+    return load_tools_config().synth.model_copy(update=base)
 
 
 def _room_relative_views(cfg) -> list[np.ndarray]:
@@ -88,7 +88,7 @@ def _room_of(seq: Path):
 def test_loops_between_twin_rooms_are_all_rejected(twin_run):
     seq, run = twin_run
     room, T = _room_of(seq)
-    ev = load_config().evaluation
+    ev = load_tools_config().evaluation
     loops = json.loads((run / "report.json").read_text())["loops"]
 
     def is_true(q: int, m: int) -> bool:

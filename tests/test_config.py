@@ -92,36 +92,51 @@ def test_reference_table_lists_every_key_with_a_description():
     assert all(desc for _, _, desc in rows), [k for k, _, d in rows if not d]
 
 
-def test_yaml_defaults_equal_the_models():
-    """Every default lives twice, as a pydantic Field default (slam/config.py) and in
-    config/default.yaml with its unit comment: both must hold every key and agree on its value
-    (a key changed in one place only would make `load_config()` and a model built in code differ)."""
+def test_default_yaml_is_generated_from_the_models():
+    """The models are the one source of the defaults: config/default.yaml is their generated,
+    commented copy (`slam config-defaults`), and loading with no file gives the models' defaults."""
     import yaml
-    from pydantic import BaseModel
 
-    from slam.config import DEFAULT_CONFIG, SlamConfig
+    from slam.config import DEFAULT_CONFIG, SlamConfig, ToolsConfig, defaults_yaml, load_tools_config
 
-    data = yaml.safe_load(DEFAULT_CONFIG.read_text())
-    problems: list[str] = []
+    assert DEFAULT_CONFIG.read_text() == defaults_yaml(), "config/default.yaml is stale: slam config-defaults > config/default.yaml"
+    assert load_config() == SlamConfig() and load_tools_config() == ToolsConfig()
+    data = yaml.safe_load(DEFAULT_CONFIG.read_text())  # the generated file is itself a valid config
+    assert load_config([DEFAULT_CONFIG]) == SlamConfig() and data["semantics"]["tracking"]["window_frames"] == 15
 
-    def walk(model, section: dict, prefix: str) -> None:
-        extra = set(section) - set(model.model_fields)
-        problems.extend(f"{prefix}{k}: in default.yaml, not in the model" for k in sorted(extra))
-        for name, field in model.model_fields.items():
-            key = prefix + name
-            if isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel):
-                walk(field.annotation, section.get(name) or {}, key + ".")
-            elif name not in section:
-                problems.append(f"{key}: missing from default.yaml")
-            else:
-                default, value = field.get_default(call_default_factory=True), section[name]
-                default = list(default) if isinstance(default, tuple) else default
-                if isinstance(default, float) and isinstance(value, (int, float)):
-                    same = abs(default - value) <= 1e-12 * max(1.0, abs(default))
-                else:
-                    same = default == value
-                if not same:
-                    problems.append(f"{key}: model {default!r}, default.yaml {value!r}")
 
-    walk(SlamConfig, data, "")
-    assert problems == [], problems
+def test_run_and_tool_sections_are_separate_trees(tmp_path):
+    """A file may hold both; a run's configuration (config.yaml of every run) has none of the
+    tools' sections, and each loader checks the whole file (a typo in a tool section fails a run)."""
+    from slam.config import load_configs, load_tools_config
+
+    f = tmp_path / "both.yaml"
+    f.write_text("synth: {frames: 40}\nevaluation: {association_max_dt_s: 0.01}\nsemantics: {tracking: {window_frames: 5}}\n")
+    cfg, tools = load_configs([f])
+    assert cfg.semantics.tracking.window_frames == 5 and tools.synth.frames == 40
+    assert tools.evaluation.association_max_dt_s == 0.01 and load_tools_config([f]) == tools
+    assert not {"synth", "evaluation", "training", "benchmarks"} & set(yaml_sections(dump_config(cfg)))
+    bad = tmp_path / "typo.yaml"
+    bad.write_text("synth: {frame: 40}\n")
+    with pytest.raises(InputError, match="synth.frame"):
+        load_config([bad])
+
+
+def yaml_sections(text: str) -> list[str]:
+    import yaml
+
+    return list(yaml.safe_load(text))
+
+
+def test_slam_config_environment_files_come_before_the_command_files(tmp_path, monkeypatch):
+    from slam.config import ENV_CONFIG
+
+    base, mine = tmp_path / "machine.yaml", tmp_path / "mine.yaml"
+    base.write_text("features: {max_features: 900, fast_threshold: 15}\n")
+    mine.write_text("features: {max_features: 800}\n")
+    monkeypatch.setenv(ENV_CONFIG, str(base))
+    cfg = load_config([mine])
+    assert (cfg.features.max_features, cfg.features.fast_threshold) == (800, 15)
+    monkeypatch.setenv(ENV_CONFIG, str(tmp_path / "absent.yaml"))
+    with pytest.raises(InputError, match="absent.yaml"):
+        load_config()

@@ -8,7 +8,7 @@ import math
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from slam.config import load_config, reference_table
+from slam.config import load_configs, reference_table
 from slam.errors import InputError
 
 KEYS = [k for k, _, _ in reference_table()]
@@ -39,12 +39,12 @@ def _yaml(v) -> str:
 @given(st.sampled_from(KEYS), values)
 def test_random_value_for_any_key(key, value):
     try:
-        cfg = load_config(overrides=[f"{key}={_yaml(value)}"])
+        run, tools = load_configs(overrides=[f"{key}={_yaml(value)}"])
     except InputError as exc:
         assert key.split(".")[0] in str(exc) or "--set" in str(exc)
         assert "\n" not in str(exc)
         return
-    dumped = cfg.model_dump()
+    dumped = {**run.model_dump(), **tools.model_dump()}
     for part in key.split("."):
         dumped = dumped[part] if isinstance(dumped, dict) else None
     if isinstance(dumped, float):

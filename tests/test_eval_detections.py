@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from slam.config import load_config
+from slam.config import load_config, load_tools_config
 from slam.errors import InputError
 from slam.evaluation.detections import (
     ELEVEN_RECALLS,
@@ -119,7 +119,7 @@ def test_building_blocks():
     np.testing.assert_allclose(p, [1, 0.5])
     with pytest.raises(ValueError, match="AP method"):
         average_precision(np.ones(1), np.ones(1), "voc")
-    assert load_config().semantics.eval_iou_threshold == 0.5
+    assert load_tools_config().evaluation.detection_iou_threshold == 0.5
 
 
 def test_files_entry_point(tmp_path):

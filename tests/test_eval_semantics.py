@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
 from slam.cli import app
-from slam.config import load_config
+from slam.config import load_tools_config
 from slam.evaluation.semantics import evaluate_semantics_run, label_points, read_objects_json
 from slam.export import write_landmarks_json, write_semantic_map_ply
 from slam.trajectory import write_tum
@@ -96,8 +96,7 @@ def _make(tmp_path, more_classes=False):
 
 def test_landmark_and_point_metrics_exact(tmp_path):
     run, gt_dir = _make(tmp_path)
-    cfg = load_config()
-    ev = evaluate_semantics_run(run, gt_dir, cfg.evaluation, CLASSES)
+    ev = evaluate_semantics_run(run, gt_dir, load_tools_config().evaluation, CLASSES)
     m = ev.landmarks
     assert ev.ate_rmse_m < 1e-6  # the run is the ground truth in another frame
     assert m.n_landmarks == 6 and m.true_positives == 4 and m.duplicates == 1
@@ -112,7 +111,7 @@ def test_landmark_and_point_metrics_exact(tmp_path):
     assert p.iou["background"] == pytest.approx(10 / 12) and p.iou["cup"] == 0.0
     assert p.mean_iou == pytest.approx((10 / 15 + 0.5 + 10 / 12) / 3)
     # a tighter match distance turns the 0.2 m match into a miss
-    tight = load_config(overrides=["evaluation.landmark_match_distance_m=0.15"]).evaluation
+    tight = load_tools_config(overrides=["evaluation.landmark_match_distance_m=0.15"]).evaluation
     m2 = evaluate_semantics_run(run, gt_dir, tight, CLASSES).landmarks
     assert m2.true_positives == 3 and m2.duplicates == 0 and m2.precision == pytest.approx(3 / 6)
 
@@ -121,7 +120,7 @@ def test_the_runs_own_classes_decide_what_is_counted(tmp_path):
     """A detector with other classes (landmarks.json lists them): its lamp landmark is scored
     against the lamp, and its "desk" goes through the aliases like the ground truth's."""
     run, gt_dir = _make(tmp_path, more_classes=True)
-    m = evaluate_semantics_run(run, gt_dir, load_config().evaluation, CLASSES).landmarks
+    m = evaluate_semantics_run(run, gt_dir, load_tools_config().evaluation, CLASSES).landmarks
     assert m.n_objects == 5 and m.n_landmarks == 8  # the lamp counts now
     assert m.per_class["lamp"] == (1, 1, 1) and m.per_class["table"] == (2, 1, 1)  # the "desk" is a table: a duplicate
     assert m.duplicates == 2
@@ -132,7 +131,7 @@ def test_points_in_rotated_boxes_take_the_smallest_box(tmp_path):
         _obj(1, "desk", (0, 0, 0.4), (2.0, 0.4, 0.8), yaw=np.pi / 2),  # long along y after the yaw
         _obj(2, "tv", (0, 0.5, 0.7), (0.2, 0.2, 0.2)),  # inside the desk's box
     ]}))
-    objs = read_objects_json(tmp_path / "objects.json", load_config().evaluation.semantic_class_aliases)
+    objs = read_objects_json(tmp_path / "objects.json", load_tools_config().evaluation.semantic_class_aliases)
     pts = np.array([[0.0, 0.9, 0.4], [0.9, 0.0, 0.4], [0.0, 0.5, 0.7], [0.0, 0.0, 0.82], [0.0, 0.0, 0.84]])
     lab = label_points(pts, objs, CLASSES, margin_m=0.03)
     bg = len(CLASSES)
@@ -167,9 +166,9 @@ def test_recall_counts_objects_seen_from_within_depth_range(tmp_path):
     frames = [{"index": i, "stamp_s": float(s), "boxes": [{"instance_id": iid} for iid in (1, 2, 3, 4, 6)] +
                ([{"instance_id": 5}] if i < 3 else [])} for i, s in enumerate(stamps)]
     (gt_dir / "boxes.json").write_text(json.dumps({"frames": frames}))
-    far = evaluate_semantics_run(run, gt_dir, load_config().evaluation, CLASSES).landmarks
+    far = evaluate_semantics_run(run, gt_dir, load_tools_config().evaluation, CLASSES).landmarks
     assert far.n_objects == 4 and far.objects_found == 3  # 4 m: as without boxes.json
-    near_cfg = load_config(overrides=["evaluation.landmark_max_gt_distance_m=1.0"]).evaluation
+    near_cfg = load_tools_config(overrides=["evaluation.landmark_max_gt_distance_m=1.0"]).evaluation
     near = evaluate_semantics_run(run, gt_dir, near_cfg, CLASSES).landmarks
     assert near.n_objects == 1 and near.objects_found == 1 and near.recall == 1.0  # chair A only
     assert near.true_positives == far.true_positives == 4  # what a landmark matches is unchanged

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from slam.config import load_config
+from slam.config import load_config, load_tools_config
 from slam.errors import InputError
 from slam.evaluation.loops import LoopCandidates, evaluate_loops, relative_pose_gap
 from slam.evaluation.report import evaluate_run_loops, read_loops_csv
@@ -22,7 +22,7 @@ from slam.types import Trajectory
 
 from .conftest import REDKITCHEN, run_slam
 
-EVAL = load_config().evaluation
+EVAL = load_tools_config().evaluation
 
 evo_sync = pytest.importorskip("evo.core.sync")
 from evo.core import metrics as evo_metrics  # noqa: E402
@@ -218,7 +218,7 @@ def test_loop_precision_recall_on_7scenes(kitchen_gt: Trajectory, tmp_path: Path
 
 def test_loop_thresholds_are_configurable(kitchen_gt: Trajectory, tmp_path: Path) -> None:
     _write_run(tmp_path / "run", kitchen_gt)
-    strict = load_config(overrides=["evaluation.loop_true_max_distance_m=0.2"]).evaluation
+    strict = load_tools_config(overrides=["evaluation.loop_true_max_distance_m=0.2"]).evaluation
     ev = evaluate_run_loops(tmp_path / "run", strict)
     # the revisit is 0.23-0.4 m from the start: nothing is a true loop at 0.2 m
     assert ev.true_positives == 0 and ev.recall_at_100_precision == 0.0

@@ -14,7 +14,7 @@ import json
 
 import pytest
 
-from slam.config import load_config
+from slam.config import load_config, load_tools_config
 from slam.evaluation.report import evaluate_run_loops
 from slam.evaluation.trajectory import evaluate_trajectory
 from slam.input_checks import InputMonitor
@@ -34,7 +34,7 @@ def _run(src, out):
     report = json.loads((out / "report.json").read_text())
     est, gt = read_tum(out / "trajectory.tum"), read_tum(out / "groundtruth.tum")
     ate = evaluate_trajectory(est, gt).ate_rmse_m
-    loops = evaluate_run_loops(out, load_config().evaluation)
+    loops = evaluate_run_loops(out, load_tools_config().evaluation)
     return report, ate, loops
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from slam.config import load_config
+from slam.config import load_config, load_tools_config
 from slam.errors import InputError
 from semantics.boxes import iou_matrix, nms
 from semantics.detector import make_detector
@@ -31,8 +31,8 @@ from semantics.frcnn_train import RPN_BATCH, head_targets, rpn_targets, train_fr
 from tests.conftest import boxes_found, run_slam, small_synth_config
 from tests.test_ssd import _rectangle_frames
 
-SMALL = ["semantics.frcnn_input_width_px=128", "semantics.frcnn_input_height_px=96", "semantics.frcnn_train_batch_size=4",
-         "semantics.ssd_train_warmup_iterations=5", "semantics.frcnn_train_lr=0.01"]  # fmt: skip
+SMALL = ["training.frcnn_input_width_px=128", "training.frcnn_input_height_px=96", "training.frcnn_batch_size=4",
+         "training.warmup_iterations=5", "training.frcnn_lr=0.01"]  # fmt: skip
 
 
 # --------------------------------------------------------------------------- geometry
@@ -122,7 +122,7 @@ def test_sampling_of_rpn_and_head_targets():
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     """A tiny F-R-CNN trained for 200 iterations on rectangles (about 30 s)."""
-    cfg = load_config([], SMALL).semantics
+    cfg = load_tools_config([], SMALL).training
     out = tmp_path_factory.mktemp("frcnn") / "tiny.pt"
     frames = _rectangle_frames(16, 0)
     result = train_frcnn(frames, ("square", "bar"), "frcnn", cfg, epochs=50, seed=0, threads=1, out=out)
@@ -134,7 +134,7 @@ def test_training_loss_falls_and_detects_training_boxes(trained):
     losses = np.array(result.losses)
     assert len(losses) == result.iterations == 200 and result.epochs_done == 50
     assert losses[-10:].mean() < 0.4 * losses[:10].mean()
-    det = make_detector(f"frcnn:{out}", load_config([], ["semantics.score_threshold=0.3"]).semantics)
+    det = make_detector(f"frcnn:{out}", load_config([], ["semantics.detection.score_threshold=0.3"]).semantics)
     assert isinstance(det, FrcnnDetector) and det.class_names == ("square", "bar")
     hits = 0
     for f in frames[:8]:
@@ -186,13 +186,13 @@ def test_weights_round_trip_and_refusals(tmp_path, trained):
 
 @pytest.mark.parametrize("kind", ARCHS)
 def test_every_architecture_trains_a_step_and_saves(kind, tmp_path):
-    cfg = load_config([], SMALL).semantics
+    cfg = load_tools_config([], SMALL).training
     out = tmp_path / f"{kind}.pt"
     r = train_frcnn(_rectangle_frames(4, 5), ("square", "bar"), kind, cfg, epochs=1, seed=0, threads=1, out=out)
     assert r.iterations == 1 and np.isfinite(r.losses[0])
     model, meta = load_weights(out)
     assert meta.arch.kind == kind and len(model.stacks) == (2 if kind == "frcnn_d" else 1)
-    d = FrcnnDetector(out, load_config([], ["semantics.score_threshold=0.0"]).semantics)
+    d = FrcnnDetector(out, load_config([], ["semantics.detection.score_threshold=0.0"]).semantics)
     f = _rectangle_frames(1, 6)[0]
     det = d.detect(f.rgb, f.depth_m, 1.0)
     assert len(det.scores) <= 100 and np.all(det.boxes_xyxy[:, 2] <= 128)
@@ -214,7 +214,7 @@ def synth_folder(tmp_path_factory):
 def test_cli_train_detector_frcnn_d(synth_folder, tmp_path):
     out = tmp_path / "cli.pt"
     r = run_slam("train-detector", "--arch", "frcnn_d", "--data", synth_folder, "--out", out, "--epochs", "1", "--threads", "1",
-                 "--set", "semantics.frcnn_train_batch_size=8")  # fmt: skip
+                 "--set", "training.frcnn_batch_size=8")  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "F-R-CNN-D trained on 16 frames: 2 iterations" in r.stdout
     _, meta = load_weights(out)

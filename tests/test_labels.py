@@ -149,7 +149,7 @@ def test_real_keyframe_from_7scenes():
     assert 2000 < n < 40000, n
     assert obs.distributions.shape == (n, len(cls) + 1)
     np.testing.assert_allclose(obs.distributions.sum(axis=1), 1.0)
-    assert np.all(obs.points_cam[:, 2] <= cfg.label_max_distance_m) and np.all(obs.points_cam[:, 2] > 0)
+    assert np.all(obs.points_cam[:, 2] <= cfg.labels.max_distance_m) and np.all(obs.points_cam[:, 2] > 0)
     u, v = obs.pixels_uv[:, 0], obs.pixels_uv[:, 1]
     arg = obs.distributions.argmax(axis=1)
     table_only = (u > 420) & (u < 630) & (v > 260) & (v < 470)

@@ -206,14 +206,14 @@ def test_cli_localises_from_landmarks_and_refuses_another_arrangement(tmp_path):
     truth (in the map's frame), on at least 3 landmarks; against the same landmarks with their
     centroids shuffled it says "not localised" and writes no poses.tum; a missing landmarks
     file, a file that is not one and a missing detector are one-line errors (exit 2)."""
-    from slam.config import load_config
+    from slam.config import load_tools_config
     from slam.evaluation.localisation import map_alignment
     from slam.se3 import rotation_angle_deg
     from slam.synth import write_sequence
     from slam.trajectory import read_tum
 
     seq = tmp_path / "seq"
-    write_sequence(seq, load_config(overrides=["synth.frames=120", "synth.width_px=320", "synth.height_px=240",
+    write_sequence(seq, load_tools_config(overrides=["synth.frames=120", "synth.width_px=320", "synth.height_px=240",
                                                "synth.fx_px=262.5", "synth.fy_px=262.5"]).synth)
     det = _file_detector(seq, tmp_path)
     r = run_slam("run", "--dataset", seq, "--out", tmp_path / "map", *det)

@@ -259,7 +259,7 @@ def test_merging_duplicate_landmarks_closes_the_loop():
 
 
 def _kitchen_run(segments, keyframe_every: int, cfg):
-    """Detection (every detect_every_n_frames) + median flow + labelling + landmarks over the
+    """Detection (every semantics.detection.every_n_frames) + median flow + labelling + landmarks over the
     frame ranges in `segments` (the tracker restarts at each), a keyframe every
     `keyframe_every` frames with its ground-truth pose. Returns the map, the poses and the
     confirmed landmarks after each segment."""
@@ -276,10 +276,10 @@ def _kitchen_run(segments, keyframe_every: int, cfg):
     poses: dict[int, np.ndarray] = {}
     snapshots = []
     for frames in segments:
-        tracker = BoxTracker(sc)
+        tracker = BoxTracker(sc.tracking)
         for i in frames:
             rgb = read_rgb(KITCHEN / f"frame-{i:06d}.color.jpg")
-            d = det.detect(rgb, None, i / 30) if i % sc.detect_every_n_frames == 0 else None
+            d = det.detect(rgb, None, i / 30) if i % sc.detection.every_n_frames == 0 else None
             boxes = tracker.update(rgb, d, i / 30)
             if i % keyframe_every == 0:
                 depth = depth_mm_to_m(read_depth_raw(KITCHEN / f"frame-{i:06d}.depth.png"))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.io import savemat
 
-from slam.config import load_config
+from slam.config import load_tools_config
 from slam.errors import InputError
 from slam.evaluation.loop_files import evaluate_loop_paths, read_match_matrix
 from slam.trajectory import write_tum
@@ -18,7 +18,7 @@ from slam.types import Trajectory
 
 from .conftest import run_slam
 
-EVAL = load_config().evaluation
+EVAL = load_tools_config().evaluation
 
 # 6 images; image 4 revisits image 0, image 5 revisits images 1 and 2 (entries (i, j), j < i)
 MATRIX = np.zeros((6, 6), dtype=np.uint8)

@@ -12,7 +12,7 @@ import json
 
 import pytest
 
-from slam.config import load_config
+from slam.config import load_config, load_tools_config
 from slam.evaluation.loops import evaluate_loops
 from slam.evaluation.report import read_loops_csv
 from slam.evaluation.trajectory import evaluate_trajectory
@@ -35,7 +35,7 @@ def _run(src_dir, out):
     report = json.loads((out / "report.json").read_text())
     est, gt = read_tum(out / "trajectory.tum"), read_tum(out / "groundtruth.tum")
     ate = evaluate_trajectory(est, gt).ate_rmse_m
-    loops = evaluate_loops(read_loops_csv(out / "loops.csv"), read_tum(out / "keyframes.tum"), gt, cfg.evaluation)
+    loops = evaluate_loops(read_loops_csv(out / "loops.csv"), read_tum(out / "keyframes.tum"), gt, load_tools_config().evaluation)
     return report, est, ate, loops
 
 

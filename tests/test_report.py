@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slam.config import load_config
+from slam.config import load_config, load_tools_config
 from slam.errors import InputError
 from slam.evaluation.report import evaluate_trajectory_files, read_loops_csv
 from slam.export import write_semantic_map_ply
@@ -197,7 +197,7 @@ def test_report_is_self_contained_and_every_image_loads_in_chromium(run_dir: Pat
 def test_summary_ate_is_the_evaluation_of_the_run_files(run_dir: Path) -> None:
     _, content = build_report(run_dir)
     rows = dict(content.summary)
-    m = evaluate_trajectory_files(run_dir / "trajectory.tum", run_dir / "groundtruth.tum", load_config().evaluation)
+    m = evaluate_trajectory_files(run_dir / "trajectory.tum", run_dir / "groundtruth.tum", load_tools_config().evaluation)
     assert rows["ATE RMSE"].startswith(f"{100 * m.ate_rmse_m:.2f} cm")
     assert m.ate_rmse_m < 0.10  # the real pipeline on 4 s of the kitchen
     assert rows["frames"] == str(FRAMES)

@@ -9,7 +9,7 @@ from typing import Iterator
 import numpy as np
 import pytest
 
-from slam.config import load_config
+from slam.config import load_config, load_tools_config
 from slam.evaluation.trajectory import evaluate_trajectory
 from slam.pipeline import run_pipeline
 from slam.sources.base import Source
@@ -50,7 +50,7 @@ class _Frames(Source):
 @pytest.fixture(scope="module")
 def there_and_back() -> _Frames:
     """Frames 0..45 of the default walk, then 44..0 again (the same poses, new sensor noise)."""
-    cfg = load_config().synth.model_copy(update={"frames": OUT_FRAMES})
+    cfg = load_tools_config().synth.model_copy(update={"frames": OUT_FRAMES})
     house, stamps, T = make_world(cfg)
     renderer = Renderer(house, synth_camera(cfg), cfg)
     order = list(range(OUT_FRAMES)) + list(range(OUT_FRAMES - 2, -1, -1))

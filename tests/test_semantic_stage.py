@@ -116,7 +116,7 @@ def test_kitchen_landmarks_and_map_are_exported(kitchen_run):
 
 
 def test_kitchen_stage_counts_tracking_and_thumbnails(kitchen_run):
-    """Detector on keyframe frames and every detect_every_n_frames (5) frames, boxes tracked on
+    """Detector on keyframe frames and every semantics.detection.every_n_frames (5) frames, boxes tracked on
     all 151 frames, 16 keyframes labelled (the promoted one from the frame before), thumbnails of
     every 5th keyframe with their boxes in thumbnails/boxes.json."""
     from slam.report.files import thumbnail_paths
@@ -230,7 +230,7 @@ def test_loop_moves_the_live_map_with_its_keyframes(drift_loop_run):
     from semantics.live_map import pose_shift_m
 
     stage, graph, before, after, _, _ = drift_loop_run
-    tol = stage.sc.label_reanchor_tolerance_m
+    tol = stage.sc.labels.reanchor_tolerance_m
     ids = sorted(after["pose_used"])
     shift = dict(zip(ids, pose_shift_m(np.stack([before["poses"][k] for k in ids]), np.stack([after["poses"][k] for k in ids]))))
     far = [k for k in ids if shift[k] > 0.05]
@@ -240,7 +240,7 @@ def test_loop_moves_the_live_map_with_its_keyframes(drift_loop_run):
     assert loop_event["keyframes_moved"] >= len(far) and loop_event["max_point_shift_m"] > 0.05
     for k in ids:  # every keyframe is within the tolerance of its graph pose; the moved ones exactly there
         assert pose_shift_m(after["pose_used"][k][None], after["poses"][k][None])[0] <= tol
-    voxel = stage.sc.label_voxel_size_m
+    voxel = stage.sc.labels.voxel_size_m
     pts, dist = after["map"]
     at = {int(key): i for i, key in enumerate(voxel_keys(pts, voxel))}
     checked = 0
@@ -291,7 +291,7 @@ def test_live_map_at_the_end_equals_fusion_from_scratch_at_the_final_poses(drift
 
     stage, graph, _, _, report, out = drift_loop_run
     pts, dist = stage.live_map.map()
-    ref_pts, ref_dist = fuse(stage.observations, graph.poses(), stage.sc.label_voxel_size_m)
+    ref_pts, ref_dist = fuse(stage.observations, graph.poses(), stage.sc.labels.voxel_size_m)
     assert pts.shape == ref_pts.shape and len(pts) > 1000
     assert np.max(np.linalg.norm(pts - ref_pts, axis=1)) < 1e-3
     assert np.max(np.abs(dist - ref_dist)) < 1e-6
@@ -300,7 +300,7 @@ def test_live_map_at_the_end_equals_fusion_from_scratch_at_the_final_poses(drift
     np.testing.assert_array_equal(smap.class_ids, dist.argmax(axis=1))
     np.testing.assert_allclose(smap.points_m, pts, atol=1e-5)  # float32 in the file
     r = report["reanchoring"]
-    assert r["tolerance_m"] == stage.sc.label_reanchor_tolerance_m and r["checks"] >= 9
+    assert r["tolerance_m"] == stage.sc.labels.reanchor_tolerance_m and r["checks"] >= 9
     triggers = [e["trigger"] for e in r["events"]]
     assert "loop" in triggers
     for e in r["events"]:

@@ -23,8 +23,10 @@ MODEL = SHARED / "models" / "yolox-nano" / "yolox_nano.onnx"
 KITCHEN = SHARED / "data" / "7scenes-redkitchen"
 
 
-def _cfg(**kw) -> SemanticsConfig:
-    return load_config().semantics.model_copy(update=kw)
+def _cfg(**detection) -> SemanticsConfig:
+    """The semantics configuration with `detection` keys (semantics.detection) changed."""
+    sc = load_config().semantics
+    return sc.model_copy(update={"detection": sc.detection.model_copy(update=detection)})
 
 
 # --- boxes --------------------------------------------------------------------------------
@@ -60,10 +62,10 @@ def test_clip_and_pixel_mask():
 # --- configuration and class map ----------------------------------------------------------
 
 
-def test_semantics_defaults_match_default_yaml():
+def test_semantics_defaults_are_the_models():
     assert load_config().semantics == SemanticsConfig()
-    with pytest.raises(InputError, match="track_window_frames"):
-        load_config(overrides=["semantics.track_window_frames=0"])
+    with pytest.raises(InputError, match="semantics.tracking.window_frames"):
+        load_config(overrides=["semantics.tracking.window_frames=0"])
 
 
 def test_coco_class_map_covers_the_model_classes():
@@ -226,7 +228,7 @@ def test_onnx_detects_kitchen_objects_on_real_frames():
         depth = depth_mm_to_m(read_depth_raw(KITCHEN / f"frame-{frame:06d}.depth.png"))
         d = det.detect(rgb, depth, frame / 30.0)
         assert d.stamp_s == frame / 30.0
-        assert d.boxes_xyxy.dtype == np.float32 and np.all(d.scores >= cfg.score_threshold)
+        assert d.boxes_xyxy.dtype == np.float32 and np.all(d.scores >= cfg.detection.score_threshold)
         assert np.all(d.boxes_xyxy[:, 2] <= 640) and np.all(d.boxes_xyxy[:, 0] >= 0)
         for name, box in objects.items():
             boxes, scores = _best(d, cfg.classes, name)

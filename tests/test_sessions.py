@@ -24,12 +24,12 @@ CLASSES = f"semantics.classes=[{', '.join(NAMES)}]"
 @pytest.fixture(scope="module")
 def sessions(small_synth, tmp_path_factory):
     """Session 1 (the 200-frame walk) mapped; session 2 (200 frames, three objects moved) run on its map."""
-    from slam.config import load_config
+    from slam.config import load_tools_config
     from slam.synth import write_sequence
 
     root = tmp_path_factory.mktemp("sessions")
     s2 = root / "s2"
-    write_sequence(s2, load_config(overrides=["synth.frames=200", "synth.session=2", "synth.moved=3"]).synth)
+    write_sequence(s2, load_tools_config(overrides=["synth.frames=200", "synth.session=2", "synth.moved=3"]).synth)
     runs = {}
     for name, seq, extra in (("m1", small_synth, ()), ("m12", s2, ("--map", root / "m1"))):
         det = gt_detections(seq, root / f"{name}_detections.json", classes=NAMES)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from slam.config import load_config
+from slam.config import load_config, load_tools_config
 from slam.errors import InputError
 from semantics.boxes import iou_matrix
 from semantics.detector import make_detector
@@ -41,8 +41,8 @@ from semantics.ssd import (
 from semantics.ssd_train import MIN_NEGATIVES, Augment, augment, match_defaults, multibox_loss, train_ssd
 from tests.conftest import boxes_found, run_slam, small_synth_config
 
-SMALL = ["semantics.ssd_input_width_px=128", "semantics.ssd_input_height_px=96", "semantics.ssd_train_batch_size=4",
-         "semantics.ssd_train_warmup_iterations=5", "semantics.ssd_train_threads=1"]  # fmt: skip
+SMALL = ["training.ssd_input_width_px=128", "training.ssd_input_height_px=96", "training.ssd_batch_size=4",
+         "training.warmup_iterations=5", "training.threads=1"]  # fmt: skip
 
 
 # --------------------------------------------------------------------------- default boxes, offsets
@@ -255,7 +255,7 @@ def _rectangle_frames(n: int, seed: int) -> list[_Frame]:
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     """A tiny SSD-RGB trained for 120 iterations on rectangles (a few seconds)."""
-    cfg = load_config([], SMALL + ["semantics.ssd_train_lr=0.01"]).semantics
+    cfg = load_tools_config([], SMALL + ["training.ssd_lr=0.01"]).training
     out = tmp_path_factory.mktemp("ssd") / "tiny_rgb.pt"
     result = train_ssd(_rectangle_frames(24, 0), ("square", "bar"), "rgb", cfg, epochs=20, seed=0, out=out)
     return result, out
@@ -270,7 +270,7 @@ def test_training_loss_falls(trained):
 
 
 def test_training_is_deterministic_for_a_seed():
-    cfg = load_config([], SMALL).semantics
+    cfg = load_tools_config([], SMALL).training
     frames = _rectangle_frames(8, 1)
     runs = [train_ssd(frames, ("square", "bar"), "depth_overlay", cfg, epochs=2, seed=s).losses for s in (7, 7, 8)]
     assert len(runs[0]) == 4
@@ -279,7 +279,7 @@ def test_training_is_deterministic_for_a_seed():
 
 
 def test_training_time_limit_saves_what_it_has(tmp_path):
-    cfg = load_config([], SMALL).semantics
+    cfg = load_tools_config([], SMALL).training
     out = tmp_path / "limited.pt"
     r = train_ssd(_rectangle_frames(8, 2), ("square", "bar"), "rgbd_input_fusion", cfg, epochs=1000, seed=0,
                   max_minutes=0.02, out=out)  # fmt: skip
@@ -294,7 +294,7 @@ def test_trained_weights_detect_and_round_trip(trained):
     assert meta.class_names == ("square", "bar") and meta.encoding == "rgb" and meta.arch.input_width_px == 128
     for k, v in result.model.state_dict().items():
         assert torch.equal(v, model.state_dict()[k])
-    cfg = load_config([], ["semantics.score_threshold=0.2"]).semantics
+    cfg = load_config([], ["semantics.detection.score_threshold=0.2"]).semantics
     det = make_detector(f"ssd:{out}", cfg)
     assert isinstance(det, SsdDetector) and det.class_names == ("square", "bar")
     hits = 0
@@ -310,7 +310,7 @@ def test_trained_weights_detect_and_round_trip(trained):
             hits += bool(len(same) and iou_matrix(box[None], same).max() >= 0.5)
     assert hits >= 5  # of 20 objects, after 120 iterations of training (9 on the reference machine)
     for mode in ("detection", "decision"):
-        cfg2 = load_config([], ["semantics.score_threshold=0.2", f"semantics.ssd_fusion={mode}"]).semantics
+        cfg2 = load_config([], ["semantics.detection.score_threshold=0.2", f"semantics.fusion.level={mode}"]).semantics
         fused = make_detector(f"ssd:{out},{out}", cfg2)
         assert isinstance(fused, FusedSsdDetector)
         f = test_frames[0]
@@ -396,8 +396,8 @@ def test_labelled_folder_reader(synth_folder, tmp_path):
 def test_cli_train_detector(synth_folder, tmp_path):
     out = tmp_path / "cli.pt"
     r = run_slam("train-detector", "--data", synth_folder, "--out", out, "--encoding", "depth_overlay", "--epochs", "1",
-                 "--threads", "1", "--set", "semantics.ssd_input_width_px=160", "--set", "semantics.ssd_input_height_px=120",
-                 "--set", "semantics.ssd_train_batch_size=8")  # fmt: skip
+                 "--threads", "1", "--set", "training.ssd_input_width_px=160", "--set", "training.ssd_input_height_px=120",
+                 "--set", "training.ssd_batch_size=8")  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "SSD-D+ trained on 24 frames: 3 iterations" in r.stdout
     model, meta = load_weights(out)

@@ -93,17 +93,17 @@ def test_fusion_weights_file_round_trip_and_use(tmp_path):
     path = tmp_path / "w.fusion.json"
     save_fusion_weights(path, fw)
     assert load_fusion_weights(path) == fw
-    cfg = load_config(overrides=["semantics.ssd_fusion=decision", f"semantics.ssd_decision_class_weights={path}"]).semantics
+    cfg = load_config(overrides=["semantics.fusion.level=decision", f"semantics.fusion.decision_class_weights={path}"]).semantics
     det = make_detector(f"ssd:{RGB},{DEPTH}", cfg)
     np.testing.assert_allclose(det.weight_a, w)
     assert det.name.startswith("decision-learned")
-    off = make_detector(f"ssd:{RGB},{DEPTH}", load_config(overrides=["semantics.ssd_fusion=decision", "semantics.ssd_decision_class_weights=none"]).semantics)
+    off = make_detector(f"ssd:{RGB},{DEPTH}", load_config(overrides=["semantics.fusion.level=decision", "semantics.fusion.decision_class_weights=none"]).semantics)
     assert off.weight_a == 0.5 and off.class_weights_path is None
     # the same file under the auto name beside copies of the weights is found
     for p in (RGB, DEPTH):
         (tmp_path / p.name).write_bytes(p.read_bytes())
     save_fusion_weights(default_path(tmp_path / RGB.name, tmp_path / DEPTH.name), fw)
-    auto = FusedSsdDetector(tmp_path / RGB.name, tmp_path / DEPTH.name, load_config(overrides=["semantics.ssd_fusion=decision"]).semantics)
+    auto = FusedSsdDetector(tmp_path / RGB.name, tmp_path / DEPTH.name, load_config(overrides=["semantics.fusion.level=decision"]).semantics)
     np.testing.assert_allclose(auto.weight_a, w)
 
 
@@ -120,7 +120,7 @@ def test_foreign_fusion_weights_are_refused(tmp_path):
     short = tmp_path / "short.json"
     short.write_text(json.dumps({**json.loads(fw.to_json()), "weight_a": [0.5]}))
     for path, words in ((other_pair, "other networks"), (not_json, "not JSON"), (other_format, "format"), (short, "one weight per class")):
-        cfg = load_config(overrides=["semantics.ssd_fusion=decision", f"semantics.ssd_decision_class_weights={path}"]).semantics
+        cfg = load_config(overrides=["semantics.fusion.level=decision", f"semantics.fusion.decision_class_weights={path}"]).semantics
         with pytest.raises(InputError, match=words):
             make_detector(f"ssd:{RGB},{DEPTH}", cfg)
     res = run_slam("learn-fusion", "--a", "rgb", "--b", "depth_jet", "--data", str(tmp_path / "missing"))
@@ -144,12 +144,12 @@ def test_detection_fusion_pools_candidates_into_one_nms(tmp_path):
     rng = np.random.default_rng(0)
     rgb = rng.integers(0, 255, (120, 160, 3), np.uint8)
     depth = rng.uniform(0.5, 4.0, (120, 160)).astype(np.float32)
-    cfg = load_config(overrides=["semantics.score_threshold=0.05"]).semantics
+    cfg = load_config(overrides=["semantics.detection.score_threshold=0.05"]).semantics
     det = make_detector(f"ssd:{RGB},{DEPTH}", cfg)
     got = det.detect(rgb, depth, 0.0)
     post = PostProcess.from_config(cfg)
     cands = [candidates_from_outputs(*n.outputs(rgb, depth), n.defaults, post, (160, 120)) for n in (det.a, det.b)]
-    want = fuse_detections(*cands, cfg.nms_iou, cfg.ssd_max_detections)
+    want = fuse_detections(*cands, cfg.detection.nms_iou, cfg.network.max_detections)
     np.testing.assert_allclose(got.scores, want[1], rtol=1e-6)
     np.testing.assert_allclose(got.boxes_xyxy, want[0], atol=1e-3)
 
@@ -158,8 +158,8 @@ def test_thesis_mapping_preset_loads_by_name_and_path():
     assert config_file("thesis-mapping") == CONFIG_DIR / "thesis-mapping.yaml"
     for name in ("thesis-mapping", "thesis-mapping.yaml", str(CONFIG_DIR / "thesis-mapping.yaml")):
         cfg = load_config([name])
-        assert cfg.semantics.detector == "ssd:rgb,depth_jet" and cfg.semantics.ssd_fusion == "detection"
-        assert cfg.semantics.detect_every_n_frames >= 100000 and cfg.semantic_stage.detect_on_keyframes
+        assert cfg.semantics.detector == "ssd:rgb,depth_jet" and cfg.semantics.fusion.level == "detection"
+        assert cfg.semantics.detection.every_n_frames >= 100000 and cfg.semantic_stage.detect_on_keyframes
     if RGB.exists() and DEPTH.exists():
         det = make_detector(None, cfg.semantics)
         assert isinstance(det, FusedSsdDetector) and det.mode == "detection"

@@ -15,7 +15,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from slam.config import load_config
+from slam.config import load_config, load_tools_config
 from slam.sources import open_dataset
 from slam.synth import write_sequence
 from slam.synth.layout import CLASSES
@@ -184,7 +184,7 @@ def test_revisit_pairs_really_overlap(seq):
 
 
 def test_default_sequence_path_and_revisits():
-    cfg = load_config().synth
+    cfg = load_tools_config().synth
     house, stamps, T = make_world(cfg)
     assert len(THESIS_CLASSES & {o.class_name for o in house.objects}) >= 8
     pos = T[:, :3, 3]
@@ -209,7 +209,7 @@ def test_default_sequence_path_and_revisits():
 
 
 def test_orb_finds_500_keypoints_per_default_frame():
-    cfg = load_config().synth
+    cfg = load_tools_config().synth
     assert (cfg.width_px, cfg.height_px) == (640, 480)
     house, stamps, T = make_world(cfg)
     r = Renderer(house, synth_camera(cfg), cfg)

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
-from slam.config import load_config
+from slam.config import load_config, load_tools_config
 from slam.errors import InputError
 from slam.sources import open_dataset
 from slam.synth import write_sequence
@@ -47,7 +47,7 @@ FIRST_SESSION_DIGESTS = {
 
 
 def tiny(**kw):
-    return load_config().synth.model_copy(update={**TINY, **kw})
+    return load_tools_config().synth.model_copy(update={**TINY, **kw})
 
 
 def _digest(path: Path) -> str:
@@ -87,7 +87,7 @@ def test_first_session_is_the_generator_before_sessions(sessions):
 
 
 def test_sessions_share_the_house_and_world_frame_and_see_the_same_views():
-    cfg = load_config().synth.model_copy(update={"texture_size_px": 64})  # 360 frames at 15 Hz: poses only
+    cfg = load_tools_config().synth.model_copy(update={"texture_size_px": 64})  # 360 frames at 15 Hz: poses only
     h1, st1, T1 = make_world(cfg)
     walks = {}
     for k in (2, 3):

@@ -21,7 +21,8 @@ KITCHEN = SHARED / "data" / "7scenes-redkitchen"
 
 
 def _cfg(**kw):
-    return load_config().semantics.model_copy(update=kw)
+    """The box tracker's configuration (semantics.tracking) with `kw` changed."""
+    return load_config().semantics.tracking.model_copy(update=kw)
 
 
 def _dets(boxes, scores, classes, stamp=0.0):
@@ -75,7 +76,7 @@ def test_inside_fraction_matrix():
 def test_stale_copies_inside_a_confirmed_box_are_left_out():
     """The case the drop:0.1 fault met on the default walk (keyframe 45): a chair track the
     detector no longer confirms, drifted inside the new detection of the same chair (IoU 0.57,
-    under track_match_iou, so the update rule kept both)."""
+    under semantics.tracking.match_iou, so the update rule kept both)."""
     cfg = _cfg()
     tracks = [_track([54, 222, 128, 435], 0, 0.9, 25), _track([300, 100, 340, 200], 0, 0.9, 3),
               _track([10, 230, 60, 300], 2, 0.9, 4)]
@@ -97,7 +98,7 @@ def test_stale_copies_inside_a_confirmed_box_are_left_out():
 
 
 def test_iou_threshold_is_strict_and_best_overlap_wins():
-    cfg = _cfg(track_match_iou=0.7)
+    cfg = _cfg(match_iou=0.7)
     # detection [0,0,100,100]; track A IoU 0.75, track B IoU 0.9, both class 0
     a = _track([0, 0, 100, 75], 0, 0.2, 0)
     b = _track([0, 0, 100, 90], 0, 0.4, 1)
@@ -113,7 +114,7 @@ def test_iou_threshold_is_strict_and_best_overlap_wins():
 
 
 def test_score_cap_drop_below_min_and_carry_without_detector():
-    cfg = _cfg(track_min_score=0.05)
+    cfg = _cfg(min_score=0.05)
     out, _ = apply_update_rule([_track([0, 0, 10, 10], 0, 0.8, 0)], _dets([[0, 0, 10, 10]], [0.9], [0]), cfg, 1)
     assert out[0].score == 1.0  # 0.9 + 0.4 capped at 1
     out, _ = apply_update_rule([_track([0, 0, 10, 10], 0, 0.08, 0)], Detections.empty(0.0), cfg, 1)
@@ -124,7 +125,7 @@ def test_score_cap_drop_below_min_and_carry_without_detector():
 
 
 def test_moving_average_over_w_frames():
-    cfg = _cfg(track_window_frames=3, track_min_score=0.01)
+    cfg = _cfg(window_frames=3, min_score=0.01)
     tracks, nid = apply_update_rule([], _dets([[0, 0, 10, 10]], [0.8], [0]), cfg, 0)
     avgs = [tracks[0].avg_score]
     for _ in range(3):  # never re-detected: 0.4, 0.2, 0.1
@@ -200,10 +201,10 @@ def test_boxes_tracked_over_ten_real_frames_stay_on_their_objects():
     from slam.sources.images import read_rgb
     from semantics.detector import make_detector
 
-    cfg = _cfg()
+    cfg = load_config().semantics
     det = make_detector(f"onnx:{MODEL}", cfg)
     for start, names in ((200, ("cup", "chair")), (250, ("cup", "chair"))):
-        tr = BoxTracker(cfg)
+        tr = BoxTracker(cfg.tracking)
         rgb = read_rgb(KITCHEN / f"frame-{start:06d}.color.jpg")
         d0 = det.detect(rgb, None, start / 30)
         tr.update(rgb, d0, start / 30)
@@ -232,13 +233,13 @@ def test_detect_every_fifth_frame_keeps_object_tracks_and_boosts_them():
     from slam.sources.images import read_rgb
     from semantics.detector import make_detector
 
-    cfg = _cfg(detect_every_n_frames=5)
+    cfg = load_config(overrides=["semantics.detection.every_n_frames=5"]).semantics
     det = make_detector(f"onnx:{MODEL}", cfg)
-    tr = BoxTracker(cfg)
+    tr = BoxTracker(cfg.tracking)
     first = None
     for i in range(61):
         rgb = read_rgb(KITCHEN / f"frame-{i:06d}.color.jpg")
-        d = det.detect(rgb, None, i / 30) if i % cfg.detect_every_n_frames == 0 else None
+        d = det.detect(rgb, None, i / 30) if i % cfg.detection.every_n_frames == 0 else None
         out = tr.update(rgb, d, i / 30)
         if i == 0:
             first = {cfg.classes[b.class_id]: b.track_id for b in out.boxes if cfg.classes[b.class_id] in ("table", "cup")}

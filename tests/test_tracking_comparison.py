@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slam.config import load_config
+from slam.config import load_config, load_tools_config
 from slam.evaluation.detections import evaluate_detections
 from slam.evaluation.tracking import ground_truth_detections, moving_average_detections
 from slam.sources import open_dataset
@@ -29,7 +29,7 @@ def video(tmp_path_factory) -> Path:
     """40 consecutive frames at 320 x 240, 15 Hz (about 4 s to render)."""
     from slam.synth import write_sequence
 
-    cfg = load_config([], ["synth.seed=301", "synth.frames=40", "synth.width_px=320", "synth.height_px=240",
+    cfg = load_tools_config([], ["synth.seed=301", "synth.frames=40", "synth.width_px=320", "synth.height_px=240",
                            "synth.fx_px=262.5", "synth.fy_px=262.5"])  # fmt: skip
     out = tmp_path_factory.mktemp("trk") / "video"
     write_sequence(out, cfg.synth)
@@ -80,7 +80,7 @@ def test_moving_average_from_one_run_equals_box_tracker_with_that_window(video):
     sc = load_config().semantics
     runs = {}
     for w in (1, 5):
-        tracker = BoxTracker(sc.model_copy(update={"track_window_frames": w}))
+        tracker = BoxTracker(sc.tracking.model_copy(update={"window_frames": w}))
         runs[w] = [tracker.update(f.rgb, d, f.stamp_s) for f, d in zip(frames, dets)]
     # the window does not change what is tracked
     assert [[b.track_id for b in t.boxes] for t in runs[1]] == [[b.track_id for b in t.boxes] for t in runs[5]]
@@ -107,7 +107,7 @@ def test_tracking_recovers_boxes_on_frames_the_detector_missed(video):
     # the detector finds nothing on every other frame
     gappy = [d if k % 2 == 0 else Detections.empty(d.stamp_s) for k, d in enumerate(perfect)]
     no_tracking = evaluate_detections(gappy, gt, CLASSES)
-    tracker = BoxTracker(sc.model_copy(update={"track_window_frames": 1}))
+    tracker = BoxTracker(sc.tracking.model_copy(update={"window_frames": 1}))
     tracked = [tracker.update(f.rgb, d, f.stamp_s) for f, d in zip(frames, gappy)]
     with_tracking = evaluate_detections(moving_average_detections(tracked, 1), gt, CLASSES)
     assert no_tracking.mAP < 0.6  # recall stops at one half: 6 of the 11 recall points

@@ -25,7 +25,7 @@ from typing import Any, Sequence
 
 import yaml
 
-from slam.config import SlamConfig, load_config, named_config_file
+from slam.config import EvaluationConfig, SlamConfig, load_configs, named_config_file
 from slam.sources import sensor_config_files
 from slam.errors import InputError
 
@@ -35,11 +35,13 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 @dataclass(frozen=True)
 class BatchItem:
-    """One sequence of a batch: where it is, its run folder's name and its configuration."""
+    """One sequence of a batch: where it is, its run folder's name, its run's configuration and
+    the evaluation settings its summary row is scored with."""
 
     name: str
     path: Path
     config: SlamConfig
+    evaluation: EvaluationConfig
 
 
 def is_manifest(path: Path) -> bool:
@@ -167,6 +169,6 @@ def expand_inputs(
                 k += 1
                 name = f"{stem}-{k}"
             taken.add(name)
-        cfg = load_config([*sensor_config_files(path), *config_files, *files], [*overrides, *sets])
-        items.append(BatchItem(name, path, cfg))
+        cfg, tools = load_configs([*sensor_config_files(path), *config_files, *files], [*overrides, *sets])
+        items.append(BatchItem(name, path, cfg, tools.evaluation))
     return items

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from slam.config import SlamConfig
+from slam.config import EvaluationConfig
 from slam.errors import InputError
 
 COLUMNS = (
@@ -32,7 +32,7 @@ def run_finished(run_dir: Path) -> bool:
     return bool(report) and report.get("stopped", {}).get("reason") == "end of input"
 
 
-def _ground_truth_metrics(run_dir: Path, config: SlamConfig) -> dict[str, Any]:
+def _ground_truth_metrics(run_dir: Path, config: EvaluationConfig) -> dict[str, Any]:
     from slam.evaluation.report import evaluate_run_loops, evaluate_trajectory_files
 
     out: dict[str, Any] = {}
@@ -40,13 +40,13 @@ def _ground_truth_metrics(run_dir: Path, config: SlamConfig) -> dict[str, Any]:
     if not gt.exists():
         return out
     try:
-        m = evaluate_trajectory_files(run_dir / "trajectory.tum", gt, config.evaluation)
+        m = evaluate_trajectory_files(run_dir / "trajectory.tum", gt, config)
         out.update(ate_rmse_m=round(m.ate_rmse_m, 6), rpe_trans_rmse_m=round(m.rpe_trans_rmse_m, 6),
                    rpe_rot_rmse_deg=round(m.rpe_rot_rmse_deg, 4))
     except (InputError, ValueError):  # too few poses to align: left blank
         pass
     try:
-        ev = evaluate_run_loops(run_dir, config.evaluation)
+        ev = evaluate_run_loops(run_dir, config)
         out.update(loops_true=ev.true_positives, loops_false=ev.false_positives,
                    recall_at_100_precision=round(ev.recall_at_100_precision, 4))
     except (InputError, ValueError):
@@ -54,8 +54,9 @@ def _ground_truth_metrics(run_dir: Path, config: SlamConfig) -> dict[str, Any]:
     return out
 
 
-def run_row(run_dir: Path, config: SlamConfig) -> dict[str, Any]:
-    """The columns a run folder gives (empty when it has no report.json)."""
+def run_row(run_dir: Path, evaluation: EvaluationConfig) -> dict[str, Any]:
+    """The columns a run folder gives (empty when it has no report.json); its ground-truth scores
+    with the `evaluation` settings."""
     run_dir = Path(run_dir)
     report = read_report(run_dir)
     if report is None:
@@ -69,7 +70,7 @@ def run_row(run_dir: Path, config: SlamConfig) -> dict[str, Any]:
         "peak_memory_mb": report.get("peak_memory_mb"),
         "landmarks": semantics.get("landmarks") if semantics.get("enabled") else None,
     }
-    row.update(_ground_truth_metrics(run_dir, config))
+    row.update(_ground_truth_metrics(run_dir, evaluation))
     return row
 
 

@@ -78,7 +78,7 @@ def _resumed_row(item: BatchItem, batch_dir: Path, earlier: dict[str, dict]) -> 
     row = dict(earlier.get(item.name) or {})
     if row.get("status") != COMPLETE:
         row = {"name": item.name, "status": COMPLETE, "error": "", "input": str(item.path),
-               **run_row(batch_dir / "runs" / item.name, item.config)}
+               **run_row(batch_dir / "runs" / item.name, item.evaluation)}
     row["resumed"] = "yes"
     return row
 
@@ -210,7 +210,7 @@ def run_batch(
     for it in items:  # a run with no result back: what its folder shows, if any
         if it.name not in rows:
             rows[it.name] = {"name": it.name, "status": INTERRUPTED, "error": "no result: the batch was interrupted",
-                             "input": str(it.path), **run_row(batch_dir / "runs" / it.name, it.config)}
+                             "input": str(it.path), **run_row(batch_dir / "runs" / it.name, it.evaluation)}
     ordered = [rows[it.name] for it in items]
     csv_path, html_path = write_summary(batch_dir, ordered)
     return BatchResult(ordered, interrupted, csv_path, html_path)

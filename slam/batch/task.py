@@ -70,7 +70,7 @@ def run_item(item: BatchItem, batch_dir: Path, node: str = "") -> dict[str, Any]
     status, error = _run(item, run_dir)
     row: dict[str, Any] = {"name": item.name, "status": status, "error": error, "input": str(item.path)}
     try:
-        row.update(run_row(run_dir, item.config))
+        row.update(run_row(run_dir, item.evaluation))
     except Exception as exc:  # the run's files are there, a metric of them is not: say so in the row
         row["error"] = (error + "; " if error else "") + f"summary: {_one_line(exc)}"
     row.update(wall_s=round(time.perf_counter() - t0, 2), node=node, attempts=attempts, resumed="no")

@@ -21,7 +21,7 @@ TP / landmarks; recall = matched objects / objects, counting only objects boxed 
 camera centre of groundtruth.tum to the nearest point of the object's box; `frames_in_range`,
 from the sequence's boxes.json — objects.json's `frames_with_box` counts boxes at any distance).
 An object seen only from farther is one the sensor gives no depth for (the synthetic Kinect
-model's `synth.depth_max_range_m` is 4.5 m, `semantics.label_max_distance_m` 4 m): the demo's
+model's `synth.depth_max_range_m` is 4.5 m, `semantics.labels.max_distance_m` 4 m): the demo's
 far room shows a bed and three pictures through a door 7.6-10.7 m away and nowhere nearer. A
 landmark may still match a rarely seen object and is then a true positive. The centroid error is
 over the matches.

@@ -11,7 +11,7 @@ slam.evaluation.detections. This module holds the parts that are not the benchma
 - `moving_average_detections`: the tracked boxes of a whole run re-scored by the mean of their
   track's last W scores. The window never changes the tracker's state (tracks are kept, matched
   and dropped by their update-rule score, never by the average), so one tracker run gives the
-  boxes of every W, identical to what `BoxTracker` with `track_window_frames = W` hands out as
+  boxes of every W, identical to what `BoxTracker` with `semantics.tracking.window_frames = W` hands out as
   `avg_score` (a test checks it).
 """
 

@@ -8,11 +8,11 @@ from pathlib import Path
 __all__ = ["write_report", "save_keyframe_thumbnail"]
 
 
-def write_report(run_dir: Path, config=None) -> Path:
+def write_report(run_dir: Path, config=None, evaluation=None) -> Path:
     """(Re)write RUN_DIR/report.html and return its path (see slam.report.html.write_report)."""
     from slam.report.html import write_report as _write
 
-    return _write(run_dir, config)
+    return _write(run_dir, config, evaluation)
 
 
 def save_keyframe_thumbnail(run_dir: Path, stamp_s: float, rgb, boxes_xyxy=None, labels=(), width_px: int = 200) -> Path:

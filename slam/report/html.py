@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from slam.config import SlamConfig, load_config
+from slam.config import EvaluationConfig, SlamConfig, load_config, load_tools_config
 from slam.errors import InputError
 from slam.report import plots
 from slam.report.files import read_landmarks, read_report_json, read_semantic_map, thumbnail_paths
@@ -112,6 +112,7 @@ class _Run:
 
     run_dir: Path
     cfg: SlamConfig
+    evaluation: EvaluationConfig  # the tools' evaluation settings the scores use
     report: dict
     est: Any  # Trajectory or None: trajectory.tum
     keyframes: Any  # keyframes.tum
@@ -128,14 +129,13 @@ class _Run:
         return S @ T
 
 
-def _read_run(run_dir: Path, cfg: SlamConfig) -> _Run:
+def _read_run(run_dir: Path, cfg: SlamConfig, ev_cfg: EvaluationConfig) -> _Run:
     from slam.evaluation.report import evaluate_run_loops, read_loops_csv
     from slam.evaluation.trajectory import evaluate_trajectory
 
-    ev_cfg = cfg.evaluation
     est, keyframes, gt = (_read_poses(run_dir / n) for n in ("trajectory.tum", "keyframes.tum", "groundtruth.tum"))
     loops_path = run_dir / "loops.csv"
-    run = _Run(run_dir, cfg, read_report_json(run_dir), est, keyframes, gt,
+    run = _Run(run_dir, cfg, ev_cfg, read_report_json(run_dir), est, keyframes, gt,
                read_loops_csv(loops_path) if loops_path.exists() else None)
     if est is not None and gt is not None:
         try:
@@ -242,7 +242,7 @@ def _loop_sections(run: _Run, content: ReportContent) -> list[_Section]:
     if candidates is None or keyframes is None:
         out.append(_skipped(title, "no loops.csv / keyframes.tum in the run folder", content))
     else:
-        tol = run.cfg.evaluation.association_max_dt_s
+        tol = run.evaluation.association_max_dt_s
         mq, Tq = poses_at(keyframes, candidates.query_stamps_s, tol)
         mm, Tm = poses_at(keyframes, candidates.match_stamps_s, tol)
         Q = np.full((len(candidates), 4, 4), np.nan)
@@ -351,12 +351,16 @@ def _page(run_dir: Path, rows: list[tuple[str, str]], sections: list[_Section], 
     return "\n".join(parts) + "\n"
 
 
-def build_report(run_dir: Path, config: SlamConfig | None = None) -> tuple[str, ReportContent]:
-    """The page's HTML and what went into it (write_report writes it)."""
+def build_report(
+    run_dir: Path, config: SlamConfig | None = None, evaluation: EvaluationConfig | None = None
+) -> tuple[str, ReportContent]:
+    """The page's HTML and what went into it (write_report writes it). `evaluation` defaults to
+    the tools' (`load_tools_config`)."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputError(run_dir, "run folder does not exist")
-    run = _read_run(run_dir, config if config is not None else run_config(run_dir))
+    run = _read_run(run_dir, config if config is not None else run_config(run_dir),
+                    evaluation if evaluation is not None else load_tools_config().evaluation)
     content = ReportContent()
     content.summary = _summary_rows(run)
     sections = [
@@ -368,10 +372,10 @@ def build_report(run_dir: Path, config: SlamConfig | None = None) -> tuple[str, 
     return _page(run_dir, content.summary, sections, content), content
 
 
-def write_report(run_dir: Path, config: SlamConfig | None = None) -> Path:
+def write_report(run_dir: Path, config: SlamConfig | None = None, evaluation: EvaluationConfig | None = None) -> Path:
     """(Re)write RUN_DIR/report.html from the run's files and return its path. `config` defaults
-    to the run's own config.yaml."""
-    text, _ = build_report(Path(run_dir), config)
+    to the run's own config.yaml, `evaluation` to the tools' settings."""
+    text, _ = build_report(Path(run_dir), config, evaluation)
     out = Path(run_dir) / "report.html"
     write_text_atomic(out, text)
     return out
