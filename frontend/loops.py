@@ -196,8 +196,14 @@ def verify_loop(
 class LoopDetector:
     """Keeps the keyframes' words; `process(kf)` returns the verifications run for `kf`."""
 
-    def __init__(self, config: LoopsConfig, camera: CameraIntrinsics, depth_registered: bool = True) -> None:
-        """`depth_registered`: the source's depth is registered to colour (`verify_loop`)."""
+    def __init__(
+        self, config: LoopsConfig, camera: CameraIntrinsics, depth_registered: bool = True,
+        keyframes: Mapping[int, Keyframe] | None = None,
+    ) -> None:
+        """`depth_registered`: the source's depth is registered to colour (`verify_loop`).
+        `keyframes`: the store the candidates' keyframes are read from, kept by its owner (a
+        run's slam.pipeline.map.Map adds every keyframe before the detector sees it); None: the
+        detector keeps its own, every keyframe processed or added."""
         self.config = config
         self.K = camera.K
         self.image_size = (camera.width, camera.height)  # px, for matching by projection
@@ -211,7 +217,8 @@ class LoopDetector:
         )
         self.database = BowDatabase(config)
         self.consistency = TemporalConsistency(config.temporal_consistency, config.island_keyframes)
-        self._keyframes: dict[int, Keyframe] = {}
+        self._own_keyframes = keyframes is None
+        self._keyframes: Mapping[int, Keyframe] = {} if keyframes is None else keyframes
         self.queries = 0
         self.candidates = 0
         self.relocalisation_queries = 0
@@ -223,6 +230,7 @@ class LoopDetector:
         """Query the database with a new keyframe, verify the temporally consistent candidates,
         then add the keyframe. `exempt_kfs`: keyframes that may be candidates although recent
         (another map segment's, see `BowDatabase.query`)."""
+        self._check_store(kf)
         strongest = kf.features.strongest(self.config.bow_features)
         words = self.vocabulary.quantize(kf.features.descriptors[strongest], grow=True)
         out: list[Verification] = []
@@ -236,15 +244,25 @@ class LoopDetector:
                 out += self._verify_island(kf, island)
             self._previous = (kf, islands, {isl.span for isl in consistent})
         self.database.add(kf.kf_id, kf.stamp_s, words)
-        self._keyframes[kf.kf_id] = kf
+        self._keep(kf)
         return out
+
+    def _check_store(self, kf: Keyframe) -> None:
+        """A keyframe must be in the owner's store before the detector indexes it."""
+        if not self._own_keyframes and kf.kf_id not in self._keyframes:
+            raise KeyError(f"keyframe {kf.kf_id} is not in the store the detector reads (its owner adds it first)")
+
+    def _keep(self, kf: Keyframe) -> None:
+        if self._own_keyframes:
+            self._keyframes[kf.kf_id] = kf  # type: ignore[index]
 
     def add_saved(self, kf: Keyframe, words: np.ndarray, tf: np.ndarray) -> None:
         """A keyframe of a saved map with its document (after `vocabulary.load_words`): it may
         match later queries as any keyframe does, and is no query itself."""
+        self._check_store(kf)
         # another session's stamps say nothing about recency here: the keyframe is never "recent"
         self.database.add_document(kf.kf_id, -np.inf, words, tf)
-        self._keyframes[kf.kf_id] = kf
+        self._keep(kf)
 
     def _verify_island(self, kf: Keyframe, island) -> list[Verification]:
         """The island's best candidates for `kf`, until one passes."""

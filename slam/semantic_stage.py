@@ -1,6 +1,8 @@
 """The semantics stage of a run: detection, box tracking, keyframe labelling, object landmarks and their export.
 
-`SemanticStage` is what `slam.pipeline.run_pipeline` calls, at four points:
+`SemanticStage` is what `slam.pipeline.run_pipeline` calls, at four points. It reads and
+changes the run's map (slam/pipeline/map.py `Map`, given with `attach_map`): the keyframes'
+poses in its pose graph, the semantic observations and the landmarks it adds there.
 
 * `on_frame(frame, keyframe_frames)` on every frame, after odometry: the detector runs on the
   frames that became keyframes (`semantic_stage.detect_on_keyframes`) and whenever
@@ -8,19 +10,19 @@
   (semantics/tracking.py) carries the boxes on every frame, on the grey image resized by
   `semantic_stage.track_image_scale`. The last two frames (depth and tracked boxes) are kept,
   because odometry may promote the previous frame to a keyframe.
-* `on_keyframe(kf_id, frame_index, graph)` after the keyframe is in the pose graph: the
+* `on_keyframe(kf_id, frame_index)` after the keyframe is in the map: the
   tracked boxes of its frame, less the drifted copies of boxes the detector confirmed there
   (semantics/tracking.py `without_stale_copies`, `semantic_stage.stale_box_inside_fraction`),
-  label the keyframe's depth (semantics/labels.py: a keyframe-local observation, kept by
-  keyframe id), which joins the live semantic map (semantics/live_map.py) at the keyframe's
+  label the keyframe's depth (semantics/labels.py: a keyframe-local observation, kept in the
+  map by keyframe id), which joins the live semantic map (semantics/live_map.py) at the keyframe's
   pose, after the map's keyframes that the graph updates since the last keyframe moved by more
   than `semantics.labels.reanchor_tolerance_m` were re-fused; the labels are segmented into
   object observations, which are associated with the landmarks; those enter the graph as
   `L(k)` with one factor per observation (slam/objects.py `add_keyframe_objects`).
-* `on_optimised(graph)` after an accepted loop: the landmarks are re-anchored to the new poses
+* `on_optimised()` after an accepted loop: the landmarks are re-anchored to the new poses
   and the duplicates the loop reveals are merged, in the map and in the graph; the live map's
   keyframes that moved are re-fused.
-* `finish(out_dir, graph, keyframe_stamps_s)` at the end: the landmarks are re-anchored to the
+* `finish(out_dir)` at the end: the landmarks are re-anchored to the
   final poses, and every live-map keyframe whose pose changed at all is re-fused, so the map is
   the one fused from scratch at the final poses (semantics/labels.py `fuse`);
   the fused map gives the true up direction and the floor (semantics/ground.py,
@@ -65,7 +67,7 @@ import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Sequence
 
 import cv2
 import numpy as np
@@ -143,7 +145,7 @@ class SemanticStage:
         self.object_observations = 0
         self.reanchors = 0
         self.merges = 0
-        self.observations: dict[int, object] = {}  # kf_id -> semantics.labels.KeyframeObservation
+        self._map = None  # slam.pipeline.map.Map (attach_map): observations and landmarks live there
         self.live_map = None  # semantics.live_map.LiveSemanticMap: the fused map, kept at the graph's poses
         self.reanchor_events: list[dict] = []  # one per re-anchoring that moved keyframes (report)
         self._reanchor_s = 0.0  # all re-anchoring of the live map, those that moved nothing included
@@ -152,7 +154,6 @@ class SemanticStage:
         self._recorder = None  # slam.rerun_log.RerunLogger shown the live map (attach_recorder)
         self.up_axis = config.landmarks.up_axis
         self.session_first_kf: int | None = None  # first keyframe of a session that extends a saved map (slam run --map)
-        self._lmap = None
         self._tracker = None
         self._recent: deque[_FrameMemo] = deque(maxlen=2)
         self._since_detection: int | None = None
@@ -176,7 +177,27 @@ class SemanticStage:
     @property
     def landmark_map(self):
         """The semantics.landmarks.LandmarkMap (None before the first keyframe or when disabled)."""
-        return self._lmap
+        return None if self._map is None else self._map.landmarks
+
+
+    @property
+    def map(self):
+        """The run's map the stage is attached to (None before `attach_map`)."""
+        return self._map
+
+    def attach_map(self, live_map) -> None:
+        """The run's map (slam.pipeline.map.Map) this stage reads poses from and adds its
+        observations and landmarks to; before the first keyframe."""
+        self._map = live_map
+
+    def _new_landmark_map(self, up_axis: str | None):
+        from semantics.landmarks import LandmarkMap
+
+        lcfg = self.config.landmarks
+        if up_axis is not None:
+            self.up_axis = up_axis
+            lcfg = lcfg.model_copy(update={"up_axis": up_axis})
+        self._map.set_landmarks(LandmarkMap(lcfg, self.class_names))
 
     # --- every frame -------------------------------------------------------------------------
 
@@ -222,14 +243,14 @@ class SemanticStage:
 
     # --- every keyframe ----------------------------------------------------------------------
 
-    def on_keyframe(self, kf_id: int, frame_index: int, graph) -> int:
-        """Label keyframe `kf_id` (already in `graph`, a backend.graph.PoseGraph) made from frame
-        `frame_index` (this step's frame or the previous one) and add its objects to the
-        landmarks and the graph. Returns the number of object observations (0 when disabled)."""
+    def on_keyframe(self, kf_id: int, frame_index: int) -> int:
+        """Label keyframe `kf_id` (already in the map) made from frame `frame_index` (this step's
+        frame or the previous one) and add its observation and objects to the map (landmarks, and
+        their factors in the graph). Returns the number of object observations (0 when disabled)."""
         if self.detector is None:
             return 0
         from semantics.labels import label_keyframe
-        from semantics.landmarks import LandmarkMap, segment_objects
+        from semantics.landmarks import segment_objects
         from semantics.tracking import without_stale_copies
         from slam.objects import add_keyframe_objects
 
@@ -237,12 +258,9 @@ class SemanticStage:
         if memo is None:
             self.keyframes_missed.append(int(kf_id))
             return 0
-        if self._lmap is None:
-            lcfg = self.config.landmarks
-            if self.stc.up_axis_from_first_keyframe:
-                self.up_axis = up_axis_name(graph.pose(kf_id))
-                lcfg = lcfg.model_copy(update={"up_axis": self.up_axis})
-            self._lmap = LandmarkMap(lcfg, self.class_names)
+        graph = self._map.graph
+        if self.landmark_map is None:
+            self._new_landmark_map(up_axis_name(graph.pose(kf_id)) if self.stc.up_axis_from_first_keyframe else None)
         t0 = time.perf_counter()
         sc = self.sc
         boxes = without_stale_copies(memo.boxes, self.stc.stale_box_inside_fraction)
@@ -253,13 +271,13 @@ class SemanticStage:
             max_box_score=sc.labels.max_box_score,
         )
         t1 = time.perf_counter()
-        objects = segment_objects(kobs, boxes, self.camera, self._lmap.config, self.config.depth_noise)
+        objects = segment_objects(kobs, boxes, self.camera, self.landmark_map.config, self.config.depth_noise)
         t2 = time.perf_counter()
         self._fuse_live(kobs, graph.poses())  # (add_keyframe_objects reads the same, cached, estimate)
         t_lm = time.perf_counter()
-        update = add_keyframe_objects(self._lmap, graph, int(kf_id), objects)
+        update = add_keyframe_objects(self.landmark_map, graph, int(kf_id), objects)
         t3 = time.perf_counter()
-        self.observations[int(kf_id)] = kobs
+        self._map.add_observation(int(kf_id), kobs)
         self.keyframes_labelled += 1
         self.object_observations += len(objects)
         self.merges += len(update.merged)
@@ -272,23 +290,18 @@ class SemanticStage:
         self.seconds["thumbnails"] += time.perf_counter() - t3
         return len(objects)
 
-    def add_prior_landmark(self, lm_id: int, observations, graph, up_axis: str | None) -> None:
+    def add_prior_landmark(self, lm_id: int, observations, up_axis: str | None) -> None:
         """A saved map's landmark `lm_id` with its object observations
-        (semantics.landmarks.ObjectObservation, of keyframes already in `graph`): into the
-        landmark map and the graph as the prior session made it, before the first new keyframe.
+        (semantics.landmarks.ObjectObservation, of keyframes already in the map): into the
+        landmarks and the graph as the prior session made them, before the first new keyframe.
         The live semantic map holds the new session's keyframes only (a saved map keeps no depth)."""
         if self.detector is None or not observations:
             return
-        from semantics.landmarks import LandmarkMap
         from slam.objects import restore_objects
 
-        if self._lmap is None:
-            lcfg = self.config.landmarks
-            if up_axis is not None:
-                self.up_axis = up_axis
-                lcfg = lcfg.model_copy(update={"up_axis": up_axis})
-            self._lmap = LandmarkMap(lcfg, self.class_names)
-        restore_objects(self._lmap, graph, int(lm_id), observations)
+        if self.landmark_map is None:
+            self._new_landmark_map(up_axis)
+        restore_objects(self.landmark_map, self._map.graph, int(lm_id), observations)
 
     def _fuse_live(self, kobs, poses) -> None:
         """The live map follows the poses (the keyframes the last graph updates moved are
@@ -298,16 +311,17 @@ class SemanticStage:
         self.live_map.add(kobs, poses[kobs.kf_id])
         self.seconds["fuse"] += time.perf_counter() - t0
 
-    def on_optimised(self, graph) -> None:
+    def on_optimised(self) -> None:
         """After an optimisation that moved poses (an accepted loop): re-anchor the landmarks to
         the graph's poses and merge the duplicates that now coincide (map and graph); re-fuse the
         keyframes of the live map that moved (`semantics.labels.reanchor_tolerance_m`)."""
-        if self.detector is None or self._lmap is None:
+        if self.detector is None or self.landmark_map is None:
             return
         from slam.objects import reanchor_objects
 
+        graph = self._map.graph
         t0 = time.perf_counter()
-        self.merges += len(reanchor_objects(self._lmap, graph))
+        self.merges += len(reanchor_objects(self.landmark_map, graph))
         self.reanchors += 1
         self.seconds["reanchor"] += time.perf_counter() - t0
         if self._reanchor_live(graph.poses(), self.sc.labels.reanchor_tolerance_m, "loop") and self._recorder is not None:
@@ -345,7 +359,7 @@ class SemanticStage:
 
     # --- the end -------------------------------------------------------------------------------
 
-    def finish(self, out_dir: Path, graph, keyframe_stamps_s: Mapping[int, float]) -> dict:
+    def finish(self, out_dir: Path) -> dict:
         """Re-anchor and fuse at the final poses, write landmarks.json, semantic_map.ply and the
         thumbnails into `out_dir` (module docstring); return the report section."""
         if self.detector is None:
@@ -355,11 +369,12 @@ class SemanticStage:
         from slam.objects import reanchor_objects
 
         out = Path(out_dir)
+        graph, keyframe_stamps_s = self._map.graph, self._map.keyframe_stamps_s
         t0 = time.perf_counter()
-        if self._lmap is not None:
+        if self.landmark_map is not None:
             # a merge ties two landmarks in the graph, which moves the poses a little: again until none
             for _ in range(3):
-                merged = reanchor_objects(self._lmap, graph)
+                merged = reanchor_objects(self.landmark_map, graph)
                 self.merges += len(merged)
                 if not merged:
                     break
@@ -371,15 +386,15 @@ class SemanticStage:
         points, dists = self.live_map.map()
         t2 = time.perf_counter()
         ground = None
-        if self._lmap is not None and self._lmap.up is not None and self.config.landmarks.ground_from_map:
+        if self.landmark_map is not None and self.landmark_map.up is not None and self.config.landmarks.ground_from_map:
             from semantics.ground import estimate_ground
 
             cams = np.array([np.asarray(T)[:3, 3] for T in poses.values()])
-            ground = estimate_ground(points, self._lmap.up, cams, self.config.landmarks)
-            self._lmap.set_ground(ground.up, ground.floor_height_m, poses, graph.landmark_positions())
-        if self._lmap is not None:
-            landmarks = self._lmap.landmarks()
-            unconfirmed = len(self._lmap.landmarks(confirmed_only=False)) - len(landmarks)
+            ground = estimate_ground(points, self.landmark_map.up, cams, self.config.landmarks)
+            self.landmark_map.set_ground(ground.up, ground.floor_height_m, poses, graph.landmark_positions())
+        if self.landmark_map is not None:
+            landmarks = self.landmark_map.landmarks()
+            unconfirmed = len(self.landmark_map.landmarks(confirmed_only=False)) - len(landmarks)
         else:
             landmarks, unconfirmed = [], 0
         changes = []
@@ -395,8 +410,8 @@ class SemanticStage:
         stamps = {int(k): float(v) for k, v in keyframe_stamps_s.items()}
         lj, ply = export_semantics(out, landmarks, points, dists, self.class_names, up_axis=self.up_axis,
                                    keyframe_stamps_s=stamps if all(k in stamps for lm in landmarks for k in lm.keyframes) else None,
-                                   up=None if self._lmap is None else self._lmap.up,
-                                   floor_height_m=None if self._lmap is None else self._lmap.floor_height_m,
+                                   up=None if self.landmark_map is None else self.landmark_map.up,
+                                   floor_height_m=None if self.landmark_map is None else self.landmark_map.floor_height_m,
                                    session_changes={c.landmark_id: c.as_json() for c in changes if c.kind == "moved"},
                                    missing=[{"landmark_id": c.landmark_id, "class": c.class_name, **c.as_json()} for c in changes if c.kind == "missing"])
         t3 = time.perf_counter()

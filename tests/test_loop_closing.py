@@ -77,7 +77,7 @@ def _walk(laps: float, seed: int = 3):
     decided = []
     clock = StageClock()
     closer = LoopCloser(detector, graph, cfg.loops, cfg.relocalisation, clock=clock,
-                        after_correction=[("semantics", lambda g: corrections.append(g.num_loops_accepted))],
+                        after_correction=[("semantics", lambda: corrections.append(graph.num_loops_accepted))],
                         on_decided=lambda r, stamp_s: decided.append((r.query_kf, r.accepted, stamp_s)))
     truth = {}
     for i in range(int(laps * KF_PER_LAP)):

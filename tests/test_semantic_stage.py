@@ -10,7 +10,10 @@ import numpy as np
 import pytest
 
 from backend.graph import PoseGraph
+from frontend.features import FeatureExtractor
+from frontend.odometry import Keyframe
 from slam.config import load_config
+from slam.pipeline.map import Map
 from slam.semantic_stage import SemanticStage, up_axis_name
 from slam.types import CameraIntrinsics, OdometryEdge, RGBDFrame
 
@@ -19,6 +22,20 @@ KITCHEN = SHARED / "data" / "7scenes-redkitchen"
 MODEL = SHARED / "models" / "yolox-nano" / "yolox_nano.onnx"
 CAM = CameraIntrinsics(585.0, 585.0, 320.0, 240.0, 640, 480)
 SIGMAS = np.array([1e-3] * 3 + [1e-3] * 3)  # rad, rad, rad, m, m, m
+
+
+def _attached_map(cfg, stage: SemanticStage) -> Map:
+    """A run's map (an empty pose graph) the stage is attached to, as the pipeline builds it."""
+    live_map = Map(PoseGraph(cfg.backend))
+    stage.attach_map(live_map)
+    return live_map
+
+
+def _add_keyframe(live_map: Map, cfg, i: int, T_world_kf: np.ndarray, edge) -> None:
+    """Frame `i` as keyframe `i` (its real ORB features) into the map at `T_world_kf`."""
+    frame, _ = _kitchen_frame(i)
+    feats = FeatureExtractor(cfg.features, CAM).extract(frame.rgb, frame.depth_m)
+    live_map.add_keyframe(Keyframe(i, i, i / 30.0, feats), T_world_kf, edge)
 
 
 def _kitchen_frame(i: int) -> tuple[RGBDFrame, np.ndarray]:
@@ -39,21 +56,20 @@ def kitchen_run(tmp_path_factory):
         pytest.skip(f"needs {MODEL} and {KITCHEN} (../shared reference data)")
     cfg = load_config()
     stage = SemanticStage(cfg, CAM, f"onnx:{MODEL}")
-    graph = PoseGraph(cfg.backend)
+    live_map = _attached_map(cfg, stage)
+    graph = live_map.graph
     out = tmp_path_factory.mktemp("run")
     T0_inv = None
     prev: tuple[int, np.ndarray] | None = None
-    stamps: dict[int, float] = {}
     poses_gt: dict[int, np.ndarray] = {}
     tracked = []
 
     def add_kf(i: int) -> None:
         nonlocal prev
         edge = None if prev is None else OdometryEdge(prev[0], i, np.linalg.inv(prev[1]) @ poses_gt[i], SIGMAS)
-        graph.add_keyframe(i, poses_gt[i], edge)
-        stamps[i] = i / 30.0
+        _add_keyframe(live_map, cfg, i, poses_gt[i], edge)
         prev = (i, poses_gt[i])
-        stage.on_keyframe(i, i, graph)
+        stage.on_keyframe(i, i)
 
     for i in range(151):
         frame, T = _kitchen_frame(i)
@@ -65,7 +81,7 @@ def kitchen_run(tmp_path_factory):
             add_kf(80)  # the previous frame, promoted
         if new:
             add_kf(i)
-    report = stage.finish(out, graph, stamps)
+    report = stage.finish(out)
     return stage, graph, out, report, tracked, poses_gt
 
 
@@ -125,7 +141,7 @@ def test_kitchen_stage_counts_tracking_and_thumbnails(kitchen_run):
     assert report["enabled"] and report["frames"] == 151
     assert report["frames_detected"] == 31  # frames 0, 5, ..., 150
     assert report["keyframes_labelled"] == 16 and report["keyframes_missed"] == []
-    assert 80 in stage.observations and len(stage.observations[80]) > 500
+    assert 80 in stage.map.observations and len(stage.map.observations[80]) > 500
     assert all(t is not None for t in tracked) and sum(len(t) > 0 for t in tracked) > 140
     assert report["object_observations"] >= 30
     assert set(report["stage_ms"]) >= {"detect", "track", "label", "segment", "landmarks", "fuse", "export"}
@@ -160,7 +176,8 @@ def drift_loop_run(kitchen_run, tmp_path_factory):
     out = tmp_path_factory.mktemp("drift")
     recorder = RerunLogger(cfg.rerun, stage.class_names).open(out / "live.rrd")
     stage.attach_recorder(recorder)
-    graph = PoseGraph(cfg.backend)
+    live_map = _attached_map(cfg, stage)
+    graph = live_map.graph
     sigmas = np.array([0.01] * 3 + [0.06] * 3)  # rad, m: the drift fits the odometry's noise
     drift = np.eye(4)
     drift[0, 3] = 0.03
@@ -171,12 +188,12 @@ def drift_loop_run(kitchen_run, tmp_path_factory):
         if i % 10:
             continue
         if prev is None:
-            graph.add_keyframe(i, poses_gt[i], None)
+            _add_keyframe(live_map, cfg, i, poses_gt[i], None)
         else:
             T_rel = np.linalg.inv(poses_gt[prev]) @ poses_gt[i]
-            graph.add_keyframe(i, poses_gt[i], OdometryEdge(prev, i, T_rel @ drift if i >= 20 else T_rel, sigmas))
+            _add_keyframe(live_map, cfg, i, poses_gt[i], OdometryEdge(prev, i, T_rel @ drift if i >= 20 else T_rel, sigmas))
         prev = i
-        stage.on_keyframe(i, i, graph)
+        stage.on_keyframe(i, i)
     before = {
         "table": next(lm for lm in stage.landmark_map.landmarks() if lm.class_name == "table"),
         "poses": graph.poses(),
@@ -185,7 +202,7 @@ def drift_loop_run(kitchen_run, tmp_path_factory):
     }
     loop = LoopConstraint(80, 0, np.linalg.inv(poses_gt[0]) @ poses_gt[80], np.array([0.01] * 3 + [0.03] * 3), 0.5, 200)
     assert graph.add_loop(loop).accepted
-    stage.on_optimised(graph)
+    stage.on_optimised()
     after = {
         "poses": graph.poses(),
         "positions": graph.landmark_positions(),
@@ -197,7 +214,7 @@ def drift_loop_run(kitchen_run, tmp_path_factory):
         "events": list(stage.reanchor_events),
     }
     recorder.close()
-    report = stage.finish(out, graph, {k: k / 30.0 for k in graph.keyframe_ids})
+    report = stage.finish(out)
     return stage, graph, before, after, report, out
 
 
@@ -246,7 +263,7 @@ def test_loop_moves_the_live_map_with_its_keyframes(drift_loop_run):
     checked = 0
     for k in far:
         T = after["poses"][k]
-        expected = stage.observations[k].points_cam @ T[:3, :3].T + T[:3, 3]
+        expected = stage.map.observations[k].points_cam @ T[:3, :3].T + T[:3, 3]
         assert np.max(np.linalg.norm(after["kf_points"][k] - expected, axis=1)) < 1e-3
         others = np.concatenate([voxel_keys(after["kf_points"][j], voxel) for j in ids if j != k])
         keys = voxel_keys(expected, voxel)
@@ -255,10 +272,10 @@ def test_loop_moves_the_live_map_with_its_keyframes(drift_loop_run):
             assert np.linalg.norm(pts[at[int(key)]] - expected[keys == key].mean(axis=0)) < 1e-3
             checked += 1
         old = before["poses"][k]
-        old_pts = stage.observations[k].points_cam @ old[:3, :3].T + old[:3, 3]
+        old_pts = stage.map.observations[k].points_cam @ old[:3, :3].T + old[:3, 3]
         assert np.min(np.linalg.norm(old_pts - expected, axis=1)) > 0.03  # they did move
     assert checked > 100
-    ref_pts, ref_dist = fuse(stage.observations, after["pose_used"], voxel)
+    ref_pts, ref_dist = fuse(stage.map.observations, after["pose_used"], voxel)
     assert ref_pts.shape == pts.shape
     assert np.max(np.linalg.norm(ref_pts - pts, axis=1)) < 1e-3 and np.max(np.abs(ref_dist - dist)) < 1e-6
     assert len(before["map"][0]) != len(pts) or np.max(np.linalg.norm(before["map"][0] - pts, axis=1)) > 0.05
@@ -291,7 +308,7 @@ def test_live_map_at_the_end_equals_fusion_from_scratch_at_the_final_poses(drift
 
     stage, graph, _, _, report, out = drift_loop_run
     pts, dist = stage.live_map.map()
-    ref_pts, ref_dist = fuse(stage.observations, graph.poses(), stage.sc.labels.voxel_size_m)
+    ref_pts, ref_dist = fuse(stage.map.observations, graph.poses(), stage.sc.labels.voxel_size_m)
     assert pts.shape == ref_pts.shape and len(pts) > 1000
     assert np.max(np.linalg.norm(pts - ref_pts, axis=1)) < 1e-3
     assert np.max(np.abs(dist - ref_dist)) < 1e-6
@@ -315,12 +332,12 @@ def test_keyframe_of_a_frame_no_longer_held_is_counted_not_labelled(tmp_path):
         pytest.skip(f"needs {MODEL} and {KITCHEN} (../shared reference data)")
     cfg = load_config()
     stage = SemanticStage(cfg, CAM, f"onnx:{MODEL}")
-    graph = PoseGraph(cfg.backend)
+    live_map = _attached_map(cfg, stage)
     for i in range(3):
         stage.on_frame(_kitchen_frame(i)[0], [])
-    graph.add_keyframe(0, np.eye(4), None)
-    assert stage.on_keyframe(0, 0, graph) == 0
-    report = stage.finish(tmp_path, graph, {0: 0.0})
+    _add_keyframe(live_map, cfg, 0, np.eye(4), None)
+    assert stage.on_keyframe(0, 0) == 0
+    report = stage.finish(tmp_path)
     assert report["keyframes_missed"] == [0] and report["keyframes_labelled"] == 0
     assert report["frames_detected"] == 1 and report["landmarks"] == 0
     assert (tmp_path / "landmarks.json").exists()
@@ -332,13 +349,13 @@ def test_detector_none_disables_the_stage(tmp_path):
     stage = SemanticStage(cfg, CAM, "none")
     assert not stage.enabled
     assert not SemanticStage(cfg, CAM, None).enabled  # semantics.detector defaults to none
-    graph = PoseGraph(cfg.backend)
-    graph.add_keyframe(0, np.eye(4), None)
+    live_map = _attached_map(cfg, stage)
+    live_map.graph.add_keyframe(0, np.eye(4), None)
     frame = RGBDFrame(0, 0.0, np.zeros((480, 640, 3), np.uint8), np.ones((480, 640), np.float32), CAM)
     assert stage.on_frame(frame, [0]) is None
-    assert stage.on_keyframe(0, 0, graph) == 0
-    stage.on_optimised(graph)
-    report = stage.finish(tmp_path, graph, {0: 0.0})
+    assert stage.on_keyframe(0, 0) == 0
+    stage.on_optimised()
+    report = stage.finish(tmp_path)
     assert report["enabled"] is False and report["files"] == [] and "detector none" in report["note"]
     assert list(tmp_path.iterdir()) == []
 

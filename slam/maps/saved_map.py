@@ -94,7 +94,7 @@ def check_camera(saved: SavedMap, camera: CameraIntrinsics, colour: CameraIntrin
 
 def _observations(st: "Stages") -> ObjectObservations:
     """The object observations of the run's landmark map (empty without one)."""
-    lmap = st.semantics.landmark_map
+    lmap = st.map.landmarks
     if lmap is None:
         return ObjectObservations.empty()
     rows = [(lm.id, o) for lm in lmap.landmarks(confirmed_only=False) for o in lmap.observations(lm.id)]
@@ -117,16 +117,17 @@ def _observations(st: "Stages") -> ObjectObservations:
 
 
 def saved_map_from_run(st: "Stages", landmarks_doc: dict | None, info: dict) -> SavedMap:
-    """The map of a finished run: the graph's optimised poses of the keyframes the loop detector
-    holds, their documents, the vocabulary, the graph, landmarks and observations."""
+    """The map of a finished run (its slam.pipeline.map.Map): the graph's optimised poses of the
+    keyframes, their documents (the loop detector's), the vocabulary, the graph, landmarks and
+    observations."""
     import tempfile
     from pathlib import Path
 
-    poses, graph, detector = st.graph.poses(), st.graph, st.detector
+    poses, graph, detector, store = st.map.poses(), st.map.graph, st.detector, st.map.keyframes
     documents = detector.database.documents()
     keyframes = []
-    for kf_id in sorted(k for k in detector.keyframes if k in poses):
-        kf = detector.keyframes[kf_id]
+    for kf_id in sorted(k for k in store if k in poses):
+        kf = store[kf_id]
         words, tf = documents[kf_id]
         keyframes.append(MapKeyframe(kf_id, kf.frame_index, kf.stamp_s, graph.segment_of(kf_id), poses[kf_id],
                                      kf.features, words, tf, kf.depth_trusted))

@@ -39,8 +39,8 @@ from slam.config import LoopsConfig, RelocalisationConfig
 from slam.pipeline.records import LoopRecord, LoopSource
 from slam.se3 import relative
 
-# an after-correction hook: (stage its time is counted under, callable taking the graph)
-CorrectionHook = tuple[str, Callable[[object], None]]
+# an after-correction hook: (stage its time is counted under, callable run after the graph moved)
+CorrectionHook = tuple[str, Callable[[], None]]
 
 
 class LoopCloser:
@@ -226,7 +226,7 @@ class LoopCloser:
             self.reuse.invalidate()
         for stage, hook in self.after_correction:
             with self._stage(stage):
-                hook(self.graph)
+                hook()
 
     def _record(self, v, source: LoopSource) -> LoopRecord:
         q, m = v.candidate.query_kf, v.candidate.match_kf

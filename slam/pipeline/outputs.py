@@ -88,14 +88,14 @@ def loops_csv(records: RunRecords) -> str:
 def write_estimates(st: Stages, out: Path, attempt: _Attempts) -> dict:
     """trajectory.tum, keyframes.tum, loops.csv, graph.g2o and groundtruth.tum; returns the
     counts report.json gives: keyframes, frames_with_pose, groundtruth_frames (None: none)."""
-    records, graph, config = st.records, st.graph, st.config
+    records, graph, config = st.records, st.map.graph, st.config
     kf_poses = attempt("graph poses", graph.poses, {})
     frames = records.frames
     with_pose = np.array([f.kf_id in kf_poses and f.T_kf_cam is not None for f in frames], dtype=bool)
     T_world = np.array([kf_poses[f.kf_id] @ f.T_kf_cam for f, ok in zip(frames, with_pose) if ok]).reshape(-1, 4, 4)
     stamps = np.array([f.stamp_s for f in frames], dtype=np.float64)
     attempt("trajectory.tum", lambda: write_tum(out / "trajectory.tum", Trajectory(stamps[with_pose], T_world)))
-    kf_stamps = records.keyframe_stamps_s
+    kf_stamps = st.map.keyframe_stamps_s
     kf_ids = sorted(k for k in kf_poses if k in kf_stamps)
     attempt("keyframes.tum", lambda: write_tum(
         out / "keyframes.tum",
@@ -155,7 +155,7 @@ def dense_section(st: Stages) -> dict:
 def build_report(st: Stages, stopped: dict, sections: dict, timing: dict, attempt: _Attempts) -> dict:
     """report.json (its schema: README "What a run writes"). `sections`: bundle_adjustment,
     semantics, tracking, keyframes, frames_with_pose, groundtruth_frames; `timing`: seconds and cpu_seconds of the run."""
-    records, graph, source = st.records, st.graph, st.source
+    records, graph, source = st.records, st.map.graph, st.source
     n = len(records.frames)
     total_s, cpu_s = timing["seconds"], timing["cpu_seconds"]
     report = {
@@ -200,15 +200,16 @@ def build_report(st: Stages, stopped: dict, sections: dict, timing: dict, attemp
 def prior_map_section(st: Stages) -> dict:
     """report.json prior_map: the saved map this session extends and whether it joined it (its
     keyframes in the prior map's segment, hence in the prior map's frame)."""
-    kf_ids = sorted(st.records.keyframe_stamps_s)
-    prior_segment = st.graph.segment_of(min(st.graph.keyframe_ids))
-    joined = [k for k in kf_ids if st.graph.has_keyframe(k) and st.graph.segment_of(k) == prior_segment]
+    graph = st.map.graph
+    kf_ids = sorted(st.map.keyframe_stamps_s)
+    prior_segment = graph.segment_of(min(graph.keyframe_ids))
+    joined = [k for k in kf_ids if graph.has_keyframe(k) and graph.segment_of(k) == prior_segment]
     return {**st.prior, "merged": bool(joined), "session_keyframes": len(kf_ids), "session_keyframes_in_prior_frame": len(joined)}
 
 
 def summary_line(st: Stages, report: dict, out: Path) -> str:
     """The one line `slam run` prints."""
-    counts, tracking, graph = report["odometry"]["frames_by_method"], report["tracking"], st.graph
+    counts, tracking, graph = report["odometry"]["frames_by_method"], report["tracking"], st.map.graph
     extra = ""
     if tracking["lost_episodes"]:
         extra = (f", {len(tracking['lost_episodes'])} tracking losses ({tracking['relocalisation']['relocalised']} "
@@ -222,7 +223,7 @@ def summary_line(st: Stages, report: dict, out: Path) -> str:
 
 def _semantics(st: Stages, out: Path, attempt: _Attempts) -> dict:
     with st.clock.counting("semantics"):
-        section = attempt("semantics", lambda: st.semantics.finish(out, st.graph, st.records.keyframe_stamps_s))
+        section = attempt("semantics", lambda: st.semantics.finish(out))
     if section is None:
         section = {"enabled": False, "detector": st.semantics.detector_spec, "files": [],
                    "note": "writing the semantic outputs failed (see stopped.write_errors)"}
@@ -258,7 +259,7 @@ def write_outputs(st: Stages, out: Path, stopped: dict, started: tuple[float, fl
     timing = {"seconds": time.perf_counter() - started[0], "cpu_seconds": time.process_time() - started[1]}
     records = st.records
     sections["tracking"] = st.loss.report(
-        ranges(records.frames_by(TrackMethod.LOST)), records.keyframe_frames, stopped["frame_index"])
+        ranges(records.frames_by(TrackMethod.LOST)), st.map.keyframe_frames, stopped["frame_index"])
     report = build_report(st, stopped, sections, timing, attempt)
 
     def write_json() -> None:

@@ -1,8 +1,9 @@
 """Multi-session mapping (`slam run --map RUN_DIR`): a saved map (slam/maps/) becomes the run's
 starting state before its first frame, and the new session is one more map segment.
 
-- Its keyframes (ids, features, documents, world poses) enter the loop detector, so every new
-  keyframe's bag-of-words query may find them (they are never "recent"), and the pose graph:
+- Its keyframes (ids, features, documents, world poses) enter the run's map (slam/pipeline/map.py:
+  the keyframe store and the pose graph) and the loop detector's database, so every new
+  keyframe's bag-of-words query may find them (they are never "recent"). In the pose graph:
   the first keyframe of each saved segment with a prior at its saved pose, every other joined by
   the saved graph's edges (graph.g2o; those the chain of keyframes does not use join as extra
   edges), so the prior map keeps its frame and its shape.
@@ -56,15 +57,14 @@ def _graph_from_saved(st: "Stages", saved: SavedMap) -> None:
     used: set[int] = set()
     for k in sorted(saved.keyframes, key=lambda k: k.kf_id):
         edge = next((e for e in into.get(k.kf_id, []) if e.from_kf in added), None)
-        if edge is None:
-            st.graph.add_keyframe(k.kf_id, k.T_world_kf, None, new_segment=bool(added))
-        else:
-            st.graph.add_keyframe(k.kf_id, k.T_world_kf, edge)
+        kf = Keyframe(k.kf_id, k.frame_index, k.stamp_s, k.features, k.depth_trusted)
+        st.map.add_prior_keyframe(kf, k.T_world_kf, edge, new_segment=edge is None and bool(added))
+        if edge is not None:
             used.add(id(edge))
         added.add(k.kf_id)
     extra = [e for e in edges if id(e) not in used and e.from_kf in added and e.to_kf in added]
     if extra:
-        st.graph.add_edges(extra)
+        st.map.add_edges(extra)
 
 
 def _objects(saved: SavedMap, camera) -> dict[int, list[ObjectObservation]]:
@@ -83,17 +83,17 @@ def _objects(saved: SavedMap, camera) -> dict[int, list[ObjectObservation]]:
 def load_prior_map(st: "Stages", saved: SavedMap) -> dict:
     """Put `saved` into the run's stages before its first frame (module docstring); the
     report.json section `prior_map` (what was loaded)."""
+    _graph_from_saved(st, saved)  # the keyframes into the map (store and graph) first
     detector = st.detector
     detector.vocabulary.load_words(saved.vocabulary_words)
     for k in saved.keyframes:
-        detector.add_saved(Keyframe(k.kf_id, k.frame_index, k.stamp_s, k.features, k.depth_trusted), k.words, k.word_tf)
-    _graph_from_saved(st, saved)
+        detector.add_saved(st.map.keyframe(k.kf_id), k.words, k.word_tf)
     up_axis = (saved.landmarks or {}).get("up_axis")
     for lm_id, observations in sorted(_objects(saved, saved.camera).items()):
-        observations = [o for o in observations if st.graph.has_keyframe(o.kf_id)]
+        observations = [o for o in observations if st.map.has_keyframe(o.kf_id)]
         if lm_id < 0:
             continue
-        st.semantics.add_prior_landmark(lm_id, observations, st.graph, up_axis)
+        st.semantics.add_prior_landmark(lm_id, observations, up_axis)
     first = max((k.kf_id for k in saved.keyframes), default=-1) + 1
     st.odometry.start_ids_at(first)
     st.semantics.session_first_kf = first  # what moved or went since (semantics/session_changes.py)

@@ -30,13 +30,6 @@ class FrameRecord:
     method: TrackMethod
 
 
-@dataclass(frozen=True)
-class KeyframeRecord:
-    kf_id: int
-    frame_index: int
-    stamp_s: float
-
-
 class LoopSource(StrEnum):
     """Where a verified loop candidate came from (slam/pipeline/loop_closing.py)."""
 
@@ -102,17 +95,8 @@ class RunRecords:
     """Everything a run recorded, in order."""
 
     frames: list[FrameRecord] = field(default_factory=list)
-    keyframes: dict[int, KeyframeRecord] = field(default_factory=dict)
     loops: list[LoopRecord] = field(default_factory=list)  # appended by the LoopCloser, in the order verified
     reuse_edges: int = 0  # reuse edges that entered the graph (a keyframe pair without a factor yet)
-    # the keyframes' stamps and frame indices, by keyframe id (kept with `keyframes`)
-    keyframe_stamps_s: dict[int, float] = field(default_factory=dict)
-    keyframe_frames: dict[int, int] = field(default_factory=dict)
-
-    def add_keyframe(self, kf_id: int, frame_index: int, stamp_s: float) -> None:
-        self.keyframes[kf_id] = KeyframeRecord(kf_id, frame_index, stamp_s)
-        self.keyframe_stamps_s[kf_id] = stamp_s
-        self.keyframe_frames[kf_id] = frame_index
 
     def frames_by(self, method: str) -> list[int]:
         """Positions (in `frames`) of the frames tracked by `method`."""

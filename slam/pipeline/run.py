@@ -79,7 +79,7 @@ def _frame_loop(st: Stages, frames, stopper: StopOnSignal, bar: Progress) -> tup
             if check.skip:  # a duplicate or out-of-order stamp: reported, not processed
                 continue
             process_frame(st, frame, check)
-            bar.advance(f"kf {len(st.records.keyframes)}  loops {st.graph.num_loops_accepted}  {st.records.frames[-1].method}")
+            bar.advance(f"kf {st.map.num_session_keyframes}  loops {st.map.graph.num_loops_accepted}  {st.records.frames[-1].method}")
             done += 1
         return (stopper.signal_name, None), done
     except (KeyboardInterrupt, Terminated, Exception) as exc:  # write what there is, then say why
@@ -128,7 +128,7 @@ def run_pipeline(
     try:
         stop, done = _frame_loop(st, frames, stopper, Progress(progress, len(source)))
         # a stop mid-frame keeps the frame under way only when it is whole (keep_frame_under_way)
-        kept = keep_frame_under_way(done, st.records.frames, st.graph.has_keyframe)
+        kept = keep_frame_under_way(done, st.records.frames, st.map.has_keyframe)
         del st.records.frames[done + kept:]
         last = st.records.frames[-1] if st.records.frames else None
         stopped = stopped_section(stop, stopper, kept, None if last is None else (last.frame_index, last.stamp_s))

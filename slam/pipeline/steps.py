@@ -1,9 +1,10 @@
-"""The named steps of a run, over the stage objects of one run (`Stages`).
+"""The named steps of a run, over the stage objects of one run (`Stages`) and its live map
+(`Stages.map`, slam/pipeline/map.py: keyframes, pose graph, semantic observations, landmarks).
 
 Per frame: `next_frame` (the frame with its ORB features, extracted in the read-ahead thread by
 `slam.pipeline.reading.with_features`), `tracking` (odometry, tracking loss: slam/tracking_loss.py), the semantics
 stage's `on_frame`, then for every keyframe the odometry decided on (`TrackResult.new_keyframes`)
-`keyframe` (into the pose graph with its odometry edge, plus covisibility edges), the semantics
+`keyframe` (into the map: the store and the pose graph with its odometry edge, plus covisibility edges), the semantics
 stage's `on_keyframe` and loop closing (slam/pipeline/loop_closing.py); then `reuse_edge` when
 the odometry switched to an earlier keyframe. At the end `optimisation`: the final batch
 optimisation and bundle adjustment. Each step times itself on the run's `StageClock`.
@@ -33,6 +34,7 @@ import slam.tracking_loss  # noqa: F401
 from slam.config import BundleConfig, DepthNoiseConfig, SlamConfig
 from slam.pipeline.clock import StageClock
 from slam.pipeline.loop_closing import LoopCloser
+from slam.pipeline.map import Map
 from slam.pipeline.recording import record_frame, record_loop
 from slam.pipeline.reading import ReadFrame, read_next
 from slam.pipeline.records import FrameRecord, RunRecords, TrackMethod
@@ -41,7 +43,6 @@ from slam.sources.base import Source
 from slam.types import CameraIntrinsics
 
 if TYPE_CHECKING:
-    from backend.graph import PoseGraph
     from frontend.covisibility import CovisibilityEdges
     from frontend.dense import DenseAligner
     from frontend.features import FeatureExtractor
@@ -56,7 +57,7 @@ if TYPE_CHECKING:
 
 @dataclass
 class Stages:
-    """The stage objects of one run, built from its configuration and source (`build`)."""
+    """The stage objects of one run and its live map, built from its configuration and source (`build`)."""
 
     config: SlamConfig
     source: Source
@@ -65,7 +66,7 @@ class Stages:
     odometry: VisualOdometry
     detector: LoopDetector
     covisibility: CovisibilityEdges
-    graph: PoseGraph
+    map: Map  # what the run knows: keyframes, pose graph, semantic observations, landmarks
     reuse: KeyframeReuse | None  # map reuse (keyframes.reuse)
     monitor: InputMonitor
     loss: TrackingLoss
@@ -92,8 +93,10 @@ class Stages:
         camera = source.camera
         colour = colour_camera(camera, config.features)
         odometry = VisualOdometry(config.odometry, config.keyframes, colour, depth_camera=camera, depth_noise=config.depth_noise)
-        detector = LoopDetector(config.loops, colour, source.depth_registered)
         graph = PoseGraph(config.backend)
+        live_map = Map(graph)
+        detector = LoopDetector(config.loops, colour, source.depth_registered, keyframes=live_map.keyframes)
+        semantics.attach_map(live_map)
         reuse = KeyframeReuse(config.keyframes, graph, detector) if config.keyframes.reuse else None
         odometry.reuse = reuse
         clock, records = StageClock(), RunRecords()
@@ -109,7 +112,7 @@ class Stages:
             dense = DenseAligner(config.dense, colour, camera)
         return cls(
             config, source, colour, FeatureExtractor(config.features, camera), odometry, detector,
-            CovisibilityEdges(config.covisibility, colour), graph, reuse, InputMonitor(config.input_checks),
+            CovisibilityEdges(config.covisibility, colour), live_map, reuse, InputMonitor(config.input_checks),
             TrackingLoss(config.relocalisation, odometry, detector, graph), semantics, closer, clock, records, recording,
             dense=dense,
         )
@@ -129,14 +132,14 @@ def tracking(st: Stages, item: ReadFrame, check):
     frame, feats = item.frame, item.features
     with st.clock("odometry"):
         track = st.odometry.track(frame, feats, depth_trusted=check.depth_trusted)
-        return st.loss.on_frame(frame, feats, track, st.records.keyframe_frames)
+        return st.loss.on_frame(frame, feats, track, st.map.keyframe_frames)
 
 
 def keyframe(st: Stages, kf, track, edge) -> None:
-    """A keyframe the odometry decided on enters the pose graph: with its odometry `edge` (None
-    for the first keyframe and the first of a new map segment), then the covisibility edges of
-    the recent window."""
-    graph = st.graph
+    """A keyframe the odometry decided on enters the map (its store and the pose graph): with its
+    odometry `edge` (None for the first keyframe and the first of a new map segment), then the
+    covisibility edges of the recent window."""
+    graph = st.map.graph
     with st.clock("backend"):
         lost = track.method == TrackMethod.SEGMENT and kf.kf_id == track.kf_id
         # the first keyframe of a session that extends a saved map (slam/pipeline/prior_map.py) starts a segment too
@@ -154,13 +157,11 @@ def keyframe(st: Stages, kf, track, edge) -> None:
         with st.clock("dense"):
             edge, dense_more = dense_keyframe_edges(st, kf, edge)
     with st.clock("backend"):
-        graph.add_keyframe(kf.kf_id, guess, edge, new_segment=new_segment, lost_from=lost_from, max_offset_m=max_offset_m)
+        st.map.add_keyframe(kf, guess, edge, new_segment=new_segment, lost_from=lost_from, max_offset_m=max_offset_m)
         if dense_more:
-            n = graph.add_edges(dense_more)
-            st.dense_edges += n
-        st.records.add_keyframe(kf.kf_id, kf.frame_index, kf.stamp_s)
-        window_poses = {k: graph.pose(k) for k in (*st.covisibility.recent_kf_ids, kf.kf_id) if graph.has_keyframe(k)}
-        graph.add_edges(st.covisibility.process(kf, window_poses))
+            st.dense_edges += st.map.add_edges(dense_more)
+        window_poses = {k: st.map.pose(k) for k in (*st.covisibility.recent_kf_ids, kf.kf_id) if st.map.has_keyframe(k)}
+        st.map.add_edges(st.covisibility.process(kf, window_poses))
 
 
 def dense_keyframe_edges(st: Stages, kf, edge):
@@ -174,13 +175,13 @@ def dense_keyframe_edges(st: Stages, kf, edge):
     from slam.se3 import invert
 
     guesses = {}
-    if edge is not None and st.graph.has_keyframe(edge.from_kf):
-        T_world_new = st.graph.pose(edge.from_kf) @ edge.T_from_to
+    if edge is not None and st.map.has_keyframe(edge.from_kf):
+        T_world_new = st.map.pose(edge.from_kf) @ edge.T_from_to
         for k in st.dense.neighbour_ids():
             if k == edge.from_kf:
                 guesses[k] = np.asarray(edge.T_from_to)
-            elif st.graph.has_keyframe(k):
-                guesses[k] = invert(st.graph.pose(k)) @ T_world_new
+            elif st.map.has_keyframe(k):
+                guesses[k] = invert(st.map.pose(k)) @ T_world_new
     results = st.dense.keyframe_edges(kf.kf_id, kf.frame_index, guesses)
     more = []
     for k, r in results.items():
@@ -213,10 +214,10 @@ def reuse_edge(st: Stages, track) -> None:
     """The odometry switched to an earlier keyframe (frontend/reuse.py): the relative pose
     joins the two keyframes in the graph unless a factor already does."""
     e = track.reuse_edge
-    if e is None or st.graph.has_edge(e.from_kf, e.to_kf):
+    if e is None or st.map.has_edge(e.from_kf, e.to_kf):
         return
     with st.clock("backend"):
-        st.records.reuse_edges += st.graph.add_edges([e])
+        st.records.reuse_edges += st.map.add_edges([e])
 
 
 def process_frame(st: Stages, item: ReadFrame, check) -> None:
@@ -232,15 +233,15 @@ def process_frame(st: Stages, item: ReadFrame, check) -> None:
     for kf in track.new_keyframes:
         keyframe(st, kf, track, edges.get(kf.kf_id))
         with st.clock("semantics"):
-            st.semantics.on_keyframe(kf.kf_id, kf.frame_index, st.graph)
+            st.semantics.on_keyframe(kf.kf_id, kf.frame_index)
         if st.recording is not None:
-            st.recording.log_keyframe(kf.kf_id, kf.stamp_s, st.graph.pose(kf.kf_id))
+            st.recording.log_keyframe(kf.kf_id, kf.stamp_s, st.map.pose(kf.kf_id))
         st.closer.on_keyframe(kf, frame.stamp_s)
     reuse_edge(st, track)
     if st.dense is not None and st.config.dense.refine_frames:
         dense_frame(st, frame, track)
     if st.recording is not None and track.T_kf_cam is not None:
-        record_frame(st.recording, frame, tracked, st.graph.pose(track.kf_id) @ track.T_kf_cam)
+        record_frame(st.recording, frame, tracked, st.map.pose(track.kf_id) @ track.T_kf_cam)
 
 
 def bundle_adjust(
@@ -271,9 +272,9 @@ def optimisation(st: Stages, attempt) -> dict:
     config = st.config
     if config.backend.final_optimisation:
         with st.clock.counting("backend"):
-            attempt("final optimisation", st.graph.optimise)
+            attempt("final optimisation", st.map.graph.optimise)
     if not config.bundle.enabled:
         return {"enabled": False}
     with st.clock.counting("backend"):
         return attempt("bundle adjustment", lambda: bundle_adjust(
-            st.graph, st.detector.keyframes, st.colour, config.bundle, st.source.depth_registered, config.depth_noise), {"enabled": False})
+            st.map.graph, st.map.keyframes, st.colour, config.bundle, st.source.depth_registered, config.depth_noise), {"enabled": False})
