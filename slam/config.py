@@ -960,6 +960,68 @@ def _apply_override(data: dict[str, Any], override: str) -> dict[str, Any]:
     return _merge(data, update)
 
 
+# keys renamed when the semantics section was split (2026-12): old dotted key -> new, for the error message
+_RENAMED_KEYS = {
+    "semantics.score_threshold": "semantics.detection.score_threshold",
+    "semantics.nms_iou": "semantics.detection.nms_iou",
+    "semantics.detect_every_n_frames": "semantics.detection.every_n_frames",
+    "semantics.file_stamp_tolerance_s": "semantics.detection.file_stamp_tolerance_s",
+    "semantics.onnx_input_size_px": "semantics.onnx.input_size_px",
+    "semantics.onnx_pad_value": "semantics.onnx.pad_value",
+    "semantics.track_match_iou": "semantics.tracking.match_iou",
+    "semantics.track_window_frames": "semantics.tracking.window_frames",
+    "semantics.track_min_score": "semantics.tracking.min_score",
+    "semantics.track_grid_points": "semantics.tracking.grid_points",
+    "semantics.track_lk_window_px": "semantics.tracking.lk_window_px",
+    "semantics.track_lk_levels": "semantics.tracking.lk_levels",
+    "semantics.track_fb_error_max_px": "semantics.tracking.fb_error_max_px",
+    "semantics.track_lk_error_max": "semantics.tracking.lk_error_max",
+    "semantics.track_max_residual_px": "semantics.tracking.max_residual_px",
+    "semantics.track_min_points": "semantics.tracking.min_points",
+    "semantics.track_min_box_px": "semantics.tracking.min_box_px",
+    "semantics.label_max_distance_m": "semantics.labels.max_distance_m",
+    "semantics.label_voxel_size_m": "semantics.labels.voxel_size_m",
+    "semantics.label_pixel_stride": "semantics.labels.pixel_stride",
+    "semantics.label_background_boost": "semantics.labels.background_boost",
+    "semantics.label_max_box_score": "semantics.labels.max_box_score",
+    "semantics.label_reanchor_tolerance_m": "semantics.labels.reanchor_tolerance_m",
+    "semantics.ssd_threads": "semantics.network.threads",
+    "semantics.ssd_top_k": "semantics.network.ssd_top_k",
+    "semantics.ssd_max_detections": "semantics.network.max_detections",
+    "semantics.frcnn_proposals": "semantics.network.frcnn_proposals",
+    "semantics.ssd_fusion": "semantics.fusion.level",
+    "semantics.ssd_decision_weight": "semantics.fusion.decision_weight",
+    "semantics.ssd_decision_class_weights": "semantics.fusion.decision_class_weights",
+    "semantics.eval_iou_threshold": "evaluation.detection_iou_threshold",
+    "semantics.eval_ap_method": "evaluation.detection_ap_method",
+    "semantics.encoding_max_depth_m": "training.encoding_max_depth_m",
+    "semantics.overlay_grey_min": "training.overlay_grey_min",
+    "semantics.overlay_grey_max": "training.overlay_grey_max",
+    "semantics.ssd_input_width_px": "training.ssd_input_width_px",
+    "semantics.ssd_input_height_px": "training.ssd_input_height_px",
+    "semantics.ssd_train_epochs": "training.epochs",
+    "semantics.ssd_train_batch_size": "training.ssd_batch_size", "semantics.ssd_train_lr": "training.ssd_lr",
+    "semantics.ssd_train_weight_decay": "training.weight_decay",
+    "semantics.ssd_train_warmup_iterations": "training.warmup_iterations",
+    "semantics.ssd_train_seed": "training.seed", "semantics.ssd_train_threads": "training.threads",
+    "semantics.ssd_train_max_minutes": "training.max_minutes",
+    "semantics.ssd_match_iou": "training.ssd_match_iou",
+    "semantics.ssd_neg_pos_ratio": "training.ssd_neg_pos_ratio",
+    "semantics.ssd_min_box_px": "training.min_box_px",
+    "semantics.ssd_aug_crop_prob": "training.aug_crop_prob",
+    "semantics.ssd_aug_crop_min_scale": "training.aug_crop_min_scale",
+    "semantics.ssd_aug_flip_prob": "training.aug_flip_prob",
+    "semantics.ssd_aug_brightness": "training.aug_brightness",
+    "semantics.ssd_aug_contrast": "training.aug_contrast",
+    "semantics.ssd_aug_saturation": "training.aug_saturation",
+    "semantics.ssd_labels_stamp_tolerance_s": "training.labels_stamp_tolerance_s",
+    "semantics.frcnn_input_width_px": "training.frcnn_input_width_px",
+    "semantics.frcnn_input_height_px": "training.frcnn_input_height_px",
+    "semantics.frcnn_train_batch_size": "training.frcnn_batch_size",
+    "semantics.frcnn_train_lr": "training.frcnn_lr",
+}
+
+
 def _validate(data: dict[str, Any], origin: str) -> _FileConfig:
     try:
         return _FileConfig.model_validate(data)
@@ -967,7 +1029,7 @@ def _validate(data: dict[str, Any], origin: str) -> _FileConfig:
         err = exc.errors()[0]
         key = ".".join(str(p) for p in err["loc"]) or "(top level)"
         if err["type"] == "extra_forbidden":
-            problem = f"unknown key '{key}'"
+            problem = f"unknown key '{key}'" + (f" (now '{_RENAMED_KEYS[key]}')" if key in _RENAMED_KEYS else "")
         else:
             problem = f"key '{key}': {err['msg']} (got {err.get('input')!r})"
         more = len(exc.errors()) - 1

@@ -120,6 +120,10 @@ def test_run_and_tool_sections_are_separate_trees(tmp_path):
     bad.write_text("synth: {frame: 40}\n")
     with pytest.raises(InputError, match="synth.frame"):
         load_config([bad])
+    old = tmp_path / "old.yaml"
+    old.write_text("semantics: {track_window_frames: 5}\n")  # a key of the flat semantics section before the split
+    with pytest.raises(InputError, match=r"semantics.track_window_frames' \(now 'semantics.tracking.window_frames'\)"):
+        load_config([old])
 
 
 def yaml_sections(text: str) -> list[str]:

@@ -11,7 +11,7 @@ its own). An entry is a path, or a mapping with
 - `detector`: a detector spec (`--detector`);
 - `frames`: N, the first N frames (source.max_frames), or a range "A:B" (quoted: YAML reads an
   unquoted 10:20 as a number), frames A to B-1 as `slam run --frames A:B` (source.frames).
-Precedence, lowest first: config/default.yaml, the command's --config files, the manifest's
+Precedence, lowest first: the defaults (and $SLAM_CONFIG), the command's --config files, the manifest's
 defaults and then the entry's config files, the command's --set and --detector, the defaults' and
 then the entry's set, frames and detector: a sequence's own keys win.
 """

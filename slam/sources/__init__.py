@@ -70,7 +70,7 @@ def sensor_config_files(path: str | Path) -> list[Path]:
 def load_source_config(
     path: str | Path | None, files: Iterable[str | Path] = (), overrides: Iterable[str] = ()
 ) -> SlamConfig:
-    """`load_config` for running `path`: default.yaml, then the sequence's sensor file
+    """`load_config` for running `path`: the defaults (and $SLAM_CONFIG), then the sequence's sensor file
     (`sensor_config_files`), then `files`, then the `section.key=value` overrides."""
     sensor = sensor_config_files(path) if path is not None and Path(path).is_dir() else []
     return load_config([*sensor, *files], list(overrides))
