@@ -18,8 +18,7 @@ YOLOX = SHARED / "models" / "yolox-nano" / "yolox_nano.onnx"
 def pytest_addoption(parser):
     parser.addoption("--slam-set", action="append", default=[], metavar="KEY=VALUE",
                      help="run the tests with this config override (repeatable), e.g. features.max_features=950: in "
-                          "the configs the tests load in process and in the `slam` commands they run ($SLAM_CONFIG). For "
-                          "the pipeline tests (tests/test_config.py compares the loaded defaults with the models and fails under it).")
+                          "the configs the tests load in process and in the `slam` commands they run (through $SLAM_CONFIG).")
     parser.addoption("--opencv-threads", type=int, default=None, metavar="N",
                      help="--slam-set features.opencv_threads=N, and OpenCV's own default thread count N in every "
                           "process (OPENCV_FOR_THREADS_NUM: in-process rendering, subprocesses)")

@@ -92,12 +92,15 @@ def test_reference_table_lists_every_key_with_a_description():
     assert all(desc for _, _, desc in rows), [k for k, _, d in rows if not d]
 
 
-def test_default_yaml_is_generated_from_the_models():
+def test_default_yaml_is_generated_from_the_models(monkeypatch):
     """The models are the one source of the defaults: config/default.yaml is their generated,
-    commented copy (`slam config-defaults`), and loading with no file gives the models' defaults."""
+    commented copy (`slam config-defaults`), and loading with no file gives the models' defaults
+    (without $SLAM_CONFIG, which a test session's --slam-set uses)."""
     import yaml
 
-    from slam.config import DEFAULT_CONFIG, SlamConfig, ToolsConfig, defaults_yaml, load_tools_config
+    from slam.config import DEFAULT_CONFIG, ENV_CONFIG, SlamConfig, ToolsConfig, defaults_yaml, load_tools_config
+
+    monkeypatch.delenv(ENV_CONFIG, raising=False)
 
     assert DEFAULT_CONFIG.read_text() == defaults_yaml(), "config/default.yaml is stale: slam config-defaults > config/default.yaml"
     assert load_config() == SlamConfig() and load_tools_config() == ToolsConfig()
