@@ -123,7 +123,7 @@ def saved_map_from_run(st: "Stages", landmarks_doc: dict | None, info: dict) -> 
     import tempfile
     from pathlib import Path
 
-    poses, graph, detector, store = st.map.poses(), st.map.graph, st.detector, st.map.keyframes
+    poses, graph, detector, store = st.map.poses(), st.map.graph, st.loop_detector, st.map.keyframes
     documents = detector.database.documents()
     keyframes = []
     for kf_id in sorted(k for k in store if k in poses):

@@ -84,7 +84,7 @@ def load_prior_map(st: "Stages", saved: SavedMap) -> dict:
     """Put `saved` into the run's stages before its first frame (module docstring); the
     report.json section `prior_map` (what was loaded)."""
     _graph_from_saved(st, saved)  # the keyframes into the map (store and graph) first
-    detector = st.detector
+    detector = st.loop_detector
     detector.vocabulary.load_words(saved.vocabulary_words)
     for k in saved.keyframes:
         detector.add_saved(st.map.keyframe(k.kf_id), k.words, k.word_tf)

@@ -64,7 +64,7 @@ class Stages:
     colour: CameraIntrinsics  # the colour camera (frontend.features.colour_camera)
     extractor: FeatureExtractor
     odometry: VisualOdometry
-    detector: LoopDetector
+    loop_detector: LoopDetector  # bag of words over the keyframes (the object detector is the semantics stage's)
     covisibility: CovisibilityEdges
     map: Map  # what the run knows: keyframes, pose graph, semantic observations, landmarks
     reuse: KeyframeReuse | None  # map reuse (keyframes.reuse)
