@@ -15,7 +15,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from slam.config import load_config, load_tools_config
+from slam.config import load_config, load_configs, load_tools_config
 from slam.sources import open_dataset
 from slam.synth import write_sequence
 from slam.synth.layout import CLASSES
@@ -298,15 +298,15 @@ def test_demo_generates_caches_and_evaluates(tmp_path, monkeypatch):
     from slam.demo import run_demo
 
     monkeypatch.setenv("SLAM_CACHE_DIR", str(tmp_path / "cache"))
-    cfg = load_config(overrides=["synth.frames=30", "synth.width_px=320", "synth.height_px=240",
-                                 "synth.fx_px=262.5", "synth.fy_px=262.5"])  # fmt: skip
-    table = run_demo(tmp_path / "demo", cfg)
+    cfg = load_configs(overrides=["synth.frames=30", "synth.width_px=320", "synth.height_px=240",
+                                  "synth.fx_px=262.5", "synth.fy_px=262.5"])  # fmt: skip
+    table = run_demo(tmp_path / "demo", *cfg)
     assert "generated" in table and "30 frames" in table
     assert (tmp_path / "demo" / "sequence" / "boxes.json").exists()
     assert (tmp_path / "demo" / "run" / "report.json").exists()
     if (tmp_path / "demo" / "run" / "trajectory.tum").exists():
         assert "ATE RMSE" in table
-    again = run_demo(tmp_path / "demo", cfg)
+    again = run_demo(tmp_path / "demo", *cfg)
     assert "cached" in again
 
 
