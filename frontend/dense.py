@@ -15,6 +15,7 @@ Images are kept at `scale` of the source resolution, for a window of the last
 
 from __future__ import annotations
 
+import functools
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -46,10 +47,19 @@ def depth_on_colour_grid(depth_m: np.ndarray, depth_camera: CameraIntrinsics, co
     colour pixel reads the depth where its ray meets the depth image (zero baseline)."""
     if depth_camera == colour:
         return depth_m
+    map_u, map_v = _colour_grid_in_depth(depth_camera, colour)
+    return cv2.remap(depth_m.astype(np.float32), map_u, map_v, cv2.INTER_NEAREST, borderValue=0.0)
+
+
+@functools.lru_cache(maxsize=4)
+def _colour_grid_in_depth(depth_camera: CameraIntrinsics, colour: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """(map_u, map_v) px: where each colour pixel's ray meets the depth image; one per camera
+    pair (the maps are read-only)."""
     u = (np.arange(colour.width, dtype=np.float32) - colour.cx) / colour.fx * depth_camera.fx + depth_camera.cx
     v = (np.arange(colour.height, dtype=np.float32) - colour.cy) / colour.fy * depth_camera.fy + depth_camera.cy
     map_u, map_v = np.meshgrid(u, v)
-    return cv2.remap(depth_m.astype(np.float32), map_u, map_v, cv2.INTER_NEAREST, borderValue=0.0)
+    map_u.flags.writeable = map_v.flags.writeable = False
+    return map_u, map_v
 
 
 def downsample_depth(depth_m: np.ndarray, width: int, height: int, max_spread_m: float) -> np.ndarray:

@@ -170,3 +170,22 @@ def test_dense_runs_do_not_depend_on_the_thread_count(tmp_path):
         assert res.returncode == 0, res.stderr
     assert json.loads((tmp_path / "1" / "report.json").read_text())["dense"]["keyframe_pairs_used"] >= 1
     assert (tmp_path / "1" / "trajectory.tum").read_bytes() == (tmp_path / "2" / "trajectory.tum").read_bytes()
+
+
+def test_depth_resampled_onto_the_colour_grid_along_the_rays():
+    """A colour pixel reads the depth where its ray meets the depth image (zero baseline): with the
+    depth camera's focal length 1.1x the colour camera's, colour pixel u reads depth pixel
+    cx + 1.1 (u - cx); the same cameras give the same (cached) grid."""
+    from frontend.dense import depth_on_colour_grid
+    from slam.types import CameraIntrinsics
+
+    depth_cam = CameraIntrinsics(110.0, 110.0, 40.0, 30.0, 80, 60)
+    colour = CameraIntrinsics(100.0, 100.0, 40.0, 30.0, 80, 60)
+    u, v = np.meshgrid(np.arange(80, dtype=np.float32), np.arange(60, dtype=np.float32))
+    depth = (1.0 + u / 100.0 + v / 1000.0).astype(np.float32)  # encodes the depth pixel it came from
+    out = depth_on_colour_grid(depth, depth_cam, colour)
+    assert out[30, 40] == depth[30, 40]
+    assert out[30, 70] == depth[30, round(40 + 1.1 * 30)] and out[50, 40] == depth[round(30 + 1.1 * 20), 40]
+    assert out[30, 12] == depth[30, round(40 - 1.1 * 28)]  # 9.2 -> 9 (no pixel at a rounding edge)
+    assert np.array_equal(depth_on_colour_grid(depth, depth_cam, colour), out)
+    assert depth_on_colour_grid(depth, colour, colour) is depth
