@@ -31,6 +31,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from slam.errors import InputError
+from slam.jsonio import read_json
 
 FORMAT = "semantic-slam-ssd-fusion"
 VERSION = 1
@@ -79,12 +80,7 @@ def load_fusion_weights(path: str | Path) -> FusionWeights:
     """Read a fusion weights file; anything else (not JSON, another format or version, weights
     missing, out of [0, 1] or not one per class) is an InputError naming the file."""
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(path, "fusion weights file does not exist") from None
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise InputError(path, f"not a fusion weights file (not JSON: {exc.__class__.__name__})") from None
+    doc = read_json(path, "fusion weights file")
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise InputError(path, f"not a fusion weights file (format is not '{FORMAT}')")
     if doc.get("version") != VERSION:

@@ -119,7 +119,7 @@ def test_foreign_fusion_weights_are_refused(tmp_path):
     other_format.write_text(json.dumps({**json.loads(fw.to_json()), "format": "something-else"}))
     short = tmp_path / "short.json"
     short.write_text(json.dumps({**json.loads(fw.to_json()), "weight_a": [0.5]}))
-    for path, words in ((other_pair, "other networks"), (not_json, "not JSON"), (other_format, "format"), (short, "one weight per class")):
+    for path, words in ((other_pair, "other networks"), (not_json, "not a readable JSON file"), (other_format, "format"), (short, "one weight per class")):
         cfg = load_config(overrides=["semantics.fusion.level=decision", f"semantics.fusion.decision_class_weights={path}"]).semantics
         with pytest.raises(InputError, match=words):
             make_detector(f"ssd:{RGB},{DEPTH}", cfg)
