@@ -15,11 +15,13 @@ from slam.sources import open_source
 
 from .conftest import run_slam
 
+# (format, compressed, output name, frames converted: the whole sequence once, the first 250 for
+# the other writers, which share the frame loop and differ in encoding and container)
 CASES = [
-    ("ros1", False, "redkitchen.bag"),
-    ("ros1", True, "redkitchen-compressed.bag"),
-    ("ros2", False, "redkitchen-ros2"),
-    ("ros2", True, "redkitchen-ros2-compressed"),
+    ("ros1", False, "redkitchen.bag", 250),
+    ("ros1", True, "redkitchen-compressed.bag", 1000),
+    ("ros2", False, "redkitchen-ros2", 250),
+    ("ros2", True, "redkitchen-ros2-compressed", 250),
 ]
 
 
@@ -45,27 +47,28 @@ def _assert_same_frames(folder, bag, exact_colour: bool, max_frames: int | None 
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("fmt,compressed,name", CASES)
-def test_convert_full_sequence_and_read_back(tmp_path, redkitchen, fmt, compressed, name):
+@pytest.mark.parametrize("fmt,compressed,name,frames", CASES)
+def test_convert_sequence_and_read_back(tmp_path, redkitchen, fmt, compressed, name, frames):
     out = tmp_path / name
     args = ["convert", redkitchen, out, "--format", fmt] + (["--compressed"] if compressed else [])
-    res = run_slam(*args)
+    res = run_slam(*args, *(["--set", f"source.max_frames={frames}"] if frames < 1000 else []))
     assert res.returncode == 0, res.stderr
-    assert "wrote 1000 frames" in res.stdout
+    assert f"wrote {frames} frames" in res.stdout
     info = run_slam("info", out)
     assert info.returncode == 0, info.stderr
     fields = _info_fields(info.stdout)
     assert fields["format"] == fmt
-    assert fields["frames"] == "1000"
+    assert fields["frames"] == str(frames)
     assert fields["resolution"] == "640x480"
     # two CameraInfos: the depth camera's and the colour camera's (both focal lengths from config/7scenes.yaml)
     assert fields["depth intrinsics"].startswith("fx=575.8 fy=575.8 cx=320 cy=240 (from camera_info /camera/depth/camera_info)")
     assert fields["colour intrinsics"].startswith("fx=525.505 fy=525.505 cx=320 cy=240 (from camera_info /camera/rgb/camera_info)")
     assert fields["ground truth"] == "yes"
     assert ("compressedDepth" in fields["depth"]) == compressed
-    assert _assert_same_frames(redkitchen, out, exact_colour=not compressed) == 1000
+    assert _assert_same_frames(redkitchen, out, exact_colour=not compressed, max_frames=frames) == frames
     src = open_source(out, load_config())
-    gt_bag, gt_folder = src.ground_truth, open_source(redkitchen, load_config()).ground_truth
+    cut = load_config(overrides=[f"source.max_frames={frames}"])
+    gt_bag, gt_folder = src.ground_truth, open_source(redkitchen, cut).ground_truth
     # positions exactly; rotations as the unit quaternion of PoseStamped stores them (the
     # dataset's matrices are orthonormal only to ~2e-4)
     np.testing.assert_allclose(gt_bag.T_world_cam[:, :3, 3], gt_folder.T_world_cam[:, :3, 3], atol=1e-8)
