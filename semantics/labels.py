@@ -18,7 +18,7 @@ from (keyframe observations, poses); a run keeps it live (semantics/live_map.py)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -147,6 +147,43 @@ def label_keyframe(
     pts, uv = backproject_voxels(depth_m, camera, voxel_size_m, max_distance_m, stride_px)
     dist = update_distributions(uniform(len(pts), n_classes), uv, detections, background_boost, max_box_score)
     return KeyframeObservation(int(kf_id), pts, uv, dist)
+
+
+def relabel_by_objects(
+    observation: KeyframeObservation,
+    objects: Sequence,
+    voxel_size_m: float,
+    background_boost: float,
+    max_box_score: float = 0.99,
+) -> KeyframeObservation:
+    """The keyframe's distributions made again with each box's likelihood on its object's points
+    only (`semantics.labels.mode: objects`): `objects` are the keyframe's object observations
+    (semantics.landmarks.segment_objects: the depth-consistent cluster of each box's points), each
+    multiplying its class likelihood (its box's score) into its own points; every other point, in
+    a box or not, gets the background boost. A box's wall and floor pixels so count as background
+    instead of as its class (the box-level rule of §4.3 labels them all)."""
+    pts = observation.points_cam
+    n_labels = observation.distributions.shape[1]
+    p = uniform(len(pts), n_labels - 1)
+    if len(pts) == 0:
+        return observation
+    keys = voxel_keys(pts, voxel_size_m)  # one point per voxel (voxel means): a key names a point
+    order = np.argsort(keys)
+    in_any = np.zeros(len(pts), dtype=bool)
+    for obj in objects:
+        k = voxel_keys(np.asarray(obj.points_cam, np.float64).reshape(-1, 3), voxel_size_m)
+        pos = np.searchsorted(keys[order], k)
+        pos = pos[(pos < len(keys)) & (keys[order][np.minimum(pos, len(keys) - 1)] == k)]
+        idx = order[pos]
+        if len(idx) == 0:
+            continue
+        score = min(max(float(obj.score), 0.0), float(max_box_score))
+        p[idx] *= box_likelihood(int(obj.class_id), score, n_labels)
+        p[idx] /= p[idx].sum(axis=1, keepdims=True)
+        in_any[idx] = True
+    p[~in_any, -1] *= 1.0 + background_boost
+    p[~in_any] /= p[~in_any].sum(axis=1, keepdims=True)
+    return KeyframeObservation(observation.kf_id, pts, observation.pixels_uv, p)
 
 
 def label_keyframe_with_config(kf_id, depth_m, camera, detections, config) -> KeyframeObservation:

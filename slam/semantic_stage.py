@@ -272,6 +272,10 @@ class SemanticStage:
         )
         t1 = time.perf_counter()
         objects = segment_objects(kobs, boxes, self.camera, self.landmark_map.config, self.config.depth_noise)
+        if sc.labels.mode == "objects":
+            from semantics.labels import relabel_by_objects
+
+            kobs = relabel_by_objects(kobs, objects, sc.labels.voxel_size_m, sc.labels.background_boost, sc.labels.max_box_score)
         t2 = time.perf_counter()
         self._fuse_live(kobs, graph.poses())  # (add_keyframe_objects reads the same, cached, estimate)
         t_lm = time.perf_counter()
