@@ -303,7 +303,7 @@ semantics:
     pixel_stride: 2  # back-project every N-th depth pixel in u and v before voxelising, px
     background_boost: 0.1  # pixels in no box: background score raised by this fraction, -
     max_box_score: 0.99  # box scores are clipped to this in the class update, so no class reaches probability 0, -
-    mode: boxes  # boxes: every point in a box gets its class likelihood (thesis §4.3); objects: only the box's object (the depth-consistent cluster semantics/landmarks.py segments, the landmarks' points) does, every other point the background boost, -
+    mode: objects  # boxes: every point in a box gets its class likelihood (thesis §4.3); objects: only the box's object (the depth-consistent cluster semantics/landmarks.py segments, the landmarks' points) does, every other point the background boost, -
     reanchor_tolerance_m: 0.002  # live semantic map: after an optimisation, a keyframe whose pose moved (origin or the point 1 m in front) by more than this is re-fused at its new pose, the others are reused (the map written at the end is re-fused at the final poses exactly), m
   # The project's torch detectors, ssd and frcnn (semantics/ssd.py, semantics/frcnn.py).
   network:
@@ -356,7 +356,6 @@ landmarks:
   floor_classes: [chair, table, sofa, bed, dresser, night stand, garbage bin, refrigerator, toilet, oven]  # classes that stand on the floor and are lower than the camera: their boxes extend down to it (legs rarely give depth points; tall ones such as bookshelves and doors are left out, as their tops are often out of view), -
   floor_snap_max_m: 0.8  # a floor-class box extends to the floor when its bottom is at most this far above it (or below it), m
   floor_band_m: 0.05  # with a floor: a landmark's points at most this far above it are the floor in front of or under the object, not the object: left out of its extent, and a box that reached down into the band extends to the floor when its bottom is then within 2 x this of it (0: off), m
-  mode: boxes  # boxes: every point in a box gets its class likelihood (thesis §4.3); objects: only the box's object (the depth-consistent cluster semantics/landmarks.py segments, the landmarks' points) does, every other point the background boost, -
   reanchor_tolerance_m: 0.002  # re-anchoring recomputes a landmark when one of its keyframes (origin or the point 1 m in front) moved more than this, m
   extent_max_observations: 20  # a landmark's extent uses at most this many of its observations, spread over its history, observations
   map_voxel_size_m: 0.03  # a landmark's world points are voxelised at this size for its extent, m

@@ -276,7 +276,7 @@ class LabelsConfig(_Section):
         0.99, gt=0, lt=1, description="box scores are clipped to this in the class update, so no class reaches probability 0, -"
     )
     mode: Literal["boxes", "objects"] = Field(
-        "boxes", description="boxes: every point in a box gets its class likelihood (thesis §4.3); objects: only the box's object (the depth-consistent cluster semantics/landmarks.py segments, the landmarks' points) does, every other point the background boost, -"
+        "objects", description="boxes: every point in a box gets its class likelihood (thesis §4.3); objects: only the box's object (the depth-consistent cluster semantics/landmarks.py segments, the landmarks' points) does, every other point the background boost, -"
     )
     reanchor_tolerance_m: float = Field(
         0.002, ge=0, description="live semantic map: after an optimisation, a keyframe whose pose moved (origin or the point 1 m in front) by more than this is re-fused at its new pose, the others are reused (the map written at the end is re-fused at the final poses exactly), m"
@@ -424,9 +424,6 @@ class LandmarksConfig(_Section):
     )
     floor_band_m: float = Field(
         0.05, ge=0, description="with a floor: a landmark's points at most this far above it are the floor in front of or under the object, not the object: left out of its extent, and a box that reached down into the band extends to the floor when its bottom is then within 2 x this of it (0: off), m"
-    )
-    mode: Literal["boxes", "objects"] = Field(
-        "boxes", description="boxes: every point in a box gets its class likelihood (thesis §4.3); objects: only the box's object (the depth-consistent cluster semantics/landmarks.py segments, the landmarks' points) does, every other point the background boost, -"
     )
     reanchor_tolerance_m: float = Field(
         0.002, ge=0, description="re-anchoring recomputes a landmark when one of its keyframes (origin or the point 1 m in front) moved more than this, m"

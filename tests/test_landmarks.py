@@ -68,6 +68,30 @@ def test_object_in_front_of_a_wall_is_segmented_from_its_box():
     np.testing.assert_allclose(o.sigmas_cam, [view, view, np.hypot(view, depth_sigma)], rtol=1e-9)
 
 
+def test_objects_mode_labels_the_object_and_leaves_the_wall_through_its_box_background():
+    """semantics.labels.mode objects: the same scene relabelled from its object observation. The
+    box-level rule gives the wall pixels inside the box the box's class too; relabelled, only the
+    object's points carry it, every other point (the wall in the box included) is background."""
+    from semantics.labels import relabel_by_objects
+
+    cfg = _cfg()
+    depth = np.full((80, 100), 3.0, np.float32)
+    depth[30:50, 40:60] = 1.5
+    dets = _dets([[35, 25, 65, 55]], [0.9], [1])
+    obs = label_keyframe(3, depth, CAM, dets, 2, voxel_size_m=0.02, max_distance_m=4.0, background_boost=0.1)
+    objs = segment_objects(obs, dets, CAM, cfg.landmarks, cfg.depth_noise)
+    wall_in_box = (np.abs(obs.points_cam[:, 2] - 3.0) < 0.05) & (obs.pixels_uv[:, 0] >= 35) & (obs.pixels_uv[:, 0] < 65) \
+        & (obs.pixels_uv[:, 1] >= 25) & (obs.pixels_uv[:, 1] < 55)
+    on_object = np.abs(obs.points_cam[:, 2] - 1.5) < 0.05
+    assert wall_in_box.sum() > 20 and np.all(obs.distributions[wall_in_box].argmax(axis=1) == 1)  # box rule: the class
+    new = relabel_by_objects(obs, objs, 0.02, 0.1)
+    assert np.array_equal(new.points_cam, obs.points_cam) and np.allclose(new.distributions.sum(axis=1), 1.0)
+    assert np.all(new.distributions[on_object].argmax(axis=1) == 1)
+    np.testing.assert_allclose(new.distributions[on_object], obs.distributions[on_object])  # the one box: the same update
+    assert np.all(new.distributions[wall_in_box].argmax(axis=1) == 2)  # background
+    np.testing.assert_allclose(new.distributions[~on_object], obs.distributions[~on_object & ~wall_in_box][:1].repeat((~on_object).sum(), 0))
+
+
 # --- association, re-anchoring, merging ------------------------------------------------------------
 
 

@@ -160,6 +160,7 @@ def test_thesis_mapping_preset_loads_by_name_and_path():
         cfg = load_config([name])
         assert cfg.semantics.detector == "ssd:rgb,depth_jet" and cfg.semantics.fusion.level == "detection"
         assert cfg.semantics.detection.every_n_frames >= 100000 and cfg.semantic_stage.detect_on_keyframes
+        assert cfg.semantics.labels.mode == "boxes" != load_config().semantics.labels.mode  # the thesis' box rule
     if RGB.exists() and DEPTH.exists():
         det = make_detector(None, cfg.semantics)
         assert isinstance(det, FusedSsdDetector) and det.mode == "detection"
