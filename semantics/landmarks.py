@@ -62,7 +62,10 @@ within `floor_band_m` of it out of the extents (the floor in front of a sofa, a 
 bookshelf, which the lower part of its box catches at the object's depth: it moved their box
 centres 10-20 cm towards the camera on the demo house) and lets the boxes of `floor_classes`
 whose bottom is within `floor_snap_max_m` of it, and the other boxes that reached into the band,
-reach down to it.
+reach down to it; then every pair is put to the duplicate test again (`merge_duplicates`), as
+those extents can reveal duplicates the run's own up axis hid (a box at the image corner that
+caught mostly floor in front of a chair: with the floor out, what is left of it lies inside the
+chair's box).
 """
 
 from __future__ import annotations
@@ -470,6 +473,14 @@ class LandmarkMap:
         self._floor_m = None if floor_height_m is None else float(floor_height_m)
         for tr in self._tracks.values():
             self._recompute(tr, poses, positions or {})
+
+    def merge_duplicates(
+        self, poses: Mapping[int, np.ndarray], positions: Mapping[int, np.ndarray] | None = None
+    ) -> list[tuple[int, int]]:
+        """Apply the duplicate test of `reanchor` to every landmark at `poses` (not only those
+        whose keyframes moved): after `set_ground`, whose up axis and floor band change the
+        extents the test compares. Returns the (kept id, dropped id) merges."""
+        return self._merge_duplicates(poses, set(self._tracks), {} if positions is None else positions)
 
     # --- reading -----------------------------------------------------------------------------
 

@@ -51,6 +51,14 @@ def restore_objects(lmap: LandmarkMap, graph: PoseGraph, lm_id: int, observation
         graph.add_landmark_observations(o.kf_id, [LandmarkMeasurement(lm_id, o.centroid_cam, o.sigmas_cam)])
 
 
+def merge_duplicate_objects(lmap: LandmarkMap, graph: PoseGraph) -> list[tuple[int, int]]:
+    """Merge every duplicate pair at the graph's current poses (LandmarkMap.merge_duplicates),
+    in both the map and the graph."""
+    merged = lmap.merge_duplicates(graph.poses(), graph.landmark_positions())
+    _apply_merges(lmap, graph, merged)
+    return merged
+
+
 def reanchor_objects(lmap: LandmarkMap, graph: PoseGraph) -> list[tuple[int, int]]:
     """Re-anchor the landmarks to the graph's current poses; merge the duplicates in both."""
     merged = lmap.reanchor(graph.poses(), graph.landmark_positions())

@@ -27,7 +27,9 @@ poses in its pose graph, the semantic observations and the landmarks it adds the
   the one fused from scratch at the final poses (semantics/labels.py `fuse`);
   the fused map gives the true up direction and the floor (semantics/ground.py,
   `landmarks.ground_from_map`), with which the landmark extents are recomputed and the boxes of
-  floor-standing classes reach down to the floor; and the stage writes, into the results
+  floor-standing classes reach down to the floor, after which every landmark pair is put to the
+  duplicate test again (merges tie the pair in the graph; the landmarks and the live map then
+  follow the poses that moved); and the stage writes, into the results
   folder, in the world frame of trajectory.tum:
   - `landmarks.json` and `semantic_map.ply` (slam/export.py, docs/landmarks.md);
   - `thumbnails/<stamp>.jpg`: every N-th keyframe's colour image (`report.thumbnail_width_px`
@@ -363,6 +365,19 @@ class SemanticStage:
 
     # --- the end -------------------------------------------------------------------------------
 
+    def _reanchor_landmarks(self, graph) -> None:
+        """Re-anchor the landmarks to the graph's poses; a merge ties two landmarks in the graph,
+        which moves the poses a little: again until none (at most 3 times)."""
+        from slam.objects import reanchor_objects
+
+        if self.landmark_map is None:
+            return
+        for _ in range(3):
+            merged = reanchor_objects(self.landmark_map, graph)
+            self.merges += len(merged)
+            if not merged:
+                break
+
     def finish(self, out_dir: Path) -> dict:
         """Re-anchor and fuse at the final poses, write landmarks.json, semantic_map.ply and the
         thumbnails into `out_dir` (module docstring); return the report section."""
@@ -370,18 +385,12 @@ class SemanticStage:
             return {"enabled": False, "detector": self.detector_spec, "files": [],
                     "note": "semantics off (detector none): no landmarks.json, semantic_map.ply or thumbnails written"}
         from slam.export import export_semantics
-        from slam.objects import reanchor_objects
+        from slam.objects import merge_duplicate_objects
 
         out = Path(out_dir)
         graph, keyframe_stamps_s = self._map.graph, self._map.keyframe_stamps_s
         t0 = time.perf_counter()
-        if self.landmark_map is not None:
-            # a merge ties two landmarks in the graph, which moves the poses a little: again until none
-            for _ in range(3):
-                merged = reanchor_objects(self.landmark_map, graph)
-                self.merges += len(merged)
-                if not merged:
-                    break
+        self._reanchor_landmarks(graph)
         poses = graph.poses()
         t1 = time.perf_counter()
         # at the final poses every keyframe that moved at all is re-fused: the map written is the
@@ -396,6 +405,15 @@ class SemanticStage:
             cams = np.array([np.asarray(T)[:3, 3] for T in poses.values()])
             ground = estimate_ground(points, self.landmark_map.up, cams, self.config.landmarks)
             self.landmark_map.set_ground(ground.up, ground.floor_height_m, poses, graph.landmark_positions())
+            # the extents on the ground can reveal duplicates: merged, the graph ties them (the poses
+            # move a little), so the landmarks and the live map follow the poses again
+            merged = merge_duplicate_objects(self.landmark_map, graph)
+            if merged:
+                self.merges += len(merged)
+                self._reanchor_landmarks(graph)
+                poses = graph.poses()
+                self._reanchor_live(poses, 0.0, "final")
+                points, dists = self.live_map.map()
         if self.landmark_map is not None:
             landmarks = self.landmark_map.landmarks()
             unconfirmed = len(self.landmark_map.landmarks(confirmed_only=False)) - len(landmarks)

@@ -470,6 +470,42 @@ def test_floor_in_front_of_an_object_is_not_part_of_its_box(band_m):
         assert centre_error_m > 0.15
 
 
+def _cube_obs(kf_id: int, floor_in_front_m: float = 0.0, column_only: bool = False) -> ObjectObservation:
+    """The 0.4 m cube of `_floor_standing_obs` (all of it, or only its front corner column, 0.1 x
+    0.05 m, as a box at the image corner catches it) with `floor_in_front_m` of floor strip."""
+    g = (np.arange(8) + 0.5) / 8
+    cube = np.stack(np.meshgrid(g, g, g), axis=-1).reshape(-1, 3) * 0.4 + np.array([-0.2, -0.2, 0.06])
+    if column_only:
+        cube = cube[(cube[:, 0] > 0.1) & (cube[:, 1] < -0.15)]
+    parts = [cube]
+    if floor_in_front_m > 0:
+        gx, gy = np.meshgrid(np.arange(-0.2, 0.2 + 1e-9, 0.025), np.arange(-0.2 - floor_in_front_m, -0.2 + 1e-9, 0.025))
+        parts.append(np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, 0.01)], axis=1))
+    pts = np.concatenate(parts)
+    dist = np.array([0.7, 0.1, 0.1, 0.1])
+    return ObjectObservation(kf_id, 0, 0.9, -1, np.zeros(4), pts, pts.mean(axis=0), dist, np.full(3, 0.03))
+
+
+def test_a_corner_view_that_is_mostly_floor_merges_with_its_object_on_the_ground():
+    """Three views of a cube on the floor and two (seen apart) of its corner column with a 0.8 m
+    floor strip in front (a box at the image corner): two landmarks, the second mostly floor, no
+    duplicate under the run's up axis. With the floor known its strip leaves the extent, the
+    column lies inside the cube's box, and `merge_duplicates` makes them one landmark (of 5 views)."""
+    cfg = _cfg(up_axis="z", min_observations=1, map_voxel_size_m=0.03)
+    lmap = LandmarkMap(cfg.landmarks, ("box", "chair", "table"))
+    poses = {k: np.eye(4) for k in range(5)}
+    for k in range(3):
+        lmap.update(k, [_cube_obs(k)], poses)
+    for k in (3, 4):
+        lmap.update(k, [_cube_obs(k, floor_in_front_m=0.8, column_only=True)], poses)
+    assert [lm.n_observations for lm in lmap.landmarks()] == [3, 2]
+    assert lmap.merge_duplicates(poses) == []
+    lmap.set_ground(np.array([0.0, 0.0, 1.0]), 0.0, poses)
+    assert lmap.merge_duplicates(poses) == [(0, 1)]
+    (lm,) = lmap.landmarks()
+    assert lm.n_observations == 5 and np.linalg.norm(lm.box_centre_m - np.array([0.0, 0.0, 0.23])) < 0.05
+
+
 def _wall_obs(kf_id: int, x_max_m: float) -> ObjectObservation:
     """Points of a wall at 2 m depth from x = -0.3 m to `x_max_m` (a 0.6 m picture from -0.3 to
     0.3 m, then bare wall), 0.4 m high, with the box those points project to in CAM."""
