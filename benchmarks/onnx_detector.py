@@ -28,7 +28,8 @@ from slam.config import load_config  # noqa: E402
 from slam.sources.images import read_rgb  # noqa: E402
 from semantics.detector import make_detector  # noqa: E402
 from semantics.tracking import BoxTracker  # noqa: E402
-from semantics.labels import FusionCache, fuse, label_keyframe_with_config  # noqa: E402
+from semantics.labels import fuse, label_keyframe_with_config  # noqa: E402
+from semantics.live_map import LiveSemanticMap  # noqa: E402
 from slam.sources.base import depth_mm_to_m  # noqa: E402
 from slam.sources.images import read_depth_raw  # noqa: E402
 from slam.types import CameraIntrinsics  # noqa: E402
@@ -78,15 +79,18 @@ def main() -> int:
         obs[i] = label_keyframe_with_config(i, depth, cam, tracked[i], cfg)
         lab_ms.append((time.perf_counter() - t0) * 1e3)
         poses[i] = np.loadtxt(KITCHEN / f"frame-{i:06d}.pose.txt")
-    cache = FusionCache()
     t0 = time.perf_counter()
-    pts, _ = fuse(obs, poses, cfg.labels.voxel_size_m, cache)
+    pts, _ = fuse(obs, poses, cfg.labels.voxel_size_m)
     fuse_ms = (time.perf_counter() - t0) * 1e3
+    live = LiveSemanticMap(cfg.labels.voxel_size_m, len(cfg.classes) + 1)  # as a run keeps it
+    for k, o in obs.items():
+        live.add(o, poses[k])
     moved = dict(poses)
     moved[0] = poses[0].copy()
     moved[0][0, 3] += 0.01
     t0 = time.perf_counter()
-    fuse(obs, moved, cfg.labels.voxel_size_m, cache)
+    live.reanchor(moved, cfg.labels.reanchor_tolerance_m)
+    live.map()
     refuse_ms = (time.perf_counter() - t0) * 1e3
 
     def line(name, ms):
@@ -99,7 +103,7 @@ def main() -> int:
           f"({np.mean(n_boxes):.1f} tracked boxes/frame)")
     print(line("label_keyframe (stride %d px, voxel %.2f m)" % (cfg.labels.pixel_stride, cfg.labels.voxel_size_m), lab_ms),
           f"({np.mean([len(o) for o in obs.values()]):.0f} points/keyframe)")
-    print(f"fuse {len(obs)} keyframes: {fuse_ms:.1f} ms from scratch, {refuse_ms:.1f} ms after one pose moved "
+    print(f"fuse {len(obs)} keyframes: {fuse_ms:.1f} ms from scratch, {refuse_ms:.1f} ms to re-anchor the live map after one pose moved "
           f"({len(pts)} map points)")
     return 0
 
