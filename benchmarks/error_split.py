@@ -11,7 +11,7 @@ relocalisation). Needs RUN_DIR's trajectory.tum, keyframes.tum and groundtruth.t
 
 from __future__ import annotations
 
-import sys
+import argparse
 
 import numpy as np
 
@@ -62,6 +62,6 @@ def main(run: str) -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
-        sys.exit(__doc__)
-    main(sys.argv[1])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", help="a run folder with trajectory.tum, keyframes.tum and groundtruth.tum")
+    main(ap.parse_args().run)
