@@ -181,7 +181,6 @@ class SemanticStage:
         """The semantics.landmarks.LandmarkMap (None before the first keyframe or when disabled)."""
         return None if self._map is None else self._map.landmarks
 
-
     @property
     def map(self):
         """The run's map the stage is attached to (None before `attach_map`)."""
