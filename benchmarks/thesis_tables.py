@@ -79,8 +79,8 @@ def num(x: float | None) -> str:
 class Still:
     """The held-out still frames, their ground truth and every network's outputs on them."""
 
-    def __init__(self, tests: list[str], cfg, extra: dict[str, str]) -> None:
-        self.cfg, s = cfg, cfg.semantics
+    def __init__(self, tests: list[str], cfg, extra: dict[str, str], evaluation) -> None:
+        self.cfg, s, self.evaluation = cfg, cfg.semantics, evaluation
         self.nets = {e: SsdNetwork(WEIGHTS_DIR / f"ssd_{e}.pt") for e in SSDS}
         self.nets.update({k: SsdNetwork(p) for k, p in extra.items() if p})
         self.labels = {**ENCODING_NAMES, **EXTRA_LABELS}
@@ -101,7 +101,7 @@ class Still:
         return nms_detections(*cand, self.post.nms_iou, self.post.max_detections)
 
     def evaluate(self, dets):
-        ev_cfg = load_tools_config().evaluation
+        ev_cfg = self.evaluation
         preds = [Detections(np.asarray(b, np.float32).reshape(-1, 4), np.asarray(sc, np.float32), np.asarray(c, np.int64), f.stamp_s)
                  for (b, sc, c), f in zip(dets, self.frames)]  # fmt: skip
         return evaluate_detections(preds, self.gt, self.classes, ev_cfg.detection_iou_threshold, ev_cfg.detection_ap_method)
@@ -323,7 +323,7 @@ def main(argv: list[str] | None = None) -> None:
     cmd = "python benchmarks/thesis_tables.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     cfg = load_config([], args.set)
     t0 = time.time()
-    still = Still(args.test, cfg, {"rgb_prime": args.rgb_prime, "depth_init": args.depth_init})
+    still = Still(args.test, cfg, {"rgb_prime": args.rgb_prime, "depth_init": args.depth_init}, load_tools_config([], args.set).evaluation)
     ev = measure_still(still)
     times = timings(still, args.timing_frames, args.set)
     trk = tracking_results(args) if (args.video or args.tracking_json) else None

@@ -111,20 +111,34 @@ def update_distributions(
     """One frame's update of (M, C + 1) distributions at projections (M, 2) (box coordinates):
     each box multiplies its likelihood into the points it contains, the points no box contains
     get background * (1 + background_boost); rows are normalised. Returns a new array."""
-    p = np.array(distributions, dtype=np.float64, copy=True)
-    n_labels = p.shape[1]
+    n_labels = distributions.shape[1]
     u, v = pixels_uv[:, 0], pixels_uv[:, 1]
-    in_any = np.zeros(len(p), dtype=bool)
+    updates = []
     for box, score, cls in zip(detections.boxes_xyxy, detections.scores, detections.class_ids):
         if not 0 <= int(cls) < n_labels - 1:
             raise ValueError(f"class id {int(cls)} outside the {n_labels - 1} classes")
-        inside = (u >= box[0]) & (u < box[2]) & (v >= box[1]) & (v < box[3])
-        if not inside.any():
+        updates.append(((u >= box[0]) & (u < box[2]) & (v >= box[1]) & (v < box[3]), int(cls), float(score)))
+    return _apply_likelihoods(distributions, updates, background_boost, max_box_score)
+
+
+def _apply_likelihoods(
+    distributions: np.ndarray, updates: Sequence[tuple[np.ndarray, int, float]], background_boost: float, max_box_score: float
+) -> np.ndarray:
+    """(M, C + 1) distributions with each update (points: a boolean mask or indices, class id,
+    score) multiplying its class likelihood into its points in turn, the points no update
+    touched getting background * (1 + background_boost); rows normalised. A new array."""
+    p = np.array(distributions, dtype=np.float64, copy=True)
+    n_labels = p.shape[1]
+    in_any = np.zeros(len(p), dtype=bool)
+    for points, cls, score in updates:
+        touched = np.zeros(len(p), dtype=bool)
+        touched[points] = True
+        if not touched.any():
             continue
-        s = min(max(float(score), 0.0), float(max_box_score))
-        p[inside] *= box_likelihood(int(cls), s, n_labels)
-        p[inside] /= p[inside].sum(axis=1, keepdims=True)
-        in_any |= inside
+        s = min(max(score, 0.0), float(max_box_score))
+        p[touched] *= box_likelihood(cls, s, n_labels)
+        p[touched] /= p[touched].sum(axis=1, keepdims=True)
+        in_any |= touched
     p[~in_any, -1] *= 1.0 + background_boost
     p[~in_any] /= p[~in_any].sum(axis=1, keepdims=True)
     return p
@@ -152,38 +166,20 @@ def label_keyframe(
 def relabel_by_objects(
     observation: KeyframeObservation,
     objects: Sequence,
-    voxel_size_m: float,
     background_boost: float,
     max_box_score: float = 0.99,
 ) -> KeyframeObservation:
     """The keyframe's distributions made again with each box's likelihood on its object's points
     only (`semantics.labels.mode: objects`): `objects` are the keyframe's object observations
-    (semantics.landmarks.segment_objects: the depth-consistent cluster of each box's points), each
-    multiplying its class likelihood (its box's score) into its own points; every other point, in
-    a box or not, gets the background boost. A box's wall and floor pixels so count as background
-    instead of as its class (the box-level rule of §4.3 labels them all)."""
-    pts = observation.points_cam
+    (semantics.landmarks.segment_objects of this observation: the depth-consistent cluster of
+    each box's points, `point_index` into its points), each multiplying its class likelihood (its
+    box's score) into its own points; every other point, in a box or not, gets the background
+    boost. A box's wall and floor pixels so count as background instead of as its class (the
+    box-level rule of §4.3 labels them all)."""
     n_labels = observation.distributions.shape[1]
-    p = uniform(len(pts), n_labels - 1)
-    if len(pts) == 0:
-        return observation
-    keys = voxel_keys(pts, voxel_size_m)  # one point per voxel (voxel means): a key names a point
-    order = np.argsort(keys)
-    in_any = np.zeros(len(pts), dtype=bool)
-    for obj in objects:
-        k = voxel_keys(np.asarray(obj.points_cam, np.float64).reshape(-1, 3), voxel_size_m)
-        pos = np.searchsorted(keys[order], k)
-        pos = pos[(pos < len(keys)) & (keys[order][np.minimum(pos, len(keys) - 1)] == k)]
-        idx = order[pos]
-        if len(idx) == 0:
-            continue
-        score = min(max(float(obj.score), 0.0), float(max_box_score))
-        p[idx] *= box_likelihood(int(obj.class_id), score, n_labels)
-        p[idx] /= p[idx].sum(axis=1, keepdims=True)
-        in_any[idx] = True
-    p[~in_any, -1] *= 1.0 + background_boost
-    p[~in_any] /= p[~in_any].sum(axis=1, keepdims=True)
-    return KeyframeObservation(observation.kf_id, pts, observation.pixels_uv, p)
+    updates = [(obj.point_index, int(obj.class_id), float(obj.score)) for obj in objects]
+    p = _apply_likelihoods(uniform(len(observation), n_labels - 1), updates, background_boost, max_box_score)
+    return KeyframeObservation(observation.kf_id, observation.points_cam, observation.pixels_uv, p)
 
 
 def label_keyframe_with_config(kf_id, depth_m, camera, detections, config) -> KeyframeObservation:

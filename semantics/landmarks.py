@@ -104,6 +104,7 @@ class ObjectObservation:
     distribution: np.ndarray  # (C + 1,) mean class distribution of the points, background last
     sigmas_cam: np.ndarray  # (3,) m, 1-sigma of the centroid along camera x, y, z
     camera: CameraIntrinsics | None = None  # the keyframe's camera (None: the box cannot carve the extent)
+    point_index: np.ndarray | None = None  # (M,) the points' rows in the keyframe observation it was segmented from (None: restored from a saved map)
 
     @property
     def covariance_cam(self) -> np.ndarray:
@@ -209,7 +210,7 @@ def segment_objects(
         out.append(
             ObjectObservation(
                 int(observation.kf_id), cls, score, track, np.asarray(box, np.float64), p, c,
-                d / d.sum(), _centroid_sigmas(p, c, config, depth_noise), camera,
+                d / d.sum(), _centroid_sigmas(p, c, config, depth_noise), camera, idx,
             )
         )
     return out

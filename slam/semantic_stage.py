@@ -276,7 +276,7 @@ class SemanticStage:
         if sc.labels.mode == "objects":
             from semantics.labels import relabel_by_objects
 
-            kobs = relabel_by_objects(kobs, objects, sc.labels.voxel_size_m, sc.labels.background_boost, sc.labels.max_box_score)
+            kobs = relabel_by_objects(kobs, objects, sc.labels.background_boost, sc.labels.max_box_score)
         t2 = time.perf_counter()
         self._fuse_live(kobs, graph.poses())  # (add_keyframe_objects reads the same, cached, estimate)
         t_lm = time.perf_counter()

@@ -84,7 +84,7 @@ def test_objects_mode_labels_the_object_and_leaves_the_wall_through_its_box_back
         & (obs.pixels_uv[:, 1] >= 25) & (obs.pixels_uv[:, 1] < 55)
     on_object = np.abs(obs.points_cam[:, 2] - 1.5) < 0.05
     assert wall_in_box.sum() > 20 and np.all(obs.distributions[wall_in_box].argmax(axis=1) == 1)  # box rule: the class
-    new = relabel_by_objects(obs, objs, 0.02, 0.1)
+    new = relabel_by_objects(obs, objs, 0.1)
     assert np.array_equal(new.points_cam, obs.points_cam) and np.allclose(new.distributions.sum(axis=1), 1.0)
     assert np.all(new.distributions[on_object].argmax(axis=1) == 1)
     np.testing.assert_allclose(new.distributions[on_object], obs.distributions[on_object])  # the one box: the same update
