@@ -1115,32 +1115,25 @@ def dump_config(config: SlamConfig | ToolsConfig) -> str:
     return yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False)
 
 
-def _fields(model: type[BaseModel], prefix: str = "") -> list[tuple[str, Any, str, bool]]:
-    """(dotted key, field, description, is a section) of `model`, depth first."""
+def _fields(model: type[BaseModel], defaults: dict[str, Any] | None = None, prefix: str = "") -> list[tuple[str, Any, str, bool]]:
+    """(dotted key, default as JSON (None for a section), description, is a section) of every
+    key and section of `model`, depth first."""
+    defaults = model().model_dump(mode="json") if defaults is None else defaults
     rows: list[tuple[str, Any, str, bool]] = []
     for name, field in model.model_fields.items():
         key = f"{prefix}{name}"
         ann = field.annotation
         if isinstance(ann, type) and issubclass(ann, BaseModel):
-            rows.append((key, ann, ann.__doc__ or "", True))
-            rows.extend(_fields(ann, key + "."))
+            rows.append((key, None, ann.__doc__ or "", True))
+            rows.extend(_fields(ann, defaults[name], key + "."))
         else:
-            rows.append((key, field, field.description or "", False))
+            rows.append((key, defaults[name], field.description or "", False))
     return rows
 
 
 def reference_table(model: type[BaseModel] = _FileConfig) -> list[tuple[str, str, str]]:
     """(key, default, description) for every key, for documentation that cannot drift."""
-    defaults = model().model_dump(mode="json")
-    rows: list[tuple[str, str, str]] = []
-    for key, _, desc, is_section in _fields(model):
-        if is_section:
-            continue
-        value: Any = defaults
-        for part in key.split("."):
-            value = value.get(part) if isinstance(value, dict) else None
-        rows.append((key, repr(value), desc))
-    return rows
+    return [(key, repr(value), desc) for key, value, desc, is_section in _fields(model) if not is_section]
 
 
 def reference_markdown() -> str:
@@ -1168,17 +1161,13 @@ def defaults_yaml() -> str:
            "# A file given with --config (or in $SLAM_CONFIG) overrides any subset of these keys."]
     for title, model in (("A run's configuration", SlamConfig), ("The tools' configuration", ToolsConfig)):
         out += ["", f"# ==== {title} ({model.__name__}) ===="]
-        defaults = model().model_dump(mode="json")
-        for key, _, desc, is_section in _fields(model):
+        for key, value, desc, is_section in _fields(model):
             depth = key.count(".")
             pad, name = "  " * depth, key.rsplit(".", 1)[-1]
             if is_section:
                 blank = [""] if depth == 0 else []
                 out += blank + [f"{pad}# {line.strip()}" for line in desc.strip().splitlines()] + [f"{pad}{name}:"]
                 continue
-            value: Any = defaults
-            for part in key.split("."):
-                value = value[part]
             if depth == 0 and value is None:
                 out += ["", f"{name}: null  # {desc}"]
                 continue
