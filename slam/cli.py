@@ -459,12 +459,12 @@ def config_reference(
     markdown: bool = typer.Option(False, "--markdown", help="A markdown table (as in the README)."),
 ) -> None:
     """Every configuration key with its default and description (unit in the description)."""
-    from slam.config import reference_markdown, reference_table
+    from slam.config import SlamConfig, ToolsConfig, reference_markdown, reference_table
 
     if markdown:
         typer.echo(reference_markdown(), nl=False)
         return
-    for key, default, desc in reference_table():
+    for key, default, desc in [*reference_table(SlamConfig), *reference_table(ToolsConfig)]:  # a run's keys first
         typer.echo(f"{key:<40} {default:<12} {desc}")
 
 
