@@ -194,3 +194,68 @@ def test_the_frame_under_way_is_kept_only_with_its_keyframe_in_the_graph():
     assert keep_frame_under_way(2, done + [FrameRecord(2, 0.2, 2, np.eye(4), "pnp")], in_graph)  # its new keyframe 2 is in the graph
     assert not keep_frame_under_way(2, done + [FrameRecord(2, 0.2, 3, np.eye(4), "pnp")], in_graph)  # keyframe 3 never reached the graph
     assert not keep_frame_under_way(2, done, in_graph)  # no frame under way (decode, or the end)
+
+
+def test_a_second_signal_waits_for_a_shielded_block_and_none_cuts_the_writing():
+    """StopOnSignal with real signals to this process: the first asks for a stop; a second within
+    `shielded` lets the block finish and is raised as it ends; once the frames are over the next
+    one is only noted and the one after it aborts."""
+    from slam.pipeline.clock import StageClock
+    from slam.pipeline.stop import StopOnSignal
+
+    stopper = StopOnSignal(StageClock()).install()
+    try:
+        os.kill(os.getpid(), signal.SIGINT)
+        assert stopper.signal_name == "SIGINT"
+        finished = []
+        with pytest.raises(KeyboardInterrupt):
+            with stopper.shielded():
+                os.kill(os.getpid(), signal.SIGINT)
+                finished.append("the rest of the block")
+        assert finished == ["the rest of the block"]
+        stopper.frames_over()
+        os.kill(os.getpid(), signal.SIGTERM)  # noted while writing
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+    finally:
+        stopper.restore()
+
+
+def test_a_second_signal_inside_a_keyframes_commit_leaves_the_map_whole(redkitchen, tmp_path, monkeypatch):
+    """Both Ctrl-Cs land inside the map's insertion of the keyframe made at frame 30 (between the
+    pose graph's insertion and the keyframe store's: a stop there once left the graph with a
+    keyframe the store lacked, and the saved map failed). The stop waits for the frame's commit:
+    every output, the saved map included, is written, and the frame is kept."""
+    from slam.maps import read_map
+    from slam.pipeline.map import Map
+
+    cfg = load_config([], ["source.max_frames=60", "semantics.detector=none"])
+    sent: list[int] = []  # the frame whose keyframe's insertion the second signal cut
+
+    def add_keyframe(self, kf, *args, **kwargs):
+        if kf.frame_index >= 30 and not sent:
+            os.kill(os.getpid(), signal.SIGINT)  # the first: stop after this frame
+            real_graph_add = self.graph.add_keyframe
+
+            def graph_add(*a, **k):
+                real_graph_add(*a, **k)
+                sent.append(kf.frame_index)
+                os.kill(os.getpid(), signal.SIGINT)  # the second: after the graph, before the store
+
+            monkeypatch.setattr(self.graph, "add_keyframe", graph_add)
+        return real_map_add(self, kf, *args, **kwargs)
+
+    real_map_add = Map.add_keyframe
+    monkeypatch.setattr(Map, "add_keyframe", add_keyframe)
+    out = tmp_path / "run"
+    with pytest.raises(RunStopped) as info:
+        run_pipeline(open_dataset(redkitchen, cfg), cfg, out)
+    assert len(sent) == 1
+    stop = info.value
+    assert stop.reason == "SIGINT" and isinstance(stop.__cause__, KeyboardInterrupt) and stop.frame_index == sent[0]
+    report = json.loads((out / "report.json").read_text())
+    assert "write_errors" not in report["stopped"], report["stopped"]
+    assert report["stopped"]["message"] == "a second SIGINT: stopped at once, the rest of the frame under way skipped"
+    saved = read_map(out / "map")
+    kfs = read_tum(out / "keyframes.tum")
+    assert len(saved.keyframes) == len(kfs) == report["keyframes"] and np.rint(kfs.stamps_s[-1] * 30) == sent[0]

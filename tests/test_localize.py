@@ -184,6 +184,8 @@ def test_an_interrupted_localisation_writes_the_frames_done(mapped, small_synth,
     done = 41 if kind == "signal" else 40  # the signal lets frame 40 finish; the error comes before it
     assert report["frames"] == done and report["stopped"]["reason"] == reason and not report["stopped"]["completed"]
     assert report["stopped"]["frame_index"] == done - 1
+    if kind == "error":  # where it struck, not where the results were written
+        assert report["stopped"]["stage"] == "decode"
     est = read_tum(out / "trajectory.tum")
     assert len(est) == report["localised_frames"] >= 0.9 * done
 

@@ -290,6 +290,8 @@ def _localise_frames(localiser: MapLocaliser, frames, clock: StageClock, stopper
         return stopper.signal_name, None
     except (KeyboardInterrupt, Terminated, Exception) as exc:  # write what there is, then say why
         return stop_of(exc)
+    finally:
+        stopper.frames_over()  # a signal now is noted, a second one aborts the writing
 
 
 def localize_in_map(source: Source, config: SlamConfig, saved: SavedMap, map_dir: Path, out: Path) -> str:
@@ -310,7 +312,6 @@ def localize_in_map(source: Source, config: SlamConfig, saved: SavedMap, map_dir
     stopper = StopOnSignal(clock).install()
     try:
         stop = _localise_frames(localiser, frames, clock, stopper)
-        clock.stage = "output"  # a signal now is noted, a second one aborts the writing
         timing = {"seconds": time.perf_counter() - started[0], "cpu_seconds": time.process_time() - started[1]}
         report = localisation_report(localiser.frames, map_dir, source, timing, clock, tracker)
         last = localiser.frames[-1] if localiser.frames else None

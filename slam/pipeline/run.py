@@ -78,13 +78,14 @@ def _frame_loop(st: Stages, frames, stopper: StopOnSignal, bar: Progress) -> tup
                 return None, done
             if check.skip:  # a duplicate or out-of-order stamp: reported, not processed
                 continue
-            process_frame(st, frame, check)
+            process_frame(st, frame, check, stopper.shielded)
             bar.advance(f"kf {st.map.num_session_keyframes}  loops {st.map.graph.num_loops_accepted}  {st.records.frames[-1].method}")
             done += 1
         return (stopper.signal_name, None), done
     except (KeyboardInterrupt, Terminated, Exception) as exc:  # write what there is, then say why
         return stop_of(exc), done
     finally:
+        stopper.frames_over()  # first: a signal from here on must not cut the writing of the results
         bar.close()
         if isinstance(frames, Prefetched):
             frames.close()

@@ -13,8 +13,9 @@ optimisation and bundle adjustment. Each step times itself on the run's `StageCl
 from __future__ import annotations
 
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable, ContextManager
 
 import numpy as np
 
@@ -220,26 +221,30 @@ def reuse_edge(st: Stages, track) -> None:
         st.records.reuse_edges += st.map.add_edges([e])
 
 
-def process_frame(st: Stages, item: ReadFrame, check) -> None:
-    """One frame through every step; its `FrameRecord` is written once it is tracked."""
+def process_frame(st: Stages, item: ReadFrame, check, commit: Callable[[], ContextManager] = nullcontext) -> None:
+    """One frame through every step; its `FrameRecord` is written once it is tracked. What the
+    frame changes in the map and the records (its commit: the record, its keyframes with their
+    semantics and loops, the edges) runs within `commit()` (the run's: a second signal waits
+    for it, slam/pipeline/stop.py), so a stop leaves the map whole."""
     frame = item.frame
     track = tracking(st, item, check)
     if st.dense is not None:
         st.dense.remember_frame(frame.index, frame.rgb, frame.depth_m)
     with st.clock("semantics"):
         tracked = st.semantics.on_frame(frame, [kf.frame_index for kf in track.new_keyframes])
-    st.records.frames.append(FrameRecord(int(frame.index), frame.stamp_s, track.kf_id, track.T_kf_cam, track.method))
-    edges = {e.to_kf: e for e in track.edges}
-    for kf in track.new_keyframes:
-        keyframe(st, kf, track, edges.get(kf.kf_id))
-        with st.clock("semantics"):
-            st.semantics.on_keyframe(kf.kf_id, kf.frame_index)
-        if st.recording is not None:
-            st.recording.log_keyframe(kf.kf_id, kf.stamp_s, st.map.pose(kf.kf_id))
-        st.closer.on_keyframe(kf, frame.stamp_s)
-    reuse_edge(st, track)
-    if st.dense is not None and st.config.dense.refine_frames:
-        dense_frame(st, frame, track)
+    with commit():
+        st.records.frames.append(FrameRecord(int(frame.index), frame.stamp_s, track.kf_id, track.T_kf_cam, track.method))
+        edges = {e.to_kf: e for e in track.edges}
+        for kf in track.new_keyframes:
+            keyframe(st, kf, track, edges.get(kf.kf_id))
+            with st.clock("semantics"):
+                st.semantics.on_keyframe(kf.kf_id, kf.frame_index)
+            if st.recording is not None:
+                st.recording.log_keyframe(kf.kf_id, kf.stamp_s, st.map.pose(kf.kf_id))
+            st.closer.on_keyframe(kf, frame.stamp_s)
+        reuse_edge(st, track)
+        if st.dense is not None and st.config.dense.refine_frames:
+            dense_frame(st, frame, track)
     if st.recording is not None and track.T_kf_cam is not None:
         record_frame(st.recording, frame, tracked, st.map.pose(track.kf_id) @ track.T_kf_cam)
 

@@ -1,7 +1,9 @@
 """Stopping a run early: signals, the frame under way, report.json's "stopped" section.
 
 SIGINT/SIGTERM ask the run to stop at the next frame boundary, so no frame is left half
-processed; a second signal stops at once. Either way every output is still written for the
+processed; a second signal stops at once, except within a frame's commit (its record, its
+keyframes into the map, their loops: `StopOnSignal.shielded`), which it lets end first, so the map
+is never left half changed. Either way every output is still written for the
 frames processed, and `run_pipeline` then raises `RunStopped` (the CLI turns it into exit status
 130, 143, 2 or 1).
 """
@@ -11,8 +13,9 @@ from __future__ import annotations
 import signal
 import sys
 import threading
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 from slam.errors import InputError
 from slam.pipeline.records import FrameRecord
@@ -78,17 +81,21 @@ def one_line(exc: BaseException) -> str:
 
 class StopOnSignal:
     """SIGINT/SIGTERM during a run ask it to stop at the next frame boundary, so no frame is left
-    half processed; a second signal stops at once (KeyboardInterrupt / Terminated). While the
-    results are written (stage "output") the first signal is only noted, the next aborts. Installed
-    only in the main thread (signals reach no other); `restore` puts the previous handlers back.
-    The stage running now is the `clock`'s (slam/pipeline/clock.py)."""
+    half processed; a second signal stops at once (KeyboardInterrupt / Terminated), or, within a
+    `shielded` block, when the block ends. Once the frames are over (`frames_over`: the results
+    are being written) the first signal is only noted, the next aborts. Installed only in the main
+    thread (signals reach no other); `restore` puts the previous handlers back. The stage running
+    now is the `clock`'s (slam/pipeline/clock.py)."""
 
     def __init__(self, clock) -> None:
         self.signal_name: StopReason | None = None  # SIGINT or SIGTERM once one arrived
         self.stage_at_signal: str | None = None
         self._clock = clock
         self._previous: dict[int, object] = {}
+        self._writing = False  # the frames are over: the results are being written
         self._noted_while_writing = False
+        self._shield_depth = 0
+        self._deferred: StopReason | None = None  # a second signal met within a shielded block
 
     @property
     def stage(self) -> str:
@@ -109,9 +116,26 @@ class StopOnSignal:
             signal.signal(sig, previous)
         self._previous.clear()
 
+    @contextmanager
+    def shielded(self) -> Iterator[None]:
+        """A block a second signal does not cut (a frame's commit: what it changes in the map and
+        the records): the stop is raised when the block ends."""
+        self._shield_depth += 1
+        try:
+            yield
+        finally:
+            self._shield_depth -= 1
+        if self._shield_depth == 0 and self._deferred is not None:
+            reason, self._deferred = self._deferred, None
+            _raise_stop(reason)
+
+    def frames_over(self) -> None:
+        """The frame loop has ended: signals from now on are met while the results are written."""
+        self._writing = True
+
     def _handle(self, signum: int, _frame) -> None:
         name = StopReason.SIGINT if signum == signal.SIGINT else StopReason.SIGTERM
-        if self.stage == "output":
+        if self._writing:
             if not self._noted_while_writing:
                 self._noted_while_writing = True
                 print(f"{name}: writing the results, please wait (again to abort)", file=sys.stderr)
@@ -120,9 +144,17 @@ class StopOnSignal:
             self.signal_name, self.stage_at_signal = name, self.stage
             print(f"{name}: stopping after this frame and writing the results (again to stop at once)", file=sys.stderr)
             return
-        if signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        raise Terminated
+        elif self._shield_depth:
+            self._deferred = name
+            return
+        _raise_stop(name)
+
+
+def _raise_stop(reason: StopReason) -> None:
+    """Stop at once: KeyboardInterrupt for SIGINT, Terminated for SIGTERM (`stop_of` reads them back)."""
+    if reason == StopReason.SIGINT:
+        raise KeyboardInterrupt
+    raise Terminated
 
 
 def keep_frame_under_way(frames_done: int, frames: Sequence[FrameRecord], in_graph: Callable[[int], bool]) -> bool:
