@@ -82,10 +82,14 @@ DEPTH_DOUBT_ISSUES = ("desync", "noise")  # the frame's depth may not be where i
 class FrameCheck:
     skip: bool  # the pipeline must not process this frame (duplicate / out-of-order stamp)
     issues: tuple[str, ...]  # e.g. ("black",), ("no_depth",), ("duplicate_stamp",)
-    # whether the frame's depth may enter the odometry's 3D residuals: not when flagged with a
-    # DEPTH_DOUBT_ISSUES issue, nor when this frame's own desync vote is a non-zero lag (a
-    # desync is flagged only once the window agrees; its first frames already vote)
+    # whether the frame's depth may enter the odometry's 3D residuals and the dense alignment:
+    # not when flagged with a DEPTH_DOUBT_ISSUES issue, nor when this frame's own desync vote is a
+    # non-zero lag while depth looks registered to colour (a desync is flagged only once the
+    # window agrees; its first frames already vote; unregistered depth, 7-Scenes', votes at random)
     depth_trusted: bool = True
+    # the frame's own desync vote where it doubts the depth and is positive: the depth delivered
+    # this many frames earlier lines up with this colour (slam/pipeline/resync.py), else 0
+    depth_lag_frames: int = 0
 
 
 @dataclass(frozen=True)
@@ -247,6 +251,7 @@ class InputMonitor:
         self._desync = _Desync(deque(maxlen=k + 1), deque(maxlen=c.desync_window_frames), deque(maxlen=c.desync_registration_frames))
         self.last_lag_scores: dict[int, float] | None = None  # lag, frames -> edge alignment score of the newest frame
         self.last_lag_vote = 0  # the newest frame's desync vote: its best lag, 0 = in sync or no evidence
+        self.lag_doubts_depth = False  # the newest frame voted for a lag while depth looks registered to colour
 
     def check(self, frame: RGBDFrame) -> FrameCheck:
         """The verdict on the next frame of the stream (call once per decoded frame, in order)."""
@@ -301,8 +306,9 @@ class InputMonitor:
         ef = edge_frame(grey[::s, ::s] if colour_ok else None, frame.depth_m[::s, ::s] if depth_ok else None, cfg)
         if self._desync_lag(ef) is not None:
             issues.append("desync")
-        trusted = self.last_lag_vote == 0 and not any(i in DEPTH_DOUBT_ISSUES for i in issues)
-        return self._note(frame.index, tuple(issues), skip=False, depth_trusted=trusted)
+        trusted = not self.lag_doubts_depth and not any(i in DEPTH_DOUBT_ISSUES for i in issues)
+        lag = self.last_lag_vote if self.lag_doubts_depth and self.last_lag_vote > 0 else 0
+        return self._note(frame.index, tuple(issues), skip=False, depth_trusted=trusted, depth_lag_frames=lag)
 
     def _desync_lag(self, newest: EdgeFrame) -> int | None:
         """The lag (frames, > 0: depth from later frames than its colour) when the newest frame is
@@ -310,7 +316,7 @@ class InputMonitor:
         cfg, st = self.config, self._desync
         st.frames.append(newest)
         self.last_lag_scores = None
-        self.last_lag_vote = 0
+        self.last_lag_vote, self.lag_doubts_depth = 0, False
         k = cfg.desync_max_lag_frames
         if len(st.frames) <= k:
             return None
@@ -332,20 +338,21 @@ class InputMonitor:
         vote = best if best != 0 and best_score >= cfg.desync_lag_ratio * float(scores[k]) else 0
         st.votes.append(vote)
         self.last_lag_vote = vote
-        if vote == 0 or len(st.votes) < cfg.desync_window_frames or len(st.peaks) < min(cfg.desync_window_frames, st.peaks.maxlen):
+        # depth not registered to colour (or too few sharp frames yet): no judgement, and a vote doubts nothing
+        registered = len(st.peaks) >= min(cfg.desync_window_frames, st.peaks.maxlen) and float(np.median(st.peaks)) >= cfg.desync_min_peak
+        self.lag_doubts_depth = vote != 0 and registered
+        if vote == 0 or len(st.votes) < cfg.desync_window_frames or not registered:
             return None
-        if float(np.median(st.peaks)) < cfg.desync_min_peak:
-            return None  # depth not registered to colour (or too few sharp frames): no judgement
         window = sorted(st.votes)[len(st.votes) // 2]
         if window == 0 or abs(window - vote) > 1:
             return None
         st.estimates.append(window)
         return window
 
-    def _note(self, index: int, issues: tuple[str, ...], skip: bool, depth_trusted: bool = True) -> FrameCheck:
+    def _note(self, index: int, issues: tuple[str, ...], skip: bool, depth_trusted: bool = True, depth_lag_frames: int = 0) -> FrameCheck:
         for issue in issues:
             self._met.setdefault(issue, _Ranges()).add(int(index))
-        return FrameCheck(skip, issues, depth_trusted)
+        return FrameCheck(skip, issues, depth_trusted, depth_lag_frames)
 
     def report(self) -> dict:
         """report.json's "input_checks": {issue: {"frames", "ranges", "description"}} for each issue met."""

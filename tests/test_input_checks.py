@@ -179,6 +179,40 @@ def test_desync_found_on_synthetic_frames(small_synth):
     assert _desync_frames(checks) == [] and mon.report() == {}
 
 
+def test_desync_depth_is_repaired_with_its_colour(small_synth):
+    """With depth 3 frames ahead of its colour on frames 100-159 (desync:3), the frames whose own
+    vote finds the lag are given the depth delivered 3 frames before them, which is the clean
+    walk's depth of their own instant, and their keypoints are lifted with it; no clean frame is
+    given another's depth (slam/pipeline/resync.py)."""
+    from frontend.features import FeatureExtractor
+    from slam.pipeline.reading import ReadFrame
+    from slam.pipeline.resync import DepthResync
+
+    config = load_config()
+    clean = {f.index: f for f in _source(small_synth, 200)}
+    extractor = FeatureExtractor(config.features, next(iter(clean.values())).camera)
+    mon, resync = InputMonitor(config.input_checks), DepthResync(config.input_checks.desync_max_lag_frames)
+    own_instant = set()  # frames processed with the depth taken with their colour
+    for f in PerturbedSource(_source(small_synth, 200), [parse_fault("desync:3@100-160")], seed=1):
+        check = mon.check(f)
+        item = resync.apply(ReadFrame(f, extractor.extract(f.rgb, f.depth_m), 0.0), check.depth_lag_frames, extractor)
+        if not np.array_equal(item.frame.depth_m, clean[f.index].depth_m):
+            continue
+        own_instant.add(f.index)
+        if f.index in resync.resynced_frames[-1:]:  # given the depth of its instant: lifted with it
+            expected = extractor.extract(f.rgb, clean[f.index].depth_m)
+            assert np.array_equal(item.features.has_depth, expected.has_depth)
+            assert np.allclose(item.features.points_cam_m[expected.has_depth], expected.points_cam_m[expected.has_depth])
+    fault = set(range(100, 160))
+    assert len(own_instant & fault) >= 50  # of 60; without the re-pairing none
+    assert set(clean) - fault <= own_instant  # a clean frame keeps its own depth (or is given an equal one)
+    assert len(resync.resynced_frames) >= 50 and all(100 <= i < 165 for i in resync.resynced_frames)
+    off = DepthResync(config.input_checks.desync_max_lag_frames, enabled=False)  # input_checks.desync_resync=false
+    first, second = (ReadFrame(clean[i], extractor.extract(clean[i].rgb, clean[i].depth_m), 0.0) for i in (120, 121))
+    off.apply(first, 0, extractor)
+    assert off.apply(second, 1, extractor) is second and off.resynced_frames == []
+
+
 def test_desync_not_judged_on_unregistered_7scenes_depth(redkitchen):
     """7-Scenes depth is not registered to colour: no lag gives a sharp alignment peak, so the
     test is never judged there, clean (no false alarm) or 3 frames out of step (a known gap)."""

@@ -186,6 +186,8 @@ def build_report(st: Stages, stopped: dict, sections: dict, timing: dict, attemp
         "peak_memory_mb": round(peak_memory_mb(), 1),
         "problems": source.problems,
         "input_checks": st.monitor.report(),
+        # frames given the depth of an earlier frame while a desync lasted (slam/pipeline/resync.py)
+        "depth_resync": {"frames": len(st.resync.resynced_frames), "ranges": ranges(st.resync.resynced_frames)},
         "stopped": stopped,
     }
     if st.prior is not None:

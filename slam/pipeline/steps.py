@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import time
 from contextlib import nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Callable, ContextManager
 
 import numpy as np
@@ -39,6 +39,7 @@ from slam.pipeline.map import Map
 from slam.pipeline.recording import record_frame, record_loop
 from slam.pipeline.reading import ReadFrame, read_next
 from slam.pipeline.records import FrameRecord, RunRecords, TrackMethod
+from slam.pipeline.resync import DepthResync
 from slam.pipeline.stop import one_line
 from slam.sources.base import Source
 from slam.types import CameraIntrinsics
@@ -70,6 +71,7 @@ class Stages:
     map: Map  # what the run knows: keyframes, pose graph, semantic observations, landmarks
     reuse: KeyframeReuse | None  # map reuse (keyframes.reuse)
     monitor: InputMonitor
+    resync: DepthResync  # depth re-paired with its colour while a desync lasts (slam/pipeline/resync.py)
     loss: TrackingLoss
     semantics: SemanticStage
     closer: LoopCloser
@@ -114,6 +116,7 @@ class Stages:
         return cls(
             config, source, colour, FeatureExtractor(config.features, camera), odometry, detector,
             CovisibilityEdges(config.covisibility, colour), live_map, reuse, InputMonitor(config.input_checks),
+            DepthResync(config.input_checks.desync_max_lag_frames, config.input_checks.desync_resync),
             TrackingLoss(config.relocalisation, odometry, detector, graph), semantics, closer, clock, records, recording,
             dense=dense,
         )
@@ -124,7 +127,13 @@ def next_frame(st: Stages, frames):
     None) at the end of the input; a frame the input checks skip (a duplicate or out-of-order
     stamp) comes with `check.skip`."""
     item = read_next(frames, st.clock)
-    return (None, None) if item is None else (item, st.monitor.check(item.frame))
+    if item is None:
+        return None, None
+    check = st.monitor.check(item.frame)
+    resynced = st.resync.apply(item, check.depth_lag_frames, st.extractor)
+    if resynced is not item:  # re-paired with its colour: its depth counts again
+        check = replace(check, depth_trusted=True)
+    return resynced, check
 
 
 def tracking(st: Stages, item: ReadFrame, check):
@@ -154,7 +163,7 @@ def keyframe(st: Stages, kf, track, edge) -> None:
         else:
             guess = np.eye(4)
     dense_more = []
-    if st.dense is not None:
+    if st.dense is not None and kf.depth_trusted:  # doubted depth (slam/input_checks.py) is neither aligned nor kept
         with st.clock("dense"):
             edge, dense_more = dense_keyframe_edges(st, kf, edge)
     with st.clock("backend"):
@@ -170,8 +179,6 @@ def dense_keyframe_edges(st: Stages, kf, edge):
     started from the graph's relative pose through the odometry `edge`: the believed alignment
     with the edge's own keyframe replaces the edge's relative pose and sigmas; those with older
     keyframes become extra edges. Returns (edge, extra edges)."""
-    from dataclasses import replace
-
     from frontend.dense import dense_edge
     from slam.se3 import invert
 
@@ -197,8 +204,6 @@ def dense_keyframe_edges(st: Stages, kf, edge):
 
 def dense_frame(st: Stages, frame, track) -> None:
     """`dense.refine_frames`: the frame's record gets its densely refined pose in its keyframe."""
-    from dataclasses import replace
-
     rec = st.records.frames[-1]
     if rec.T_kf_cam is None or rec.frame_index != frame.index:
         return
@@ -243,7 +248,7 @@ def process_frame(st: Stages, item: ReadFrame, check, commit: Callable[[], Conte
                 st.recording.log_keyframe(kf.kf_id, kf.stamp_s, st.map.pose(kf.kf_id))
             st.closer.on_keyframe(kf, frame.stamp_s)
         reuse_edge(st, track)
-        if st.dense is not None and st.config.dense.refine_frames:
+        if st.dense is not None and st.config.dense.refine_frames and check.depth_trusted:
             dense_frame(st, frame, track)
     if st.recording is not None and track.T_kf_cam is not None:
         record_frame(st.recording, frame, tracked, st.map.pose(track.kf_id) @ track.T_kf_cam)

@@ -1,0 +1,50 @@
+"""Depth re-paired with its colour while a desync lasts (`input_checks.desync_resync`).
+
+A frame's own desync vote (slam/input_checks.py) is the lag l at which depth lines up with its
+colour: l > 0 says the depth delivered with frame t - l is the one taken with colour t (the depth
+stream runs l frames ahead, what `slam perturb --fault desync:l` writes). That depth has already
+arrived, so the frame is given it, and its keypoints lifted with it again: the keyframes and the
+semantic points made during a desync stand on depth of their own instant, and that depth is
+trusted again (odometry's 3D residuals, dense alignment: on the default synthetic walk with
+desync:2@120-180, ATE 1.48 cm with the frames' depth doubted, 1.34 cm re-paired but doubted, 1.08
+cm re-paired and trusted; clean 0.48 cm). A vote for l < 0 (depth behind colour) would need depth
+not yet delivered: that frame keeps its depth, doubted (FrameCheck.depth_trusted). `DepthResync` keeps the depth images of the last few frames as
+delivered (references, no copies) and lists the frames it re-paired (report.json
+"depth_resync").
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import replace
+
+import numpy as np
+
+from frontend.features import FeatureExtractor, lift_to_3d
+from slam.pipeline.reading import ReadFrame
+
+
+class DepthResync:
+    """The depth delivered with each of the last `max_lag_frames` frames, and the re-pairing."""
+
+    def __init__(self, max_lag_frames: int, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self._depth_by_index: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._max_lag = int(max_lag_frames)
+        self.resynced_frames: list[int] = []  # indices of the frames given an earlier frame's depth
+
+    def apply(self, item: ReadFrame, lag_frames: int, extractor: FeatureExtractor) -> ReadFrame:
+        """`item` with the depth delivered `lag_frames` frames before it (its vote, > 0) and its
+        keypoints lifted with that depth; unchanged when the lag is not positive, resync is off,
+        or that frame's depth is not kept (not read, or a frame dropped in between)."""
+        frame = item.frame
+        self._depth_by_index[int(frame.index)] = frame.depth_m
+        while len(self._depth_by_index) > self._max_lag + 1:
+            self._depth_by_index.popitem(last=False)
+        depth_m = self._depth_by_index.get(int(frame.index) - int(lag_frames)) if lag_frames > 0 else None
+        if not self.enabled or depth_m is None or depth_m.shape != frame.depth_m.shape:
+            return item
+        f = item.features
+        pts, ok = lift_to_3d(f.keypoints_px, depth_m, extractor.camera, extractor.config, extractor.colour)
+        self.resynced_frames.append(int(frame.index))
+        return replace(item, frame=replace(frame, depth_m=depth_m), features=replace(f, points_cam_m=pts, has_depth=ok))
