@@ -213,6 +213,12 @@ def test_a_second_signal_waits_for_a_shielded_block_and_none_cuts_the_writing():
                 os.kill(os.getpid(), signal.SIGINT)
                 finished.append("the rest of the block")
         assert finished == ["the rest of the block"]
+        with pytest.raises(KeyboardInterrupt):  # a third signal cuts the block
+            with stopper.shielded():
+                os.kill(os.getpid(), signal.SIGINT)
+                os.kill(os.getpid(), signal.SIGINT)
+                finished.append("never")
+        assert finished == ["the rest of the block"]
         stopper.frames_over()
         os.kill(os.getpid(), signal.SIGTERM)  # noted while writing
         with pytest.raises(KeyboardInterrupt):

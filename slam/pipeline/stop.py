@@ -82,7 +82,7 @@ def one_line(exc: BaseException) -> str:
 class StopOnSignal:
     """SIGINT/SIGTERM during a run ask it to stop at the next frame boundary, so no frame is left
     half processed; a second signal stops at once (KeyboardInterrupt / Terminated), or, within a
-    `shielded` block, when the block ends. Once the frames are over (`frames_over`: the results
+    `shielded` block, when the block ends (a third one at once). Once the frames are over (`frames_over`: the results
     are being written) the first signal is only noted, the next aborts. Installed only in the main
     thread (signals reach no other); `restore` puts the previous handlers back. The stage running
     now is the `clock`'s (slam/pipeline/clock.py)."""
@@ -144,9 +144,11 @@ class StopOnSignal:
             self.signal_name, self.stage_at_signal = name, self.stage
             print(f"{name}: stopping after this frame and writing the results (again to stop at once)", file=sys.stderr)
             return
-        elif self._shield_depth:
+        elif self._shield_depth and self._deferred is None:  # a third one cuts the block too
             self._deferred = name
+            print(f"{name}: stopping once this frame's map update is done (again to stop at once)", file=sys.stderr)
             return
+        self._deferred = None
         _raise_stop(name)
 
 
