@@ -251,7 +251,8 @@ class InputMonitor:
         self._desync = _Desync(deque(maxlen=k + 1), deque(maxlen=c.desync_window_frames), deque(maxlen=c.desync_registration_frames))
         self.last_lag_scores: dict[int, float] | None = None  # lag, frames -> edge alignment score of the newest frame
         self.last_lag_vote = 0  # the newest frame's desync vote: its best lag, 0 = in sync or no evidence
-        self.lag_doubts_depth = False  # the newest frame voted for a lag while depth looks registered to colour
+        self.lag_doubts_depth = False  # the newest frame's own lag is not 0 while depth looks registered to colour
+        self.last_depth_lag = 0  # that lag (its vote, or its best lag where the window agrees on it), frames
 
     def check(self, frame: RGBDFrame) -> FrameCheck:
         """The verdict on the next frame of the stream (call once per decoded frame, in order)."""
@@ -307,7 +308,7 @@ class InputMonitor:
         if self._desync_lag(ef) is not None:
             issues.append("desync")
         trusted = not self.lag_doubts_depth and not any(i in DEPTH_DOUBT_ISSUES for i in issues)
-        lag = self.last_lag_vote if self.lag_doubts_depth and self.last_lag_vote > 0 else 0
+        lag = max(self.last_depth_lag, 0)
         return self._note(frame.index, tuple(issues), skip=False, depth_trusted=trusted, depth_lag_frames=lag)
 
     def _desync_lag(self, newest: EdgeFrame) -> int | None:
@@ -316,7 +317,10 @@ class InputMonitor:
         cfg, st = self.config, self._desync
         st.frames.append(newest)
         self.last_lag_scores = None
-        self.last_lag_vote, self.lag_doubts_depth = 0, False
+        self.last_lag_vote = 0
+        # no evidence of its own (the early returns below): the lag the window agrees on, if any, lasts
+        self.last_depth_lag = self._lasting_lag()
+        self.lag_doubts_depth = self.last_depth_lag != 0
         k = cfg.desync_max_lag_frames
         if len(st.frames) <= k:
             return None
@@ -339,15 +343,29 @@ class InputMonitor:
         st.votes.append(vote)
         self.last_lag_vote = vote
         # depth not registered to colour (or too few sharp frames yet): no judgement, and a vote doubts nothing
-        registered = len(st.peaks) >= min(cfg.desync_window_frames, st.peaks.maxlen) and float(np.median(st.peaks)) >= cfg.desync_min_peak
-        self.lag_doubts_depth = vote != 0 and registered
-        if vote == 0 or len(st.votes) < cfg.desync_window_frames or not registered:
-            return None
-        window = sorted(st.votes)[len(st.votes) // 2]
-        if window == 0 or abs(window - vote) > 1:
+        registered, window = self._registered(), self._lasting_lag()
+        # the frame's own lag: its vote, or, while the window agrees on a lag, its best lag when it
+        # is that one (a 1-frame lag often misses the vote's margin over lag 0)
+        own = vote if vote != 0 else (best if best == window != 0 else 0)
+        self.last_depth_lag = own if registered else 0
+        self.lag_doubts_depth = self.last_depth_lag != 0
+        if vote == 0 or window == 0 or abs(window - vote) > 1:
             return None
         st.estimates.append(window)
         return window
+
+    def _registered(self) -> bool:
+        """Depth looks registered to colour: the median sharpness of the recent informative frames'
+        alignment peaks is at least `desync_min_peak` (over enough of them)."""
+        cfg, peaks = self.config, self._desync.peaks
+        return len(peaks) >= min(cfg.desync_window_frames, peaks.maxlen) and float(np.median(peaks)) >= cfg.desync_min_peak
+
+    def _lasting_lag(self) -> int:
+        """The median vote of the recent informative frames while depth looks registered, else 0."""
+        votes = self._desync.votes
+        if len(votes) < self.config.desync_window_frames or not self._registered():
+            return 0
+        return sorted(votes)[len(votes) // 2]
 
     def _note(self, index: int, issues: tuple[str, ...], skip: bool, depth_trusted: bool = True, depth_lag_frames: int = 0) -> FrameCheck:
         for issue in issues:
