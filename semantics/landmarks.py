@@ -29,7 +29,9 @@ moved and then merges duplicates — two same-class landmarks that no keyframe s
 that pass the same test (the smaller one, by points, against the other), or that share a surface
 (`duplicate_surface_fraction` of the smaller one's map points within `cluster_radius_m` of the
 other's: a long sofa's two ends, seen from different places), become one, keeping the
-one with more observations (then the lower id). Landmarks seen by fewer than `min_observations`
+one with more observations (then the lower id). Two that a keyframe saw together become one only
+when their boxes coincide (each `coincident_box_fraction` inside the other's): solid objects share
+no volume, so that is one object the detector split into two boxes in that view. Landmarks seen by fewer than `min_observations`
 keyframes, or whose confidence is under `min_confidence`, are kept but not confirmed
 (`landmarks()` leaves them out). On the demo's house with the shipped SSD-RGB, 0.4 leaves out
 two false landmarks (a chair on the desk and a picture on a lamp, confidence 0.34 and 0.36) and
@@ -85,6 +87,8 @@ from slam.types import AXIS_VECTORS, CameraIntrinsics, Detections, TrackedBoxes
 from semantics.boxes import inside_fraction_matrix
 from semantics.labels import KeyframeObservation, voxel_means
 
+# a 9 x 9 x 9 grid over the unit cube centred at 0: a box's volume, sampled (LandmarkMap._box_inside)
+_UNIT_GRID = np.stack(np.meshgrid(*[np.linspace(-0.5, 0.5, 9)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
 # --- per-keyframe object observations ---------------------------------------------------------
@@ -559,9 +563,9 @@ class LandmarkMap:
         if self._up is not None:
             e1, e2 = _horizontal_basis(self._up / np.linalg.norm(self._up))
             yaw = float(np.arctan2(R_box[:, 0] @ e2, R_box[:, 0] @ e1))
-        n = len(tr.observations)
         dist = np.mean(dists, axis=0)
         kfs = tuple(sorted({o.kf_id for o in tr.observations}))
+        n = len(kfs)  # keyframes (one object split in a view and merged has two observations there)
         tr.value = Landmark(
             tr.id, tr.class_id, name,
             float(np.mean(scores) * (1.0 - 0.5**n)), dist / dist.sum(), centroid, 0.5 * (cov + cov.T),
@@ -635,8 +639,14 @@ class LandmarkMap:
             a = self._tracks[a_id]
             for b in sorted(self._tracks.values(), key=lambda tr: (-len(tr.observations), tr.id)):
                 la, lb = a.value, b.value
-                if b.id == a.id or la.class_id != lb.class_id or set(la.keyframes) & set(lb.keyframes):
+                if b.id == a.id or la.class_id != lb.class_id:
                     continue
+                if set(la.keyframes) & set(lb.keyframes):  # seen together: one only where their boxes coincide
+                    if min(self._box_inside(la, lb), self._box_inside(lb, la)) < self.config.coincident_box_fraction:
+                        continue
+                    keep, drop = sorted((a, b), key=lambda tr: (-len(tr.observations), tr.id))
+                    self._merge(keep, drop, poses, positions, touched, merged)
+                    break
                 reach = (np.linalg.norm(la.extent_m) + np.linalg.norm(lb.extent_m)) / 2 + self.config.max_association_distance_m
                 if np.linalg.norm(la.box_centre_m - lb.box_centre_m) > reach:
                     continue
@@ -645,11 +655,20 @@ class LandmarkMap:
                         and self._shared_surface(small.world_points, big.world_points) < self.config.duplicate_surface_fraction:
                     continue
                 keep, drop = sorted((a, b), key=lambda tr: (-len(tr.observations), tr.id))
-                keep.observations.extend(drop.observations)
-                del self._tracks[drop.id]
-                touched.discard(drop.id)
-                self._recompute(keep, poses, positions)
-                merged.append((keep.id, drop.id))
-                touched.add(keep.id)
+                self._merge(keep, drop, poses, positions, touched, merged)
                 break
         return merged
+
+    def _merge(self, keep: _Track, drop: _Track, poses, positions, touched: set[int], merged: list[tuple[int, int]]) -> None:
+        keep.observations.extend(drop.observations)
+        del self._tracks[drop.id]
+        touched.discard(drop.id)
+        self._recompute(keep, poses, positions)
+        merged.append((keep.id, drop.id))
+        touched.add(keep.id)
+
+    def _box_inside(self, a: Landmark, b: Landmark) -> float:
+        """Fraction of landmark a's box volume inside b's box grown by `box_margin_m` (on a 9^3
+        grid of a's box)."""
+        local = (_UNIT_GRID * a.extent_m) @ a.rotation.T + a.box_centre_m - b.box_centre_m
+        return float(np.mean(np.all(np.abs(local @ b.rotation) <= b.extent_m / 2 + self.config.box_margin_m, axis=1)))

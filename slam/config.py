@@ -384,6 +384,9 @@ class LandmarksConfig(_Section):
     duplicate_surface_fraction: float = Field(
         0.5, gt=0, le=1, description="two same-class landmarks no keyframe saw together are also one when this fraction of the smaller one's map points lie within cluster_radius_m of the other's (one surface: a long sofa's two ends seen apart), -"
     )
+    coincident_box_fraction: float = Field(
+        0.8, gt=0, le=1, description="two same-class landmarks a keyframe saw together are still one when each one's box lies this much inside the other's (grown by box_margin_m): solid objects share no volume, so one object the detector split in a view (0.89 for the demo house's two such, at most 0.66 for distinct neighbours), fraction of the box volume"
+    )
     min_observations: int = Field(
         3, ge=1, description="landmarks seen by fewer keyframes are not confirmed (not exported), keyframes"
     )

@@ -562,3 +562,30 @@ def test_two_ends_of_one_object_seen_apart_merge_and_neighbours_do_not(parts, me
     assert len(lmap.landmarks()) == 2
     assert lmap.reanchor(poses) == ([(0, 1)] if merged else [])
     assert len(lmap.landmarks()) == (1 if merged else 2)
+
+
+@pytest.mark.parametrize("second_centre_x_m, one", [
+    (0.02, True),  # the detector split one chair into two boxes in keyframe 0: the boxes coincide
+    (0.6, False),  # two chairs side by side, seen together: two landmarks
+])
+def test_two_landmarks_seen_together_are_one_only_where_their_boxes_coincide(second_centre_x_m, one):
+    """Keyframe 0 has two chair observations (joint assignment: two landmarks, seen together);
+    keyframes 1-2 see the first again. Solid objects share no volume: where each box lies mostly
+    inside the other's (`coincident_box_fraction`) the two are one object and merge, keeping the
+    one with more observations; 0.6 m apart they stay two."""
+    cfg = _cfg(up_axis="-y", min_observations=1)
+    lmap = LandmarkMap(cfg.landmarks, ("chair", "table", "sofa"))
+    poses = {k: np.eye(4) for k in range(3)}
+    first = lmap.update(0, [_box_obs(0, (0.0, 0.0, 2.0), size=(0.5, 0.5, 0.5)),
+                            _box_obs(0, (second_centre_x_m, 0.0, 2.0), size=(0.46, 0.5, 0.5))], poses)
+    assert first.assigned == ((0, 0) if one else (0, 1))  # each started one; split: merged at once
+    merged = list(first.merged)
+    merged += [m for k in (1, 2) for m in lmap.update(k, [_box_obs(k, (0.0, 0.0, 2.0), size=(0.5, 0.5, 0.5))], poses).merged]
+    assert lmap.merge_duplicates(poses) == []  # nothing left to merge
+    found = lmap.landmarks()
+    assert len(found) == (1 if one else 2)
+    if one:
+        assert merged == [(0, 1)] and found[0].keyframes == (0, 1, 2) and found[0].n_observations == 3
+        assert len(lmap.observations(0)) == 4  # both of keyframe 0's
+    else:
+        assert merged == [] and [lm.keyframes for lm in found] == [(0, 1, 2), (0,)]
