@@ -61,6 +61,13 @@ the same way, 6 only in part, as 4). 7-Scenes depth is not registered to colour:
 present from the first frame is found too (`desync:3` on the whole walk: from frame 19, 305 of
 360 frames). A delay longer than K frames, or one while the camera barely moves, is not seen;
 its effect shows in the odometry instead.
+
+Each frame's own lag (`FrameCheck.depth_lag_frames`, `depth_trusted`), judged only while depth
+looks registered: its vote; else, while the window's median vote is a lag, its best lag when that
+is the window's (a 1-frame lag often misses the vote's margin over lag 0); else, with no evidence
+of its own (too few edges, a still camera), the window's lag. A frame whose lag is not 0 has its
+depth doubted; one whose lag is positive is given the depth delivered that many frames earlier by
+the pipeline (slam/pipeline/resync.py).
 """
 
 from __future__ import annotations
@@ -83,12 +90,12 @@ class FrameCheck:
     skip: bool  # the pipeline must not process this frame (duplicate / out-of-order stamp)
     issues: tuple[str, ...]  # e.g. ("black",), ("no_depth",), ("duplicate_stamp",)
     # whether the frame's depth may enter the odometry's 3D residuals and the dense alignment:
-    # not when flagged with a DEPTH_DOUBT_ISSUES issue, nor when this frame's own desync vote is a
-    # non-zero lag while depth looks registered to colour (a desync is flagged only once the
-    # window agrees; its first frames already vote; unregistered depth, 7-Scenes', votes at random)
+    # not when flagged with a DEPTH_DOUBT_ISSUES issue, nor when this frame's own lag (module
+    # docstring) is not 0 while depth looks registered to colour (a desync is flagged only once
+    # the window agrees; its first frames already vote; unregistered depth, 7-Scenes', votes at random)
     depth_trusted: bool = True
-    # the frame's own desync vote where it doubts the depth and is positive: the depth delivered
-    # this many frames earlier lines up with this colour (slam/pipeline/resync.py), else 0
+    # that own lag where positive: the depth delivered this many frames earlier lines up with
+    # this colour (slam/pipeline/resync.py), else 0
     depth_lag_frames: int = 0
 
 
