@@ -63,9 +63,11 @@ present from the first frame is found too (`desync:3` on the whole walk: from fr
 its effect shows in the odometry instead.
 
 Each frame's own lag (`FrameCheck.depth_lag_frames`, `depth_trusted`), judged only while depth
-looks registered: its vote; else, while the window's median vote is a lag, its best lag when that
-is the window's (a 1-frame lag often misses the vote's margin over lag 0); else, with no evidence
-of its own (too few edges, a still camera), the window's lag. A frame whose lag is not 0 has its
+looks registered: its vote; else its best lag when that is the window's median vote or the last
+informative frame's own lag (a delay's frames often miss the vote's margin over lag 0); with no
+evidence of its own (too few edges, a still camera), the window's median vote, else, for a
+window's length, the last informative frame's own lag if the one before it had one too (a delay
+that starts where the view has few depth edges; one stray vote is not carried). A frame whose lag is not 0 has its
 depth doubted; one whose lag is positive is given the depth delivered that many frames earlier by
 the pipeline (slam/pipeline/resync.py).
 """
@@ -195,6 +197,8 @@ class _Desync:
     votes: deque
     peaks: deque
     estimates: list[int] = field(default_factory=list)  # window median lag of every flagged frame
+    own_lags: deque = field(default_factory=lambda: deque([0, 0], maxlen=2))  # of the last two informative frames
+    since_informative: int = 0  # frames since the last one
 
 
 class _Ranges:
@@ -325,8 +329,13 @@ class InputMonitor:
         st.frames.append(newest)
         self.last_lag_scores = None
         self.last_lag_vote = 0
-        # no evidence of its own (the early returns below): the lag the window agrees on, if any, lasts
-        self.last_depth_lag = self._lasting_lag()
+        # no evidence of its own (the early returns below): the lag the window agrees on lasts, else,
+        # for a window's length, the last informative frame's when the one before it was not 0
+        # either (a desync that starts where the view has few depth edges is voted for only by
+        # the frames around it; one frame's stray vote is not carried)
+        st.since_informative += 1
+        recent = st.own_lags[-1] if st.since_informative <= cfg.desync_window_frames else 0
+        self.last_depth_lag = self._lasting_lag() or (recent if st.own_lags[0] != 0 else 0)
         self.lag_doubts_depth = self.last_depth_lag != 0
         k = cfg.desync_max_lag_frames
         if len(st.frames) <= k:
@@ -351,11 +360,13 @@ class InputMonitor:
         self.last_lag_vote = vote
         # depth not registered to colour (or too few sharp frames yet): no judgement, and a vote doubts nothing
         registered, window = self._registered(), self._lasting_lag()
-        # the frame's own lag: its vote, or, while the window agrees on a lag, its best lag when it
-        # is that one (a 1-frame lag often misses the vote's margin over lag 0)
-        own = vote if vote != 0 else (best if best == window != 0 else 0)
+        # the frame's own lag: its vote, or its best lag when that is the window's or the last
+        # informative frame's lag (a delay's frames often miss the vote's margin over lag 0)
+        own = vote if vote != 0 else (best if best != 0 and best in (window, recent) else 0)
         self.last_depth_lag = own if registered else 0
         self.lag_doubts_depth = self.last_depth_lag != 0
+        st.own_lags.append(self.last_depth_lag)
+        st.since_informative = 0
         if vote == 0 or window == 0 or abs(window - vote) > 1:
             return None
         st.estimates.append(window)
