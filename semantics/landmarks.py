@@ -31,8 +31,8 @@ that pass the same test (the smaller one, by points, against the other), or that
 other's: a long sofa's two ends, seen from different places), become one, keeping the
 one with more observations (then the lower id). Two that a keyframe saw together become one only
 when their boxes coincide (each `coincident_box_fraction` inside the other's): solid objects share
-no volume, so that is one object the detector split into two boxes in that view. Landmarks seen by fewer than `min_observations`
-keyframes, or whose confidence is under `min_confidence`, are kept but not confirmed
+no volume, so that is one object the detector split into two boxes in that view. Landmarks seen
+by fewer than `min_observations` keyframes, or whose confidence is under `min_confidence`, are kept but not confirmed
 (`landmarks()` leaves them out). On the demo's house with the shipped SSD-RGB, 0.4 leaves out
 two false landmarks (a chair on the desk and a picture on a lamp, confidence 0.34 and 0.36) and
 no true one (the least confident, a lamp, has 0.47); on 7-Scenes with YOLOX-nano the least

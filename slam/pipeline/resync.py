@@ -1,14 +1,15 @@
 """Depth re-paired with its colour while a desync lasts (`input_checks.desync_resync`).
 
-A frame's own desync vote (slam/input_checks.py) is the lag l at which depth lines up with its
-colour: l > 0 says the depth delivered with frame t - l is the one taken with colour t (the depth
-stream runs l frames ahead, what `slam perturb --fault desync:l` writes). That depth has already
-arrived, so the frame is given it, and its keypoints lifted with it again: the keyframes and the
-semantic points made during a desync stand on depth of their own instant, and that depth is
-trusted again (odometry's 3D residuals, dense alignment: on the default synthetic walk with
-desync:2@120-180, ATE 1.48 cm with the frames' depth doubted, 1.34 cm re-paired but doubted, 1.08
-cm re-paired and trusted; clean 0.48 cm). A vote for l < 0 (depth behind colour) would need depth
-not yet delivered: that frame keeps its depth, doubted (FrameCheck.depth_trusted). `DepthResync` keeps the depth images of the last few frames as
+A frame's own lag (slam/input_checks.py, `FrameCheck.depth_lag_frames`) is the lag l at which
+depth lines up with its colour: l > 0 says the depth delivered with frame t - l is the one taken
+with colour t (the depth stream runs l frames ahead, what `slam perturb --fault desync:l`
+writes). That depth has already arrived, so the frame is given it, and its keypoints lifted with
+it again: the keyframes and the semantic points made during a desync stand on depth of their own
+instant, and that depth is trusted again (odometry's 3D residuals, dense alignment: on the
+default synthetic walk with desync:2@120-180, ATE 1.48 cm with the frames' depth doubted, 1.34 cm
+re-paired but doubted, 1.08 cm re-paired and trusted; clean 0.48 cm). A lag l < 0 (depth behind
+colour) would need depth not yet delivered: that frame keeps its depth, doubted
+(`FrameCheck.depth_trusted`). `DepthResync` keeps the depth images of the last few frames as
 delivered (references, no copies) and lists the frames it re-paired (report.json
 "depth_resync").
 """
@@ -34,7 +35,7 @@ class DepthResync:
         self.resynced_frames: list[int] = []  # indices of the frames given an earlier frame's depth
 
     def apply(self, item: ReadFrame, lag_frames: int, extractor: FeatureExtractor) -> ReadFrame:
-        """`item` with the depth delivered `lag_frames` frames before it (its vote, > 0) and its
+        """`item` with the depth delivered `lag_frames` frames before it (its own lag, > 0) and its
         keypoints lifted with that depth; unchanged when the lag is not positive, resync is off,
         or that frame's depth is not kept (not read, or a frame dropped in between)."""
         frame = item.frame
