@@ -423,7 +423,7 @@ input_checks:
   desync_min_peak: 1.6  # desync: only judged while the median over recent frames of best lag score / median lag score is at least this (depth registered to colour), ratio
   desync_window_frames: 15  # desync: a frame is flagged when the median vote of this many recent informative frames is its lag (within 1), frames
   desync_registration_frames: 60  # desync: the registration median (desync_min_peak) is over this many recent informative frames, frames
-  desync_resync: true  # desync: a frame whose own vote puts its depth l > 0 frames late takes the depth delivered l frames earlier, trusted then (slam/pipeline/resync.py)
+  desync_resync: true  # desync: a frame whose own lag (slam/input_checks.py) puts its depth l > 0 frames ahead of its colour takes the depth delivered l frames earlier, trusted then (slam/pipeline/resync.py)
 
 # ==== The tools' configuration (ToolsConfig) ====
 

@@ -878,7 +878,7 @@ class InputChecksConfig(_Section):
     desync_min_peak: float = Field(1.6, gt=1, description="desync: only judged while the median over recent frames of best lag score / median lag score is at least this (depth registered to colour), ratio")
     desync_window_frames: int = Field(15, ge=3, description="desync: a frame is flagged when the median vote of this many recent informative frames is its lag (within 1), frames")
     desync_registration_frames: int = Field(60, ge=3, description="desync: the registration median (desync_min_peak) is over this many recent informative frames, frames")
-    desync_resync: bool = Field(True, description="desync: a frame whose own vote puts its depth l > 0 frames late takes the depth delivered l frames earlier, trusted then (slam/pipeline/resync.py)")
+    desync_resync: bool = Field(True, description="desync: a frame whose own lag (slam/input_checks.py) puts its depth l > 0 frames ahead of its colour takes the depth delivered l frames earlier, trusted then (slam/pipeline/resync.py)")
 
 
 class SlamConfig(_Section):
