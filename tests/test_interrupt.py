@@ -205,24 +205,24 @@ def test_a_second_signal_waits_for_a_shielded_block_and_none_cuts_the_writing():
 
     stopper = StopOnSignal(StageClock()).install()
     try:
-        os.kill(os.getpid(), signal.SIGINT)
+        signal.raise_signal(signal.SIGINT)
         assert stopper.signal_name == "SIGINT"
         finished = []
         with pytest.raises(KeyboardInterrupt):
             with stopper.shielded():
-                os.kill(os.getpid(), signal.SIGINT)
+                signal.raise_signal(signal.SIGINT)
                 finished.append("the rest of the block")
         assert finished == ["the rest of the block"]
         with pytest.raises(KeyboardInterrupt):  # a third signal cuts the block
             with stopper.shielded():
-                os.kill(os.getpid(), signal.SIGINT)
-                os.kill(os.getpid(), signal.SIGINT)
+                signal.raise_signal(signal.SIGINT)
+                signal.raise_signal(signal.SIGINT)
                 finished.append("never")
         assert finished == ["the rest of the block"]
         stopper.frames_over()
-        os.kill(os.getpid(), signal.SIGTERM)  # noted while writing
+        signal.raise_signal(signal.SIGTERM)  # noted while writing
         with pytest.raises(KeyboardInterrupt):
-            os.kill(os.getpid(), signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)
     finally:
         stopper.restore()
 
@@ -240,13 +240,13 @@ def test_a_second_signal_inside_a_keyframes_commit_leaves_the_map_whole(redkitch
 
     def add_keyframe(self, kf, *args, **kwargs):
         if kf.frame_index >= 30 and not sent:
-            os.kill(os.getpid(), signal.SIGINT)  # the first: stop after this frame
+            signal.raise_signal(signal.SIGINT)  # the first: stop after this frame
             real_graph_add = self.graph.add_keyframe
 
             def graph_add(*a, **k):
                 real_graph_add(*a, **k)
                 sent.append(kf.frame_index)
-                os.kill(os.getpid(), signal.SIGINT)  # the second: after the graph, before the store
+                signal.raise_signal(signal.SIGINT)  # the second: after the graph, before the store
 
             monkeypatch.setattr(self.graph, "add_keyframe", graph_add)
         return real_map_add(self, kf, *args, **kwargs)
