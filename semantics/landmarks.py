@@ -644,31 +644,31 @@ class LandmarkMap:
                 if set(la.keyframes) & set(lb.keyframes):  # seen together: one only where their boxes coincide
                     if min(self._box_inside(la, lb), self._box_inside(lb, la)) < self.config.coincident_box_fraction:
                         continue
-                    keep, drop = sorted((a, b), key=lambda tr: (-len(tr.observations), tr.id))
-                    self._merge(keep, drop, poses, positions, touched, merged)
-                    break
-                reach = (np.linalg.norm(la.extent_m) + np.linalg.norm(lb.extent_m)) / 2 + self.config.max_association_distance_m
-                if np.linalg.norm(la.box_centre_m - lb.box_centre_m) > reach:
-                    continue
-                small, big = (b, a) if len(b.world_points) <= len(a.world_points) else (a, b)
-                if not np.isfinite(self._match_cost(small.value.gate_centroid_m, small.value.covariance_m2, small.world_points, big.value)) \
-                        and self._shared_surface(small.world_points, big.world_points) < self.config.duplicate_surface_fraction:
+                elif not self._seen_apart_duplicates(a, b):
                     continue
                 keep, drop = sorted((a, b), key=lambda tr: (-len(tr.observations), tr.id))
-                self._merge(keep, drop, poses, positions, touched, merged)
+                keep.observations.extend(drop.observations)
+                del self._tracks[drop.id]
+                touched.discard(drop.id)
+                self._recompute(keep, poses, positions)
+                merged.append((keep.id, drop.id))
+                touched.add(keep.id)
                 break
         return merged
 
-    def _merge(self, keep: _Track, drop: _Track, poses, positions, touched: set[int], merged: list[tuple[int, int]]) -> None:
-        keep.observations.extend(drop.observations)
-        del self._tracks[drop.id]
-        touched.discard(drop.id)
-        self._recompute(keep, poses, positions)
-        merged.append((keep.id, drop.id))
-        touched.add(keep.id)
+    def _seen_apart_duplicates(self, a: _Track, b: _Track) -> bool:
+        """Two same-class landmarks no keyframe saw together are one: the smaller one (by points)
+        passes the association test against the other, or they share a surface."""
+        la, lb = a.value, b.value
+        reach = (np.linalg.norm(la.extent_m) + np.linalg.norm(lb.extent_m)) / 2 + self.config.max_association_distance_m
+        if np.linalg.norm(la.box_centre_m - lb.box_centre_m) > reach:
+            return False
+        small, big = (b, a) if len(b.world_points) <= len(a.world_points) else (a, b)
+        if np.isfinite(self._match_cost(small.value.gate_centroid_m, small.value.covariance_m2, small.world_points, big.value)):
+            return True
+        return self._shared_surface(small.world_points, big.world_points) >= self.config.duplicate_surface_fraction
 
     def _box_inside(self, a: Landmark, b: Landmark) -> float:
         """Fraction of landmark a's box volume inside b's box grown by `box_margin_m` (on a 9^3
         grid of a's box)."""
-        local = (_UNIT_GRID * a.extent_m) @ a.rotation.T + a.box_centre_m - b.box_centre_m
-        return float(np.mean(np.all(np.abs(local @ b.rotation) <= b.extent_m / 2 + self.config.box_margin_m, axis=1)))
+        return self._inside_fraction((_UNIT_GRID * a.extent_m) @ a.rotation.T + a.box_centre_m, b)

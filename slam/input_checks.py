@@ -262,8 +262,7 @@ class InputMonitor:
         self._desync = _Desync(deque(maxlen=k + 1), deque(maxlen=c.desync_window_frames), deque(maxlen=c.desync_registration_frames))
         self.last_lag_scores: dict[int, float] | None = None  # lag, frames -> edge alignment score of the newest frame
         self.last_lag_vote = 0  # the newest frame's desync vote: its best lag, 0 = in sync or no evidence
-        self.lag_doubts_depth = False  # the newest frame's own lag is not 0 while depth looks registered to colour
-        self.last_depth_lag = 0  # that lag (its vote, or its best lag where the window agrees on it), frames
+        self.last_depth_lag = 0  # the newest frame's own lag (module docstring; 0 unless depth looks registered), frames
 
     def check(self, frame: RGBDFrame) -> FrameCheck:
         """The verdict on the next frame of the stream (call once per decoded frame, in order)."""
@@ -335,8 +334,7 @@ class InputMonitor:
         # the frames around it; one frame's stray vote is not carried)
         st.since_informative += 1
         recent = st.own_lags[-1] if st.since_informative <= cfg.desync_window_frames else 0
-        self.last_depth_lag = self._lasting_lag() or (recent if st.own_lags[0] != 0 else 0)
-        self.lag_doubts_depth = self.last_depth_lag != 0
+        self.last_depth_lag = self._lasting_lag(self._registered()) or (recent if st.own_lags[0] != 0 else 0)
         k = cfg.desync_max_lag_frames
         if len(st.frames) <= k:
             return None
@@ -359,12 +357,12 @@ class InputMonitor:
         st.votes.append(vote)
         self.last_lag_vote = vote
         # depth not registered to colour (or too few sharp frames yet): no judgement, and a vote doubts nothing
-        registered, window = self._registered(), self._lasting_lag()
+        registered = self._registered()
+        window = self._lasting_lag(registered)
         # the frame's own lag: its vote, or its best lag when that is the window's or the last
         # informative frame's lag (a delay's frames often miss the vote's margin over lag 0)
         own = vote if vote != 0 else (best if best != 0 and best in (window, recent) else 0)
         self.last_depth_lag = own if registered else 0
-        self.lag_doubts_depth = self.last_depth_lag != 0
         st.own_lags.append(self.last_depth_lag)
         st.since_informative = 0
         if vote == 0 or window == 0 or abs(window - vote) > 1:
@@ -378,10 +376,15 @@ class InputMonitor:
         cfg, peaks = self.config, self._desync.peaks
         return len(peaks) >= min(cfg.desync_window_frames, peaks.maxlen) and float(np.median(peaks)) >= cfg.desync_min_peak
 
-    def _lasting_lag(self) -> int:
-        """The median vote of the recent informative frames while depth looks registered, else 0."""
+    @property
+    def lag_doubts_depth(self) -> bool:
+        """The newest frame's own lag is not 0 (judged only while depth looks registered to colour)."""
+        return self.last_depth_lag != 0
+
+    def _lasting_lag(self, registered: bool) -> int:
+        """The median vote of the recent informative frames while depth looks `registered`, else 0."""
         votes = self._desync.votes
-        if len(votes) < self.config.desync_window_frames or not self._registered():
+        if len(votes) < self.config.desync_window_frames or not registered:
             return 0
         return sorted(votes)[len(votes) // 2]
 
