@@ -67,7 +67,12 @@ looks registered: its vote; else its best lag when that is the window's median v
 informative frame's own lag (a delay's frames often miss the vote's margin over lag 0); with no
 evidence of its own (too few edges, a still camera), the window's median vote, else, for a
 window's length, the last informative frame's own lag if the one before it had one too (a delay
-that starts where the view has few depth edges; one stray vote is not carried). A frame whose lag is not 0 has its
+that starts where the view has few depth edges; one stray vote is not carried). Once a frame is
+flagged, the lag of that episode lasts, whatever the frames without evidence or short of the
+vote's margin say, until a frame's lag 0 scores `desync_lag_ratio` x the episode's lag or two
+informative frames in a row have their best at lag 0: a delay
+is corrected as a whole or not at all (a part-corrected one mixes keyframes on two depths, worse
+than none). A frame whose lag is not 0 has its
 depth doubted; one whose lag is positive is given the depth delivered that many frames earlier by
 the pipeline (slam/pipeline/resync.py).
 """
@@ -199,6 +204,8 @@ class _Desync:
     estimates: list[int] = field(default_factory=list)  # window median lag of every flagged frame
     own_lags: deque = field(default_factory=lambda: deque([0, 0], maxlen=2))  # of the last two informative frames
     since_informative: int = 0  # frames since the last one
+    episode_lag: int = 0  # the lag of the desync being flagged, kept until lag 0 beats it (0: none)
+    zero_best_run: int = 0  # informative frames in a row whose best lag is 0
 
 
 class _Ranges:
@@ -334,7 +341,8 @@ class InputMonitor:
         # the frames around it; one frame's stray vote is not carried)
         st.since_informative += 1
         recent = st.own_lags[-1] if st.since_informative <= cfg.desync_window_frames else 0
-        self.last_depth_lag = self._lasting_lag(self._registered()) or (recent if st.own_lags[0] != 0 else 0)
+        carried = self._lasting_lag(self._registered()) or (recent if st.own_lags[0] != 0 else 0)
+        self.last_depth_lag = st.episode_lag or carried
         k = cfg.desync_max_lag_frames
         if len(st.frames) <= k:
             return None
@@ -362,6 +370,10 @@ class InputMonitor:
         # the frame's own lag: its vote, or its best lag when that is the window's or the last
         # informative frame's lag (a delay's frames often miss the vote's margin over lag 0)
         own = vote if vote != 0 else (best if best != 0 and best in (window, recent) else 0)
+        st.zero_best_run = st.zero_best_run + 1 if best == 0 else 0
+        st.episode_lag = self._episode_lag(scores, vote, window) if registered else 0
+        if st.episode_lag != 0 and own in (0, st.episode_lag):
+            own = st.episode_lag
         self.last_depth_lag = own if registered else 0
         st.own_lags.append(self.last_depth_lag)
         st.since_informative = 0
@@ -369,6 +381,20 @@ class InputMonitor:
             return None
         st.estimates.append(window)
         return window
+
+    def _episode_lag(self, scores: np.ndarray, vote: int, window: int) -> int:
+        """The lag of the desync episode after an informative frame: a flagged frame (its vote
+        within 1 of the window's median vote) starts or moves it to the window's lag; it ends at a
+        frame whose lag 0 scores at least `desync_lag_ratio` x the episode's lag, or at the second
+        informative frame in a row whose best lag is 0. In between it lasts, so that the frames of one delay that miss the vote's margin, or have no evidence,
+        are judged alike and the whole delay is corrected, not a part of it."""
+        cfg, lag = self.config, self._desync.episode_lag
+        k = cfg.desync_max_lag_frames
+        if vote != 0 and window != 0 and abs(window - vote) <= 1:
+            return window
+        if lag != 0 and (self._desync.zero_best_run >= 2 or float(scores[k]) >= cfg.desync_lag_ratio * float(scores[k + lag])):
+            return 0
+        return lag
 
     def _registered(self) -> bool:
         """Depth looks registered to colour: the median sharpness of the recent informative frames'
