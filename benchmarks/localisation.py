@@ -26,6 +26,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -78,7 +80,30 @@ def part_7scenes(out: Path) -> list[dict]:
     slam("run", "--dataset", d, "--frames", "600:1000", "--detector", "none", "--out", out / "k_run_600", "--overwrite")
     refs = {"kinectfusion": None, "sfm": d / "pgt-sfm.tum"}
     return [localisation_row("7scenes 600:1000 in map 0:600", out / "k_map", out / "k_loc", refs),
+            reference_floor_row(out / "k_map", out / "k_loc", d / "pgt-sfm.tum"),
             speed_row("7scenes 600:1000 speed", out / "k_run_600", out / "k_loc")]
+
+
+def reference_floor_row(map_run: Path, loc: Path, sfm_tum: Path) -> dict:
+    """The two references scored against each other by the same rule: the SfM poses of the map
+    run's frames are the "map" (aligned once to the KinectFusion poses), those of the localised
+    frames the "localisation". An estimate that agreed with one reference exactly would score
+    this against the other: the floor of a target stated against either."""
+    from slam.evaluation.localisation import error_in_map_frame, map_alignment
+    from slam.trajectory import read_tum
+    from slam.types import Trajectory
+
+    sfm = read_tum(sfm_tum)
+
+    def like(run: Path) -> Trajectory:  # the SfM poses at the run's ground-truth stamps
+        stamps = read_tum(run / "groundtruth.tum").stamps_s
+        keep = np.isin(np.round(sfm.stamps_s, 4), np.round(stamps, 4))
+        return Trajectory(sfm.stamps_s[keep], sfm.T_world_cam[keep])
+
+    kf_map, kf_loc = read_tum(map_run / "groundtruth.tum"), read_tum(loc / "groundtruth.tum")
+    e = error_in_map_frame(like(loc), kf_loc, map_alignment(like(map_run), kf_map))
+    return {"case": "7scenes references: SfM poses scored against KinectFusion's, same rule",
+            "frames": e.frames, "rmse_cm": round(100 * e.rmse_m, 2), "max_cm": round(100 * e.max_m, 1)}
 
 
 def part_synth(out: Path) -> list[dict]:
