@@ -215,10 +215,15 @@ dense:
   enabled: true  # align each new keyframe densely with its recent predecessors
   unregistered_depth: false  # align also where depth is not registered to colour (7-Scenes: the hybrid term then follows the depth camera, 1.10 -> 3.86 cm against the colour SfM reference)
   neighbours: 2  # last keyframes kept and aligned with each new keyframe (the odometry predecessor; each older one adds an edge), count
-  refine_frames: false  # also align every tracked frame with its keyframe (costs one alignment per frame)
+  refine_frames: true  # also align every tracked frame with its keyframe (frame_method; the output trajectory's frame poses, not the tracking)
   scale: 0.5  # image scale of the alignment (0.5: 320x240 from 640x480), ratio
   iterations_per_level: [5, 3, 3]  # keyframe alignment: Gauss-Newton iterations per pyramid level, coarsest first (its length: the levels), count
-  frame_iterations_per_level: [3]  # frame alignment (refine_frames): iterations per pyramid level, coarsest first, count
+  frame_iterations_per_level: [3]  # open3d frame alignment and the convergence check: iterations per pyramid level, coarsest first, count
+  frame_method: direct  # refine_frames' alignment: direct (frontend/direct.py: the keyframe's strongest-gradient pixels, photometric + depth residuals, a few ms) or open3d (every pixel, about 100 ms), -
+  direct_iterations_per_level: [3]  # direct frame alignment: Gauss-Newton iterations per pyramid level, coarsest first (its length: the levels, each half the next), count
+  direct_points: 10000  # direct frame alignment: keyframe pixels used per level (strongest intensity gradient, with depth), count
+  direct_intensity_sigma: 0.02  # direct frame alignment: sigma of the photometric residual (grey in [0, 1]), -
+  direct_huber: 2.0  # direct frame alignment: Huber kernel width, sigmas
   max_depth_spread_m: 0.05  # a downsampled depth pixel is dropped when its source pixels' depths spread (std) more than this (a depth edge), m
   depth_diff_max_m: 0.03  # largest depth difference of a correspondence, m
   min_depth_m: 0.3  # depth below this is ignored, m

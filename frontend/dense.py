@@ -15,14 +15,15 @@ Images are kept at `scale` of the source resolution, for a window of the last
 
 from __future__ import annotations
 
-import functools
 from collections import OrderedDict
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from slam.config import DenseConfig
+from frontend.depth_images import depth_on_colour_grid, downsample_depth
+from frontend.direct import DirectAligner, DirectReference
+from slam.config import DenseConfig, DepthNoiseConfig
 from slam.se3 import invert, rotation_angle_rad
 from slam.types import CameraIntrinsics, OdometryEdge
 
@@ -42,43 +43,13 @@ class DenseResult:
     reason: str = ""
 
 
-def depth_on_colour_grid(depth_m: np.ndarray, depth_camera: CameraIntrinsics, colour: CameraIntrinsics) -> np.ndarray:
-    """Depth image (m) resampled onto the colour camera's pixel grid, nearest neighbour: each
-    colour pixel reads the depth where its ray meets the depth image (zero baseline)."""
-    if depth_camera == colour:
-        return depth_m
-    map_u, map_v = _colour_grid_in_depth(depth_camera, colour)
-    return cv2.remap(depth_m.astype(np.float32), map_u, map_v, cv2.INTER_NEAREST, borderValue=0.0)
-
-
-@functools.lru_cache(maxsize=4)
-def _colour_grid_in_depth(depth_camera: CameraIntrinsics, colour: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
-    """(map_u, map_v) px: where each colour pixel's ray meets the depth image; one per camera
-    pair (the maps are read-only)."""
-    u = (np.arange(colour.width, dtype=np.float32) - colour.cx) / colour.fx * depth_camera.fx + depth_camera.cx
-    v = (np.arange(colour.height, dtype=np.float32) - colour.cy) / colour.fy * depth_camera.fy + depth_camera.cy
-    map_u, map_v = np.meshgrid(u, v)
-    map_u.flags.writeable = map_v.flags.writeable = False
-    return map_u, map_v
-
-
-def downsample_depth(depth_m: np.ndarray, width: int, height: int, max_spread_m: float) -> np.ndarray:
-    """Depth (m, 0 = none) resized to width x height by area averaging, as the colour is (so
-    both keep the same pixel centres; nearest-neighbour depth would sit half a source pixel off):
-    a target pixel keeps the mean of its source pixels when all have depth and their standard
-    deviation is under `max_spread_m` (not across a depth edge), else 0."""
-    d = np.asarray(depth_m, np.float32)
-    area = lambda x: cv2.resize(x, (width, height), interpolation=cv2.INTER_AREA)  # noqa: E731
-    valid, mean, mean_sq = area((d > 0).astype(np.float32)), area(d), area(d * d)
-    mu = mean / np.maximum(valid, 1e-6)
-    spread = np.sqrt(np.maximum(mean_sq / np.maximum(valid, 1e-6) - mu * mu, 0.0))
-    return np.where((valid > 0.999) & (spread < max_spread_m), mu, 0.0).astype(np.float32)
-
-
 class DenseAligner:
     """Dense relative poses of keyframes and frames (see the module docstring)."""
 
-    def __init__(self, config: DenseConfig, colour: CameraIntrinsics, depth_camera: CameraIntrinsics | None = None) -> None:
+    def __init__(
+        self, config: DenseConfig, colour: CameraIntrinsics, depth_camera: CameraIntrinsics | None = None,
+        depth_noise: DepthNoiseConfig | None = None,
+    ) -> None:
         import open3d as o3d
 
         self.o3d = o3d
@@ -96,16 +67,29 @@ class DenseAligner:
         self._frame_option = options(config.frame_iterations_per_level)
         self._jacobian = o3d.pipelines.odometry.RGBDOdometryJacobianFromHybridTerm()
         self._keyframes: OrderedDict[int, object] = OrderedDict()  # kf_id -> RGBD image, the last `neighbours`
+        self._references: OrderedDict[int, DirectReference] = OrderedDict()  # kf_id -> its direct points (frame_method direct)
         self._recent: OrderedDict[int, list] = OrderedDict()  # frame index -> [rgb, depth_m, RGB-D image or None], the last two
+        direct = config.refine_frames and config.frame_method == "direct"
+        self._direct = DirectAligner(config, self.camera, depth_noise or DepthNoiseConfig()) if direct else None
         self.stats = {"keyframe_pairs": 0, "keyframe_pairs_used": 0, "frames": 0, "frames_used": 0, "refused": {}}
 
-    def image(self, rgb: np.ndarray, depth_m: np.ndarray):
-        """The Open3D RGB-D image of a frame at `scale` (grey intensity, depth in m on the colour grid)."""
+    def _scaled(self, rgb: np.ndarray, depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Colour and depth (m, on the colour grid) at `scale`."""
         c = self.camera
         depth = depth_on_colour_grid(np.asarray(depth_m, np.float32), self.depth_camera, self.colour)
         if self.config.scale != 1.0:
             rgb = cv2.resize(rgb, (c.width, c.height), interpolation=cv2.INTER_AREA)
             depth = downsample_depth(depth, c.width, c.height, self.config.max_depth_spread_m)
+        return rgb, depth
+
+    def _pyramid(self, rgb: np.ndarray, depth_m: np.ndarray):
+        """The direct aligner's pyramid of a frame (grey as Open3D's intensity)."""
+        rgb, depth = self._scaled(rgb, depth_m)
+        return self._direct.pyramid(cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY), depth)
+
+    def image(self, rgb: np.ndarray, depth_m: np.ndarray):
+        """The Open3D RGB-D image of a frame at `scale` (grey intensity, depth in m on the colour grid)."""
+        rgb, depth = self._scaled(rgb, depth_m)
         o3d = self.o3d
         return o3d.geometry.RGBDImage.create_from_color_and_depth(
             o3d.geometry.Image(np.ascontiguousarray(rgb)), o3d.geometry.Image(np.ascontiguousarray(depth, np.float32)),
@@ -206,21 +190,39 @@ class DenseAligner:
         self._keyframes[int(kf_id)] = img
         while len(self._keyframes) > max(1, self.config.neighbours):
             self._keyframes.popitem(last=False)
+        if self._direct is not None:
+            entry = self._recent[int(frame_index)]
+            self._references[int(kf_id)] = self._direct.reference(self._pyramid(entry[0], entry[1]))
+            while len(self._references) > max(1, self.config.neighbours):
+                self._references.popitem(last=False)
         return out
 
     def neighbour_ids(self) -> list[int]:
         """The keyframes kept for alignment, oldest first."""
         return list(self._keyframes)
 
-    def refine_frame(self, kf_id: int, frame_img, T_kf_cam: np.ndarray) -> DenseResult | None:
-        """A tracked frame's pose in its keyframe, refined densely (None: keyframe not kept)."""
-        target = self._keyframes.get(int(kf_id))
-        if target is None:
+    def refine_frame(self, kf_id: int, frame_index: int, T_kf_cam: np.ndarray) -> DenseResult | None:
+        """A remembered frame's pose in its keyframe, refined densely by `frame_method` (None:
+        the keyframe or the frame not kept)."""
+        entry = self._recent.get(int(frame_index))
+        if entry is None or int(kf_id) not in self._keyframes:
             return None
-        r = self.align(frame_img, target, T_kf_cam, frame=True)
+        if self._direct is not None:
+            r = self._refine_direct(self._references[int(kf_id)], entry, T_kf_cam)
+        else:
+            r = self.align(self.frame_image(frame_index), self._keyframes[int(kf_id)], T_kf_cam, frame=True)
         self.stats["frames"] += 1
         self.stats["frames_used"] += int(r.ok)
         return r
+
+
+    def _refine_direct(self, reference: DirectReference, entry: list, T_kf_cam: np.ndarray) -> DenseResult:
+        d = self._direct.align(reference, self._pyramid(entry[0], entry[1]), T_kf_cam)
+        correction = invert(np.asarray(T_kf_cam, np.float64)) @ d.T_kf_cam
+        if d.reason:
+            self.stats["refused"][d.reason] = self.stats["refused"].get(d.reason, 0) + 1
+        return DenseResult(d.ok, d.T_kf_cam, float(np.linalg.norm(correction[:3, 3])),
+                           float(np.degrees(rotation_angle_rad(correction))), d.used_fraction, np.zeros(6), d.reason)
 
 
 def dense_edge(from_kf: int, to_kf: int, result: DenseResult) -> OdometryEdge:

@@ -39,10 +39,11 @@ def _error_cm(T_est, T_gt):
     return 100 * float(np.linalg.norm(E[:3, 3])), float(np.degrees(rotation_angle_rad(E)))
 
 
-def test_dense_frames_closer_to_ground_truth_than_sparse(walk):
+@pytest.mark.parametrize("method", ["open3d", "direct"])
+def test_dense_frames_closer_to_ground_truth_than_sparse(walk, method):
     """The real ORB + PnP odometry tracks frames 1-11 against keyframe 0 (or later keyframes);
-    every dense refinement of a frame's pose in its keyframe beats the sparse pose, and on
-    average by more than 3x."""
+    every dense refinement of a frame's pose in its keyframe (Open3D's, or the direct one of
+    frontend/direct.py) beats the sparse pose, and on average by more than 3x."""
     from frontend.features import FeatureExtractor
     from frontend.odometry import VisualOdometry
     from slam.config import load_config
@@ -52,7 +53,7 @@ def test_dense_frames_closer_to_ground_truth_than_sparse(walk):
     cam = frames[0].camera
     extractor = FeatureExtractor(cfg.features, cam)
     odometry = VisualOdometry(cfg.odometry, cfg.keyframes, cam, depth_camera=cam, depth_noise=cfg.depth_noise)
-    dense = _aligner(frames, scale=1.0)
+    dense = _aligner(frames, scale=1.0, refine_frames=True, frame_method=method)
     kf_frame, sparse_cm, dense_cm = {}, [], []
     for f in frames:
         dense.remember_frame(f.index, f.rgb, f.depth_m)
@@ -63,7 +64,7 @@ def test_dense_frames_closer_to_ground_truth_than_sparse(walk):
         if track.T_kf_cam is None or kf_frame.get(track.kf_id) == f.index:
             continue
         T_gt = invert(gt[kf_frame[track.kf_id]]) @ gt[f.index]
-        r = dense.refine_frame(track.kf_id, dense.frame_image(f.index), track.T_kf_cam)
+        r = dense.refine_frame(track.kf_id, f.index, track.T_kf_cam)
         assert r is not None and r.ok, r
         sparse_cm.append(_error_cm(track.T_kf_cam, T_gt)[0])
         dense_cm.append(_error_cm(r.T_target_source, T_gt)[0])
@@ -71,7 +72,8 @@ def test_dense_frames_closer_to_ground_truth_than_sparse(walk):
     sparse_cm, dense_cm = np.array(sparse_cm), np.array(dense_cm)
     assert np.all(dense_cm <= sparse_cm + 0.02), (sparse_cm, dense_cm)
     assert dense_cm.mean() * 3 < sparse_cm.mean(), (sparse_cm, dense_cm)
-    assert dense_cm.max() < 0.2  # cm
+    # cm; the direct alignment reads 10000 of the keyframe's 76800 pixels (measured: 0.22 cm at most)
+    assert dense_cm.max() < {"open3d": 0.2, "direct": 0.3}[method]
 
 
 def test_dense_keyframe_pair_recovers_perturbed_guess_and_refuses_a_far_one(walk):
@@ -98,7 +100,7 @@ def test_dense_keyframe_pair_recovers_perturbed_guess_and_refuses_a_far_one(walk
 def test_downsampled_depth_keeps_pixel_centres():
     """A depth ramp downsampled by 2 equals the ramp at the 2x2 blocks' centres (area mean, not
     the top-left pixel), and a block across a depth edge is dropped."""
-    from frontend.dense import downsample_depth
+    from frontend.depth_images import downsample_depth
 
     u = np.arange(64, dtype=np.float32)
     ramp = np.tile(1.0 + 0.01 * u, (48, 1))
@@ -176,7 +178,7 @@ def test_depth_resampled_onto_the_colour_grid_along_the_rays():
     """A colour pixel reads the depth where its ray meets the depth image (zero baseline): with the
     depth camera's focal length 1.1x the colour camera's, colour pixel u reads depth pixel
     cx + 1.1 (u - cx); the same cameras give the same (cached) grid."""
-    from frontend.dense import depth_on_colour_grid
+    from frontend.depth_images import depth_on_colour_grid
     from slam.types import CameraIntrinsics
 
     depth_cam = CameraIntrinsics(110.0, 110.0, 40.0, 30.0, 80, 60)

@@ -112,7 +112,7 @@ class Stages:
         if config.dense.enabled and (source.depth_registered or config.dense.unregistered_depth):
             from frontend.dense import DenseAligner
 
-            dense = DenseAligner(config.dense, colour, camera)
+            dense = DenseAligner(config.dense, colour, camera, config.depth_noise)
         return cls(
             config, source, colour, FeatureExtractor(config.features, camera), odometry, detector,
             CovisibilityEdges(config.covisibility, colour), live_map, reuse, InputMonitor(config.input_checks),
@@ -210,8 +210,7 @@ def dense_frame(st: Stages, frame, track) -> None:
     if any(kf.frame_index == frame.index for kf in track.new_keyframes):
         return
     with st.clock("dense"):
-        img = st.dense.frame_image(frame.index)
-        r = st.dense.refine_frame(rec.kf_id, img, rec.T_kf_cam) if img is not None else None
+        r = st.dense.refine_frame(rec.kf_id, frame.index, rec.T_kf_cam)
     if r is not None and r.ok:
         st.records.frames[-1] = replace(rec, T_kf_cam=r.T_target_source.copy())
 
