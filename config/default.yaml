@@ -151,6 +151,9 @@ relocalisation:
   max_speed_m_s: 1.0  # a relocalised pose, or a merged segment's start, lies at most max_speed x time lost + prior_margin_m from the last pose before the loss (a look-alike room elsewhere fails this; 0 = no bound, for real kidnaps), m/s
   prior_margin_m: 0.5  # the distance added to that bound, m
   merge_neighbours: 2  # a loop between two map segments is confirmed by verifying its keyframes' neighbours (this many on each side) against each other, count
+  confirm_neighbours: 2  # a relocalisation counts only when the lost frame also verifies, matched by projection from the pose it implies, against one of the matched keyframe's neighbours (this many on each side; 0 = off): a look-alike patch verifies against one keyframe, seldom against the views beside it, count
+  confirm_max_m: 0.25  # that neighbour's verified pose of the frame agrees with the implied one within this (a right relocalisation from one keyframe can be 12 cm off where its neighbours' 80-215 inliers agree; a look-alike's neighbours fail their depth check), m
+  confirm_max_deg: 10.0  # ... and within this, deg
 
 # `slam localize --map` (slam/localize/): tracking a sequence against a saved map without
 # changing it. Global relocalisation is the loop detector's (bag-of-words + PnP +

@@ -319,6 +319,13 @@ class LoopDetector:
                 self.relocalisation_implausible += 1
         return None
 
+    def verify_frame(self, frame_index: int, stamp_s: float, features: FrameFeatures, match_kf: int, T_match_query_pred: np.ndarray) -> Verification:
+        """Geometric verification of a frame that is not a keyframe (a lost one) against keyframe
+        `match_kf`, matched by projection from its predicted pose there (`verify_loop`'s `guided`)."""
+        cand = Candidate(-1, match_kf, 0.0, 0.0, (match_kf, match_kf))
+        query = Keyframe(-1, frame_index, stamp_s, features)
+        return verify_loop(query, self._keyframes[match_kf], cand, self.config, self.K, self.depth_registered, (T_match_query_pred, self.image_size))
+
     def verify_pair(self, query_kf: int, match_kf: int, T_match_query_pred: np.ndarray | None = None) -> Verification:
         """Geometric verification of two keyframes in the database, with no bag-of-words
         candidate behind it (score 0): the neighbours of a loop between two map segments are

@@ -511,6 +511,9 @@ class RelocalisationConfig(_Section):
     max_speed_m_s: float = Field(1.0, ge=0.0, description="a relocalised pose, or a merged segment's start, lies at most max_speed x time lost + prior_margin_m from the last pose before the loss (a look-alike room elsewhere fails this; 0 = no bound, for real kidnaps), m/s")
     prior_margin_m: float = Field(0.5, ge=0.0, description="the distance added to that bound, m")
     merge_neighbours: int = Field(2, ge=0, description="a loop between two map segments is confirmed by verifying its keyframes' neighbours (this many on each side) against each other, count")
+    confirm_neighbours: int = Field(2, ge=0, description="a relocalisation counts only when the lost frame also verifies, matched by projection from the pose it implies, against one of the matched keyframe's neighbours (this many on each side; 0 = off): a look-alike patch verifies against one keyframe, seldom against the views beside it, count")
+    confirm_max_m: float = Field(0.25, gt=0.0, description="that neighbour's verified pose of the frame agrees with the implied one within this (a right relocalisation from one keyframe can be 12 cm off where its neighbours' 80-215 inliers agree; a look-alike's neighbours fail their depth check), m")
+    confirm_max_deg: float = Field(10.0, gt=0.0, description="... and within this, deg")
 
 
 class LocalizeConfig(_Section):

@@ -5,7 +5,12 @@ While the odometry is lost (it gives no pose) every frame with at least
 (`LoopDetector.relocalise`: bag of words + the loop verification). A match is accepted only
 when the pose it implies lies within `max_speed_m_s` x (time since the last pose) +
 `prior_margin_m` of the last pose — a look-alike room elsewhere in the house fails this — and
-restarts the odometry at that frame, tied to the matched keyframe by the verified pose. When
+when a neighbour of the matched keyframe (`confirm_neighbours` on each side) verifies the frame
+too, matched by projection from the pose the match implies, within `confirm_max_m` /
+`confirm_max_deg` of it: a look-alike patch (the default walk's frame 165 after a 3 s blackout
+fitted 42 inliers of keyframe 3 at a pose 53 cm and 72 deg off) verifies against one keyframe,
+seldom against the views beside it. It then restarts the odometry at that frame, tied to the
+matched keyframe by the verified pose. When
 `timeout_s` has passed since the loss began without one, the frame starts a new map segment
 instead; the graph is told where tracking was lost and how far the camera can have gone, which
 bounds the merge that may later join the segments (backend/graph.py).
@@ -34,6 +39,7 @@ class TrackingLoss:
         self._episode: dict | None = None  # the loss under way
         self._last_posed: tuple[int, np.ndarray, float] | None = None  # kf_id, T_kf_cam, stamp_s
         self.segment_start: dict | None = None  # of the last "segment" restart (`_segment_start`)
+        self.unconfirmed = 0  # relocalisations no neighbour of their keyframe confirmed
 
     def on_frame(self, frame, feats, track, kf_frames: dict[int, int]):
         """The frame's track result, replaced by a restart ("reloc" or "segment") when the
@@ -65,10 +71,11 @@ class TrackingLoss:
         reach = self._reach(frame.stamp_s)
 
         def plausible(v) -> bool:
-            if reach is None:
-                return True
-            p = (self._graph.pose(v.constraint.match_kf) @ v.constraint.T_match_query)[:3, 3]
-            return float(np.linalg.norm(p - reach[0])) <= reach[1]
+            if reach is not None:
+                p = (self._graph.pose(v.constraint.match_kf) @ v.constraint.T_match_query)[:3, 3]
+                if float(np.linalg.norm(p - reach[0])) > reach[1]:
+                    return False
+            return self._confirmed(v, frame, feats)
 
         restart = None
         if c.enabled and enough:
@@ -95,6 +102,31 @@ class TrackingLoss:
             track.new_keyframes + restart.new_keyframes, track.edges + restart.edges, restart.keyframe_reason,
         )
 
+    def _confirmed(self, v, frame, feats) -> bool:
+        """A relocalisation `v` of `frame` is confirmed by a neighbour of its matched keyframe
+        (`confirm_neighbours` on each side, nearest first): the frame verifies against that
+        keyframe too, matched by projection from the pose `v` implies, and that verified pose
+        agrees with it. True when confirmation is off or the match has no neighbour."""
+        from slam.se3 import invert, rotation_angle_rad
+
+        c, lc = self.config, v.constraint
+        if c.confirm_neighbours <= 0:
+            return True
+        T_world_frame = self._graph.pose(lc.match_kf) @ lc.T_match_query
+        kf_ids = set(self._graph.keyframe_ids)
+        near = [lc.match_kf + s * d for d in range(1, c.confirm_neighbours + 1) for s in (-1, 1)]
+        near = [k for k in near if k in kf_ids and k in self._detector.keyframes]
+        for k in near:
+            T_pred = invert(self._graph.pose(k)) @ T_world_frame
+            w = self._detector.verify_frame(frame.index, frame.stamp_s, feats, k, T_pred)
+            if w.constraint is None:
+                continue
+            d = invert(T_pred) @ w.constraint.T_match_query
+            if np.linalg.norm(d[:3, 3]) <= c.confirm_max_m and np.degrees(rotation_angle_rad(d)) <= c.confirm_max_deg:
+                return True
+        self.unconfirmed += 1
+        return not near
+
     def _segment_start(self, stamp_s: float) -> dict:
         """Where a new segment starting at `stamp_s` begins: the guess for its first keyframe
         (the last pose before the loss, T_world_cam), that pose as (keyframe id, T_kf_cam), and
@@ -116,6 +148,7 @@ class TrackingLoss:
                 "queries": detector.relocalisation_queries,
                 "candidates_verified": detector.relocalisation_candidates,
                 "implausible": detector.relocalisation_implausible,
+                "unconfirmed": self.unconfirmed,
                 "relocalised": sum(e.get("outcome") == "relocalised" for e in self.episodes),
             },
             "segments": [

@@ -123,3 +123,20 @@ def test_kidnap_where_the_fallbacks_would_settle_on_a_wrong_pose(seq, clean, tmp
         part = Trajectory(est.stamps_s[keep], est.T_world_cam[keep])
         seg_ate = evaluate_trajectory(part, gt).ate_rmse_m
         assert seg_ate < max(3 * clean[2], clean[2] + 0.01) and seg_ate < 0.05, (segment, seg_ate, clean[2])
+
+
+def test_blackout_where_a_look_alike_would_relocalise_the_frame(seq, clean, tmp_path):
+    """After a 3 s blackout (frames 120-164) the first frame back verifies against keyframe 3
+    (frame 23) with 42 inliers at a pose 53 cm and 72 deg from the truth: a look-alike patch. It
+    passes the loop verification and the reach bound, and believed it had bent the whole walk
+    (43 cm ATE on the 360-frame walk). A relocalisation now also needs a neighbour of its
+    keyframe to verify the frame, matched by projection from the implied pose
+    (`relocalisation.confirm_neighbours`); the look-alike's neighbours fail their depth check.
+    Bound: whatever relocalises is right, and the walk keeps the clean run's accuracy."""
+    report, est, ate, loops = _damaged(seq, tmp_path, "black@120-165", "zero_depth@120-165")
+    tracking = report["tracking"]
+    assert tracking["lost_frames"] == [[120, 164]]
+    (episode,) = tracking["lost_episodes"]
+    assert episode["outcome"] in ("relocalised", "new segment"), episode
+    assert loops.false_positives == 0
+    assert ate < clean[2] + 0.01, (ate, clean[2])
