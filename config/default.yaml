@@ -223,7 +223,7 @@ dense:
   iterations_per_level: [5, 3, 3]  # keyframe alignment: Gauss-Newton iterations per pyramid level, coarsest first (its length: the levels), count
   frame_iterations_per_level: [3]  # open3d frame alignment and the convergence check: iterations per pyramid level, coarsest first, count
   frame_method: direct  # refine_frames' alignment: direct (frontend/direct.py: the keyframe's strongest-gradient pixels, photometric + depth residuals, a few ms) or open3d (every pixel, about 100 ms), -
-  direct_iterations_per_level: [3]  # direct frame alignment: Gauss-Newton iterations per pyramid level, coarsest first (its length: the levels, each half the next), count
+  direct_iterations_per_level: [3, 3]  # direct frame alignment: Gauss-Newton iterations per pyramid level, coarsest first (its length: the levels, each half the next), count
   direct_points: 10000  # direct frame alignment: keyframe pixels used per level (strongest intensity gradient, with depth), count
   direct_intensity_sigma: 0.02  # direct frame alignment: sigma of the photometric residual (grey in [0, 1]), -
   direct_huber: 2.0  # direct frame alignment: Huber kernel width, sigmas
@@ -235,8 +235,8 @@ dense:
   max_correction_m: 0.08  # refuse an alignment moving the sparse estimate farther than this, m
   max_correction_deg: 3.0  # refuse an alignment turning the sparse estimate more than this, deg
   convergence_check: false  # run one more pass after each keyframe alignment and refuse it when that still moves it (max_final_step_m/deg); about 130 ms of CPU more per keyframe
-  max_final_step_m: 0.002  # refuse a keyframe alignment that one more pass moves farther than this (not converged), m
-  max_final_step_deg: 0.05  # refuse a keyframe alignment that one more pass turns more than this (not converged), deg
+  max_final_step_m: 0.002  # refuse a keyframe alignment that one more pass moves farther than this (not converged), and a direct frame alignment whose last step does, m
+  max_final_step_deg: 0.05  # refuse a keyframe alignment that one more pass turns more than this (not converged), and a direct frame alignment whose last step does, deg
   point_sigma_m: 0.01  # per-pixel sigma scaling Open3D's information matrix into edge sigmas, m
   min_sigma_rot_rad: 0.0005  # floor of a dense edge's rotation sigma, rad
   min_sigma_trans_m: 0.001  # floor of a dense edge's translation sigma, m

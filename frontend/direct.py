@@ -114,7 +114,7 @@ class DirectAligner:
         read, or the correction exceeds `max_correction_m` / `max_correction_deg`."""
         c = self.config
         T_cam_kf = invert(np.asarray(T_kf_cam_guess, np.float64))
-        used, costs = 0.0, []  # the finest level's robust cost before each of its steps
+        used, costs, step = 0.0, [], None  # costs: the finest level's robust cost before each of its steps
         for level, iterations in enumerate(c.direct_iterations_per_level):
             for _ in range(iterations):
                 step, used, cost = self._step(ref.points_m[level], ref.intensity[level], frame[level], T_cam_kf)
@@ -132,6 +132,8 @@ class DirectAligner:
             reason = "correspondences"
         elif len(costs) > 1 and costs[-1] > 1.01 * costs[0]:
             reason = "residual"  # the steps made the fit worse: not a minimum near the guess
+        elif step is None or np.linalg.norm(step[3:]) > c.max_final_step_m or np.degrees(np.linalg.norm(step[:3])) > c.max_final_step_deg:
+            reason = "not converged"  # still moving at the last step
         elif np.linalg.norm(correction[:3, 3]) > c.max_correction_m or np.degrees(rotation_angle_rad(correction)) > c.max_correction_deg:
             reason = "correction"
         return DirectResult(not reason, T if not reason else np.asarray(T_kf_cam_guess, np.float64).copy(), used, reason)
