@@ -62,6 +62,18 @@ def _gradients(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return dx, dy
 
 
+def _normal_equations(A: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(A^T A, A^T e) by numpy's own sums, not BLAS: a threaded BLAS sums in another order on
+    another thread count (a 1-CPU `slam batch` task and `slam run` on 2 cores gave other
+    trajectories)."""
+    cols = np.ascontiguousarray(A.T)
+    H = np.empty((cols.shape[0], cols.shape[0]))
+    for i in range(len(cols)):
+        for j in range(i, len(cols)):
+            H[i, j] = H[j, i] = np.sum(cols[i] * cols[j])
+    return H, np.array([np.sum(c * e) for c in cols])
+
+
 class DirectAligner:
     """Frame-to-keyframe direct alignment on images at `dense.scale` (module docstring)."""
 
@@ -142,7 +154,8 @@ class DirectAligner:
         """One Gauss-Newton step (twist, rotation first; None when too few points are read),
         the fraction of points with both residuals read, and the mean robust cost there."""
         c, cam = self.config, lv.camera
-        P = pts_kf @ T_cam_kf[:3, :3].T + T_cam_kf[:3, 3]
+        R, t = T_cam_kf[:3, :3], T_cam_kf[:3, 3]  # P = R pts + t by columns: no BLAS (`_normal_equations`)
+        P = np.stack([pts_kf[:, 0] * R[i, 0] + pts_kf[:, 1] * R[i, 1] + pts_kf[:, 2] * R[i, 2] + t[i] for i in range(3)], 1)
         X, Y, Z = P[:, 0], P[:, 1], np.maximum(P[:, 2], 1e-6)
         u, v = cam.fx * X / Z + cam.cx, cam.fy * Y / Z + cam.cy
         inside = (P[:, 2] > c.min_depth_m) & (u >= 0) & (v >= 0) & (u <= cam.width - 1) & (v <= cam.height - 1)
@@ -176,7 +189,7 @@ class DirectAligner:
         w_d = np.where(use_d, np.minimum(1.0, k / np.maximum(np.abs(e_d), 1e-12)), 0.0)
         A = np.concatenate([J_i * np.sqrt(w_i)[:, None], J_d * np.sqrt(w_d)[:, None]])
         e = np.concatenate([e_i * np.sqrt(w_i), e_d * np.sqrt(w_d)])
-        H, b = A.T @ A, A.T @ e
+        H, b = _normal_equations(A, e)
         huber = lambda x, use: np.where(use, np.where(np.abs(x) <= k, 0.5 * x * x, k * np.abs(x) - 0.5 * k * k), 0.0)  # noqa: E731
         cost = float(np.sum(huber(e_i, use_i)) + np.sum(huber(e_d, use_d))) / max(len(P), 1)
         try:
