@@ -60,7 +60,9 @@ the same way, 6 only in part, as 4). 7-Scenes depth is not registered to colour:
 7-Scenes is not reported (a known gap). The sharp peak does not depend on the lag, so a desync
 present from the first frame is found too (`desync:3` on the whole walk: from frame 19, 305 of
 360 frames). A delay longer than K frames, or one while the camera barely moves, is not seen;
-its effect shows in the odometry instead.
+its effect shows in the odometry instead. Nor are the frames of a delay before the view shows
+depth edges: on the seed-1 house `desync:2@180-240` faces a wall for its first 20 frames, whose
+late depth then bends the walk (5.9 cm ATE).
 
 Each frame's own lag (`FrameCheck.depth_lag_frames`, `depth_trusted`), judged only while depth
 looks registered: its vote; else its best lag when that is the window's median vote or the last
@@ -70,10 +72,9 @@ window's length, the last informative frame's own lag if the one before it had o
 that starts where the view has few depth edges; one stray vote is not carried). Once a frame is
 flagged, the lag of that episode lasts, whatever the frames without evidence or short of the
 vote's margin say, until a frame's lag 0 scores `desync_lag_ratio` x the episode's lag or two
-informative frames in a row have their best at lag 0: a delay
-is corrected as a whole or not at all (a part-corrected one mixes keyframes on two depths, worse
-than none). A frame whose lag is not 0 has its
-depth doubted; one whose lag is positive is given the depth delivered that many frames earlier by
+informative frames in a row have their best at lag 0: a delay is corrected as a whole or not at
+all (a part-corrected one mixes keyframes on two depths, worse than none). A frame whose lag is
+not 0 has its depth doubted; one whose lag is positive is given the depth delivered that many frames earlier by
 the pipeline (slam/pipeline/resync.py).
 """
 
@@ -386,8 +387,9 @@ class InputMonitor:
         """The lag of the desync episode after an informative frame: a flagged frame (its vote
         within 1 of the window's median vote) starts or moves it to the window's lag; it ends at a
         frame whose lag 0 scores at least `desync_lag_ratio` x the episode's lag, or at the second
-        informative frame in a row whose best lag is 0. In between it lasts, so that the frames of one delay that miss the vote's margin, or have no evidence,
-        are judged alike and the whole delay is corrected, not a part of it."""
+        informative frame in a row whose best lag is 0. In between it lasts, so that the frames of
+        one delay that miss the vote's margin, or have no evidence, are judged alike and the whole
+        delay is corrected, not a part of it."""
         cfg, lag = self.config, self._desync.episode_lag
         k = cfg.desync_max_lag_frames
         if vote != 0 and window != 0 and abs(window - vote) <= 1:

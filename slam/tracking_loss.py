@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from slam.config import RelocalisationConfig
+from slam.se3 import invert, rotation_angle_rad
 from slam.types import OdometryEdge, TrackMethod
 
 
@@ -107,8 +108,6 @@ class TrackingLoss:
         (`confirm_neighbours` on each side, nearest first): the frame verifies against that
         keyframe too, matched by projection from the pose `v` implies, and that verified pose
         agrees with it. True when confirmation is off or the match has no neighbour."""
-        from slam.se3 import invert, rotation_angle_rad
-
         c, lc = self.config, v.constraint
         if c.confirm_neighbours <= 0:
             return True
@@ -116,6 +115,8 @@ class TrackingLoss:
         kf_ids = set(self._graph.keyframe_ids)
         near = [lc.match_kf + s * d for d in range(1, c.confirm_neighbours + 1) for s in (-1, 1)]
         near = [k for k in near if k in kf_ids and k in self._detector.keyframes]
+        if not near:
+            return True
         for k in near:
             T_pred = invert(self._graph.pose(k)) @ T_world_frame
             w = self._detector.verify_frame(frame.index, frame.stamp_s, feats, k, T_pred)
@@ -125,7 +126,7 @@ class TrackingLoss:
             if np.linalg.norm(d[:3, 3]) <= c.confirm_max_m and np.degrees(rotation_angle_rad(d)) <= c.confirm_max_deg:
                 return True
         self.unconfirmed += 1
-        return not near
+        return False
 
     def _segment_start(self, stamp_s: float) -> dict:
         """Where a new segment starting at `stamp_s` begins: the guess for its first keyframe
