@@ -123,7 +123,9 @@ class DirectAligner:
 
     def align(self, ref: DirectReference, frame: list[_Level], T_kf_cam_guess: np.ndarray) -> DirectResult:
         """The frame's pose in the keyframe, from the guess; refused when too few points are
-        read, or the correction exceeds `max_correction_m` / `max_correction_deg`."""
+        read, the correction exceeds `max_correction_m` / `max_correction_deg`, the steps made
+        the robust cost worse, or the last step still moves more than `max_final_step_m` /
+        `max_final_step_deg`."""
         c = self.config
         T_cam_kf = invert(np.asarray(T_kf_cam_guess, np.float64))
         used, costs, step = 0.0, [], None  # costs: the finest level's robust cost before each of its steps
