@@ -2,8 +2,9 @@
 
 Open3D's RGB-D odometry (`open3d.pipelines.odometry.compute_rgbd_odometry`, the hybrid
 photometric + depth term, coarse-to-fine on an image pyramid) aligns a new keyframe with each of
-its recent predecessors, started from the sparse (PnP) estimate, and optionally every tracked
-frame with its keyframe. A result is believed only when it agrees with the sparse estimate (its
+its recent predecessors, started from the sparse (PnP) estimate; with `refine_frames` every
+tracked frame is aligned with its keyframe too, by the direct alignment of frontend/direct.py
+(`frame_method: direct`, the default) or by Open3D's (`open3d`). A result is believed only when it agrees with the sparse estimate (its
 correction stays under `max_correction_m` / `max_correction_deg`) and enough pixels found a
 correspondence (`min_correspondence_fraction`); the pipeline then uses it instead of the sparse
 relative pose (slam/pipeline/steps.py). Depth not registered to the colour camera (7-Scenes) is
