@@ -29,6 +29,17 @@ from slam.se3 import invert, rotation_angle_rad
 from slam.types import CameraIntrinsics, OdometryEdge
 
 
+@dataclass
+class _Remembered:
+    """A frame kept for alignment, and what the alignments made of it (each once, when needed)."""
+
+    rgb: np.ndarray
+    depth_m: np.ndarray
+    scaled: tuple[np.ndarray, np.ndarray] | None = None  # colour and depth at `scale`
+    image: object = None  # Open3D RGB-D image
+    pyramid: list | None = None  # the direct aligner's levels
+
+
 @dataclass(frozen=True)
 class DenseResult:
     """One dense alignment: `T_target_source` (4x4, m) when `ok`, the correction it makes to the
@@ -69,7 +80,7 @@ class DenseAligner:
         self._jacobian = o3d.pipelines.odometry.RGBDOdometryJacobianFromHybridTerm()
         self._keyframes: OrderedDict[int, object] = OrderedDict()  # kf_id -> RGBD image, the last `neighbours`
         self._references: OrderedDict[int, DirectReference] = OrderedDict()  # kf_id -> its direct points (frame_method direct)
-        self._recent: OrderedDict[int, list] = OrderedDict()  # frame index -> [rgb, depth_m, RGB-D image or None], the last two
+        self._recent: OrderedDict[int, _Remembered] = OrderedDict()  # frame index -> the frame, the last two
         direct = config.refine_frames and config.frame_method == "direct"
         self._direct = DirectAligner(config, self.camera, depth_noise or DepthNoiseConfig()) if direct else None
         self.stats = {"keyframe_pairs": 0, "keyframe_pairs_used": 0, "frames": 0, "frames_used": 0, "refused": {}}
@@ -83,14 +94,12 @@ class DenseAligner:
             depth = downsample_depth(depth, c.width, c.height, self.config.max_depth_spread_m)
         return rgb, depth
 
-    def _pyramid(self, rgb: np.ndarray, depth_m: np.ndarray):
-        """The direct aligner's pyramid of a frame (grey as Open3D's intensity)."""
-        rgb, depth = self._scaled(rgb, depth_m)
-        return self._direct.pyramid(cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY), depth)
-
     def image(self, rgb: np.ndarray, depth_m: np.ndarray):
         """The Open3D RGB-D image of a frame at `scale` (grey intensity, depth in m on the colour grid)."""
-        rgb, depth = self._scaled(rgb, depth_m)
+        return self._image(*self._scaled(rgb, depth_m))
+
+    def _image(self, rgb: np.ndarray, depth: np.ndarray):
+        """The Open3D RGB-D image of colour and depth already at `scale`."""
         o3d = self.o3d
         return o3d.geometry.RGBDImage.create_from_color_and_depth(
             o3d.geometry.Image(np.ascontiguousarray(rgb)), o3d.geometry.Image(np.ascontiguousarray(depth, np.float32)),
@@ -157,20 +166,33 @@ class DenseAligner:
     # --- the pipeline's use --------------------------------------------------------------------
 
     def remember_frame(self, frame_index: int, rgb: np.ndarray, depth_m: np.ndarray) -> None:
-        """Keep the frame just tracked (a keyframe is this frame or the one before); its RGB-D
-        image is made only when an alignment needs it (`frame_image`)."""
-        self._recent[int(frame_index)] = [rgb, depth_m, None]
+        """Keep the frame just tracked (a keyframe is this frame or the one before); its scaled
+        images, RGB-D image and pyramid are made only when an alignment needs them, once
+        (`frame_image`, `_frame_pyramid`)."""
+        self._recent[int(frame_index)] = _Remembered(rgb, depth_m)
         while len(self._recent) > 2:
             self._recent.popitem(last=False)
+
+    def _frame_scaled(self, entry: _Remembered) -> tuple[np.ndarray, np.ndarray]:
+        if entry.scaled is None:
+            entry.scaled = self._scaled(entry.rgb, entry.depth_m)
+        return entry.scaled
 
     def frame_image(self, frame_index: int):
         """The RGB-D image of a remembered frame (None: not among the last two)."""
         entry = self._recent.get(int(frame_index))
         if entry is None:
             return None
-        if entry[2] is None:
-            entry[2] = self.image(entry[0], entry[1])
-        return entry[2]
+        if entry.image is None:
+            entry.image = self._image(*self._frame_scaled(entry))
+        return entry.image
+
+    def _frame_pyramid(self, entry: _Remembered) -> list:
+        """The direct aligner's pyramid of a remembered frame (grey as Open3D's intensity)."""
+        if entry.pyramid is None:
+            rgb, depth = self._frame_scaled(entry)
+            entry.pyramid = self._direct.pyramid(cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY), depth)
+        return entry.pyramid
 
     def keyframe_edges(self, kf_id: int, frame_index: int, guesses: dict[int, np.ndarray]) -> dict[int, DenseResult]:
         """Align keyframe `kf_id` (made from frame `frame_index`, remembered) with every kept
@@ -192,8 +214,7 @@ class DenseAligner:
         while len(self._keyframes) > max(1, self.config.neighbours):
             self._keyframes.popitem(last=False)
         if self._direct is not None:
-            entry = self._recent[int(frame_index)]
-            self._references[int(kf_id)] = self._direct.reference(self._pyramid(entry[0], entry[1]))
+            self._references[int(kf_id)] = self._direct.reference(self._frame_pyramid(self._recent[int(frame_index)]))
             while len(self._references) > max(1, self.config.neighbours):
                 self._references.popitem(last=False)
         return out
@@ -216,14 +237,11 @@ class DenseAligner:
         self.stats["frames_used"] += int(r.ok)
         return r
 
-
-    def _refine_direct(self, reference: DirectReference, entry: list, T_kf_cam: np.ndarray) -> DenseResult:
-        d = self._direct.align(reference, self._pyramid(entry[0], entry[1]), T_kf_cam)
-        correction = invert(np.asarray(T_kf_cam, np.float64)) @ d.T_kf_cam
+    def _refine_direct(self, reference: DirectReference, entry: _Remembered, T_kf_cam: np.ndarray) -> DenseResult:
+        d = self._direct.align(reference, self._frame_pyramid(entry), T_kf_cam)
         if d.reason:
             self.stats["refused"][d.reason] = self.stats["refused"].get(d.reason, 0) + 1
-        return DenseResult(d.ok, d.T_kf_cam, float(np.linalg.norm(correction[:3, 3])),
-                           float(np.degrees(rotation_angle_rad(correction))), d.used_fraction, np.zeros(6), d.reason)
+        return DenseResult(d.ok, d.T_kf_cam, d.correction_m, d.correction_deg, d.used_fraction, np.zeros(6), d.reason)
 
 
 def dense_edge(from_kf: int, to_kf: int, result: DenseResult) -> OdometryEdge:

@@ -50,6 +50,8 @@ class DirectReference:
 class DirectResult:
     ok: bool
     T_kf_cam: np.ndarray  # the refined pose (the guess when not ok)
+    correction_m: float  # how far the alignment moved the guess (refused ones too), m
+    correction_deg: float  # ... and turned it, deg
     used_fraction: float  # of the finest level's points, with both residuals read
     reason: str = ""
 
@@ -141,6 +143,7 @@ class DirectAligner:
                     break
         T = invert(T_cam_kf)
         correction = invert(np.asarray(T_kf_cam_guess, np.float64)) @ T
+        corr_m, corr_deg = float(np.linalg.norm(correction[:3, 3])), float(np.degrees(rotation_angle_rad(correction)))
         reason = ""
         if used < c.min_correspondence_fraction:
             reason = "correspondences"
@@ -148,9 +151,9 @@ class DirectAligner:
             reason = "residual"  # the steps made the fit worse: not a minimum near the guess
         elif step is None or np.linalg.norm(step[3:]) > c.max_final_step_m or np.degrees(np.linalg.norm(step[:3])) > c.max_final_step_deg:
             reason = "not converged"  # still moving at the last step
-        elif np.linalg.norm(correction[:3, 3]) > c.max_correction_m or np.degrees(rotation_angle_rad(correction)) > c.max_correction_deg:
+        elif corr_m > c.max_correction_m or corr_deg > c.max_correction_deg:
             reason = "correction"
-        return DirectResult(not reason, T if not reason else np.asarray(T_kf_cam_guess, np.float64).copy(), used, reason)
+        return DirectResult(not reason, T if not reason else np.asarray(T_kf_cam_guess, np.float64).copy(), corr_m, corr_deg, used, reason)
 
     def _step(self, pts_kf: np.ndarray, intensity: np.ndarray, lv: _Level, T_cam_kf: np.ndarray):
         """One Gauss-Newton step (twist, rotation first; None when too few points are read),

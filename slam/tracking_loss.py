@@ -112,9 +112,8 @@ class TrackingLoss:
         if c.confirm_neighbours <= 0:
             return True
         T_world_frame = self._graph.pose(lc.match_kf) @ lc.T_match_query
-        kf_ids = set(self._graph.keyframe_ids)
         near = [lc.match_kf + s * d for d in range(1, c.confirm_neighbours + 1) for s in (-1, 1)]
-        near = [k for k in near if k in kf_ids and k in self._detector.keyframes]
+        near = [k for k in near if self._graph.has_keyframe(k) and k in self._detector.keyframes]
         if not near:
             return True
         for k in near:
