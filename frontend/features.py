@@ -16,6 +16,7 @@ import numpy as np
 from slam.config import FeaturesConfig
 from slam.types import CameraIntrinsics
 
+from frontend.hamming import nearest
 from frontend.pnp import project
 
 
@@ -137,9 +138,6 @@ class FeatureExtractor:
         return FrameFeatures(uv, des, pts, ok, scale, response)
 
 
-_MATCHER = cv2.BFMatcher(cv2.NORM_HAMMING)
-
-
 def match_descriptors(
     query: np.ndarray, train: np.ndarray, ratio: float, max_bits: int
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -147,19 +145,12 @@ def match_descriptors(
     Each train descriptor is used at most once (the closest query wins)."""
     if len(query) < 2 or len(train) < 2:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    knn = _MATCHER.knnMatch(query, train, k=2)
-    qi, ti, dist = [], [], []
-    for pair in knn:
-        if len(pair) < 2:
-            continue
-        a, b = pair
-        if a.distance <= max_bits and a.distance < ratio * b.distance:
-            qi.append(a.queryIdx)
-            ti.append(a.trainIdx)
-            dist.append(a.distance)
-    if not qi:
+    distance_bits, ids = nearest(query, train, k=2)
+    best, second = distance_bits[:, 0], distance_bits[:, 1]
+    qi_a = np.flatnonzero((best <= max_bits) & (best < ratio * second))
+    if len(qi_a) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    qi_a, ti_a, d_a = np.array(qi), np.array(ti), np.array(dist)
+    ti_a, d_a = ids[qi_a, 0], best[qi_a]
     order = np.lexsort((d_a, ti_a))  # by train index, then distance
     ti_sorted = ti_a[order]
     first = np.ones(len(order), dtype=bool)

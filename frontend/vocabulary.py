@@ -14,10 +14,10 @@ Revisited places reuse many of their words, but not all: on the long synthetic r
 (benchmarks/long_run.py) about 175 words are founded per keyframe even in rooms already seen, so
 the vocabulary grows with time. The nearest-word search therefore has two regimes:
 
-- Exhaustive (OpenCV's Hamming brute force, in chunks of `CHUNK_WORDS`: its matcher refuses 2^18
-  stored descriptors or more) while the vocabulary has fewer than `index_min_words` words: exact,
-  and cheap for the tens of thousands of words of a room-sized run (60 ms per keyframe at 62,000
-  words on this 2-core machine, and linear in the words).
+- Exhaustive (frontend/hamming.py: FAISS's flat binary index) while the vocabulary has fewer
+  than `index_min_words` words: exact, and cheap for the tens of thousands of words of a
+  room-sized run (96 ms per 400 descriptors at 70,000 words on the AMD EPYC, where OpenCV's brute
+  force took 430 ms, and linear in the words).
 - From `index_min_words` on, a FAISS binary HNSW graph (`faiss.IndexBinaryHNSW`, built once from
   all words at the switch, then grown word by word): about 15 ms per keyframe's 400 descriptors at
   500,000 words against 570 ms exhaustive, and nearly flat in the words (logarithmic). It is
@@ -26,23 +26,16 @@ the vocabulary grows with time. The nearest-word search therefore has two regime
   new words), the very nearest word for 79 % (89 % at the same distance); it never returns a word
   beyond the radius, since the distance it returns is the true Hamming distance.
 
-FAISS runs one thread here (`faiss.omp_set_num_threads(1)`) so graph construction is
-reproducible and does not compete with the pipeline's other stages; it is imported only when the
-index is built (the library costs about 24 MB of memory, which a room-sized run never needs).
+FAISS runs one thread (`faiss.omp_set_num_threads(1)`, set by frontend/hamming.py) so graph
+construction is reproducible and does not compete with the pipeline's other stages.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
-import cv2
+import faiss
 import numpy as np
 
-if TYPE_CHECKING:
-    import faiss
-
-
-CHUNK_WORDS = 1 << 17  # words matched at once (OpenCV's BFMatcher refuses >= 2^18 train rows)
+from frontend.hamming import nearest
 
 
 class OnlineVocabulary:
@@ -61,7 +54,6 @@ class OnlineVocabulary:
         self.radius_bits = radius_bits
         self._words = np.zeros((1024, descriptor_bytes), dtype=np.uint8)
         self._size = 0
-        self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
         self.index_min_words = index_min_words
         self._hnsw_params = (hnsw_neighbours, hnsw_ef_search, hnsw_ef_construction)
         self._index: faiss.IndexBinaryHNSW | None = None
@@ -105,10 +97,7 @@ class OnlineVocabulary:
             self._build_index()
 
     def _build_index(self) -> None:
-        import faiss
-
         neighbours, ef_search, ef_construction = self._hnsw_params
-        faiss.omp_set_num_threads(1)
         index = faiss.IndexBinaryHNSW(8 * self._words.shape[1], neighbours)
         index.hnsw.efConstruction = ef_construction
         index.hnsw.efSearch = ef_search
@@ -116,21 +105,10 @@ class OnlineVocabulary:
         self._index = index
 
     def _nearest_exhaustive(self, descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = len(descriptors)
-        best = np.full(n, np.iinfo(np.int64).max, dtype=np.int64)
-        ids = np.full(n, -1, dtype=np.int64)
-        for start in range(0, self._size, CHUNK_WORDS):
-            chunk = self._words[start : min(start + CHUNK_WORDS, self._size)]
-            for m in self._matcher.match(descriptors, chunk):
-                if m.distance < best[m.queryIdx]:
-                    best[m.queryIdx] = int(m.distance)
-                    ids[m.queryIdx] = start + m.trainIdx
-        return ids, best
+        distance_bits, ids = nearest(descriptors, self.words, k=1)
+        return ids[:, 0], distance_bits[:, 0]
 
     def _nearest_indexed(self, descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        import faiss
-
-        faiss.omp_set_num_threads(1)
         distance_bits, ids = self._index.search(descriptors, 1)
         return ids[:, 0].astype(np.int64), distance_bits[:, 0].astype(np.int64)
 

@@ -211,20 +211,25 @@ def test_relocalise_a_lost_frame_against_every_keyframe(kitchen):
     assert len(det.database) == 40  # relocalisation queries never enter the database
 
 
-def test_vocabulary_past_opencv_matcher_limit(monkeypatch):
-    """Quantisation works in chunks: the nearest word is found whichever chunk holds it (the
-    chunk size lowered here; OpenCV's matcher itself refuses 2^18 words or more)."""
-    import frontend.vocabulary as vocabulary
+def test_nearest_words_are_the_exact_ones_ties_to_the_lower_id():
+    """The exhaustive regime (frontend/hamming.py) returns the true nearest word and its distance,
+    the lower id among words at the same distance, as a numpy brute force over the bits does."""
+    from frontend.features import POPCOUNT
+    from frontend.hamming import nearest
 
-    monkeypatch.setattr(vocabulary, "CHUNK_WORDS", 64)
     rng = np.random.default_rng(3)
-    voc = OnlineVocabulary(radius_bits=40)
-    d = rng.integers(0, 256, size=(300, 32), dtype=np.uint8)
-    ids = voc.quantize(d)
-    assert len(voc) == 300
-    noisy = d.copy()
-    noisy[:, :1] ^= 0x03  # 2 bits: each descriptor's own word is the nearest, in its own chunk
-    assert np.array_equal(voc.quantize(noisy, grow=False), ids)
+    base = rng.integers(0, 256, size=(40, 32), dtype=np.uint8)
+    words = base[rng.integers(0, 40, 900)]  # many copies of each: ties everywhere
+    words[rng.random(words.shape) < 0.02] ^= 0x01
+    query = base[rng.integers(0, 40, 300)]
+    query[rng.random(query.shape) < 0.02] ^= 0x04
+    bits = POPCOUNT[np.bitwise_xor(query[:, None], words[None])].sum(axis=2, dtype=np.int64)  # (300, 900)
+    distance_bits, ids = nearest(query, words, k=2)
+    assert np.array_equal(distance_bits[:, 0], bits.min(axis=1)) and np.array_equal(ids[:, 0], bits.argmin(axis=1))
+    assert np.array_equal(distance_bits[:, 1], np.sort(bits, axis=1)[:, 1])
+    voc = OnlineVocabulary(radius_bits=256)
+    voc.load_words(words)
+    assert np.array_equal(voc.quantize(query, grow=False), bits.argmin(axis=1))
 
 
 def test_vocabulary_index_finds_the_same_words():
