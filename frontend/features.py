@@ -119,7 +119,10 @@ class FeatureExtractor:
         )
 
     def extract(self, rgb: np.ndarray, depth_m: np.ndarray) -> FrameFeatures:
-        grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        return self.extract_grey(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), depth_m)
+
+    def extract_grey(self, grey: np.ndarray, depth_m: np.ndarray) -> FrameFeatures:
+        """`extract` of a frame already turned grey (cv2.COLOR_RGB2GRAY)."""
         s = self.config.image_scale
         if s != 1.0:
             grey = cv2.resize(grey, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)

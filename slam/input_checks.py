@@ -164,6 +164,32 @@ class EdgeFrame:
     steps_y: np.ndarray | None  # |grey step| to the lower neighbour / its frame mean
 
 
+    def usable(self, colour: bool, depth: bool) -> EdgeFrame:
+        """This frame with the half that is not usable dropped (as `edge_frame` without it)."""
+        if colour and depth:
+            return self
+        ex, ey, n = (self.edges_x, self.edges_y, self.edge_count) if depth else (None, None, 0)
+        sx, sy = (self.steps_x, self.steps_y) if colour else (None, None)
+        return EdgeFrame(ex, ey, n, sx, sy)
+
+
+@dataclass(frozen=True)
+class FrameEvidence:
+    """What the checks read from one frame alone: its measures and its edges, both halves (the
+    check drops a half it judges unusable). A function of the frame's images only, so it is
+    computed where the frame is read (slam/pipeline/reading.py: in the read-ahead thread, off the
+    frame's path), from the grey image the ORB extraction also uses."""
+
+    measures: FrameMeasures
+    edges: EdgeFrame
+
+
+def frame_evidence(grey: np.ndarray, depth_m: np.ndarray, config: InputChecksConfig) -> FrameEvidence:
+    """The evidence of a frame from its grey image and its depth (m)."""
+    s = config.stride_px
+    return FrameEvidence(_measure_grey(grey, depth_m, config), edge_frame(grey[::s, ::s], depth_m[::s, ::s], config))
+
+
 def edge_frame(grey_grid: np.ndarray | None, depth_grid: np.ndarray | None, config: InputChecksConfig) -> EdgeFrame:
     """Depth edges and normalised colour steps of a subsampled frame (either may be None)."""
     ex = ey = sx = sy = None
@@ -272,8 +298,9 @@ class InputMonitor:
         self.last_lag_vote = 0  # the newest frame's desync vote: its best lag, 0 = in sync or no evidence
         self.last_depth_lag = 0  # the newest frame's own lag (module docstring; 0 unless depth looks registered), frames
 
-    def check(self, frame: RGBDFrame) -> FrameCheck:
-        """The verdict on the next frame of the stream (call once per decoded frame, in order)."""
+    def check(self, frame: RGBDFrame, evidence: FrameEvidence | None = None) -> FrameCheck:
+        """The verdict on the next frame of the stream (call once per decoded frame, in order);
+        its `frame_evidence`, measured here unless given."""
         cfg = self.config
         self.frames_checked += 1
         if not cfg.enabled:
@@ -293,8 +320,9 @@ class InputMonitor:
                 self._rate.add(1.0 / dt)
         self._last_stamp_s = stamp
 
-        grey = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)
-        m = _measure_grey(grey, frame.depth_m, cfg)
+        if evidence is None:
+            evidence = frame_evidence(cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY), frame.depth_m, cfg)
+        m = evidence.measures
         self.last_measures = m
         colour_bad = False
         if m.mean_grey < cfg.black_max_grey:
@@ -319,11 +347,9 @@ class InputMonitor:
                 else:
                     self._step_rows.add(m.step_rows_grey)
                     self._step_cols.add(m.step_cols_grey)
-        s = cfg.stride_px
         colour_ok = not colour_bad and "noise" not in issues
         depth_ok = "no_depth" not in issues
-        ef = edge_frame(grey[::s, ::s] if colour_ok else None, frame.depth_m[::s, ::s] if depth_ok else None, cfg)
-        if self._desync_lag(ef) is not None:
+        if self._desync_lag(evidence.edges.usable(colour_ok, depth_ok)) is not None:
             issues.append("desync")
         trusted = not self.lag_doubts_depth and not any(i in DEPTH_DOUBT_ISSUES for i in issues)
         lag = max(self.last_depth_lag, 0)

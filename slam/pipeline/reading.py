@@ -1,7 +1,9 @@
 """Frames as the frame loops (`slam run`'s and `slam localize`'s) read them: each with its ORB
-features, extracted where the frame is read. Inside the read-ahead (slam/sources/prefetch.py)
-that is the reader thread, beside the processing of the frame before (ORB and the depth lifting
-release the GIL): the extraction is off the frame's path, on the second core."""
+features and, for `slam run`, the input checks' evidence of the frame alone
+(slam/input_checks.py `frame_evidence`), both from one grey image, computed where the frame is
+read. Inside the read-ahead (slam/sources/prefetch.py) that is the reader thread, beside the
+processing of the frame before (ORB, the depth lifting and OpenCV's image statistics release the
+GIL): that work is off the frame's path, on the second core."""
 
 from __future__ import annotations
 
@@ -9,7 +11,11 @@ import time
 from dataclasses import dataclass
 from typing import Iterator
 
+import cv2
+
 from frontend.features import FeatureExtractor, FrameFeatures
+from slam.config import InputChecksConfig
+from slam.input_checks import FrameEvidence, frame_evidence
 from slam.pipeline.clock import StageClock
 from slam.sources.prefetch import Prefetched
 from slam.types import RGBDFrame
@@ -17,20 +23,28 @@ from slam.types import RGBDFrame
 
 @dataclass(frozen=True)
 class ReadFrame:
-    """A frame as the frame loop reads it: with its ORB features, extracted where it was read."""
+    """A frame as the frame loop reads it: with its ORB features (and its input-check evidence
+    when asked for), made where it was read."""
 
     frame: RGBDFrame
     features: FrameFeatures
-    features_s: float  # the extraction's wall time, s
+    features_s: float  # wall time of the extraction (and of the evidence), s
+    evidence: FrameEvidence | None = None
 
 
-def with_features(frames: Iterator[RGBDFrame], extractor: FeatureExtractor) -> Iterator[ReadFrame]:
-    """Each frame with its features (module docstring); they are the same wherever they are
-    extracted: the extractor keeps no state between frames."""
+def with_features(
+    frames: Iterator[RGBDFrame], extractor: FeatureExtractor, checks: InputChecksConfig | None = None
+) -> Iterator[ReadFrame]:
+    """Each frame with its features, and its `frame_evidence` when `checks` are given and enabled
+    (module docstring); they are the same wherever they are made: neither keeps state between
+    frames."""
+    evidence_on = checks is not None and checks.enabled
     for frame in frames:
         t0 = time.perf_counter()
-        features = extractor.extract(frame.rgb, frame.depth_m)
-        yield ReadFrame(frame, features, time.perf_counter() - t0)
+        grey = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)
+        features = extractor.extract_grey(grey, frame.depth_m)
+        evidence = frame_evidence(grey, frame.depth_m, checks) if evidence_on else None
+        yield ReadFrame(frame, features, time.perf_counter() - t0, evidence)
 
 
 def read_next(frames: Iterator[ReadFrame], clock: StageClock) -> ReadFrame | None:

@@ -124,7 +124,7 @@ def run_pipeline(
         st.prior = {"path": str(prior_map), **load_prior_map(st, saved)}
     reset_peak_memory()  # report.json's peak memory is this run's (a batch worker runs several)
     started = (time.perf_counter(), time.process_time())
-    frames = prefetched(with_features(iter(source), st.extractor), config.source.prefetch_frames)
+    frames = prefetched(with_features(iter(source), st.extractor, config.input_checks), config.source.prefetch_frames)
     stopper = StopOnSignal(st.clock).install()
     try:
         stop, done = _frame_loop(st, frames, stopper, Progress(progress, len(source)))

@@ -129,7 +129,7 @@ def next_frame(st: Stages, frames):
     item = read_next(frames, st.clock)
     if item is None:
         return None, None
-    check = st.monitor.check(item.frame)
+    check = st.monitor.check(item.frame, item.evidence)
     resynced = st.resync.apply(item, check.depth_lag_frames, st.extractor)
     if resynced is not item:  # re-paired with its colour: its depth counts again
         check = replace(check, depth_trusted=True)
