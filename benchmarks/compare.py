@@ -9,7 +9,7 @@ RPE, frames/s, peak memory, loops accepted/true) and the stage breakdown of `sla
 writes them with the machine and the exact command into BENCHMARKS.md.
 
     python benchmarks/compare.py [--frames N] [--synth-frames N] [--no-synth] [--out runs/compare]
-        [--write BENCHMARKS.md] [--reuse-baselines NAME=FILE.json]
+        [--write BENCHMARKS.md] [--repeats N] [--reuse-baselines NAME=FILE.json]
 """
 
 from __future__ import annotations
@@ -174,12 +174,26 @@ def make_synth(out: Path, frames: int | None) -> Path | None:
     return out
 
 
-def compare(name: str, dataset: Path, out: Path, frames: int | None, reuse: Path | None) -> tuple[list[dict], dict]:
+def run_project_repeated(dataset: Path, out: Path, frames: int | None, cfg, evaluation, repeats: int) -> dict:
+    """`run_project` `repeats` times, one after another: the figures of the run with the median
+    frames/s (its ATE and memory are every run's: a run is deterministic), with every run's
+    frames/s in "frames_per_second_runs"."""
+    runs = []
+    for i in range(repeats):
+        runs.append(run_project(dataset, out, frames, cfg, evaluation))
+        r = runs[-1]
+        print(f"slam run {i + 1}/{repeats}: ATE {100 * r['ate_rmse_m']:.2f} cm, {r['frames_per_second']:.1f} frames/s", flush=True)
+    by_speed = sorted(runs, key=lambda r: r["frames_per_second"])
+    return dict(by_speed[(len(runs) - 1) // 2], frames_per_second_runs=[r["frames_per_second"] for r in runs])
+
+
+def compare(
+    name: str, dataset: Path, out: Path, frames: int | None, reuse: Path | None, repeats: int = 1
+) -> tuple[list[dict], dict]:
     print(f"== {name}: {dataset}", flush=True)
     # loaded once: other edits of slam/config.py during a long comparison do not reach it
     cfg, tools = load_configs([], [f"source.max_frames={frames}"] if frames else [])
-    project = run_project(dataset, out / f"{name}-slam", frames, cfg, tools.evaluation)
-    print(f"slam run: ATE {100 * project['ate_rmse_m']:.2f} cm, {project['frames_per_second']:.1f} frames/s", flush=True)
+    project = run_project_repeated(dataset, out / f"{name}-slam", frames, cfg, tools.evaluation, repeats)
     rows = [project]
     if reuse is not None:
         data = json.loads(reuse.read_text())
@@ -207,6 +221,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--no-synth", action="store_true", help="skip the synthetic sequence")
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "compare")
     ap.add_argument("--write", type=Path, default=None, help="write the tables into this markdown file (e.g. BENCHMARKS.md)")
+    ap.add_argument("--repeats", type=int, default=1, help="`slam run` this many times per sequence; its frames/s is their median")
     ap.add_argument("--reuse-baselines", action="append", default=[], metavar="NAME=FILE",
                     help="baseline figures of sequence NAME (7scenes, synthetic) from `baselines.py --json FILE` instead of rerunning them")
     args = ap.parse_args(argv)
@@ -225,10 +240,14 @@ def main(argv: list[str] | None = None) -> None:
         if synth is not None:
             sequences.append(("synthetic", synth, None))
     for name, dataset, frames in sequences:
-        rows, project = compare(name, dataset, args.out, frames, Path(reuse[name]) if name in reuse else None)
+        rows, project = compare(name, dataset, args.out, frames, Path(reuse[name]) if name in reuse else None, args.repeats)
+        runs = project["frames_per_second_runs"]
+        speed = "" if len(runs) == 1 else (
+            f"`slam run`'s frames/s is the median of {len(runs)} runs one after another "
+            f"({', '.join(f'{x:.2f}' for x in runs)}); the other figures are the same in every run.\n\n")
         text = (
             f"### {name}: `{_shown(dataset)}`, "
-            f"{project['frames']} frames\n\n{table(rows)}\n\n"
+            f"{project['frames']} frames\n\n{table(rows)}\n\n{speed}"
             f"Stage breakdown of `slam {project['command']}` ({project['keyframes']} keyframes; odometry by method "
             f"{json.dumps(project['odometry'])}):\n\n{stage_table(project)}\n"
         )

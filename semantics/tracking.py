@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -44,8 +45,14 @@ def grid_points(box_xyxy: np.ndarray, n: int) -> np.ndarray:
     return np.stack([gx.ravel(), gy.ravel()], axis=1).astype(np.float32)
 
 
+@lru_cache(maxsize=None)
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs i < j of n points (made once per count: a box has at most grid_points^2)."""
+    return np.triu_indices(n, k=1)
+
+
 def _pairwise_ratio_median(p0: np.ndarray, p1: np.ndarray) -> float:
-    i, j = np.triu_indices(len(p0), k=1)
+    i, j = _pairs(len(p0))
     d0 = np.linalg.norm(p0[i] - p0[j], axis=1)
     d1 = np.linalg.norm(p1[i] - p1[j], axis=1)
     ok = d0 > 1e-6
