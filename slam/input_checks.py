@@ -163,7 +163,6 @@ class EdgeFrame:
     steps_x: np.ndarray | None  # |grey step| to the right-hand neighbour / its frame mean
     steps_y: np.ndarray | None  # |grey step| to the lower neighbour / its frame mean
 
-
     def usable(self, colour: bool, depth: bool) -> EdgeFrame:
         """This frame with the half that is not usable dropped (as `edge_frame` without it)."""
         if colour and depth:
