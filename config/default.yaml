@@ -56,6 +56,7 @@ odometry:
   depth_residual: auto  # add 3D point-to-point residuals (both frames' depth) to the PnP refinement; auto: when the source's depth is registered to colour (not 7-Scenes; a bag whose depth topic says registered/aligned)
   guided_radius_px: 0.0  # after PnP, the keyframe's 3D points are projected with the pose and matched within this radius (x pyramid scale), the pose refined on them (ATE: default synthetic 1.08 -> 0.87 cm, but seed-1 house 1.52 -> 1.71, 7-Scenes 4.51 -> 4.65; odometry 2x slower); 0 = off, px
   depth_max_median_sigma: 2.0  # 3D residuals enter only when both depths agree at the pixels' pose: median residual at most this, sigmas
+  depth_max_pose_chi2: 100.0  # and only when the pose they give lies within this squared Mahalanobis distance of the pixels-only pose (its covariance; the same for the symmetric refinement's reverse pose against its own): depth of another instant moves it far beyond what the pixels allow (seed-1 house, desync:2 from frame 180: 430 at its first frame; clean frames of the two test houses at most 26), chi2 with 6 dof
   min_sigma_rot_rad: 0.002  # floor of an odometry edge's rotation sigma, rad
   min_sigma_trans_m: 0.003  # floor of an odometry edge's translation sigma, m
   sigma_scale: 9.0  # factor on the PnP covariance sigmas (correlated errors, depth/colour misalignment), ratio

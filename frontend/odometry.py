@@ -16,7 +16,7 @@ the keyframe left to it (`TrackResult.reuse_edge`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -27,7 +27,7 @@ from frontend.fallback_check import FallbackChecker
 from frontend.features import FrameFeatures, match_descriptors, match_projected
 from frontend.icp import DepthICP
 from frontend.keyframes import KeyframeSelector
-from frontend.pnp import PnPResult, depth_agrees, project, refine_inliers, refine_pose, sigmas_from_covariance, solve_pnp
+from frontend.pnp import PnPResult, depth_agrees, pose_chi2, project, refine_inliers, refine_pose, sigmas_from_covariance, solve_pnp
 from slam import se3
 from slam.se3 import invert, rotation_angle_rad
 
@@ -81,6 +81,7 @@ class _Stats:
     icp_attempts: int = 0
     icp_failures: int = 0  # ICP gave no pose, or one its own gates refused
     reuse_attempts: int = 0  # PnP tries against earlier keyframes
+    depth_refused: int = 0  # tracked frames whose depth the pose check refused (`depth_max_pose_chi2`)
     reasons: dict = field(default_factory=dict)
 
 
@@ -246,7 +247,7 @@ class VisualOdometry:
             T_guess=T_cam_kf_pred,
             points_cam_m=feats.points_cam_m[qi] if use3 else None,
             depth_noise=self.depth_noise if use3 else None,
-            depth_max_median_sigma=c.depth_max_median_sigma,
+            depth_max_median_sigma=c.depth_max_median_sigma, depth_max_pose_chi2=c.depth_max_pose_chi2,
         )
         if res is not None and c.guided_radius_px > 0:
             res, qi, ti = self._guided(res, feats, kf, idx, qi, ti)
@@ -273,7 +274,7 @@ class VisualOdometry:
             reprojection_px=c.ransac_reprojection_px, refine_iterations=c.refine_iterations, huber_px=c.huber_px,
             min_inliers=c.min_inliers, points_cam_m=feats.points_cam_m[gq] if use3 else None,
             depth_noise=self.depth_noise if use3 else None,
-            depth_max_median_sigma=c.depth_max_median_sigma,
+            depth_max_median_sigma=c.depth_max_median_sigma, depth_max_pose_chi2=c.depth_max_pose_chi2,
         )
         if res2 is None or res2.num_inliers <= res.num_inliers:
             return res, qi, ti
@@ -297,10 +298,12 @@ class VisualOdometry:
         )
         if np.median(err) > c.ransac_reprojection_px:
             return res
+        if pose_chi2(T_kf_cam_f, T_kf_cam_r, cov_r) > c.depth_max_pose_chi2:
+            return replace(res, depth_refused=True)  # the frame's depth pulls the reverse pose away: depth of another instant
         d = invert(T_kf_cam_f) @ T_kf_cam_r
         half = se3.exp(0.5 * se3.log(d))
         T_cam_kf = invert(T_kf_cam_f @ half)
-        return PnPResult(T_cam_kf, res.inliers, 0.5 * res.covariance, res.rms_px)
+        return PnPResult(T_cam_kf, res.inliers, 0.5 * res.covariance, res.rms_px, res.depth_refused)
 
     def track(self, frame: RGBDFrame, feats: FrameFeatures, depth_trusted: bool = True) -> TrackResult:
         """Pose of `frame` in its keyframe. `depth_trusted` False (the input checks doubt this
@@ -395,6 +398,7 @@ class VisualOdometry:
         cur.T_kf_cam = invert(res.T_cam_ref)
         cur.sigmas = sigmas_from_covariance(res.covariance, c.sigma_scale, c.min_sigma_rot_rad, c.min_sigma_trans_m)
         cur.method = TrackMethod.PNP
+        self.stats.depth_refused += int(res.depth_refused)
         if self._kf_reference_inliers == 0:
             self._kf_reference_inliers = res.num_inliers
         return self._finish(cur, frame, res.num_inliers, new_kfs, edges)

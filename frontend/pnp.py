@@ -8,6 +8,7 @@ GTSAM's BetweenFactorPose3(ref, cam) uses, so the covariance carries over as it 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -34,6 +35,7 @@ class PnPResult:
     inliers: np.ndarray  # (M,) indices into the correspondences given
     covariance: np.ndarray  # (6,6) of the left perturbation (rot rad, trans m)
     rms_px: float  # RMS reprojection error of the inliers, px
+    depth_refused: bool = False  # the camera's depth was refused by the pose check (`depth_max_pose_chi2`)
 
     @property
     def num_inliers(self) -> int:
@@ -130,6 +132,16 @@ def refine_pose(
     return T, cov, err_px
 
 
+def pose_chi2(T_a: np.ndarray, T_b: np.ndarray, cov_b: np.ndarray) -> float:
+    """Squared Mahalanobis distance of pose `T_a` from `T_b` under `cov_b`, the 6x6 covariance of
+    `T_b`'s left perturbation (`refine_pose`'s): xi^T cov_b^-1 xi with T_a = exp(xi) T_b."""
+    xi = se3.log(T_a @ se3.invert(T_b))
+    try:
+        return float(xi @ np.linalg.solve(cov_b, xi))
+    except np.linalg.LinAlgError:
+        return math.inf
+
+
 def depth_agrees(
     T_cam_ref: np.ndarray, points_ref_m: np.ndarray, points_cam_m: np.ndarray, depth_noise: DepthNoiseConfig, max_median_sigma: float
 ) -> bool:
@@ -160,12 +172,14 @@ def solve_pnp(
     points_cam_m: np.ndarray | None = None,
     depth_noise: DepthNoiseConfig | None = None,
     depth_max_median_sigma: float = 2.0,
+    depth_max_pose_chi2: float = math.inf,
 ) -> PnPResult | None:
     """PnP RANSAC (AP3P samples) then Gauss-Newton on the inliers (pixels only, inliers
     re-selected); None when it fails. `T_guess` (a prior T_cam_ref) seeds RANSAC with the
     iterative solver. `points_cam_m` and `depth_noise` add the camera's own depth to the last
-    refinement (see `refine_pose`) when the two depths agree at the pixels' pose: a median 3D
-    residual of at most `depth_max_median_sigma` sigmas."""
+    refinement (see `refine_pose`) when the two depths agree at the pixels' pose (a median 3D
+    residual of at most `depth_max_median_sigma` sigmas) and the pose with depth lies within
+    `depth_max_pose_chi2` (`pose_chi2`) of the pixels-only pose."""
     n = len(points_ref_m)
     if n < max(min_inliers, 6):
         return None
@@ -206,7 +220,7 @@ def solve_pnp(
     return refine_inliers(
         T, points_ref_m, pixels_px, K, level_scale, mask, reprojection_px=reprojection_px, refine_iterations=refine_iterations,
         huber_px=huber_px, min_inliers=min_inliers, points_cam_m=points_cam_m, depth_noise=depth_noise,
-        depth_max_median_sigma=depth_max_median_sigma,
+        depth_max_median_sigma=depth_max_median_sigma, depth_max_pose_chi2=depth_max_pose_chi2,
     )
 
 
@@ -225,11 +239,13 @@ def refine_inliers(
     points_cam_m: np.ndarray | None = None,
     depth_noise: DepthNoiseConfig | None = None,
     depth_max_median_sigma: float = 2.0,
+    depth_max_pose_chi2: float = math.inf,
 ) -> PnPResult | None:
     """From a pose and its inlier `mask` (RANSAC's, or every match near a predicted pose):
     Gauss-Newton on the inliers (pixels only), inliers re-selected within `reprojection_px`,
     twice; then the last refinement, with the camera's own 3D points when the two depths agree
-    (see `solve_pnp`). None with fewer than `min_inliers` inliers."""
+    and the pose they give stays near the pixels' (see `solve_pnp`). None with fewer than
+    `min_inliers` inliers."""
     T = T_cam_ref
     if mask.sum() < max(min_inliers, 6):
         return None
@@ -247,13 +263,17 @@ def refine_inliers(
         T, points_ref_m[mask], points_cam_m[mask], depth_noise, depth_max_median_sigma
     ):
         points_cam_m = None  # the two depths disagree at the pixels' pose (out of sync, misregistered): pixels only
+    T_px, cov_px = T, cov  # the pixels' pose and its covariance
     T, cov, err = refine_pose(
         T, points_ref_m[mask], pixels_px[mask], K, level_scale[mask], refine_iterations, huber_px,
         None if points_cam_m is None else points_cam_m[mask], depth_noise,
     )
+    refused = points_cam_m is not None and pose_chi2(T, T_px, cov_px) > depth_max_pose_chi2
+    if refused:  # the depth pulls the pose far beyond what the pixels allow (depth of another instant): pixels only
+        T, cov, err = refine_pose(T_px, points_ref_m[mask], pixels_px[mask], K, level_scale[mask], refine_iterations, huber_px)
     inliers = np.flatnonzero(mask)
     rms = float(np.sqrt(np.mean(err**2)))
-    return PnPResult(T, inliers, cov, rms)
+    return PnPResult(T, inliers, cov, rms, refused)
 
 
 def sigmas_from_covariance(cov: np.ndarray, scale: float, min_rot_rad: float, min_trans_m: float) -> np.ndarray:

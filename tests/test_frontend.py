@@ -3,6 +3,8 @@ and the KISS-ICP fallback) on real 7-Scenes frames against their ground truth.""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -11,7 +13,7 @@ from frontend.features import FeatureExtractor, FrameFeatures, lift_to_3d, match
 from frontend.icp import DepthICP
 from frontend.keyframes import KeyframeSelector
 from frontend.odometry import VisualOdometry
-from frontend.pnp import project, sigmas_from_covariance, solve_pnp
+from frontend.pnp import pose_chi2, project, sigmas_from_covariance, solve_pnp
 from slam import se3
 from slam.se3 import invert, rotation_angle_rad
 from slam.config import DepthNoiseConfig, FeaturesConfig, KeyframesConfig, OdometryConfig, load_config
@@ -361,6 +363,26 @@ def test_depth_residual_is_left_out_when_the_two_depths_disagree():
     assert np.allclose(shifted.T_cam_ref, pixels.T_cam_ref, atol=1e-12)
     agreeing = solve_pnp(pts, noisy, CAM.K, points_cam_m=pts_cam, depth_noise=DepthNoiseConfig(), **kw)
     assert not np.allclose(agreeing.T_cam_ref, pixels.T_cam_ref, atol=1e-6)  # consistent depth does enter
+
+
+def test_depth_that_passes_the_median_test_but_pulls_the_pose_is_refused():
+    """The camera's depth 1.5 sigma off along x at every point (of another instant): the median
+    test passes it, but the pose it gives lies far outside the pixels-only covariance (chi2
+    about 200 here, consistent depth 0.1-0.6), so the refinement keeps to pixels; consistent
+    depth still enters."""
+    rng = np.random.default_rng(6)
+    pts, pix, T_true = _scene(rng, 150)
+    noisy = pix + rng.normal(0, 0.3, pix.shape)
+    pts_cam = pts @ T_true[:3, :3].T + T_true[:3, 3]
+    dn, kw = DepthNoiseConfig(), dict(reprojection_px=4.0, iterations=200, depth_max_pose_chi2=100.0)
+    pixels = solve_pnp(pts, noisy, CAM.K, **kw)
+    off = pts_cam + np.c_[1.5 * dn.sigma_m(pts_cam[:, 2]), np.zeros((len(pts), 2))]
+    pulled = solve_pnp(pts, noisy, CAM.K, points_cam_m=off, depth_noise=dn, **kw)
+    assert pulled.depth_refused and np.allclose(pulled.T_cam_ref, pixels.T_cam_ref, atol=1e-12)
+    ungated = solve_pnp(pts, noisy, CAM.K, points_cam_m=off, depth_noise=dn, **dict(kw, depth_max_pose_chi2=math.inf))
+    assert pose_chi2(ungated.T_cam_ref, pixels.T_cam_ref, pixels.covariance) > 150
+    agreeing = solve_pnp(pts, noisy, CAM.K, points_cam_m=pts_cam, depth_noise=dn, **kw)
+    assert not agreeing.depth_refused and not np.allclose(agreeing.T_cam_ref, pixels.T_cam_ref, atol=1e-6)
 
 
 def test_a_wide_loop_needs_registered_depth_that_agrees_closely():

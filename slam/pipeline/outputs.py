@@ -125,6 +125,7 @@ def odometry_section(st: Stages) -> dict:
         "icp_frames": ranges(records.frames_by(TrackMethod.ICP)),
         "lost_frames": ranges(records.frames_by(TrackMethod.LOST)),
         "keyframe_promotions": stats.promotions,
+        "depth_refused_frames": stats.depth_refused,
         "icp_attempts": stats.icp_attempts,
         "icp_failures": stats.icp_failures,
         "icp_rejected": sum(1 for _, kind, c in st.odometry.fallback_checks if kind == "icp" and not c.passed),
