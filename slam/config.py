@@ -388,7 +388,7 @@ class LandmarksConfig(_Section):
         0.8, gt=0, le=1, description="two same-class landmarks a keyframe saw together are still one when each one's box lies this much inside the other's (grown by box_margin_m): solid objects share no volume, so one object the detector split in a view (0.89 for the demo house's two such, at most 0.66 for distinct neighbours), fraction of the box volume"
     )
     min_observations: int = Field(
-        3, ge=1, description="landmarks seen by fewer keyframes are not confirmed (not exported), keyframes"
+        5, ge=1, description="landmarks seen by fewer keyframes are not confirmed (not exported; about 2 s of view at the synthetic walks' 2.4 keyframes/s: on three held-out houses with SSD-RGB and F-R-CNN-D, 3 gave precision 81.5 % and recall 92.7 %, 5 gives 90.5 % and 90.4 %), keyframes"
     )
     min_confidence: float = Field(
         0.4, ge=0, le=1, description="landmarks whose confidence (mean observation score x (1 - 0.5^observations)) is under this are not confirmed (not exported), ratio"

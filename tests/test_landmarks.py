@@ -98,8 +98,8 @@ def test_objects_mode_labels_the_object_and_leaves_the_wall_through_its_box_back
 def test_landmarks_below_min_confidence_are_not_confirmed():
     """Confidence = mean observation score x (1 - 0.5^n): a cup seen 3 times at score 0.4 (0.35)
     stays unconfirmed under min_confidence 0.4, a chair seen 3 times at 0.9 (0.79) is confirmed;
-    a fourth sighting at 0.9 lifts the cup to 0.52."""
-    lmap = LandmarkMap(_cfg(up_axis="-y").landmarks, ("chair", "table", "cup"))
+    a fourth sighting at 0.9 lifts the cup to 0.52 (min_observations 3: the confidence decides)."""
+    lmap = LandmarkMap(_cfg(up_axis="-y", min_observations=3).landmarks, ("chair", "table", "cup"))
     poses = {k: np.eye(4) for k in range(4)}
     for k in range(3):
         lmap.update(k, [_box_obs(k, (0.0, 0.0, 2.0)), _box_obs(k, (1.0, 0.0, 2.0), class_id=2, score=0.4)], poses)

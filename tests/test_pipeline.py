@@ -118,8 +118,9 @@ def test_run_with_detector_records_rerun_and_writes_semantics(redkitchen, tmp_pa
     if not YOLOX.exists():
         pytest.skip(f"{YOLOX} is absent")
     out, rrd = tmp_path / "run", tmp_path / "run.rrd"
+    # 60 frames make few keyframes: landmarks seen by 3 of them are confirmed (and logged)
     res = run_slam("run", "--dataset", redkitchen, "--out", out, "--set", "source.max_frames=60",
-                   "--detector", f"onnx:{YOLOX}", "--rerun", rrd)
+                   "--set", "landmarks.min_observations=3", "--detector", f"onnx:{YOLOX}", "--rerun", rrd)
     assert res.returncode == 0, res.stderr
     for name in ("landmarks.json", "semantic_map.ply", "report.html", "report.json"):
         assert (out / name).exists(), name
