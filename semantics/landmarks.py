@@ -33,7 +33,8 @@ one with more observations (then the lower id). Two that a keyframe saw together
 when their boxes coincide (each `coincident_box_fraction` inside the other's): solid objects share
 no volume, so that is one object the detector split into two boxes in that view. Landmarks seen
 by fewer than `min_observations` keyframes, or whose confidence is under `min_confidence`, are kept but not confirmed
-(`landmarks()` leaves them out). On the demo's house with the shipped SSD-RGB, 0.4 leaves out
+(`landmarks()` leaves them out). `min_observations` (5 keyframes, about 2 s of view) was chosen
+on three houses other than the demo's (seeds 1-3; BENCHMARKS.md, fifth 2026-12-24 session). On the demo's house with the shipped SSD-RGB, `min_confidence` 0.4 leaves out
 two false landmarks (a chair on the desk and a picture on a lamp, confidence 0.34 and 0.36) and
 no true one (the least confident, a lamp, has 0.47); on 7-Scenes with YOLOX-nano the least
 confident object the tests count, the second screen, has 0.47.
