@@ -351,7 +351,7 @@ landmarks:
   box_margin_m: 0.05  # landmark boxes are grown by this on every side for that test, m
   duplicate_surface_fraction: 0.5  # two same-class landmarks no keyframe saw together are also one when this fraction of the smaller one's map points lie within cluster_radius_m of the other's (one surface: a long sofa's two ends seen apart), -
   coincident_box_fraction: 0.8  # two same-class landmarks a keyframe saw together are still one when each one's box lies this much inside the other's (grown by box_margin_m): solid objects share no volume, so one object the detector split in a view (0.89 for the demo house's two such, at most 0.66 for distinct neighbours), fraction of the box volume
-  min_observations: 5  # landmarks seen by fewer keyframes are not confirmed (not exported), keyframes
+  min_observations: 5  # landmarks seen by fewer keyframes are not confirmed (not exported; about 2 s of view at the synthetic walks' 2.4 keyframes/s: on three held-out houses with SSD-RGB and F-R-CNN-D, 3 gave precision 81.5 % and recall 92.7 %, 5 gives 90.5 % and 90.4 %), keyframes
   min_confidence: 0.4  # landmarks whose confidence (mean observation score x (1 - 0.5^observations)) is under this are not confirmed (not exported), ratio
   up_axis: z  # world up axis for the ground-plane oriented extent (none: 3D PCA), -
   extent_percentile: 1.0  # extents span the percentiles p .. 100-p of the points along each axis, %
