@@ -12,5 +12,6 @@ semantics:
     every_n_frames: 1000000   # no periodic detection: only on keyframes (and the first frame)
   labels:
     mode: boxes               # the thesis' box-level rule (§4.3): every point in a box takes its class
+    background_boost: 0.10    # and its ten per cent for the points in no box
 semantic_stage:
   detect_on_keyframes: true

@@ -6,8 +6,9 @@ the mean of its pixels). Each point carries a distribution over the C classes pl
 (last entry), starting uniform. For every box whose area contains the point's projection, the
 distribution is multiplied by the box's likelihood — its score for its class, the remaining
 mass (1 - score) spread evenly over the other C labels (background included) — and
-normalised. Points in no box have their background entry raised by `background_boost` (10 %)
-and are normalised. Depth beyond the maximum distance makes no point at all.
+normalised. Points in no box have their background entry raised by `background_boost` (the
+thesis' 10 %; the default is 500 %, so that about three views that see a point outside every
+box undo one box that caught it, where 10 % needs about fifty) and are normalised. Depth beyond the maximum distance makes no point at all.
 
 Because every update is a multiplication, observations of the same voxel from several
 keyframes are fused by multiplying their distributions (summing logs) and normalising, which

@@ -157,7 +157,8 @@ def test_real_keyframe_from_7scenes():
     assert table_only.sum() > 200 and no_box.sum() > 200
     assert np.all(arg[table_only] == cls.index("table"))
     assert np.all(arg[no_box] == len(cls))  # background
-    np.testing.assert_allclose(obs.distributions[no_box, -1], 1.1 / (len(cls) + 1.1))
+    b = 1.0 + cfg.labels.background_boost  # uniform, then background x (1 + boost), normalised
+    np.testing.assert_allclose(obs.distributions[no_box, -1], b / (len(cls) + b))
     # the table top is ~1-2.5 m in front of the camera
     z = obs.points_cam[table_only, 2]
     assert 0.8 < np.median(z) < 2.5
