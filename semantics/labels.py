@@ -8,7 +8,8 @@ distribution is multiplied by the box's likelihood — its score for its class, 
 mass (1 - score) spread evenly over the other C labels (background included) — and
 normalised. Points in no box have their background entry raised by `background_boost` (the
 thesis' 10 %; the default is 500 %, so that about three views that see a point outside every
-box undo one box that caught it, where 10 % needs about fifty) and are normalised. Depth beyond the maximum distance makes no point at all.
+box undo one box that caught it, where 10 % needs about fifty) and are normalised. Depth
+beyond the maximum distance makes no point at all.
 
 Because every update is a multiplication, observations of the same voxel from several
 keyframes are fused by multiplying their distributions (summing logs) and normalising, which

@@ -34,10 +34,11 @@ when their boxes coincide (each `coincident_box_fraction` inside the other's): s
 no volume, so that is one object the detector split into two boxes in that view. Landmarks seen
 by fewer than `min_observations` keyframes, or whose confidence is under `min_confidence`, are kept but not confirmed
 (`landmarks()` leaves them out). `min_observations` (5 keyframes, about 2 s of view) was chosen
-on three houses other than the demo's (seeds 1-3; BENCHMARKS.md, fifth 2026-12-24 session). On the demo's house with the shipped SSD-RGB, `min_confidence` 0.4 leaves out
-two false landmarks (a chair on the desk and a picture on a lamp, confidence 0.34 and 0.36) and
-no true one (the least confident, a lamp, has 0.47); on 7-Scenes with YOLOX-nano the least
-confident object the tests count, the second screen, has 0.47.
+on three houses other than the demo's (seeds 1-3; BENCHMARKS.md, fifth 2026-12-24 session). On
+the demo's house with the shipped SSD-RGB, `min_confidence` 0.4 leaves out two false landmarks
+(a chair on the desk and a picture on a lamp, confidence 0.34 and 0.36) and no true one (the
+least confident, a lamp, has 0.47); on 7-Scenes with YOLOX-nano the least confident object the
+tests count, the second screen, has 0.47.
 
 A landmark's position has one source of truth, the pose graph's variable L(k) (bearing-range
 factors to its keyframes, optimised with the poses; slam/objects.py passes the graph's
