@@ -340,6 +340,9 @@ landmarks:
   depth_band_factor: 0.75  # object points lie within this x the box's metric size (larger side at the reference depth) of the reference depth, -
   depth_band_min_m: 0.15  # ... but at least this far, m
   cluster_radius_m: 0.08  # object points closer than this are one connected cluster, m
+  free_standing_max_leak: 0.0  # a box's clusters that do not continue past it (points in a ring around the box connected to the cluster, at most this fraction of its points in the box) are a free-standing object seen against what is behind it: when together they span the box, they are the object instead of the most central cluster, and a cluster that continues past the box behind them is no candidate (the wall behind a floor lamp); 0: off, the default (0.3 on three held-out houses with SSD-RGB and F-R-CNN-D: point accuracy 89.45 -> 89.65 %, mean IoU 59.78 -> 59.95 %, landmark precision 90.5 -> 89.2 % and recall 90.4 -> 88.7 %; demo house with F-R-CNN-D 89.3 -> 90.3 %, 66.9 -> 68.0 %), fraction
+  free_standing_min_iou: 0.5  # ... span the box: the image rectangle of their points overlaps the box by at least this IoU, -
+  free_standing_min_part: 0.25  # ... the contained clusters with at least this fraction of the largest contained one's points (a lamp's shade and pole, not a patch of wall beside a sofa), -
   min_points: 5  # object observations with fewer points are dropped, points
   same_object_overlap: 0.5  # two same-class boxes of one keyframe sharing this fraction of the smaller one's points are one object, -
   centroid_depth_sigma_extra_m: 0.003  # a centroid's depth sigma: the depth camera's (depth_noise) at the centroid's depth plus this (box and segmentation errors), m

@@ -9,7 +9,12 @@ part (`centre_fraction`; a low percentile, as objects stand in front of what the
 shows: the wall through a chair's back, the table under a cup). Points within a depth band
 around it (`depth_band_factor` x the box's metric size, at least `depth_band_min_m`) are linked
 into clusters (points closer than `cluster_radius_m` are connected) and the cluster holding the
-most central points is the object. Same-class boxes of one keyframe whose objects share at
+most central points is the object. That fails for a thin object in front of a wall (a floor
+lamp: its pole is a few central points among many of the wall between its sides), so an
+optional test (`free_standing_max_leak`, off by default: on three held-out houses it raised
+point accuracy and mean IoU a little and cost landmark recall, BENCHMARKS.md, sixth
+2026-12-24 session) looks for the clusters that end inside the box (`_object_cluster`).
+Same-class boxes of one keyframe whose objects share at
 least `same_object_overlap` of the smaller one's points are one object. An `ObjectObservation`
 keeps everything in the keyframe's camera frame: points, centroid, mean class distribution,
 score and the centroid's 1-sigma noise (depth noise base + quadratic z^2 along the optical
@@ -145,6 +150,79 @@ def _boxes(boxes: TrackedBoxes | Detections) -> list[tuple[np.ndarray, int, floa
     ]
 
 
+def _object_cluster(
+    pts: np.ndarray, uv: np.ndarray, idx: np.ndarray, central: np.ndarray, box: np.ndarray, z_ref: float,
+    band: float, other_boxes: Sequence[np.ndarray], camera: CameraIntrinsics, config: LandmarksConfig,
+) -> np.ndarray:
+    """The box's object among its points `idx` (in its depth band; `central`: in its central
+    part): the cluster holding the most central points, then the largest. With
+    `free_standing_max_leak`, clusters are also tested for going on past the box (points in a
+    ring around it, in the band, connected to them): one that does not is contained in the box.
+    The contained clusters (of at least `free_standing_min_part` of the largest one's points)
+    together are the object when they span the box (a floor lamp's shade and pole); else a cluster that goes on past the box and lies behind every contained one (the
+    wall behind the lamp) is not a candidate. A cluster with most of its points in a box of
+    another class (`other_boxes`) that lies at least half inside this one is that box's object
+    (the chair in front of a desk), not contained in this one."""
+    z = pts[:, 2]
+    labels = _clusters(pts[idx], config.cluster_radius_m)
+    n_lab = labels.max() + 1
+    sizes = np.bincount(labels, minlength=n_lab)
+    votes = np.bincount(labels[central], minlength=n_lab) if central.any() else np.zeros(n_lab)
+    eligible = sizes > 0
+    if config.free_standing_max_leak > 0:
+        outer = _ring_points(pts, uv, idx, labels, box, z_ref, band, camera, config)
+        u, v = uv[idx, 0], uv[idx, 1]
+        claimed = np.zeros(len(idx), bool)
+        for o in other_boxes:
+            if inside_fraction_matrix(o, box)[0, 0] >= 0.5:
+                claimed |= (u >= o[0]) & (u < o[2]) & (v >= o[1]) & (v < o[3])
+        others = np.bincount(labels[claimed], minlength=n_lab)
+        contained = (sizes >= config.min_points) & (outer <= config.free_standing_max_leak * sizes) & (2 * others < sizes)
+        if contained.any():
+            contained &= sizes >= config.free_standing_min_part * sizes[contained].max()
+            keep = idx[contained[labels]]
+            if _span_iou(uv[keep], box) >= config.free_standing_min_iou:
+                return keep
+            depth = np.array([np.median(z[idx[labels == k]]) if sizes[k] else np.inf for k in range(n_lab)])
+            eligible &= ~(~contained & (depth > depth[contained].max()))
+    score = np.where(eligible, votes, -1)
+    best = int(np.lexsort((np.where(eligible, sizes, -1), score))[-1])  # most central points, then largest
+    return idx[labels == best]
+
+
+def _ring_points(
+    pts: np.ndarray, uv: np.ndarray, idx: np.ndarray, labels: np.ndarray, box: np.ndarray, z_ref: float,
+    band: float, camera: CameraIntrinsics, config: LandmarksConfig,
+) -> np.ndarray:
+    """(n_clusters,) for each cluster of the box's points `idx` (`labels`), the points in a ring
+    around the box (2 x cluster_radius_m wide at the reference depth, in the depth band) that
+    are connected to it: 0 for a cluster that ends inside the box."""
+    x1, y1, x2, y2 = box
+    u, v, z = uv[:, 0], uv[:, 1], pts[:, 2]
+    ring_px = 2.0 * config.cluster_radius_m * camera.fx / max(z_ref, 1e-6)
+    grown = (u >= x1 - ring_px) & (u < x2 + ring_px) & (v >= y1 - ring_px) & (v < y2 + ring_px)
+    in_box = (u >= x1) & (u < x2) & (v >= y1) & (v < y2)
+    ring = np.flatnonzero(grown & ~in_box & (np.abs(z - z_ref) <= band))
+    n_lab = labels.max() + 1
+    if len(ring) == 0:
+        return np.zeros(n_lab, np.int64)
+    joint = _clusters(pts[np.concatenate([idx, ring])], config.cluster_radius_m)
+    ring_count = np.bincount(joint[len(idx):], minlength=joint.max() + 1)
+    outer = np.zeros(n_lab, np.int64)
+    for k in range(n_lab):
+        outer[k] = ring_count[np.unique(joint[: len(idx)][labels == k])].sum()
+    return outer
+
+
+def _span_iou(uv: np.ndarray, box: np.ndarray) -> float:
+    """IoU of the image rectangle spanned by projections (M, 2) with box (x1, y1, x2, y2)."""
+    (u1, v1), (u2, v2) = uv.min(axis=0), uv.max(axis=0)
+    x1, y1, x2, y2 = box
+    inter = max(0.0, min(u2, x2) - max(u1, x1)) * max(0.0, min(v2, y2) - max(v1, y1))
+    union = (u2 - u1) * (v2 - v1) + (x2 - x1) * (y2 - y1) - inter
+    return float(inter / union) if union > 0 else 0.0
+
+
 def segment_objects(
     observation: KeyframeObservation,
     boxes: TrackedBoxes | Detections,
@@ -186,12 +264,8 @@ def segment_objects(
         idx, central = idx[keep], central[keep]
         if len(idx) < config.min_points:
             continue
-        labels = _clusters(pts[idx], config.cluster_radius_m)
-        n_lab = labels.max() + 1
-        votes = np.bincount(labels[central], minlength=n_lab) if central.any() else np.zeros(n_lab)
-        sizes = np.bincount(labels, minlength=n_lab)
-        best = int(np.lexsort((sizes, votes))[-1])  # most central points, then largest
-        idx = idx[labels == best]
+        others = [o for o, o_cls, _, _ in strong if o_cls != cls]
+        idx = _object_cluster(pts, uv, idx, central, box, z_ref, band, others, camera, config)
         if len(idx) < config.min_points:
             continue
         found.append((cls, score, track, box, idx))
