@@ -73,7 +73,7 @@ def main() -> int:
             t3 = time.perf_counter()
             kobs = label_keyframe_with_config(i, depth, cam, boxes.as_detections(), sc)
             t4 = time.perf_counter()
-            objs = segment_objects(kobs, boxes, cam, cfg.landmarks, cfg.depth_noise)
+            objs = segment_objects(kobs, boxes, cam, cfg.landmarks, cfg.depth_noise, cfg.landmarks.free_standing == "all")
             t5 = time.perf_counter()
             lmap.update(i, objs, poses)
             t6 = time.perf_counter()

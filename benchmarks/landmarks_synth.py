@@ -63,7 +63,7 @@ def main() -> int:
         t0 = time.perf_counter()
         observations[k] = label_keyframe_with_config(k, frame.depth_m, frame.camera, det, sc)
         t1 = time.perf_counter()
-        lmap.update(k, segment_objects(observations[k], det, frame.camera, cfg.landmarks, cfg.depth_noise), poses)
+        lmap.update(k, segment_objects(observations[k], det, frame.camera, cfg.landmarks, cfg.depth_noise, cfg.landmarks.free_standing == "all"), poses)
         t_label += t1 - t0
         t_land += time.perf_counter() - t1
     points, dist = fuse(observations, poses, sc.labels.voxel_size_m)

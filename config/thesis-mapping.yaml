@@ -13,5 +13,6 @@ semantics:
   labels:
     mode: boxes               # the thesis' box-level rule (§4.3): every point in a box takes its class
     background_boost: 0.10    # and its ten per cent for the points in no box
+    max_box_score: 0.99       # a box's score as it is (only kept off 1, so no class reaches 0)
 semantic_stage:
   detect_on_keyframes: true

@@ -6,10 +6,14 @@ the mean of its pixels). Each point carries a distribution over the C classes pl
 (last entry), starting uniform. For every box whose area contains the point's projection, the
 distribution is multiplied by the box's likelihood — its score for its class, the remaining
 mass (1 - score) spread evenly over the other C labels (background included) — and
-normalised. Points in no box have their background entry raised by `background_boost` (the
-thesis' 10 %; the default is 500 %, so that about three views that see a point outside every
-box undo one box that caught it, where 10 % needs about fifty) and are normalised. Depth
-beyond the maximum distance makes no point at all.
+normalised. The score is clipped to `max_box_score` first, so that no label reaches
+probability 0. Points in no box have their background entry raised by `background_boost` (the
+thesis' 10 %; the default is 500 %) and are normalised. With 15 labels and the defaults, a
+box (score clipped to 0.7) multiplies its class's odds against any other label by 33, and a
+view that sees the point outside every box multiplies the background's by 6. So about two such
+views undo one box that caught the point. A box of score 0.99 (factor 1386) takes four, and
+with the thesis' 10 % about seventy-five. Depth beyond the maximum distance makes no point
+at all.
 
 Because every update is a multiplication, observations of the same voxel from several
 keyframes are fused by multiplying their distributions (summing logs) and normalising, which

@@ -10,11 +10,13 @@ shows: the wall through a chair's back, the table under a cup). Points within a 
 around it (`depth_band_factor` x the box's metric size, at least `depth_band_min_m`) are linked
 into clusters (points closer than `cluster_radius_m` are connected) and the cluster holding the
 most central points is the object. That fails for a thin object in front of a wall (a floor
-lamp: its pole is a few central points among many of the wall between its sides), so an
-optional test (`free_standing_max_leak`, off by default: on three held-out houses it raised
-point accuracy and mean IoU a little and cost landmark recall, BENCHMARKS.md, sixth
-2026-12-24 session) looks for the clusters that end inside the box (`_object_cluster`).
-Same-class boxes of one keyframe whose objects share at
+lamp: its pole is a few central points among many of the wall between its sides). The
+free-standing test (`_object_cluster` with `free_standing`) looks for the clusters that end
+inside the box instead. `landmarks.free_standing` chooses where it applies: by default
+(`labels`) to the objects the point labels use, not to the landmark observations. A floor
+lamp's pole and shade, without its base, give a landmark box that no longer reaches the floor,
+and on three held-out houses `all` cost landmark recall (BENCHMARKS.md, sixth 2026-12-24
+session). Same-class boxes of one keyframe whose objects share at
 least `same_object_overlap` of the smaller one's points are one object. An `ObjectObservation`
 keeps everything in the keyframe's camera frame: points, centroid, mean class distribution,
 score and the centroid's 1-sigma noise (depth noise base + quadratic z^2 along the optical
@@ -153,23 +155,26 @@ def _boxes(boxes: TrackedBoxes | Detections) -> list[tuple[np.ndarray, int, floa
 def _object_cluster(
     pts: np.ndarray, uv: np.ndarray, idx: np.ndarray, central: np.ndarray, box: np.ndarray, z_ref: float,
     band: float, other_boxes: Sequence[np.ndarray], camera: CameraIntrinsics, config: LandmarksConfig,
+    free_standing: bool,
 ) -> np.ndarray:
     """The box's object among its points `idx` (in its depth band; `central`: in its central
-    part): the cluster holding the most central points, then the largest. With
-    `free_standing_max_leak`, clusters are also tested for going on past the box (points in a
-    ring around it, in the band, connected to them): one that does not is contained in the box.
-    The contained clusters (of at least `free_standing_min_part` of the largest one's points)
-    together are the object when they span the box (a floor lamp's shade and pole); else a cluster that goes on past the box and lies behind every contained one (the
-    wall behind the lamp) is not a candidate. A cluster with most of its points in a box of
-    another class (`other_boxes`) that lies at least half inside this one is that box's object
-    (the chair in front of a desk), not contained in this one."""
+    part): the cluster holding the most central points, then the largest.
+
+    With `free_standing`, each cluster is also tested for going on past the box (points
+    in a ring around it, in the band, connected to it): one that does not is contained in the
+    box, unless most of its points lie in a box of another class (`other_boxes`) that is at
+    least half inside this one (the chair in front of a desk: that box's object). The contained
+    clusters of at least `free_standing_min_part` of the largest one's points together are the
+    object when they span the box (a floor lamp's shade and pole). Else a cluster that goes on
+    past the box and lies behind every contained one by more than 2 x cluster_radius_m (the
+    wall behind the lamp's pole) is not a candidate."""
     z = pts[:, 2]
     labels = _clusters(pts[idx], config.cluster_radius_m)
     n_lab = labels.max() + 1
     sizes = np.bincount(labels, minlength=n_lab)
     votes = np.bincount(labels[central], minlength=n_lab) if central.any() else np.zeros(n_lab)
     eligible = sizes > 0
-    if config.free_standing_max_leak > 0:
+    if free_standing:
         outer = _ring_points(pts, uv, idx, labels, box, z_ref, band, camera, config)
         u, v = uv[idx, 0], uv[idx, 1]
         claimed = np.zeros(len(idx), bool)
@@ -184,7 +189,8 @@ def _object_cluster(
             if _span_iou(uv[keep], box) >= config.free_standing_min_iou:
                 return keep
             depth = np.array([np.median(z[idx[labels == k]]) if sizes[k] else np.inf for k in range(n_lab)])
-            eligible &= ~(~contained & (depth > depth[contained].max()))
+            behind = depth > depth[contained].max() + 2.0 * config.cluster_radius_m
+            eligible &= ~(~contained & behind)
     score = np.where(eligible, votes, -1)
     best = int(np.lexsort((np.where(eligible, sizes, -1), score))[-1])  # most central points, then largest
     return idx[labels == best]
@@ -229,9 +235,11 @@ def segment_objects(
     camera: CameraIntrinsics,
     config: LandmarksConfig,
     depth_noise: DepthNoiseConfig,
+    free_standing: bool = False,
 ) -> list[ObjectObservation]:
     """The objects of one keyframe: for each box, the depth-consistent cluster of its labelled
-    points (module docstring), same-class boxes on one object merged; highest score first."""
+    points (module docstring; `free_standing`: with the test for clusters that end inside the
+    box), same-class boxes on one object merged; highest score first."""
     pts, uv, dist = observation.points_cam, observation.pixels_uv, observation.distributions
     if len(pts) == 0:
         return []
@@ -265,7 +273,7 @@ def segment_objects(
         if len(idx) < config.min_points:
             continue
         others = [o for o, o_cls, _, _ in strong if o_cls != cls]
-        idx = _object_cluster(pts, uv, idx, central, box, z_ref, band, others, camera, config)
+        idx = _object_cluster(pts, uv, idx, central, box, z_ref, band, others, camera, config, free_standing)
         if len(idx) < config.min_points:
             continue
         found.append((cls, score, track, box, idx))

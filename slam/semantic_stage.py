@@ -272,11 +272,15 @@ class SemanticStage:
             max_box_score=sc.labels.max_box_score,
         )
         t1 = time.perf_counter()
-        objects = segment_objects(kobs, boxes, self.camera, self.landmark_map.config, self.config.depth_noise)
+        lm_cfg = self.landmark_map.config
+        objects = segment_objects(kobs, boxes, self.camera, lm_cfg, self.config.depth_noise, lm_cfg.free_standing == "all")
         if sc.labels.mode == "objects":
             from semantics.labels import relabel_by_objects
 
-            kobs = relabel_by_objects(kobs, objects, sc.labels.background_boost, sc.labels.max_box_score)
+            label_objects = objects
+            if lm_cfg.free_standing == "labels":
+                label_objects = segment_objects(kobs, boxes, self.camera, lm_cfg, self.config.depth_noise, True)
+            kobs = relabel_by_objects(kobs, label_objects, sc.labels.background_boost, sc.labels.max_box_score)
         t2 = time.perf_counter()
         self._fuse_live(kobs, graph.poses())  # (add_keyframe_objects reads the same, cached, estimate)
         t_lm = time.perf_counter()

@@ -106,14 +106,14 @@ def _floor_lamp_scene(box):
 @pytest.mark.parametrize("box", [[33, 8, 67, 72], [30, 6, 62, 74]])  # around the lamp; shifted left, cutting the shade
 def test_a_free_standing_object_is_not_the_wall_behind_it(box):
     """The lamp's central box part is mostly the wall between its pole's two sides, so the most
-    central cluster is the wall: with `free_standing_max_leak` off, that is the object. On, the
+    central cluster is the wall: without the free-standing test, that is the object. With it, the
     wall goes on past the box and is no candidate: the shade and pole are. A box cut into the
     shade (the detector's box off by 3 px) still gives the lamp."""
     obs, dets = _floor_lamp_scene(box)
-    off = segment_objects(obs, dets, CAM, _cfg(free_standing_max_leak=0).landmarks, load_config().depth_noise)
+    cfg = _cfg()
+    off = segment_objects(obs, dets, CAM, cfg.landmarks, cfg.depth_noise)
     assert len(off) == 1 and np.median(off[0].points_cam[:, 2]) == pytest.approx(3.4, abs=0.02)
-    cfg = _cfg(free_standing_max_leak=0.3)
-    on = segment_objects(obs, dets, CAM, cfg.landmarks, cfg.depth_noise)
+    on = segment_objects(obs, dets, CAM, cfg.landmarks, cfg.depth_noise, free_standing=True)
     assert len(on) == 1
     z = on[0].points_cam[:, 2]
     assert np.all(z < 3.2)  # no wall point
@@ -127,8 +127,8 @@ def test_an_object_flush_with_the_wall_keeps_its_box_points():
     depth = np.full((80, 100), 3.0, np.float32)
     dets = _dets([[30, 20, 70, 50]], [0.9], [1])
     obs = label_keyframe(3, depth, CAM, dets, 2, voxel_size_m=0.02, max_distance_m=4.0, background_boost=0.1)
-    runs = [segment_objects(obs, dets, CAM, _cfg(free_standing_max_leak=leak).landmarks, load_config().depth_noise)
-            for leak in (0, 0.3)]
+    cfg = _cfg()
+    runs = [segment_objects(obs, dets, CAM, cfg.landmarks, cfg.depth_noise, free_standing=on) for on in (False, True)]
     assert [len(r) for r in runs] == [1, 1]
     assert np.array_equal(runs[0][0].point_index, runs[1][0].point_index)
     assert len(runs[1][0].point_index) >= 0.9 * 40 * 30
