@@ -11,7 +11,7 @@ around it (`depth_band_factor` x the box's metric size, at least `depth_band_min
 into clusters (points closer than `cluster_radius_m` are connected) and the cluster holding the
 most central points is the object. That fails for a thin object in front of a wall (a floor
 lamp: its pole is a few central points among many of the wall between its sides). The
-free-standing test (`_object_cluster` with `free_standing`) looks for the clusters that end
+free-standing test (`_free_standing`, chosen by `_object_clusters`) looks for the clusters that end
 inside the box instead. `landmarks.free_standing` chooses where it applies: by default
 (`labels`) to the objects the point labels use, not to the landmark observations. A floor
 lamp's pole and shade, without its base, give a landmark box that no longer reaches the floor,
@@ -93,7 +93,7 @@ from scipy.stats import chi2
 
 from slam.config import DepthNoiseConfig, LandmarksConfig
 from slam.types import AXIS_VECTORS, CameraIntrinsics, Detections, TrackedBoxes
-from semantics.boxes import inside_fraction_matrix
+from semantics.boxes import inside_fraction_matrix, iou
 from semantics.labels import KeyframeObservation, voxel_means
 
 # a 9 x 9 x 9 grid over the unit cube centred at 0: a box's volume, sampled (LandmarkMap._box_inside)
@@ -152,15 +152,21 @@ def _boxes(boxes: TrackedBoxes | Detections) -> list[tuple[np.ndarray, int, floa
     ]
 
 
-def _object_cluster(
+def _in_box(u: np.ndarray, v: np.ndarray, box: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
+    """(M,) projections (u, v) inside box (x1, y1, x2, y2) grown by `margin_px` on every side."""
+    return (u >= box[0] - margin_px) & (u < box[2] + margin_px) & (v >= box[1] - margin_px) & (v < box[3] + margin_px)
+
+
+def _object_clusters(
     pts: np.ndarray, uv: np.ndarray, idx: np.ndarray, central: np.ndarray, box: np.ndarray, z_ref: float,
     band: float, other_boxes: Sequence[np.ndarray], camera: CameraIntrinsics, config: LandmarksConfig,
-    free_standing: bool,
-) -> np.ndarray:
+    variants: Sequence[bool],
+) -> list[np.ndarray]:
     """The box's object among its points `idx` (in its depth band; `central`: in its central
-    part): the cluster holding the most central points, then the largest.
+    part), once per entry of `variants` (whether with the free-standing test), the clusters made
+    once: the cluster holding the most central points, then the largest.
 
-    With `free_standing`, each cluster is also tested for going on past the box (points
+    With the free-standing test, each cluster is also tested for going on past the box (points
     in a ring around it, in the band, connected to it): one that does not is contained in the
     box, unless most of its points lie in a box of another class (`other_boxes`) that is at
     least half inside this one (the chair in front of a desk: that box's object). The contained
@@ -168,32 +174,51 @@ def _object_cluster(
     object when they span the box (a floor lamp's shade and pole). Else a cluster that goes on
     past the box and lies behind every contained one by more than 2 x cluster_radius_m (the
     wall behind the lamp's pole) is not a candidate."""
-    z = pts[:, 2]
     labels = _clusters(pts[idx], config.cluster_radius_m)
     n_lab = labels.max() + 1
     sizes = np.bincount(labels, minlength=n_lab)
     votes = np.bincount(labels[central], minlength=n_lab) if central.any() else np.zeros(n_lab)
+    out = []
+    for free_standing in variants:
+        eligible = sizes > 0
+        if free_standing:
+            keep, eligible = _free_standing(pts, uv, idx, labels, sizes, box, z_ref, band, other_boxes, camera, config)
+            if keep is not None:
+                out.append(keep)
+                continue
+        score = np.where(eligible, votes, -1)
+        best = int(np.lexsort((np.where(eligible, sizes, -1), score))[-1])  # most central points, then largest
+        out.append(idx[labels == best])
+    return out
+
+
+def _free_standing(
+    pts: np.ndarray, uv: np.ndarray, idx: np.ndarray, labels: np.ndarray, sizes: np.ndarray, box: np.ndarray,
+    z_ref: float, band: float, other_boxes: Sequence[np.ndarray], camera: CameraIntrinsics, config: LandmarksConfig,
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """The free-standing test of `_object_clusters`: the object's points when the contained
+    clusters span the box (else None), and which clusters stay candidates (n_clusters,)."""
+    n_lab = len(sizes)
     eligible = sizes > 0
-    if free_standing:
-        outer = _ring_points(pts, uv, idx, labels, box, z_ref, band, camera, config)
-        u, v = uv[idx, 0], uv[idx, 1]
-        claimed = np.zeros(len(idx), bool)
-        for o in other_boxes:
-            if inside_fraction_matrix(o, box)[0, 0] >= 0.5:
-                claimed |= (u >= o[0]) & (u < o[2]) & (v >= o[1]) & (v < o[3])
-        others = np.bincount(labels[claimed], minlength=n_lab)
-        contained = (sizes >= config.min_points) & (outer <= config.free_standing_max_leak * sizes) & (2 * others < sizes)
-        if contained.any():
-            contained &= sizes >= config.free_standing_min_part * sizes[contained].max()
-            keep = idx[contained[labels]]
-            if _span_iou(uv[keep], box) >= config.free_standing_min_iou:
-                return keep
-            depth = np.array([np.median(z[idx[labels == k]]) if sizes[k] else np.inf for k in range(n_lab)])
-            behind = depth > depth[contained].max() + 2.0 * config.cluster_radius_m
-            eligible &= ~(~contained & behind)
-    score = np.where(eligible, votes, -1)
-    best = int(np.lexsort((np.where(eligible, sizes, -1), score))[-1])  # most central points, then largest
-    return idx[labels == best]
+    outer = _ring_points(pts, uv, idx, labels, box, z_ref, band, camera, config)
+    u, v = uv[idx, 0], uv[idx, 1]
+    claimed = np.zeros(len(idx), bool)
+    for o in other_boxes:
+        if inside_fraction_matrix(o, box)[0, 0] >= 0.5:
+            claimed |= _in_box(u, v, o)
+    others = np.bincount(labels[claimed], minlength=n_lab)
+    contained = (sizes >= config.min_points) & (outer <= config.free_standing_max_leak * sizes) & (2 * others < sizes)
+    if not contained.any():
+        return None, eligible
+    contained &= sizes >= config.free_standing_min_part * sizes[contained].max()
+    keep = idx[contained[labels]]
+    ku, kv = uv[keep, 0], uv[keep, 1]
+    if iou(np.array([ku.min(), kv.min(), ku.max(), kv.max()]), box) >= config.free_standing_min_iou:
+        return keep, eligible
+    z = pts[idx, 2]
+    depth = np.array([np.median(z[labels == k]) if sizes[k] else np.inf for k in range(n_lab)])
+    behind = depth > depth[contained].max() + 2.0 * config.cluster_radius_m
+    return None, eligible & ~(~contained & behind)
 
 
 def _ring_points(
@@ -203,12 +228,9 @@ def _ring_points(
     """(n_clusters,) for each cluster of the box's points `idx` (`labels`), the points in a ring
     around the box (2 x cluster_radius_m wide at the reference depth, in the depth band) that
     are connected to it: 0 for a cluster that ends inside the box."""
-    x1, y1, x2, y2 = box
     u, v, z = uv[:, 0], uv[:, 1], pts[:, 2]
     ring_px = 2.0 * config.cluster_radius_m * camera.fx / max(z_ref, 1e-6)
-    grown = (u >= x1 - ring_px) & (u < x2 + ring_px) & (v >= y1 - ring_px) & (v < y2 + ring_px)
-    in_box = (u >= x1) & (u < x2) & (v >= y1) & (v < y2)
-    ring = np.flatnonzero(grown & ~in_box & (np.abs(z - z_ref) <= band))
+    ring = np.flatnonzero(_in_box(u, v, box, ring_px) & ~_in_box(u, v, box) & (np.abs(z - z_ref) <= band))
     n_lab = labels.max() + 1
     if len(ring) == 0:
         return np.zeros(n_lab, np.int64)
@@ -218,15 +240,6 @@ def _ring_points(
     for k in range(n_lab):
         outer[k] = ring_count[np.unique(joint[: len(idx)][labels == k])].sum()
     return outer
-
-
-def _span_iou(uv: np.ndarray, box: np.ndarray) -> float:
-    """IoU of the image rectangle spanned by projections (M, 2) with box (x1, y1, x2, y2)."""
-    (u1, v1), (u2, v2) = uv.min(axis=0), uv.max(axis=0)
-    x1, y1, x2, y2 = box
-    inter = max(0.0, min(u2, x2) - max(u1, x1)) * max(0.0, min(v2, y2) - max(v1, y1))
-    union = (u2 - u1) * (v2 - v1) + (x2 - x1) * (y2 - y1) - inter
-    return float(inter / union) if union > 0 else 0.0
 
 
 def segment_objects(
@@ -240,15 +253,28 @@ def segment_objects(
     """The objects of one keyframe: for each box, the depth-consistent cluster of its labelled
     points (module docstring; `free_standing`: with the test for clusters that end inside the
     box), same-class boxes on one object merged; highest score first."""
+    return segment_objects_variants(observation, boxes, camera, config, depth_noise, (free_standing,))[0]
+
+
+def segment_objects_variants(
+    observation: KeyframeObservation,
+    boxes: TrackedBoxes | Detections,
+    camera: CameraIntrinsics,
+    config: LandmarksConfig,
+    depth_noise: DepthNoiseConfig,
+    variants: Sequence[bool],
+) -> list[list[ObjectObservation]]:
+    """`segment_objects` once per entry of `variants` (`free_standing`), each box's reference
+    depth, band and clusters computed once for all of them."""
     pts, uv, dist = observation.points_cam, observation.pixels_uv, observation.distributions
     if len(pts) == 0:
-        return []
+        return [[] for _ in variants]
     u, v, z = uv[:, 0], uv[:, 1], pts[:, 2]
-    found: list[tuple[int, float, int, np.ndarray, np.ndarray]] = []  # class, score, track, box, point idx
+    found: list[list[tuple[int, float, int, np.ndarray, np.ndarray]]] = [[] for _ in variants]  # class, score, track, box, point idx
     strong = [b for b in _boxes(boxes) if b[2] >= config.min_box_score and 0 <= b[1] < dist.shape[1] - 1]
 
     def in_box(b: np.ndarray) -> np.ndarray:
-        return (u >= b[0]) & (u < b[2]) & (v >= b[1]) & (v < b[3])
+        return _in_box(u, v, b)
 
     def area(b: np.ndarray) -> float:
         return float((b[2] - b[0]) * (b[3] - b[1]))
@@ -273,11 +299,20 @@ def segment_objects(
         if len(idx) < config.min_points:
             continue
         others = [o for o, o_cls, _, _ in strong if o_cls != cls]
-        idx = _object_cluster(pts, uv, idx, central, box, z_ref, band, others, camera, config, free_standing)
-        if len(idx) < config.min_points:
-            continue
-        found.append((cls, score, track, box, idx))
+        chosen = _object_clusters(pts, uv, idx, central, box, z_ref, band, others, camera, config, variants)
+        for found_k, idx_k in zip(found, chosen):
+            if len(idx_k) >= config.min_points:
+                found_k.append((cls, score, track, box, idx_k))
+    return [_merged_objects(observation, f, camera, config, depth_noise) for f in found]
 
+
+def _merged_objects(
+    observation: KeyframeObservation, found: list[tuple[int, float, int, np.ndarray, np.ndarray]],
+    camera: CameraIntrinsics, config: LandmarksConfig, depth_noise: DepthNoiseConfig,
+) -> list[ObjectObservation]:
+    """The object observations of one keyframe's segmented boxes (highest score first), a later
+    same-class box whose points overlap an earlier one's joining it."""
+    pts, dist = observation.points_cam, observation.distributions
     objects: list[tuple[int, float, int, np.ndarray, np.ndarray]] = []
     for cand in found:  # highest score first: a later same-object box joins the earlier one
         for k, obj in enumerate(objects):

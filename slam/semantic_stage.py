@@ -251,7 +251,7 @@ class SemanticStage:
         if self.detector is None:
             return 0
         from semantics.labels import label_keyframe
-        from semantics.landmarks import segment_objects
+        from semantics.landmarks import segment_objects_variants
         from semantics.tracking import without_stale_copies
         from slam.objects import add_keyframe_objects
 
@@ -273,14 +273,14 @@ class SemanticStage:
         )
         t1 = time.perf_counter()
         lm_cfg = self.landmark_map.config
-        objects = segment_objects(kobs, boxes, self.camera, lm_cfg, self.config.depth_noise, lm_cfg.free_standing == "all")
+        # the landmarks' objects, and (objects mode) the labels' with the free-standing test where only they take it
+        variants = [lm_cfg.free_standing == "all"] + ([True] if sc.labels.mode == "objects" and lm_cfg.free_standing == "labels" else [])
+        segmented = segment_objects_variants(kobs, boxes, self.camera, lm_cfg, self.config.depth_noise, variants)
+        objects = segmented[0]
         if sc.labels.mode == "objects":
             from semantics.labels import relabel_by_objects
 
-            label_objects = objects
-            if lm_cfg.free_standing == "labels":
-                label_objects = segment_objects(kobs, boxes, self.camera, lm_cfg, self.config.depth_noise, True)
-            kobs = relabel_by_objects(kobs, label_objects, sc.labels.background_boost, sc.labels.max_box_score)
+            kobs = relabel_by_objects(kobs, segmented[-1], sc.labels.background_boost, sc.labels.max_box_score)
         t2 = time.perf_counter()
         self._fuse_live(kobs, graph.poses())  # (add_keyframe_objects reads the same, cached, estimate)
         t_lm = time.perf_counter()
