@@ -54,11 +54,20 @@ def _slam_exe() -> list[str]:
 
 
 def cpu_model() -> str:
-    """The CPU's model name (/proc/cpuinfo), which every benchmark figure names beside it."""
+    """The CPU's model name (/proc/cpuinfo), which every benchmark figure names beside it, with its
+    family and model numbers and widest vector unit: "AMD EPYC" alone names CPUs of several
+    generations (7-Scenes ran at 45 frames/s on one of these machines, 69 on a family-26 one)."""
     try:
+        fields: dict[str, str] = {}
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
+            key, _, value = line.partition(":")
+            if not key.strip() and fields:
+                break  # the first processor's block is enough
+            fields.setdefault(key.strip(), value.strip())
+        flags = set(fields.get("flags", "").split())
+        vector = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
+        if "model name" in fields:
+            return f"{fields['model name']} (family {fields.get('cpu family', '?')} model {fields.get('model', '?')}, {vector})"
     except OSError:
         pass
     return platform.processor() or platform.machine()

@@ -38,7 +38,7 @@ features:
   max_depth_m: 4.5  # depth beyond this is no depth, m
   depth_window_px: 2  # half-size of the depth window checked around a keypoint, px
   max_depth_spread: 0.04  # no depth where the window's (max-min)/depth exceeds this (edges), ratio
-  opencv_threads: 2  # cv2.setNumThreads for the run (features, matching, optical flow, the ONNX detector; 0 = OpenCV default), count
+  opencv_threads: 2  # cv2.setNumThreads for the run (features, matching, optical flow; 0 = OpenCV default), count
   colour_focal_scale: 1.0  # colour camera focal length / the source's (depth) intrinsics; 1 = registered images, ratio
 
 # Frame-to-keyframe visual odometry with a KISS-ICP depth fallback (frontend.odometry, frontend.icp).
@@ -292,6 +292,7 @@ semantics:
   onnx:
     input_size_px: 416  # square network input of YOLOX-style ONNX models, px
     pad_value: 114  # letterbox padding value of the ONNX input, grey level 0-255
+    threads: 1  # onnxruntime intra-op threads of the ONNX detector (1: the pipeline's other thread is busy with its own work), threads
   # Median-flow box tracking between detections (thesis §4.2, semantics/tracking.py).
   tracking:
     match_iou: 0.7  # a same-class detection above this IoU replaces a tracked box, -

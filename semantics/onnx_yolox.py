@@ -1,4 +1,9 @@
-"""YOLOX-style ONNX detectors through OpenCV's DNN module (`--detector onnx:MODEL.onnx`).
+"""YOLOX-style ONNX detectors through onnxruntime (`--detector onnx:MODEL.onnx`).
+
+onnxruntime, not OpenCV's DNN module: on the shipped YOLOX-nano at 416 px it takes 15.1 ms of
+one core per image against cv2.dnn's 36.6 ms (AMD EPYC family 26, 2026-12-24; outputs agree to
+3e-4), so cv2.dnn was dropped. It runs on `semantics.onnx.threads` threads (1: the pipeline's
+other thread has work of its own).
 
 Pre- and post-processing as the model card of ../shared/models/yolox-nano/ gives them:
 letterbox to S x S (aspect kept, image at the top-left, padded with 114), BGR 0-255 float
@@ -14,6 +19,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import onnxruntime as ort
 
 from slam.config import SemanticsConfig
 from slam.errors import InputError
@@ -78,11 +84,16 @@ class OnnxYoloxDetector:
         self.model_path = Path(model_path)
         if not self.model_path.is_file():
             raise InputError(self.model_path, "ONNX model file does not exist")
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = max(1, config.onnx.threads)
+        options.inter_op_num_threads = 1
+        options.log_severity_level = 3  # errors only: onnxruntime's own warnings are not the user's problem
         try:
-            self._net = cv2.dnn.readNetFromONNX(str(self.model_path))
-        except cv2.error as exc:
-            msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else "cv2.error"
-            raise InputError(self.model_path, f"OpenCV cannot load this ONNX model ({msg})") from None
+            self._session = ort.InferenceSession(str(self.model_path), options, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types (Fail, InvalidGraph, ...)
+            msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+            raise InputError(self.model_path, f"onnxruntime cannot load this ONNX model ({msg[:200]})") from None
+        self._input_name = self._session.get_inputs()[0].name
         self._config = config
         self.class_names: tuple[str, ...] = tuple(config.classes)
         class_map = load_class_map(config.class_map, config.classes)
@@ -104,8 +115,7 @@ class OnnxYoloxDetector:
     def raw_output(self, rgb: np.ndarray) -> tuple[np.ndarray, float]:
         """The network's (A, 5 + C) output rows for an RGB image, and the letterbox ratio."""
         blob, ratio = letterbox(rgb, self._config.onnx.input_size_px, self._config.onnx.pad_value)
-        self._net.setInput(blob)
-        out = np.asarray(self._net.forward())
+        out = np.asarray(self._session.run(None, {self._input_name: blob})[0])
         out = out.reshape(-1, out.shape[-1])
         if out.shape[1] != 5 + len(self._to_project):
             raise InputError(

@@ -217,6 +217,9 @@ class OnnxConfig(_Section):
     pad_value: int = Field(
         114, ge=0, le=255, description="letterbox padding value of the ONNX input, grey level 0-255"
     )
+    threads: int = Field(
+        1, ge=1, description="onnxruntime intra-op threads of the ONNX detector (1: the pipeline's other thread is busy with its own work), threads"
+    )
 
 
 class BoxTrackingConfig(_Section):
@@ -462,7 +465,7 @@ class FeaturesConfig(_Section):
     max_depth_m: float = Field(4.5, gt=0.0, description="depth beyond this is no depth, m")
     depth_window_px: int = Field(2, ge=0, le=5, description="half-size of the depth window checked around a keypoint, px")
     max_depth_spread: float = Field(0.04, gt=0.0, description="no depth where the window's (max-min)/depth exceeds this (edges), ratio")
-    opencv_threads: int = Field(2, ge=0, description="cv2.setNumThreads for the run (features, matching, optical flow, the ONNX detector; 0 = OpenCV default), count")
+    opencv_threads: int = Field(2, ge=0, description="cv2.setNumThreads for the run (features, matching, optical flow; 0 = OpenCV default), count")
     colour_focal_scale: float = Field(1.0, gt=0.5, lt=2.0, description="colour camera focal length / the source's (depth) intrinsics; 1 = registered images, ratio")
 
 
