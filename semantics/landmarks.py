@@ -40,7 +40,9 @@ one with more observations (then the lower id). Two that a keyframe saw together
 when their boxes coincide (each `coincident_box_fraction` inside the other's): solid objects share
 no volume, so that is one object the detector split into two boxes in that view. Landmarks seen
 by fewer than `min_observations` keyframes, or whose confidence is under `min_confidence`, are kept but not confirmed
-(`landmarks()` leaves them out). `min_observations` (5 keyframes, about 2 s of view) was chosen
+(`landmarks()` leaves them out), and so is one whose box coincides with a confirmed landmark of
+another class (volume IoU `other_class_box_iou`) that has both more observations and a higher
+confidence: the detector named one object two ways (a chair box over a desk). `min_observations` (5 keyframes, about 2 s of view) was chosen
 on three houses other than the demo's (seeds 1-3; BENCHMARKS.md, fifth 2026-12-24 session). On
 the demo's house with the shipped SSD-RGB, `min_confidence` 0.4 leaves out two false landmarks
 (a chair on the desk and a picture on a lamp, confidence 0.34 and 0.36) and no true one (the
@@ -615,7 +617,34 @@ class LandmarkMap:
         if confirmed_only:
             c = self.config
             out = [lm for lm in out if lm.n_observations >= c.min_observations and lm.confidence >= c.min_confidence]
+            out = self._without_misnamed(out)
         return out
+
+    def _without_misnamed(self, confirmed: list[Landmark]) -> list[Landmark]:
+        """Leave out each landmark whose box coincides with a landmark of another class (volume IoU
+        at least `other_class_box_iou`) that has both more observations and a higher confidence:
+        one object the detector also named wrongly in some views. Where the support is split (more
+        views for one, more confident views for the other) both stay."""
+        iou_min = self.config.other_class_box_iou
+        if iou_min <= 0:
+            return confirmed
+        drop = set()
+        for a in confirmed:
+            for b in confirmed:
+                stronger = b.n_observations > a.n_observations and b.confidence > a.confidence
+                if b.class_id != a.class_id and stronger and self._box_iou(a, b) >= iou_min:
+                    drop.add(a.id)
+                    break
+        return [lm for lm in confirmed if lm.id not in drop]
+
+    def _box_iou(self, a: Landmark, b: Landmark) -> float:
+        """Volume IoU of two landmark boxes, their intersection the mean of `_box_inside` both ways."""
+        reach = (np.linalg.norm(a.extent_m) + np.linalg.norm(b.extent_m)) / 2 + 2 * self.config.box_margin_m
+        if np.linalg.norm(a.box_centre_m - b.box_centre_m) > reach:
+            return 0.0
+        va, vb = float(np.prod(a.extent_m)), float(np.prod(b.extent_m))
+        inter = (self._box_inside(a, b) * va + self._box_inside(b, a) * vb) / 2
+        return inter / max(va + vb - inter, 1e-12)
 
     def landmark(self, lm_id: int) -> Landmark:
         return self._tracks[int(lm_id)].value

@@ -402,6 +402,9 @@ class LandmarksConfig(_Section):
     coincident_box_fraction: float = Field(
         0.8, gt=0, le=1, description="two same-class landmarks a keyframe saw together are still one when each one's box lies this much inside the other's (grown by box_margin_m): solid objects share no volume, so one object the detector split in a view (0.89 for the demo house's two such, at most 0.66 for distinct neighbours), fraction of the box volume"
     )
+    other_class_box_iou: float = Field(
+        0.45, ge=0, le=1, description="a confirmed landmark whose box overlaps a confirmed landmark of another class by this volume IoU (boxes grown by box_margin_m), the other with both more observations and a higher confidence, is one object the detector also named wrongly (a chair box over a desk) and is not confirmed; 0 = off (on the demo house and three held-out houses with SSD-RGB and F-R-CNN-D such pairs had IoU 0.54-0.58 and 0.79 where one was false, at most 0.38 between distinct objects), -"
+    )
     min_observations: int = Field(
         5, ge=1, description="landmarks seen by fewer keyframes are not confirmed (not exported; about 2 s of view at the synthetic walks' 2.4 keyframes/s: on three held-out houses with SSD-RGB and F-R-CNN-D, 3 gave precision 81.5 % and recall 92.7 %, 5 gives 90.5 % and 90.4 %), keyframes"
     )

@@ -152,6 +152,28 @@ def test_landmarks_below_min_confidence_are_not_confirmed():
     assert sorted(lm.class_name for lm in lmap.landmarks()) == ["chair", "cup"]
 
 
+@pytest.mark.parametrize("chair_centre_x_m, chair_score, chair_views, exported", [
+    (0.05, 0.5, 3, ["table"]),  # a chair box over the desk in three views: the desk's better supported
+    (0.05, 0.95, 5, ["chair", "table"]),  # a more confident chair (0.92 vs 0.89), more desk views: split, both kept
+    (0.9, 0.5, 3, ["chair", "table"]),  # a chair beside the desk, boxes apart: two objects
+])
+def test_a_landmark_coinciding_with_a_better_supported_one_of_another_class_is_not_confirmed(
+        chair_centre_x_m, chair_score, chair_views, exported):
+    """A desk seen by six keyframes at score 0.9 and a chair landmark whose box takes most of the
+    desk's volume (IoU over `other_class_box_iou`): one object the detector also called a chair.
+    The chair is left out only when the desk has both more observations and a higher confidence;
+    both landmarks stay in the map (unconfirmed, not deleted)."""
+    lmap = LandmarkMap(_cfg(up_axis="-y", min_observations=3).landmarks, ("chair", "table", "cup"))
+    poses = {k: np.eye(4) for k in range(6)}
+    for k in range(6):
+        obs = [_box_obs(k, (0.0, 0.0, 3.0), size=(1.2, 0.8, 0.9), class_id=1, score=0.9)]
+        if k < chair_views:
+            obs.append(_box_obs(k, (chair_centre_x_m, 0.05, 3.0), size=(1.0, 0.7, 0.8), class_id=0, score=chair_score))
+        lmap.update(k, obs, poses)
+    assert sorted(lm.class_name for lm in lmap.landmarks(confirmed_only=False)) == ["chair", "table"]
+    assert sorted(lm.class_name for lm in lmap.landmarks()) == exported
+
+
 def test_observations_associate_and_a_corrected_pose_merges_the_duplicate():
     """One object seen from keyframes 0, 1, 2: with keyframe 2's pose off by 0.8 m the third view
     starts a second landmark; once the pose is corrected the re-anchoring merges it back."""
