@@ -42,8 +42,9 @@ no volume, so that is one object the detector split into two boxes in that view.
 by fewer than `min_observations` keyframes, or whose confidence is under `min_confidence`, are kept but not confirmed
 (`landmarks()` leaves them out), and so is one whose box coincides with a confirmed landmark of
 another class (volume IoU `other_class_box_iou`) that has both more observations and a higher
-confidence: the detector named one object two ways (a chair box over a desk). `min_observations` (5 keyframes, about 2 s of view) was chosen
-on three houses other than the demo's (seeds 1-3; BENCHMARKS.md, fifth 2026-12-24 session). On
+confidence: the detector named one object two ways (a chair box over a desk).
+`min_observations` (5 keyframes, about 2 s of view) was chosen on three houses other than the
+demo's (seeds 1-3; BENCHMARKS.md, fifth 2026-12-24 session). On
 the demo's house with the shipped SSD-RGB, `min_confidence` 0.4 leaves out two false landmarks
 (a chair on the desk and a picture on a lamp, confidence 0.34 and 0.36) and no true one (the
 least confident, a lamp, has 0.47); on 7-Scenes with YOLOX-nano the least confident object the
