@@ -85,7 +85,7 @@ class OnnxYoloxDetector:
         if not self.model_path.is_file():
             raise InputError(self.model_path, "ONNX model file does not exist")
         options = ort.SessionOptions()
-        options.intra_op_num_threads = max(1, config.onnx.threads)
+        options.intra_op_num_threads = config.onnx.threads  # >= 1 (OnnxConfig)
         options.inter_op_num_threads = 1
         options.log_severity_level = 3  # errors only: onnxruntime's own warnings are not the user's problem
         try:
