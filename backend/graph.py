@@ -61,6 +61,7 @@ class PoseGraph(LoopGate, Segments, Landmarks, BundleAdjustment, G2oWriter):
         # map segments: root keyframe id of each keyframe's segment; the prior factor of each
         # segment (its index in self._graph); held merge proposals by segment pair
         self._segment: dict[int, int] = {}
+        self._origin_segment: dict[int, int] = {}  # the segment each keyframe was added to (merges leave it)
         self._segment_prior: dict[int, int] = {}
         self._merge_pending: dict[frozenset, tuple[LoopConstraint, np.ndarray]] = {}
         self._merges: list[dict] = []
@@ -122,6 +123,7 @@ class PoseGraph(LoopGate, Segments, Landmarks, BundleAdjustment, G2oWriter):
             pose = self._pose_of(prev).compose(measured)
             self._edges.append((prev, kf_id, measured, sigmas))
             self._segment[kf_id] = self._segment[prev]
+        self._origin_segment[kf_id] = kf_id if edge is None else self._origin_segment[int(edge.from_kf)]
         values.insert(X(kf_id), pose)
         self._graph.push_back(factors)
         self._isam.update(factors, values)

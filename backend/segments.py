@@ -141,6 +141,11 @@ class Segments:
         """The map segment of keyframe `kf_id`, named by its first keyframe's id."""
         return self._segment[int(kf_id)]
 
+    def origin_segment_of(self, kf_id: int) -> int:
+        """The map segment keyframe `kf_id` was added to (its odometry chain), which a merge
+        leaves as it was: two keyframes of different origins are tied by no odometry."""
+        return self._origin_segment[int(kf_id)]
+
     def pending_merge_loops(self) -> list[LoopConstraint]:
         """The loops held between two map segments, each awaiting a second loop that agrees."""
         return [loop for loop, _ in self._merge_pending.values()]

@@ -131,6 +131,7 @@ loops:
   rigid_ransac_iterations: 200  # 3D-3D RANSAC iterations that seed the verification PnP, count
   depth_agreement_ratio: 0.05  # matched 3D points of the two keyframes agree when this close, fraction of their depth, ratio
   min_depth_agreement: 0.6  # least fraction of the loop's inliers (with depth in both) whose 3D points agree, ratio
+  depth_residual: true  # where the source's depth is registered to colour, a verified loop's (and relocalisation's) pose is refined on the query's own depth too (3D residuals, as odometry.depth_residual) where both keyframes' depth is trusted: from pixels alone it trades rotation for translation on far surfaces (seed-1 house: loop poses 1-13 cm off on noise-free renders)
   min_inliers: 40  # fewest PnP inliers of a verified loop, count
   min_inlier_fraction: 0.25  # fewest inliers / matches of a verified loop, ratio
   max_translation_m: 0.75  # reject a loop whose relative pose moves more than this (a revisit is within 0.75 m, as the loop evaluation counts it), m
@@ -152,6 +153,7 @@ relocalisation:
   max_speed_m_s: 1.0  # a relocalised pose, or a merged segment's start, lies at most max_speed x time lost + prior_margin_m from the last pose before the loss (a look-alike room elsewhere fails this; 0 = no bound, for real kidnaps), m/s
   prior_margin_m: 0.5  # the distance added to that bound, m
   merge_neighbours: 2  # a loop between two map segments is confirmed by verifying its keyframes' neighbours (this many on each side) against each other, count
+  merge_seam_links: 6  # after two segments merge, keyframe pairs of the two that the merged poses put within loops.max_translation_m and max_rotation_deg are verified (nearest first, matched by projection) until this many more loops tie them, each keyframe in one at most (0 = off), count
   confirm_neighbours: 2  # a relocalisation counts only when the lost frame also verifies, matched by projection from the pose it implies, against one of the matched keyframe's neighbours (this many on each side; 0 = off): a look-alike patch verifies against one keyframe, seldom against the views beside it, count
   confirm_max_m: 0.25  # that neighbour's verified pose of the frame agrees with the implied one within this (a right relocalisation from one keyframe can be 12 cm off where its neighbours' 80-215 inliers agree; a look-alike's neighbours fail their depth check), m
   confirm_max_deg: 10.0  # ... and within this, deg
@@ -334,6 +336,7 @@ landmarks:
   session_max_seen_fraction: 0.2  # ... and at most this fraction of those keyframes observed it, fraction
   session_max_move_m: 8.0  # a gone landmark has moved to a new-session landmark of its class first seen within this distance (the nearest), m
   session_min_visible_fraction: 0.5  # in view = at least this fraction of the landmark box's projected rectangle inside the image, the box in front of the camera, its centre within semantics.labels.max_distance_m, fraction
+  session_split_max_inside: 0.2  # a prior session's landmark that the new session's observations joined is split in two at the session's end when at most this fraction of those observations' points lie inside the box of the prior ones (grown by box_margin_m): the object moved less than the association reaches (a lamp moved 0.5 m) and the prior part is tested as gone; 0: never split, fraction
   min_box_score: 0.3  # boxes whose (moving-average) score is below this make no object observation, -
   centre_fraction: 0.5  # the central part of a box (this fraction of its width and height) gives the object's reference depth, -
   nested_box_fraction: 1.0  # a box of another class with this fraction of its area inside a box is nested: its points are not the outer object's, -

@@ -12,7 +12,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from slam.config import LoopsConfig, RelocalisationConfig
+from slam.config import DepthNoiseConfig, LoopsConfig, RelocalisationConfig
 from slam.types import CameraIntrinsics, LoopConstraint, StrEnum
 
 from frontend.bow import BowDatabase, Candidate, TemporalConsistency
@@ -50,7 +50,7 @@ class Verification:
 
 
 def _pnp_between(
-    ref: FrameFeatures, cam: FrameFeatures, config: LoopsConfig, K: np.ndarray
+    ref: FrameFeatures, cam: FrameFeatures, config: LoopsConfig, K: np.ndarray, depth_noise: DepthNoiseConfig | None = None
 ) -> tuple[PnPResult | None, np.ndarray, np.ndarray]:
     """PnP of `cam`'s keypoints against `ref`'s 3D points: (result T_cam_ref, the matches as
     cam keypoint indices and ref keypoint indices, which `result.inliers` index). RANSAC is
@@ -78,6 +78,8 @@ def _pnp_between(
         huber_px=config.ransac_reprojection_px / 2,
         min_inliers=config.min_inliers,
         T_guess=T_seed,
+        points_cam_m=None if depth_noise is None else cam.points_cam_m[qi],
+        depth_noise=depth_noise,
     )
     return res, qi, idx[ti]
 
@@ -105,7 +107,8 @@ def _supported(uv: np.ndarray, pixels_px: np.ndarray, scale: np.ndarray, n_match
 
 
 def _guided_between(
-    ref: FrameFeatures, cam: FrameFeatures, T_cam_ref_pred: np.ndarray, config: LoopsConfig, K: np.ndarray, size: tuple[int, int]
+    ref: FrameFeatures, cam: FrameFeatures, T_cam_ref_pred: np.ndarray, config: LoopsConfig, K: np.ndarray, size: tuple[int, int],
+    depth_noise: DepthNoiseConfig | None = None,
 ) -> tuple[PnPResult | None, np.ndarray, np.ndarray]:
     """As `_pnp_between`, but the matches found by projection from a predicted pose (no ratio
     test, which a wide change of view defeats) and the pose refined from that prediction."""
@@ -120,7 +123,7 @@ def _guided_between(
         res = refine_inliers(
             T, ref.points_cam_m[ri], cam.keypoints_px[qi], K, cam.level_scale[qi], np.ones(len(qi), bool),
             reprojection_px=config.ransac_reprojection_px, refine_iterations=10, huber_px=config.ransac_reprojection_px / 2,
-            min_inliers=config.min_inliers,
+            min_inliers=config.min_inliers, points_cam_m=None if depth_noise is None else cam.points_cam_m[qi], depth_noise=depth_noise,
         )
         if res is None:
             return None, qi, ri
@@ -141,7 +144,7 @@ def _reverse_by_projection(
 
 def verify_loop(
     query: Keyframe, match: Keyframe, candidate: Candidate, config: LoopsConfig, K: np.ndarray, depth_registered: bool = True,
-    guided: tuple[np.ndarray, tuple[int, int]] | None = None,
+    guided: tuple[np.ndarray, tuple[int, int]] | None = None, depth_noise: DepthNoiseConfig | None = None,
 ) -> Verification:
     """Geometric verification; `T_match_query` is the query keyframe's pose in the match's frame.
     A loop turning more than `wide_rotation_deg` needs depth registered to colour (else the
@@ -149,11 +152,16 @@ def verify_loop(
     3D points agreeing within `wide_depth_agreement_ratio`. `guided` (a predicted
     `T_match_query` and the image size, width and height in px) matches by projection from that
     prediction instead of by descriptor ratio, both ways (the reverse check too); every other
-    test is the same."""
+    test is the same. `depth_noise` (registered depth, `loops.depth_residual`): the pose's last
+    refinement also uses the query's own depth where both keyframes' depth is trusted
+    (frontend.pnp.refine_pose's 3D residuals): pixels alone trade rotation for translation on
+    far surfaces, several cm at a loop's baseline."""
+    if depth_noise is not None and not (query.depth_trusted and match.depth_trusted):
+        depth_noise = None
     if guided is None:
-        res, q_match, m_match = _pnp_between(match.features, query.features, config, K)
+        res, q_match, m_match = _pnp_between(match.features, query.features, config, K, depth_noise)
     else:
-        res, q_match, m_match = _guided_between(match.features, query.features, invert(guided[0]), config, K, guided[1])
+        res, q_match, m_match = _guided_between(match.features, query.features, invert(guided[0]), config, K, guided[1], depth_noise)
     n_matches = len(q_match)
     if res is None:
         return Verification(candidate, 0, None, VerificationReason.MATCHES if n_matches < config.min_inliers else VerificationReason.PNP)
@@ -198,16 +206,20 @@ class LoopDetector:
 
     def __init__(
         self, config: LoopsConfig, camera: CameraIntrinsics, depth_registered: bool = True,
-        keyframes: Mapping[int, Keyframe] | None = None,
+        keyframes: Mapping[int, Keyframe] | None = None, depth_noise: DepthNoiseConfig | None = None,
     ) -> None:
         """`depth_registered`: the source's depth is registered to colour (`verify_loop`).
         `keyframes`: the store the candidates' keyframes are read from, kept by its owner (a
         run's slam.pipeline.map.Map adds every keyframe before the detector sees it); None: the
-        detector keeps its own, every keyframe processed or added."""
+        detector keeps its own, every keyframe processed or added. `depth_noise`: the depth
+        camera's noise, for the verified poses' 3D residuals (`loops.depth_residual`, registered
+        depth only); None: pixels only."""
         self.config = config
         self.K = camera.K
         self.image_size = (camera.width, camera.height)  # px, for matching by projection
         self.depth_registered = depth_registered
+        # the depth camera's noise for the verified poses' 3D residuals; None: pixels only
+        self.depth_noise = depth_noise if config.depth_residual and depth_registered else None
         self.vocabulary = OnlineVocabulary(
             config.word_radius_bits,
             index_min_words=config.vocabulary_index_min_words,
@@ -269,7 +281,7 @@ class LoopDetector:
         out = []
         for cand in island.candidates[: self.config.max_verifications]:
             self.candidates += 1
-            v = verify_loop(kf, self._keyframes[cand.match_kf], cand, self.config, self.K, self.depth_registered)
+            v = verify_loop(kf, self._keyframes[cand.match_kf], cand, self.config, self.K, self.depth_registered, depth_noise=self.depth_noise)
             out.append(v)
             if v.constraint is not None:
                 break
@@ -312,7 +324,7 @@ class LoopDetector:
         query = Keyframe(-1, frame_index, stamp_s, features)
         for cand in self.database.rank(words, config.min_common_words, config.max_candidates):
             self.relocalisation_candidates += 1
-            v = verify_loop(query, self._keyframes[cand.match_kf], cand, self.config, self.K, self.depth_registered)
+            v = verify_loop(query, self._keyframes[cand.match_kf], cand, self.config, self.K, self.depth_registered, depth_noise=self.depth_noise)
             if v.constraint is not None:
                 if plausible is None or plausible(v):
                     return v
@@ -324,7 +336,7 @@ class LoopDetector:
         `match_kf`, matched by projection from its predicted pose there (`verify_loop`'s `guided`)."""
         cand = Candidate(-1, match_kf, 0.0, 0.0, (match_kf, match_kf))
         query = Keyframe(-1, frame_index, stamp_s, features)
-        return verify_loop(query, self._keyframes[match_kf], cand, self.config, self.K, self.depth_registered, (T_match_query_pred, self.image_size))
+        return verify_loop(query, self._keyframes[match_kf], cand, self.config, self.K, self.depth_registered, (T_match_query_pred, self.image_size), self.depth_noise)
 
     def verify_pair(self, query_kf: int, match_kf: int, T_match_query_pred: np.ndarray | None = None) -> Verification:
         """Geometric verification of two keyframes in the database, with no bag-of-words
@@ -335,7 +347,7 @@ class LoopDetector:
         self.candidates += 1
         cand = Candidate(query_kf, match_kf, 0.0, 0.0, (match_kf, match_kf))
         guided = None if T_match_query_pred is None else (T_match_query_pred, self.image_size)
-        return verify_loop(self._keyframes[query_kf], self._keyframes[match_kf], cand, self.config, self.K, self.depth_registered, guided)
+        return verify_loop(self._keyframes[query_kf], self._keyframes[match_kf], cand, self.config, self.K, self.depth_registered, guided, self.depth_noise)
 
     def keyframe(self, kf_id: int) -> Keyframe:
         return self._keyframes[kf_id]

@@ -609,6 +609,36 @@ class LandmarkMap:
         extents the test compares. Returns the (kept id, dropped id) merges."""
         return self._merge_duplicates(poses, set(self._tracks), {} if positions is None else positions)
 
+    def split_moved(self, first_session_kf: int, poses: Mapping[int, np.ndarray]) -> list[tuple[int, int]]:
+        """A new session of a saved map (its keyframes from `first_session_kf` on): split each
+        landmark that observations of both sessions made when at most `session_split_max_inside`
+        of the new session's object points lie inside the box the prior observations give (grown
+        by `box_margin_m`): the object was moved, by less than association reaches. The prior
+        observations keep the id, the new ones make a landmark of their own; both take the mean
+        of their observations as centroid (the graph tied them as one). Returns the (prior id,
+        new id) splits."""
+        limit = self.config.session_split_max_inside
+        out: list[tuple[int, int]] = []
+        if limit <= 0:
+            return out
+        for tr in list(self._tracks.values()):
+            old = [o for o in tr.observations if o.kf_id < first_session_kf]
+            new = [o for o in tr.observations if o.kf_id >= first_session_kf]
+            if not old or not new:
+                continue
+            prior = _Track(tr.id, tr.class_id, old)
+            self._recompute(prior, poses, {})
+            points_w = np.concatenate([o.points_cam @ np.asarray(poses[o.kf_id])[:3, :3].T + np.asarray(poses[o.kf_id])[:3, 3] for o in new])
+            if self._inside_fraction(points_w, prior.value) > limit:
+                continue
+            self._tracks[tr.id] = prior
+            moved = _Track(self._next_id, tr.class_id, new)
+            self._tracks[moved.id] = moved
+            self._next_id += 1
+            self._recompute(moved, poses, {})
+            out.append((prior.id, moved.id))
+        return out
+
     # --- reading -----------------------------------------------------------------------------
 
     def landmarks(self, confirmed_only: bool = True) -> list[Landmark]:

@@ -340,6 +340,7 @@ class LandmarksConfig(_Section):
     session_max_seen_fraction: float = Field(0.2, ge=0.0, lt=1.0, description="... and at most this fraction of those keyframes observed it, fraction")
     session_max_move_m: float = Field(8.0, gt=0.0, description="a gone landmark has moved to a new-session landmark of its class first seen within this distance (the nearest), m")
     session_min_visible_fraction: float = Field(0.5, gt=0.0, le=1.0, description="in view = at least this fraction of the landmark box's projected rectangle inside the image, the box in front of the camera, its centre within semantics.labels.max_distance_m, fraction")
+    session_split_max_inside: float = Field(0.2, ge=0.0, le=1.0, description="a prior session's landmark that the new session's observations joined is split in two at the session's end when at most this fraction of those observations' points lie inside the box of the prior ones (grown by box_margin_m): the object moved less than the association reaches (a lamp moved 0.5 m) and the prior part is tested as gone; 0: never split, fraction")
     min_box_score: float = Field(
         0.3, ge=0, le=1, description="boxes whose (moving-average) score is below this make no object observation, -"
     )
@@ -530,6 +531,7 @@ class RelocalisationConfig(_Section):
     max_speed_m_s: float = Field(1.0, ge=0.0, description="a relocalised pose, or a merged segment's start, lies at most max_speed x time lost + prior_margin_m from the last pose before the loss (a look-alike room elsewhere fails this; 0 = no bound, for real kidnaps), m/s")
     prior_margin_m: float = Field(0.5, ge=0.0, description="the distance added to that bound, m")
     merge_neighbours: int = Field(2, ge=0, description="a loop between two map segments is confirmed by verifying its keyframes' neighbours (this many on each side) against each other, count")
+    merge_seam_links: int = Field(6, ge=0, description="after two segments merge, keyframe pairs of the two that the merged poses put within loops.max_translation_m and max_rotation_deg are verified (nearest first, matched by projection) until this many more loops tie them, each keyframe in one at most (0 = off), count")
     confirm_neighbours: int = Field(2, ge=0, description="a relocalisation counts only when the lost frame also verifies, matched by projection from the pose it implies, against one of the matched keyframe's neighbours (this many on each side; 0 = off): a look-alike patch verifies against one keyframe, seldom against the views beside it, count")
     confirm_max_m: float = Field(0.25, gt=0.0, description="that neighbour's verified pose of the frame agrees with the implied one within this (a right relocalisation from one keyframe can be 12 cm off where its neighbours' 80-215 inliers agree; a look-alike's neighbours fail their depth check), m")
     confirm_max_deg: float = Field(10.0, gt=0.0, description="... and within this, deg")
@@ -626,6 +628,7 @@ class LoopsConfig(_Section):
     rigid_ransac_iterations: int = Field(200, ge=1, description="3D-3D RANSAC iterations that seed the verification PnP, count")
     depth_agreement_ratio: float = Field(0.05, gt=0.0, description="matched 3D points of the two keyframes agree when this close, fraction of their depth, ratio")
     min_depth_agreement: float = Field(0.6, ge=0.0, le=1.0, description="least fraction of the loop's inliers (with depth in both) whose 3D points agree, ratio")
+    depth_residual: bool = Field(True, description="where the source's depth is registered to colour, a verified loop's (and relocalisation's) pose is refined on the query's own depth too (3D residuals, as odometry.depth_residual) where both keyframes' depth is trusted: from pixels alone it trades rotation for translation on far surfaces (seed-1 house: loop poses 1-13 cm off on noise-free renders)")
     min_inliers: int = Field(40, ge=6, description="fewest PnP inliers of a verified loop, count")
     min_inlier_fraction: float = Field(0.25, ge=0.0, le=1.0, description="fewest inliers / matches of a verified loop, ratio")
     max_translation_m: float = Field(0.75, gt=0.0, description="reject a loop whose relative pose moves more than this (a revisit is within 0.75 m, as the loop evaluation counts it), m")

@@ -417,6 +417,9 @@ class SemanticStage:
                 poses = graph.poses()
                 self._reanchor_live(poses, 0.0, "final")
                 points, dists = self.live_map.map()
+        splits = []
+        if self.landmark_map is not None and self.session_first_kf is not None:  # objects moved a little since the prior session
+            splits = self.landmark_map.split_moved(self.session_first_kf, poses)
         if self.landmark_map is not None:
             landmarks = self.landmark_map.landmarks()
             unconfirmed = len(self.landmark_map.landmarks(confirmed_only=False)) - len(landmarks)
@@ -469,6 +472,7 @@ class SemanticStage:
             "landmarks_unconfirmed": unconfirmed,
             "landmarks_by_class": dict(sorted(by_class.items())),
             "session_changes": [{"landmark_id": c.landmark_id, "class": c.class_name, **c.as_json()} for c in changes],
+            "session_splits": [list(p) for p in splits],
             "up_axis": self.up_axis,
             "ground": None if ground is None else {
                 "up": [round(float(v), 6) for v in ground.up],

@@ -330,6 +330,35 @@ def test_loop_verification_checks_depth_on_both_sides():
     assert v.constraint is None and v.reason == "depth"
 
 
+def test_a_verified_loop_pose_uses_the_depth_of_both_keyframes():
+    """With 1.5 px keypoint noise and depth on both keyframes, the loop's pose refined with the
+    query's own depth too (`loops.depth_residual`, the detector's `depth_noise`) lies closer to
+    the truth than from pixels alone; a query whose depth is not trusted stays on pixels."""
+    from frontend.bow import Candidate
+    from frontend.loops import verify_loop
+    from frontend.odometry import Keyframe
+
+    rng = np.random.default_rng(12)
+    cfg = load_config().loops
+    errs = {False: [], True: []}
+    for trial in range(6):
+        pts, pix_q, T_q_m = _scene(rng, 300)
+        pix_m, _ = project(np.eye(4), pts, CAM.K)
+        des = rng.integers(0, 256, size=(len(pts), 32), dtype=np.uint8)
+        pts_q = pts @ T_q_m[:3, :3].T + T_q_m[:3, 3]
+        match = _keyframe(0, pix_m + rng.normal(0, 1.5, pix_m.shape), pts, des)
+        query = _keyframe(5, pix_q + rng.normal(0, 1.5, pix_q.shape), pts_q, des)
+        cand = Candidate(5, 0, 1.0, 0.2, (0, 0))
+        for use in (False, True):
+            v = verify_loop(query, match, cand, cfg, CAM.K, depth_noise=DepthNoiseConfig() if use else None)
+            assert v.constraint is not None, (trial, use, v.reason)
+            errs[use].append(np.linalg.norm((T_q_m @ v.constraint.T_match_query)[:3, 3]))
+        untrusted = Keyframe(5, query.frame_index, query.stamp_s, query.features, depth_trusted=False)
+        v = verify_loop(untrusted, match, cand, cfg, CAM.K, depth_noise=DepthNoiseConfig())
+        assert np.linalg.norm((T_q_m @ v.constraint.T_match_query)[:3, 3]) == pytest.approx(errs[False][-1], abs=1e-9)
+    assert np.mean(errs[True]) < 0.8 * np.mean(errs[False])
+
+
 def test_depth_residual_sharpens_translation_under_pixel_noise():
     """With 2 px keypoint noise and exact depth in both frames, adding the 3D residual to the
     refinement brings the translation closer to the truth than pixels alone."""

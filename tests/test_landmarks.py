@@ -653,3 +653,27 @@ def test_two_landmarks_seen_together_are_one_only_where_their_boxes_coincide(sec
         assert len(lmap.observations(0)) == 4  # both of keyframe 0's
     else:
         assert merged == [] and [lm.keyframes for lm in found] == [(0, 1, 2), (0,)]
+
+
+def test_a_new_session_splits_an_object_moved_by_less_than_association_reaches():
+    """Prior session (keyframes 0-3): a lamp (a 0.3 m cube of points). New session (keyframes
+    4-7): the lamp 0.45 m to the side, where association joined its views to the prior landmark.
+    `split_moved` splits it: the prior landmark keeps the prior views and its place, a new one
+    stands at the new place (session_changes then finds the prior one gone and the object moved).
+    Moved by a third of its size, its new views lie inside the prior box: one landmark stays."""
+    cfg = _cfg(min_observations=1)
+    poses = {k: np.eye(4) for k in range(8)}
+    lamp, lamp_new = (1.0, 0.0, 2.0), (1.45, 0.0, 2.0)
+    lmap = LandmarkMap(cfg.landmarks, ("box", "lamp", "table"))
+    lmap.restore(0, [_box_obs(k, (0.0, 0.0, 2.0)) for k in range(8)], poses)  # a box seen by both sessions, unmoved
+    lmap.restore(2, [_box_obs(k, lamp, class_id=1) for k in range(4)] + [_box_obs(k, lamp_new, class_id=1) for k in range(4, 8)], poses)
+    assert lmap.split_moved(4, poses) == [(2, 3)]
+    assert lmap.landmark(0).n_observations == 8
+    assert lmap.landmark(2).keyframes == (0, 1, 2, 3) and np.linalg.norm(lmap.landmark(2).centroid_m - lamp) < 0.01
+    assert lmap.landmark(3).keyframes == (4, 5, 6, 7) and np.linalg.norm(lmap.landmark(3).centroid_m - lamp_new) < 0.01
+    near = LandmarkMap(cfg.landmarks, ("box", "lamp", "table"))
+    near.restore(0, [_box_obs(k, lamp, class_id=1) for k in range(4)] + [_box_obs(k, (1.1, 0.0, 2.0), class_id=1) for k in range(4, 8)], poses)
+    assert near.split_moved(4, poses) == [] and near.landmark(0).n_observations == 8
+    off = LandmarkMap(_cfg(min_observations=1, session_split_max_inside=0.0).landmarks, ("box", "lamp", "table"))
+    off.restore(2, [_box_obs(k, lamp, class_id=1) for k in range(4)] + [_box_obs(k, lamp_new, class_id=1) for k in range(4, 8)], poses)
+    assert off.split_moved(4, poses) == [] and off.landmark(2).n_observations == 8

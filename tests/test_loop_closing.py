@@ -181,3 +181,62 @@ def test_loop_closer_merges_a_new_segment_with_two_agreeing_loops():
     assert "confirmed by the loop" in held[0].reason and held[0].decision.verdict == LoopVerdict.MERGE_PENDING
     assert [r.decision.verdict for r in closer.records if r.verified].count(LoopVerdict.MERGED) == 1
     assert _position_error_m(graph, truth, start + 7) < 0.05  # the 2.2 m offset is gone
+
+
+def _kidnap_walk(seam_links: int):
+    """The circle walked once and a half, its keyframes 0.25 s apart (every keyframe "recent" to
+    every other for the bag of words' 10 s), with a kidnap: keyframes from `start` on are a new
+    map segment, 2 m off, that goes on from 4 keyframes further along the circle and closes it."""
+    rng = np.random.default_rng(5)
+    points, descriptors = _room(rng)
+    cfg = load_config(overrides=[f"relocalisation.merge_seam_links={seam_links}"])
+    detector = LoopDetector(cfg.loops, CAM)
+    graph = PoseGraph(cfg.backend)
+    closer = LoopCloser(detector, graph, cfg.loops, cfg.relocalisation)
+    offset = np.eye(4)
+    offset[:3, 3] = [2.0, 0.0, -1.0]
+    start, jump = 10, 4
+    truth = {}
+    for i in range(start + KF_PER_LAP):
+        truth[i] = _pose_on_circle(i if i < start else i + jump)
+        f = _keyframe(i, truth[i], points, descriptors, rng)
+        kf = Keyframe(i, f.frame_index, 0.25 * i, f.features)
+        if i in (0, start):
+            graph.add_keyframe(i, truth[i] if i == 0 else offset @ truth[i], None, new_segment=i == start)
+        else:
+            e = _drifting_edge(i - 1, i, truth[i - 1], truth[i])
+            graph.add_keyframe(i, graph.pose(i - 1) @ e.T_from_to, e)
+        closer.on_keyframe(kf, kf.stamp_s)
+    return closer, graph, truth, cfg
+
+
+def test_a_merged_segment_is_tied_along_its_seam_and_by_loops_to_recent_keyframes_of_the_other():
+    """After a kidnap the new segment and the old one are joined by the merge's two loops; then
+    (a) their other keyframe pairs that the merged poses put near each other are verified for more
+    loops (source "merge seam", `relocalisation.merge_seam_links`), and (b) a keyframe of either
+    may be a candidate of the other's although recent: no odometry ties them."""
+    closer, graph, truth, cfg = _kidnap_walk(seam_links=6)
+    assert graph.num_segments == 1 and len(graph.merges) == 1
+    seam = [r for r in closer.records if r.source == LoopSource.SEAM]
+    accepted = [r for r in seam if r.accepted]
+    assert 1 <= len(accepted) <= 6 and len(seam) <= 4 * 6
+    ends = [k for r in accepted for k in (r.query_kf, r.match_kf)]
+    assert len(ends) == len(set(ends))  # each keyframe in one seam loop at most
+    assert all(graph.origin_segment_of(r.query_kf) != graph.origin_segment_of(r.match_kf) for r in accepted)
+    # after the merge, bag-of-words loops from the new segment into the old one's recent keyframes
+    merged_at = next(i for i, r in enumerate(closer.records) if r.verified and r.decision.verdict == LoopVerdict.MERGED)
+    later = [r for r in closer.records[merged_at:] if r.accepted and r.source == LoopSource.BOW
+             and graph.origin_segment_of(r.query_kf) != graph.origin_segment_of(r.match_kf)]
+    assert later and all(r.query_stamp_s - r.match_stamp_s < cfg.loops.exclude_recent_s for r in later)
+    # the two segments' keyframes where they meet are placed right relative to each other (the
+    # new one started 2.2 m off)
+    near = [(a, b) for a in truth for b in truth if a < b and graph.origin_segment_of(a) != graph.origin_segment_of(b)
+            and np.linalg.norm(truth[a][:3, 3] - truth[b][:3, 3]) < 0.75]
+    assert len(near) > 20
+    for a, b in near:
+        err = invert(graph.pose(a)) @ graph.pose(b) @ invert(invert(truth[a]) @ truth[b])
+        assert np.linalg.norm(err[:3, 3]) < 0.03
+    # without the seam's loops: fewer loops tie the two segments
+    closer0, graph0, *_ = _kidnap_walk(seam_links=0)
+    assert not any(r.source == LoopSource.SEAM for r in closer0.records)
+    assert graph0.num_loops_accepted < graph.num_loops_accepted

@@ -36,7 +36,7 @@ class MapTracker:
     def __init__(self, saved: SavedMap, config: SlamConfig) -> None:
         self.config = config
         self.loops = config.loops
-        self.detector = LoopDetector(config.loops, saved.colour_camera, saved.depth_registered)
+        self.detector = LoopDetector(config.loops, saved.colour_camera, saved.depth_registered, depth_noise=config.depth_noise)
         self.detector.vocabulary.load_words(saved.vocabulary_words)
         self.T_world_kf: dict[int, np.ndarray] = {}
         for k in saved.keyframes:

@@ -3,7 +3,8 @@ merge confirmation -> segment merge -> after-correction hooks.
 
 `LoopCloser.on_keyframe(kf)` runs it for each new keyframe (already in the pose graph):
 1. candidates: the bag-of-words detector (frontend/loops.py `LoopDetector.process`) proposes
-   earlier keyframes; keyframes of other map segments may be candidates although recent;
+   earlier keyframes; keyframes added to other map segments (merged since or not) may be
+   candidates although recent;
 2. geometric verification, in the detector (`verify_loop`): a `LoopConstraint` or a reason;
 3. the graph gate (backend/graph.py `PoseGraph.add_loop`): innovation and trial optimisation, or,
    for a loop between two map segments, a held merge proposal;
@@ -34,6 +35,8 @@ from __future__ import annotations
 
 from contextlib import nullcontext
 from typing import Callable, Sequence
+
+import numpy as np
 
 from slam.config import LoopsConfig, RelocalisationConfig
 from slam.pipeline.records import LoopRecord, LoopSource
@@ -74,11 +77,7 @@ class LoopCloser:
         closed_before = set(self.partner)
         graph = self.graph
         with self._stage("loops"):
-            other_segments = frozenset()
-            if graph.num_segments > 1:  # keyframes of the other segments may be candidates though recent
-                segment = graph.segment_of(kf.kf_id)
-                other_segments = frozenset(k for k in graph.keyframe_ids if graph.segment_of(k) != segment)
-            verifications = self.detector.process(kf, other_segments)
+            verifications = self.detector.process(kf, self._untied(kf.kf_id))
             if self.reuse is not None:  # map reuse searches the same keyframe store
                 self.reuse.add(kf.kf_id)
         for v in verifications:
@@ -97,22 +96,41 @@ class LoopCloser:
                 self.confirm_merge(held, stamp_s, [kf.kf_id])
         return self.records[first:]
 
-    def offer(self, v, stamp_s: float, source: LoopSource = LoopSource.BOW):
+    def _untied(self, kf_id: int) -> frozenset[int]:
+        """The keyframes that may be candidates of `kf_id` although recent: those added to another
+        map segment than its own, merged since or not (no odometry ties them to it, so a loop to
+        one of them is news even a second later: a kidnap's new segment meets the keyframes just
+        before the jump)."""
+        graph = self.graph
+        if graph.num_segments == 1 and not graph.merges:
+            return frozenset()
+        origin = graph.origin_segment_of(kf_id)
+        return frozenset(k for k in graph.keyframe_ids if graph.origin_segment_of(k) != origin)
+
+    def offer(self, v, stamp_s: float, source: LoopSource = LoopSource.BOW, hooks: bool = True):
         """Record a verification and offer its constraint to the graph; the graph's decision
-        (None when geometry failed). An accepted loop runs the after-correction hooks."""
+        (None when geometry failed). An accepted loop runs the after-correction hooks (unless
+        `hooks` is False: the caller runs them once after several); one that merged two segments
+        first ties their seam (`link_seam`)."""
         record = self._record(v, source)
         self.records.append(record)
         if v.constraint is None:
             self.geometric_failures[v.reason] = self.geometric_failures.get(v.reason, 0) + 1
             return None
+        graph, c = self.graph, v.constraint
+        seg_q, seg_m = graph.segment_of(c.query_kf), graph.segment_of(c.match_kf)
+        before = graph.segments() if seg_q != seg_m else None
         with self._stage("backend"):
-            decision = self.graph.add_loop(v.constraint)
+            decision = graph.add_loop(c)
         record.decision, record.accepted, record.reason = decision, bool(decision.accepted), decision.reason
         if decision.merge_pending:
             record.merge_pending = True
         if decision.accepted:
-            self.partner[v.constraint.query_kf] = v.constraint.match_kf
-            self._after_correction()
+            self.partner[c.query_kf] = c.match_kf
+            if before is not None:  # the two segments are one now
+                self.link_seam(before[seg_q], before[seg_m], stamp_s)
+            if hooks:
+                self._after_correction()
         if decision.confirms is not None:  # the held loop between the two segments is accepted with this one
             c = v.constraint
             for held in self.records:
@@ -122,7 +140,9 @@ class LoopCloser:
             self.on_decided(record, stamp_s)
         return decision
 
-    def verify_and_offer(self, query_kf: int, match_kf: int, stamp_s: float, source: LoopSource, by_projection: bool = False) -> bool:
+    def verify_and_offer(
+        self, query_kf: int, match_kf: int, stamp_s: float, source: LoopSource, by_projection: bool = False, hooks: bool = True
+    ) -> bool:
         """Verify two keyframes directly (no bag-of-words candidate; `by_projection`: matched by
         projection from the graph's relative pose of the two) and offer the result to the graph;
         whether it was accepted."""
@@ -131,7 +151,7 @@ class LoopCloser:
             if by_projection:  # from where the graph puts the query
                 T_pred = relative(self.graph.pose(match_kf), self.graph.pose(query_kf))
             v = self.detector.verify_pair(query_kf, match_kf, T_pred)
-        d = self.offer(v, stamp_s, source)
+        d = self.offer(v, stamp_s, source, hooks)
         return d is not None and d.accepted
 
     def expand(self, kf_id: int, stamp_s: float, tried: set[int]) -> None:
@@ -163,7 +183,7 @@ class LoopCloser:
         near = [
             k for k in graph.keyframe_ids
             if abs(k - m) <= n and k not in tried and k != query_kf and graph.segment_of(k) == segment
-            and stamp(query_kf) - stamp(k) >= self.loops.exclude_recent_s
+            and (stamp(query_kf) - stamp(k) >= self.loops.exclude_recent_s or graph.origin_segment_of(k) != graph.origin_segment_of(query_kf))
         ]
         near.sort(key=lambda k: abs(k - m))
         if source != LoopSource.BACKWARD and any(self.verify_and_offer(query_kf, k, stamp_s, source) for k in near):
@@ -194,6 +214,41 @@ class LoopCloser:
                     return  # merged meanwhile
                 if self.verify_and_offer(q2, m2, stamp_s, LoopSource.MERGE):
                     return
+
+    def link_seam(self, kfs_a: Sequence[int], kfs_b: Sequence[int], stamp_s: float) -> int:
+        """Two segments (keyframes `kfs_a`, `kfs_b`) have just merged through two loops: tie
+        them where else they meet, so that the merged one is not placed by those two alone.
+        Pairs of one keyframe of each that the merged poses put within `loops.max_translation_m`
+        and `max_rotation_deg`, and no edge joins yet, are verified by projection, nearest first
+        (distance in m + angle in deg / 100), each keyframe in one loop at most, until
+        `relocalisation.merge_seam_links` are accepted (through the graph's gate like any loop)
+        or 4x that many were tried. The after-correction hooks are left to the caller. Returns
+        the loops accepted."""
+        n, graph, lc = self.relocalisation.merge_seam_links, self.graph, self.loops
+        if n <= 0 or not len(kfs_a) or not len(kfs_b):
+            return 0
+        a, b = np.asarray(kfs_a), np.asarray(kfs_b)
+        Ta = np.stack([graph.pose(k) for k in a])
+        Tb = np.stack([graph.pose(k) for k in b])
+        dist_m = np.linalg.norm(Ta[:, None, :3, 3] - Tb[None, :, :3, 3], axis=2)
+        # relative rotation angle from the trace of Ra^T Rb
+        cos = (np.einsum("ikl,jkl->ij", Ta[:, :3, :3], Tb[:, :3, :3]) - 1.0) / 2.0
+        angle_deg = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+        near = (dist_m <= lc.max_translation_m) & (angle_deg <= lc.max_rotation_deg)
+        order = sorted(zip(*np.nonzero(near)), key=lambda ij: dist_m[ij] + angle_deg[ij] / 100.0)
+        used: set[int] = set()
+        accepted = tried = 0
+        for i, j in order:
+            ka, kb = int(a[i]), int(b[j])
+            if ka in used or kb in used or graph.has_edge(min(ka, kb), max(ka, kb)):
+                continue
+            if accepted >= n or tried >= 4 * n:
+                break
+            tried += 1
+            if self.verify_and_offer(max(ka, kb), min(ka, kb), stamp_s, LoopSource.SEAM, by_projection=True, hooks=False):
+                used.update((ka, kb))
+                accepted += 1
+        return accepted
 
     # --- what it did -----------------------------------------------------------------------------
 

@@ -37,6 +37,7 @@ class LoopSource(StrEnum):
     EXPANSION = "expansion"  # the match's neighbours, after the previous keyframe closed a loop
     BACKWARD = "backward expansion"  # the match's neighbours for the keyframe before, by projection from the loop's pose
     MERGE = "merge confirmation"  # neighbours of a loop held between two map segments
+    SEAM = "merge seam"  # after a merge, keyframes of the two segments that the merged poses put near each other
 
 
 @dataclass

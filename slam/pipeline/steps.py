@@ -98,7 +98,7 @@ class Stages:
         odometry = VisualOdometry(config.odometry, config.keyframes, colour, depth_camera=camera, depth_noise=config.depth_noise)
         graph = PoseGraph(config.backend)
         live_map = Map(graph)
-        detector = LoopDetector(config.loops, colour, source.depth_registered, keyframes=live_map.keyframes)
+        detector = LoopDetector(config.loops, colour, source.depth_registered, keyframes=live_map.keyframes, depth_noise=config.depth_noise)
         semantics.attach_map(live_map)
         reuse = KeyframeReuse(config.keyframes, graph, detector) if config.keyframes.reuse else None
         odometry.reuse = reuse
