@@ -48,7 +48,10 @@ def loop_factors(loop: LoopConstraint, config: BackendConfig):
     (`loop_robust_kernel`) enters the graph."""
     sigmas = checked_sigmas(loop.sigmas, "loop")
     measured = pose3(loop.T_match_query)
-    gaussian = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+    if loop.covariance is None:
+        gaussian = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+    else:  # correlated: PnP against a far wall trades rotation for translation
+        gaussian = gtsam.noiseModel.Gaussian.Covariance(np.asarray(loop.covariance, np.float64))
     m, q = int(loop.match_kf), int(loop.query_kf)
     check = gtsam.BetweenFactorPose3(X(m), X(q), measured, gaussian)
     noise = robust(gaussian, config.loop_robust_kernel, config.loop_robust_width)

@@ -137,7 +137,8 @@ class LoopGate:
         # 1. innovation against the current estimate with the graph's relative-pose covariance
         residual = gtsam.Pose3.Logmap(measured.between(T_rel))
         cov_rel = self._relative_covariance(m, q, T_rel)
-        innovation = float(residual @ np.linalg.solve(cov_rel + np.diag(sigmas**2), residual))
+        cov_loop = np.diag(sigmas**2) if loop.covariance is None else np.asarray(loop.covariance, np.float64)
+        innovation = float(residual @ np.linalg.solve(cov_rel + cov_loop, residual))
         if not innovation <= gate:
             return reject(
                 LoopVerdict.INNOVATION, f"innovation chi2 {innovation:.1f} over gate {gate:.1f}", innovation_chi2=innovation

@@ -141,6 +141,7 @@ loops:
   min_sigma_rot_rad: 0.01  # floor of a loop's rotation sigma, rad
   min_sigma_trans_m: 0.02  # floor of a loop's translation sigma, m
   sigma_scale: 9.0  # factor on the loop PnP covariance sigmas, ratio
+  full_covariance: true  # a loop factor keeps its PnP covariance whole (scaled by sigma_scale^2, the floors' squares added on the diagonal): a loop seen against one far wall trades rotation for translation, and independent sigmas would hold it firmly in the direction it cannot tell (seed-1 house: loop poses 2-13 cm off, correlated); false: the diagonal's sigmas, floored
 
 # Tracking loss (frontend.odometry, frontend.loops.relocalise, slam.tracking_loss): while lost every
 # frame is tried against the keyframe database; after `timeout_s` a new map segment starts.

@@ -196,8 +196,14 @@ def verify_loop(
         reverse_ok = _reverse_by_projection(query.features, match.features, T_match_query, config, K, guided[1])
     if not reverse_ok:
         return Verification(candidate, n, None, VerificationReason.REVERSE)
-    sigmas = sigmas_from_covariance(res.covariance, config.sigma_scale, config.min_sigma_rot_rad, config.min_sigma_trans_m)
-    constraint = LoopConstraint(query.kf_id, match.kf_id, T_match_query, sigmas, candidate.score, n)
+    covariance = None
+    if config.full_covariance:  # scaled, and the floors added on the diagonal
+        floors = np.array([config.min_sigma_rot_rad] * 3 + [config.min_sigma_trans_m] * 3)
+        covariance = config.sigma_scale**2 * 0.5 * (res.covariance + res.covariance.T) + np.diag(floors**2)
+        sigmas = np.sqrt(np.diag(covariance))
+    else:
+        sigmas = sigmas_from_covariance(res.covariance, config.sigma_scale, config.min_sigma_rot_rad, config.min_sigma_trans_m)
+    constraint = LoopConstraint(query.kf_id, match.kf_id, T_match_query, sigmas, candidate.score, n, covariance)
     return Verification(candidate, n, constraint, VerificationReason.OK)
 
 

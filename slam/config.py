@@ -638,6 +638,7 @@ class LoopsConfig(_Section):
     min_sigma_rot_rad: float = Field(0.01, gt=0.0, description="floor of a loop's rotation sigma, rad")
     min_sigma_trans_m: float = Field(0.02, gt=0.0, description="floor of a loop's translation sigma, m")
     sigma_scale: float = Field(9.0, gt=0.0, description="factor on the loop PnP covariance sigmas, ratio")
+    full_covariance: bool = Field(True, description="a loop factor keeps its PnP covariance whole (scaled by sigma_scale^2, the floors' squares added on the diagonal): a loop seen against one far wall trades rotation for translation, and independent sigmas would hold it firmly in the direction it cannot tell (seed-1 house: loop poses 2-13 cm off, correlated); false: the diagonal's sigmas, floored")
 
 
 class CovisibilityConfig(_Section):

@@ -170,6 +170,9 @@ class LoopConstraint:
     sigmas: np.ndarray  # (6,)
     score: float  # place-recognition score (normalised BoW similarity)
     inliers: int  # PnP inliers of the geometric verification
+    # (6, 6) the same ordering, the full covariance whose diagonal `sigmas` is (loops.full_covariance);
+    # None: independent sigmas
+    covariance: np.ndarray | None = None
 
 
 # --- values passed from semantics to the pipeline -------------------------------------------

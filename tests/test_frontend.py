@@ -4,6 +4,7 @@ and the KISS-ICP fallback) on real 7-Scenes frames against their ground truth.""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -357,6 +358,49 @@ def test_a_verified_loop_pose_uses_the_depth_of_both_keyframes():
         v = verify_loop(untrusted, match, cand, cfg, CAM.K, depth_noise=DepthNoiseConfig())
         assert np.linalg.norm((T_q_m @ v.constraint.T_match_query)[:3, 3]) == pytest.approx(errs[False][-1], abs=1e-9)
     assert np.mean(errs[True]) < 0.8 * np.mean(errs[False])
+
+
+def test_a_loop_keeps_its_pnp_covariance_whole():
+    """`loops.full_covariance`: the constraint carries the scaled PnP covariance with the floors'
+    squares on its diagonal (its `sigmas` are that diagonal's roots), and the loop factor weighs a
+    residual by it: along the direction where rotation and translation trade (a turn about y and
+    a shift along x for points ahead) the whole covariance charges less than independent sigmas."""
+    import gtsam
+
+    from backend.factors import loop_factors
+    from frontend.bow import Candidate
+    from frontend.loops import verify_loop
+
+    rng = np.random.default_rng(13)
+    uv = rng.uniform([220, 160], [420, 320], size=(120, 2))  # a far wall: 200 x 160 px of it, 3.1-3.3 m away
+    z = rng.uniform(3.1, 3.3, size=120)
+    pts = np.stack([(uv[:, 0] - CAM.cx) / CAM.fx * z, (uv[:, 1] - CAM.cy) / CAM.fy * z, z], axis=1)
+    T_q_m = _pose([0.02, -0.05, 0.01], [0.10, -0.02, 0.05])
+    pix_q, _ = project(T_q_m, pts, CAM.K)
+    pix_m, _ = project(np.eye(4), pts, CAM.K)
+    des = rng.integers(0, 256, size=(len(pts), 32), dtype=np.uint8)
+    pts_q = pts @ T_q_m[:3, :3].T + T_q_m[:3, 3]
+    cfg = load_config()
+    match, query = _keyframe(0, pix_m, pts, des), _keyframe(5, pix_q + rng.normal(0, 1.0, pix_q.shape), pts_q, des)
+    c = verify_loop(query, match, Candidate(5, 0, 1.0, 0.2, (0, 0)), cfg.loops, CAM.K).constraint
+    C = c.covariance
+    assert C is not None and np.allclose(C, C.T) and np.all(np.linalg.eigvalsh(C) > 0)
+    assert np.allclose(c.sigmas, np.sqrt(np.diag(C)))
+    assert np.all(c.sigmas[:3] >= cfg.loops.min_sigma_rot_rad) and np.all(c.sigmas[3:] >= cfg.loops.min_sigma_trans_m)
+    corr = C[1, 3] / np.sqrt(C[1, 1] * C[3, 3])  # yaw and x: strongly tied for points ahead
+    assert abs(corr) > 0.5
+    # a residual along the tied direction: chi2 under the whole covariance vs its diagonal
+    xi = np.zeros(6)
+    xi[1], xi[3] = np.sqrt(C[1, 1]), np.sign(corr) * np.sqrt(C[3, 3])
+    values = gtsam.Values()
+    values.insert(gtsam.symbol("x", 0), gtsam.Pose3())
+    values.insert(gtsam.symbol("x", 5), gtsam.Pose3(c.T_match_query).retract(xi))
+    whole = 2.0 * loop_factors(c, cfg.backend)[2].error(values)
+    diagonal = 2.0 * loop_factors(replace(c, covariance=None), cfg.backend)[2].error(values)
+    assert diagonal == pytest.approx(2.0, rel=0.05)  # one sigma on each of the two
+    assert whole == pytest.approx(2.0 / (1.0 + abs(corr)), rel=0.05) and whole < 0.75 * diagonal
+    off = verify_loop(query, match, Candidate(5, 0, 1.0, 0.2, (0, 0)), cfg.loops.model_copy(update={"full_covariance": False}), CAM.K)
+    assert off.constraint.covariance is None
 
 
 def test_depth_residual_sharpens_translation_under_pixel_noise():
