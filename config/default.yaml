@@ -131,7 +131,7 @@ loops:
   rigid_ransac_iterations: 200  # 3D-3D RANSAC iterations that seed the verification PnP, count
   depth_agreement_ratio: 0.05  # matched 3D points of the two keyframes agree when this close, fraction of their depth, ratio
   min_depth_agreement: 0.6  # least fraction of the loop's inliers (with depth in both) whose 3D points agree, ratio
-  depth_residual: true  # where the source's depth is registered to colour, a verified loop's (and relocalisation's) pose is refined on the query's own depth too (3D residuals, as odometry.depth_residual) where both keyframes' depth is trusted: from pixels alone it trades rotation for translation on far surfaces (seed-1 house: loop poses 1-13 cm off on noise-free renders)
+  depth_residual: true  # where the source's depth is registered to colour, a verified loop's (and relocalisation's) pose is refined on the query's own depth too (3D residuals, as odometry.depth_residual) where both keyframes' depth is trusted: from pixels alone it trades rotation for translation on far surfaces (seed-1 house: loop poses 1-13 cm off against one wall 3.2 m away)
   min_inliers: 40  # fewest PnP inliers of a verified loop, count
   min_inlier_fraction: 0.25  # fewest inliers / matches of a verified loop, ratio
   max_translation_m: 0.75  # reject a loop whose relative pose moves more than this (a revisit is within 0.75 m, as the loop evaluation counts it), m

@@ -628,7 +628,7 @@ class LoopsConfig(_Section):
     rigid_ransac_iterations: int = Field(200, ge=1, description="3D-3D RANSAC iterations that seed the verification PnP, count")
     depth_agreement_ratio: float = Field(0.05, gt=0.0, description="matched 3D points of the two keyframes agree when this close, fraction of their depth, ratio")
     min_depth_agreement: float = Field(0.6, ge=0.0, le=1.0, description="least fraction of the loop's inliers (with depth in both) whose 3D points agree, ratio")
-    depth_residual: bool = Field(True, description="where the source's depth is registered to colour, a verified loop's (and relocalisation's) pose is refined on the query's own depth too (3D residuals, as odometry.depth_residual) where both keyframes' depth is trusted: from pixels alone it trades rotation for translation on far surfaces (seed-1 house: loop poses 1-13 cm off on noise-free renders)")
+    depth_residual: bool = Field(True, description="where the source's depth is registered to colour, a verified loop's (and relocalisation's) pose is refined on the query's own depth too (3D residuals, as odometry.depth_residual) where both keyframes' depth is trusted: from pixels alone it trades rotation for translation on far surfaces (seed-1 house: loop poses 1-13 cm off against one wall 3.2 m away)")
     min_inliers: int = Field(40, ge=6, description="fewest PnP inliers of a verified loop, count")
     min_inlier_fraction: float = Field(0.25, ge=0.0, le=1.0, description="fewest inliers / matches of a verified loop, ratio")
     max_translation_m: float = Field(0.75, gt=0.0, description="reject a loop whose relative pose moves more than this (a revisit is within 0.75 m, as the loop evaluation counts it), m")
