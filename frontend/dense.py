@@ -17,7 +17,7 @@ Images are kept at `scale` of the source resolution, for a window of the last
 from __future__ import annotations
 
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -26,7 +26,7 @@ from frontend.depth_images import depth_on_colour_grid, downsample_depth
 from frontend.direct import DirectAligner, DirectReference
 from slam.config import DenseConfig, DepthNoiseConfig
 from slam.se3 import invert, rotation_angle_rad
-from slam.types import CameraIntrinsics, OdometryEdge
+from slam.types import CameraIntrinsics, LoopConstraint, OdometryEdge
 
 
 @dataclass
@@ -83,7 +83,9 @@ class DenseAligner:
         self._recent: OrderedDict[int, _Remembered] = OrderedDict()  # frame index -> the frame, the last two
         direct = config.refine_frames and config.frame_method == "direct"
         self._direct = DirectAligner(config, self.camera, depth_noise or DepthNoiseConfig()) if direct else None
-        self.stats = {"keyframe_pairs": 0, "keyframe_pairs_used": 0, "frames": 0, "frames_used": 0, "refused": {}}
+        # kf_id -> grey (uint8) and depth (uint16, mm) at `scale` of every keyframe aligned, for its loops (refine_loops)
+        self._loop_images: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.stats = {"keyframe_pairs": 0, "keyframe_pairs_used": 0, "frames": 0, "frames_used": 0, "loops": 0, "loops_used": 0, "refused": {}}
 
     def _scaled(self, rgb: np.ndarray, depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Colour and depth (m, on the colour grid) at `scale`."""
@@ -99,17 +101,19 @@ class DenseAligner:
         return self._image(*self._scaled(rgb, depth_m))
 
     def _image(self, rgb: np.ndarray, depth: np.ndarray):
-        """The Open3D RGB-D image of colour and depth already at `scale`."""
+        """The Open3D RGB-D image of colour (or grey) and depth already at `scale`."""
         o3d = self.o3d
         return o3d.geometry.RGBDImage.create_from_color_and_depth(
             o3d.geometry.Image(np.ascontiguousarray(rgb)), o3d.geometry.Image(np.ascontiguousarray(depth, np.float32)),
             depth_scale=1.0, depth_trunc=self.config.max_depth_m, convert_rgb_to_intensity=True,
         )
 
-    def align(self, source, target, T_target_source_guess: np.ndarray, frame: bool = False) -> DenseResult:
+    def align(self, source, target, T_target_source_guess: np.ndarray, frame: bool = False, loop: bool = False) -> DenseResult:
         """Dense alignment of RGB-D image `source` to `target` from the guess, with the keyframe
-        (or, `frame`, the frame) iterations; gated (module docstring)."""
+        (or, `frame`, the frame) iterations; gated (module docstring). `loop`: a loop's two
+        keyframes, gated by `loop_max_correction_m` / `_deg` and always checked for convergence."""
         c = self.config
+        max_m, max_deg = (c.loop_max_correction_m, c.loop_max_correction_deg) if loop else (c.max_correction_m, c.max_correction_deg)
         guess = np.asarray(T_target_source_guess, np.float64)
         ok, T, info = self._odometry(source, target, guess, self._frame_option if frame else self._option)
         T, info = np.asarray(T), np.asarray(info)
@@ -121,9 +125,9 @@ class DenseAligner:
             reason = "open3d"
         elif fraction < c.min_correspondence_fraction:
             reason = "correspondences"
-        elif corr_m > c.max_correction_m or corr_deg > c.max_correction_deg:
+        elif corr_m > max_m or corr_deg > max_deg:
             reason = "correction"
-        elif not frame and c.convergence_check and not self._converged(source, target, T):
+        elif not frame and (c.convergence_check or loop) and not self._converged(source, target, T):
             reason = "not converged"
         sigmas = self._sigmas(info) if not reason else np.zeros(6)
         if reason:
@@ -211,6 +215,10 @@ class DenseAligner:
             self.stats["keyframe_pairs_used"] += int(r.ok)
             out[int(k)] = r
         self._keyframes[int(kf_id)] = img
+        if self.config.refine_loops:
+            rgb, depth = self._frame_scaled(self._recent[int(frame_index)])
+            depth_mm = np.round(np.clip(np.nan_to_num(depth) * 1000.0, 0, 65535)).astype(np.uint16)
+            self._loop_images[int(kf_id)] = (cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY), depth_mm)
         while len(self._keyframes) > max(1, self.config.neighbours):
             self._keyframes.popitem(last=False)
         if self._direct is not None:
@@ -218,6 +226,19 @@ class DenseAligner:
             while len(self._references) > max(1, self.config.neighbours):
                 self._references.popitem(last=False)
         return out
+
+    def refine_loop(self, query_kf: int, match_kf: int, T_match_query: np.ndarray) -> DenseResult | None:
+        """A verified loop's pose of keyframe `query_kf` in `match_kf`'s frame, aligned densely
+        from its PnP estimate (`refine_loops`; gated as `align`'s `loop`). None: a keyframe's
+        images are not kept (its depth was doubted, or it comes from a saved map)."""
+        query, match = self._loop_images.get(int(query_kf)), self._loop_images.get(int(match_kf))
+        if query is None or match is None:
+            return None
+        image = lambda grey, depth_mm: self._image(grey, depth_mm.astype(np.float32) / 1000.0)  # noqa: E731
+        r = self.align(image(*query), image(*match), T_match_query, loop=True)
+        self.stats["loops"] += 1
+        self.stats["loops_used"] += int(r.ok)
+        return r
 
     def neighbour_ids(self) -> list[int]:
         """The keyframes kept for alignment, oldest first."""
@@ -247,3 +268,14 @@ class DenseAligner:
 def dense_edge(from_kf: int, to_kf: int, result: DenseResult) -> OdometryEdge:
     """The pose-graph edge of a believed keyframe alignment (source `to_kf`, target `from_kf`)."""
     return OdometryEdge(int(from_kf), int(to_kf), result.T_target_source.copy(), result.sigmas.copy())
+
+
+def refined_loop(aligner: DenseAligner, constraint: LoopConstraint) -> LoopConstraint:
+    """The loop constraint with its relative pose aligned densely where the alignment is believed
+    (`DenseAligner.refine_loop`), and the alignment's sigmas x `loop_sigma_scale` instead of the
+    PnP covariance (the graph's gate then weighs the loop by them)."""
+    r = aligner.refine_loop(constraint.query_kf, constraint.match_kf, constraint.T_match_query)
+    if r is None or not r.ok:
+        return constraint
+    sigmas = aligner.config.loop_sigma_scale * r.sigmas
+    return replace(constraint, T_match_query=r.T_target_source.copy(), sigmas=sigmas, covariance=None)

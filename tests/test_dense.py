@@ -97,6 +97,33 @@ def test_dense_keyframe_pair_recovers_perturbed_guess_and_refuses_a_far_one(walk
     np.testing.assert_allclose(r.T_target_source, far)  # the guess is kept
 
 
+def test_loop_refined_densely_from_a_pose_the_keyframe_gate_refuses(walk):
+    """A loop between keyframes of frames 0 and 11 whose PnP pose is 10 cm and 1.1 deg off (a
+    far wall trades rotation for translation, as on the seed-1 house): the loop alignment (its
+    own gate, 15 cm) brings it within 1 mm and gives sigmas tighter than the PnP floors; a
+    keyframe whose images were not kept leaves the constraint as it was."""
+    from frontend.dense import refined_loop
+    from slam.types import LoopConstraint
+
+    frames, gt = walk
+    dense = _aligner(frames, scale=1.0)
+    for kf_id, i in ((0, 0), (1, 11)):
+        dense.remember_frame(i, frames[i].rgb, frames[i].depth_m)
+        dense.keyframe_edges(kf_id, i, {})
+    T_gt = invert(gt[0]) @ gt[11]
+    off = T_gt @ exp(np.array([0.0, 0.02, 0.0, 0.10, 0.0, 0.0]))  # rotation about y with translation along x
+    assert _error_cm(off, T_gt)[0] > 9.0
+    pnp = LoopConstraint(1, 0, off, np.array([0.01] * 3 + [0.02] * 3), 0.5, 80, np.diag([0.01] * 3 + [0.02] * 3) ** 2)
+    assert not dense.align(dense.image(frames[11].rgb, frames[11].depth_m), dense._keyframes[0], off).ok  # the keyframe gate
+    refined = refined_loop(dense, pnp)
+    t_cm, r_deg = _error_cm(refined.T_match_query, T_gt)
+    assert t_cm < 0.1 and r_deg < 0.05, (t_cm, r_deg)
+    assert refined.covariance is None and np.all(refined.sigmas > 0) and np.all(refined.sigmas < pnp.sigmas / 4)
+    assert dense.stats["loops"] == dense.stats["loops_used"] == 1
+    unknown = LoopConstraint(2, 0, off, pnp.sigmas, 0.5, 80, pnp.covariance)
+    assert refined_loop(dense, unknown) is unknown
+
+
 def test_downsampled_depth_keeps_pixel_centres():
     """A depth ramp downsampled by 2 equals the ramp at the 2x2 blocks' centres (area mean, not
     the top-left pixel), and a block across a depth edge is dropped."""

@@ -6,6 +6,7 @@ merge confirmation -> segment merge -> after-correction hooks.
    earlier keyframes; keyframes added to other map segments (merged since or not) may be
    candidates although recent;
 2. geometric verification, in the detector (`verify_loop`): a `LoopConstraint` or a reason;
+   `refine` (dense.refine_loops) then aligns the two keyframes densely from its pose;
 3. the graph gate (backend/graph.py `PoseGraph.add_loop`): innovation and trial optimisation, or,
    for a loop between two map segments, a held merge proposal;
 4. expansion: when the previous keyframe closed a loop to m and this one's candidates did not,
@@ -41,6 +42,7 @@ import numpy as np
 from slam.config import LoopsConfig, RelocalisationConfig
 from slam.pipeline.records import LoopRecord, LoopSource
 from slam.se3 import relative
+from slam.types import LoopConstraint
 
 # an after-correction hook: (stage its time is counted under, callable run after the graph moved)
 CorrectionHook = tuple[str, Callable[[], None]]
@@ -54,7 +56,7 @@ class LoopCloser:
     def __init__(
         self, detector, graph, loops: LoopsConfig, relocalisation: RelocalisationConfig, *,
         reuse=None, after_correction: Sequence[CorrectionHook] = (), on_decided: Callable[[LoopRecord, float], None] | None = None,
-        clock=None, records: list[LoopRecord] | None = None,
+        clock=None, records: list[LoopRecord] | None = None, refine: Callable[[LoopConstraint], LoopConstraint] | None = None,
     ) -> None:
         self.detector = detector
         self.graph = graph
@@ -64,6 +66,7 @@ class LoopCloser:
         self.after_correction = list(after_correction)
         self.on_decided = on_decided  # called for each verified candidate with the graph's decision (rerun)
         self.clock = clock
+        self.refine = refine  # a verified loop's constraint before the graph sees it (dense.refine_loops: frontend.dense.refined_loop)
         self.records: list[LoopRecord] = [] if records is None else records  # appended to, in the order verified
         self.geometric_failures: dict[str, int] = {}  # by verification reason
         self.partner: dict[int, int] = {}  # query keyframe -> match keyframe of its last accepted loop
@@ -118,6 +121,9 @@ class LoopCloser:
             self.geometric_failures[v.reason] = self.geometric_failures.get(v.reason, 0) + 1
             return None
         graph, c = self.graph, v.constraint
+        if self.refine is not None:
+            with self._stage("dense"):
+                c = self.refine(c)
         seg_q, seg_m = graph.segment_of(c.query_kf), graph.segment_of(c.match_kf)
         before = graph.segments() if seg_q != seg_m else None
         with self._stage("backend"):

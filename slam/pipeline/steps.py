@@ -15,6 +15,7 @@ from __future__ import annotations
 import time
 from contextlib import nullcontext
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import TYPE_CHECKING, Callable, ContextManager
 
 import numpy as np
@@ -103,16 +104,22 @@ class Stages:
         reuse = KeyframeReuse(config.keyframes, graph, detector) if config.keyframes.reuse else None
         odometry.reuse = reuse
         clock, records = StageClock(), RunRecords()
-        closer = LoopCloser(
-            detector, graph, config.loops, config.relocalisation, reuse=reuse, clock=clock, records=records.loops,
-            after_correction=[("semantics", semantics.on_optimised)],
-            on_decided=None if recording is None else (lambda r, stamp_s: record_loop(recording, r, stamp_s, graph)),
-        )
         dense = None
         if config.dense.enabled and (source.depth_registered or config.dense.unregistered_depth):
             from frontend.dense import DenseAligner
 
             dense = DenseAligner(config.dense, colour, camera, config.depth_noise)
+        refine = None
+        if dense is not None and config.dense.refine_loops:
+            from frontend.dense import refined_loop
+
+            refine = partial(refined_loop, dense)
+        closer = LoopCloser(
+            detector, graph, config.loops, config.relocalisation, reuse=reuse, clock=clock, records=records.loops,
+            after_correction=[("semantics", semantics.on_optimised)],
+            on_decided=None if recording is None else (lambda r, stamp_s: record_loop(recording, r, stamp_s, graph)),
+            refine=refine,
+        )
         return cls(
             config, source, colour, FeatureExtractor(config.features, camera), odometry, detector,
             CovisibilityEdges(config.covisibility, colour), live_map, reuse, InputMonitor(config.input_checks),
