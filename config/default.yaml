@@ -244,10 +244,10 @@ dense:
   point_sigma_m: 0.01  # per-pixel sigma scaling Open3D's information matrix into edge sigmas, m
   min_sigma_rot_rad: 0.0005  # floor of a dense edge's rotation sigma, rad
   min_sigma_trans_m: 0.001  # floor of a dense edge's translation sigma, m
-  refine_loops: true  # also align each verified loop's two keyframes densely, from the loop's PnP pose (every keyframe's scaled grey and depth in mm are kept for it, 0.23 MB each at scale 0.5): a believed alignment replaces the loop's relative pose and its covariance (loop_sigma_scale) before the graph's gate (seed-1 house with kidnap:30@240: loop poses 0.9-8 cm off by PnP, 0.01-0.13 cm dense)
+  refine_loops: true  # also align each verified loop's two keyframes densely, from the loop's PnP pose (every keyframe's scaled grey and depth in mm are kept for it as PNG, about 0.09 MB each at scale 0.5): a believed alignment replaces the loop's relative pose for the graph's gate (PnP covariance kept) and enters as a dense edge once the loop is accepted (seed-1 house with kidnap:30@240: loop poses 0.9-8 cm off by PnP, 0.01-0.13 cm dense; ATE 0.40 -> 0.08 cm)
   loop_max_correction_m: 0.15  # refuse a loop alignment moving the loop's PnP pose farther than this (PnP loop poses against one far wall err by up to 13 cm), m
   loop_max_correction_deg: 3.0  # refuse a loop alignment turning the loop's PnP pose more than this, deg
-  loop_sigma_scale: 2.0  # factor on a refined loop's dense sigmas (those of a keyframe edge, from Open3D's information matrix and floored), ratio
+  loop_sigma_scale: 2.0  # a refined loop's dense edge: factor on the alignment's sigmas (those of a keyframe edge, from Open3D's information matrix and floored), ratio
 
 # The final bundle adjustment: keyframe poses and the world points of ORB tracks across
 # keyframes, jointly with the pose graph (frontend.tracks, backend.graph).

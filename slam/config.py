@@ -690,10 +690,10 @@ class DenseConfig(_Section):
     point_sigma_m: float = Field(0.01, gt=0.0, description="per-pixel sigma scaling Open3D's information matrix into edge sigmas, m")
     min_sigma_rot_rad: float = Field(0.0005, gt=0.0, description="floor of a dense edge's rotation sigma, rad")
     min_sigma_trans_m: float = Field(0.001, gt=0.0, description="floor of a dense edge's translation sigma, m")
-    refine_loops: bool = Field(True, description="also align each verified loop's two keyframes densely, from the loop's PnP pose (every keyframe's scaled grey and depth in mm are kept for it, 0.23 MB each at scale 0.5): a believed alignment replaces the loop's relative pose and its covariance (loop_sigma_scale) before the graph's gate (seed-1 house with kidnap:30@240: loop poses 0.9-8 cm off by PnP, 0.01-0.13 cm dense)")
+    refine_loops: bool = Field(True, description="also align each verified loop's two keyframes densely, from the loop's PnP pose (every keyframe's scaled grey and depth in mm are kept for it as PNG, about 0.09 MB each at scale 0.5): a believed alignment replaces the loop's relative pose for the graph's gate (PnP covariance kept) and enters as a dense edge once the loop is accepted (seed-1 house with kidnap:30@240: loop poses 0.9-8 cm off by PnP, 0.01-0.13 cm dense; ATE 0.40 -> 0.08 cm)")
     loop_max_correction_m: float = Field(0.15, gt=0.0, description="refuse a loop alignment moving the loop's PnP pose farther than this (PnP loop poses against one far wall err by up to 13 cm), m")
     loop_max_correction_deg: float = Field(3.0, gt=0.0, description="refuse a loop alignment turning the loop's PnP pose more than this, deg")
-    loop_sigma_scale: float = Field(2.0, gt=0.0, description="factor on a refined loop's dense sigmas (those of a keyframe edge, from Open3D's information matrix and floored), ratio")
+    loop_sigma_scale: float = Field(2.0, gt=0.0, description="a refined loop's dense edge: factor on the alignment's sigmas (those of a keyframe edge, from Open3D's information matrix and floored), ratio")
 
 
 class BundleConfig(_Section):

@@ -100,8 +100,9 @@ def test_dense_keyframe_pair_recovers_perturbed_guess_and_refuses_a_far_one(walk
 def test_loop_refined_densely_from_a_pose_the_keyframe_gate_refuses(walk):
     """A loop between keyframes of frames 0 and 11 whose PnP pose is 10 cm and 1.1 deg off (a
     far wall trades rotation for translation, as on the seed-1 house): the loop alignment (its
-    own gate, 15 cm) brings it within 1 mm and gives sigmas tighter than the PnP floors; a
-    keyframe whose images were not kept leaves the constraint as it was."""
+    own gate, 15 cm) brings it within 1 mm; the gate's constraint keeps the PnP covariance, and
+    the edge for after the gate has sigmas tighter than the PnP floors; a keyframe whose images
+    were not kept leaves the constraint as it was, with no edge."""
     from frontend.dense import refined_loop
     from slam.types import LoopConstraint
 
@@ -115,13 +116,17 @@ def test_loop_refined_densely_from_a_pose_the_keyframe_gate_refuses(walk):
     assert _error_cm(off, T_gt)[0] > 9.0
     pnp = LoopConstraint(1, 0, off, np.array([0.01] * 3 + [0.02] * 3), 0.5, 80, np.diag([0.01] * 3 + [0.02] * 3) ** 2)
     assert not dense.align(dense.image(frames[11].rgb, frames[11].depth_m), dense._keyframes[0], off).ok  # the keyframe gate
-    refined = refined_loop(dense, pnp)
+    refined, edge = refined_loop(dense, pnp)
     t_cm, r_deg = _error_cm(refined.T_match_query, T_gt)
     assert t_cm < 0.1 and r_deg < 0.05, (t_cm, r_deg)
-    assert refined.covariance is None and np.all(refined.sigmas > 0) and np.all(refined.sigmas < pnp.sigmas / 4)
+    assert refined.covariance is pnp.covariance and refined.sigmas is pnp.sigmas
+    assert (edge.from_kf, edge.to_kf) == (0, 1)
+    np.testing.assert_array_equal(edge.T_from_to, refined.T_match_query)
+    assert np.all(edge.sigmas > 0) and np.all(edge.sigmas < pnp.sigmas / 4)
     assert dense.stats["loops"] == dense.stats["loops_used"] == 1
     unknown = LoopConstraint(2, 0, off, pnp.sigmas, 0.5, 80, pnp.covariance)
-    assert refined_loop(dense, unknown) is unknown
+    same, no_edge = refined_loop(dense, unknown)
+    assert same is unknown and no_edge is None
 
 
 def test_downsampled_depth_keeps_pixel_centres():

@@ -6,7 +6,8 @@ merge confirmation -> segment merge -> after-correction hooks.
    earlier keyframes; keyframes added to other map segments (merged since or not) may be
    candidates although recent;
 2. geometric verification, in the detector (`verify_loop`): a `LoopConstraint` or a reason;
-   `refine` (dense.refine_loops) then aligns the two keyframes densely from its pose;
+   `refine` (dense.refine_loops) then aligns the two keyframes densely from its pose: the gate
+   sees the aligned pose, and once the loop is accepted the alignment enters as an edge too;
 3. the graph gate (backend/graph.py `PoseGraph.add_loop`): innovation and trial optimisation, or,
    for a loop between two map segments, a held merge proposal;
 4. expansion: when the previous keyframe closed a loop to m and this one's candidates did not,
@@ -42,7 +43,7 @@ import numpy as np
 from slam.config import LoopsConfig, RelocalisationConfig
 from slam.pipeline.records import LoopRecord, LoopSource
 from slam.se3 import relative
-from slam.types import LoopConstraint
+from slam.types import LoopConstraint, OdometryEdge
 
 # an after-correction hook: (stage its time is counted under, callable run after the graph moved)
 CorrectionHook = tuple[str, Callable[[], None]]
@@ -56,7 +57,8 @@ class LoopCloser:
     def __init__(
         self, detector, graph, loops: LoopsConfig, relocalisation: RelocalisationConfig, *,
         reuse=None, after_correction: Sequence[CorrectionHook] = (), on_decided: Callable[[LoopRecord, float], None] | None = None,
-        clock=None, records: list[LoopRecord] | None = None, refine: Callable[[LoopConstraint], LoopConstraint] | None = None,
+        clock=None, records: list[LoopRecord] | None = None,
+        refine: Callable[[LoopConstraint], tuple[LoopConstraint, OdometryEdge | None]] | None = None,
     ) -> None:
         self.detector = detector
         self.graph = graph
@@ -66,7 +68,11 @@ class LoopCloser:
         self.after_correction = list(after_correction)
         self.on_decided = on_decided  # called for each verified candidate with the graph's decision (rerun)
         self.clock = clock
-        self.refine = refine  # a verified loop's constraint before the graph sees it (dense.refine_loops: frontend.dense.refined_loop)
+        # a verified loop -> the constraint the graph's gate sees and an edge to add once it is
+        # accepted (dense.refine_loops: frontend.dense.refined_loop)
+        self.refine = refine
+        self._loop_edges: dict[tuple[int, int], OdometryEdge] = {}  # (query, match) -> its refine edge, while held
+        self.loop_edges = 0  # refine edges added to the graph
         self.records: list[LoopRecord] = [] if records is None else records  # appended to, in the order verified
         self.geometric_failures: dict[str, int] = {}  # by verification reason
         self.partner: dict[int, int] = {}  # query keyframe -> match keyframe of its last accepted loop
@@ -121,17 +127,21 @@ class LoopCloser:
             self.geometric_failures[v.reason] = self.geometric_failures.get(v.reason, 0) + 1
             return None
         graph, c = self.graph, v.constraint
+        edge = None
         if self.refine is not None:
             with self._stage("dense"):
-                c = self.refine(c)
+                c, edge = self.refine(c)
         seg_q, seg_m = graph.segment_of(c.query_kf), graph.segment_of(c.match_kf)
         before = graph.segments() if seg_q != seg_m else None
         with self._stage("backend"):
             decision = graph.add_loop(c)
         record.decision, record.accepted, record.reason = decision, bool(decision.accepted), decision.reason
+        if edge is not None and (decision.accepted or decision.merge_pending):
+            self._loop_edges[(c.query_kf, c.match_kf)] = edge
         if decision.merge_pending:
             record.merge_pending = True
         if decision.accepted:
+            self._add_loop_edges([(c.query_kf, c.match_kf), decision.confirms])
             self.partner[c.query_kf] = c.match_kf
             if before is not None:  # the two segments are one now
                 self.link_seam(before[seg_q], before[seg_m], stamp_s)
@@ -281,6 +291,13 @@ class LoopCloser:
         }
 
     # --- helpers ---------------------------------------------------------------------------------
+
+    def _add_loop_edges(self, pairs) -> None:
+        """The refine edges of accepted loops (query, match), into the graph (segments merged)."""
+        edges = [self._loop_edges.pop(p) for p in pairs if p is not None and p in self._loop_edges]
+        if edges:
+            with self._stage("backend"):
+                self.loop_edges += self.graph.add_edges(edges)
 
     def _after_correction(self) -> None:
         if self.reuse is not None:

@@ -150,7 +150,7 @@ def dense_section(st: Stages) -> dict:
     if st.dense is None:
         return {"enabled": False}
     return {"enabled": True, **st.dense.stats, "refused": dict(st.dense.stats["refused"]), "extra_edges": st.dense_edges,
-            "ms": round(1000 * st.clock.seconds.get("dense", 0.0), 1)}
+            "loop_edges": st.closer.loop_edges, "ms": round(1000 * st.clock.seconds.get("dense", 0.0), 1)}
 
 
 def build_report(st: Stages, stopped: dict, sections: dict, timing: dict, attempt: _Attempts) -> dict:
@@ -169,7 +169,7 @@ def build_report(st: Stages, stopped: dict, sections: dict, timing: dict, attemp
         "tracking": sections["tracking"],
         "covisibility": {
             "attempts": st.covisibility.attempts,
-            "edges": graph.num_extra_edges - records.reuse_edges - st.dense_edges,
+            "edges": graph.num_extra_edges - records.reuse_edges - st.dense_edges - st.closer.loop_edges,
             "failures": dict(st.covisibility.failures),
         },
         "dense": dense_section(st),
