@@ -9,9 +9,12 @@ correction stays under `max_correction_m` / `max_correction_deg`) and enough pix
 correspondence (`min_correspondence_fraction`); the pipeline then uses it instead of the sparse
 relative pose (slam/pipeline/steps.py). Depth not registered to the colour camera (7-Scenes) is
 first resampled onto the colour camera's pixel grid (zero baseline, as `frontend.features.lift_to_3d`).
+With `refine_loops` a verified loop's two keyframes are aligned too, from the loop's PnP pose
+(`refine_loop`, `refined_loop`; the loop closer calls it before the graph's gate).
 
-Images are kept at `scale` of the source resolution, for a window of the last
-`neighbours` keyframes only, so memory does not grow with the map.
+Images are kept at `scale` of the source resolution: as Open3D images for a window of the last
+`neighbours` keyframes only; for the loops (`refine_loops`) every keyframe's grey and depth as
+PNG (about 0.09 MB each at 320x240), the one part that grows with the map.
 """
 
 from __future__ import annotations

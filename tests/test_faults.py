@@ -58,6 +58,9 @@ def test_clean_run_is_the_reference(clean):
     report, ate, loops = clean
     assert ate < 0.1 and loops.accepted >= 1 and loops.false_positives == 0
     assert report.get("input_checks", {}) == {}  # nothing to report on the clean sequence
+    # the loops were aligned densely (dense.refine_loops): an edge for each believed alignment of an accepted one
+    d = report["dense"]
+    assert d["loops"] >= loops.accepted and 1 <= d["loop_edges"] <= min(d["loops_used"], loops.accepted), d
 
 
 def test_faulted_run_completes_reports_and_stays_accurate(faulted, clean):
