@@ -281,9 +281,10 @@ def _unpng_pair(grey_png: np.ndarray, depth_png: np.ndarray) -> tuple[np.ndarray
     return cv2.imdecode(grey_png, cv2.IMREAD_UNCHANGED), depth_mm.astype(np.float32) / 1000.0
 
 
-def dense_edge(from_kf: int, to_kf: int, result: DenseResult) -> OdometryEdge:
-    """The pose-graph edge of a believed keyframe alignment (source `to_kf`, target `from_kf`)."""
-    return OdometryEdge(int(from_kf), int(to_kf), result.T_target_source.copy(), result.sigmas.copy())
+def dense_edge(from_kf: int, to_kf: int, result: DenseResult, sigma_scale: float = 1.0) -> OdometryEdge:
+    """The pose-graph edge of a believed alignment (source `to_kf`, target `from_kf`), its sigmas
+    times `sigma_scale`."""
+    return OdometryEdge(int(from_kf), int(to_kf), result.T_target_source.copy(), sigma_scale * result.sigmas)
 
 
 def refined_loop(aligner: DenseAligner, constraint: LoopConstraint) -> tuple[LoopConstraint, OdometryEdge | None]:
@@ -294,6 +295,5 @@ def refined_loop(aligner: DenseAligner, constraint: LoopConstraint) -> tuple[Loo
     r = aligner.refine_loop(constraint.query_kf, constraint.match_kf, constraint.T_match_query)
     if r is None or not r.ok:
         return constraint, None
-    T = r.T_target_source.copy()
-    edge = OdometryEdge(int(constraint.match_kf), int(constraint.query_kf), T.copy(), aligner.config.loop_sigma_scale * r.sigmas)
-    return replace(constraint, T_match_query=T), edge
+    edge = dense_edge(constraint.match_kf, constraint.query_kf, r, aligner.config.loop_sigma_scale)
+    return replace(constraint, T_match_query=r.T_target_source.copy()), edge
