@@ -14,12 +14,16 @@ own objective:
   `fallback_min_gradient`) are carried into the frame with the pose and the
   grey values at both ends compared by zero-mean normalised cross-correlation, on images shrunk
   by `fallback_image_scale` and smoothed, so that blur, noise and a change of exposure keep a
-  right pose above `fallback_min_ncc` while another place's texture falls to about zero; `overlap`
-  is the fraction of the keyframe's sampled pixels that land in the frame. Measured on the
-  synthetic walks: right poses 0.88-1.0 where the view has texture, down to 0.66 in the
-  texture-poor doorway of the twin-room walk where PnP fails and ICP carries 20 frames; the wrong
-  poses after kidnaps 0.33-0.36 (and up to 0.65 only where their fitness is below 0.4). A view
-  with fewer than `fallback_min_textured_px` textured pixels in the frame (a bare wall) cannot be
+  right pose above `fallback_min_ncc` while another place's texture falls below it; `overlap`
+  is the fraction of the keyframe's sampled pixels that land in the frame. Measured by
+  `benchmarks/fallback_checks.py` (the true relative pose 1-24 frames from the keyframe, and the
+  pose ICP settles on from the motion prior after a kidnap of 15-90 frames): right poses that pass
+  the geometry correlate at 0.94-1.0 on the default, seed-1 and twin-room walks (one of 1367 at
+  0.84) and at 0.77-1.0 on 7-Scenes (8 of 712 under 0.85); the wrong ICP poses reach 0.73, 0.41,
+  0.80 and 0.82 there, with fitness up to 0.99: floors of periodic tiles and papered walls look
+  alike at a pose 80 deg off (`kidnap:30@120` on the default walk went on 41 cm off at the former
+  threshold 0.5). A view with fewer than `fallback_min_textured_px` textured pixels in the frame
+  (a bare wall) cannot be
   judged by its grey values: there the geometry decides alone.
 
 A pose that fails either is no pose: the frame is lost and the pipeline relocalises it or starts

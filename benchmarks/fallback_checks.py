@@ -1,0 +1,126 @@
+"""Benchmark: the fallback checks (frontend/fallback_check.py) on right poses and on the wrong
+poses ICP settles on after a kidnap, per sequence, at the configured thresholds and at others.
+
+    python benchmarks/fallback_checks.py --dataset DIR [--dataset DIR2 ...] [--every 5]
+        [--gaps 1,2,4,8,12,16,24] [--kidnaps 15,30,60,90] [--ncc 0.5,0.75,0.8,0.85,0.9]
+        [--json OUT.json] [--set section.key=value ...]
+
+DIR is any sequence with ground truth (a `slam synth` folder, 7-Scenes). Every `--every`-th
+frame a is a keyframe. Right: the frame a + k (k in `--gaps`) at its true pose in the keyframe.
+Wrong: a kidnap of N frames (`--kidnaps`) after frame a, i.e. the frame a + 1 + N, at the pose
+depth ICP (frontend/icp.py, as the odometry's fallback runs it) reaches from the constant-velocity
+prior; ICP poses within 10 cm and 5 deg of the truth (short kidnaps ICP recovers from) and those
+ICP itself refuses are counted apart. Prints, per sequence and NCC threshold, the right poses
+the checks refuse and the wrong ones they believe (the fitness and overlap thresholds as
+configured), and the range of the correlation of each kind, with the CPU model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))
+
+from compare import cpu_model  # noqa: E402
+
+
+def measure(dataset: Path, cfg, every: int, gaps: list[int], kidnaps: list[int]) -> list[dict]:
+    """One row per checked pose: kind (right / wrong / recovered / icp_refused), keyframe frame,
+    gap or kidnap length, fitness, overlap, ncc."""
+    from frontend.fallback_check import FallbackChecker
+    from frontend.icp import DepthICP
+    from slam.se3 import invert, rotation_angle_rad
+    from slam.sources import open_dataset
+
+    src = open_dataset(dataset, cfg)
+    frames = list(iter(src))
+    gt = src.ground_truth.T_world_cam
+    rel = lambda a, b: invert(gt[a]) @ gt[b]  # noqa: E731  T_kfa_camb
+    rows = []
+    for a in range(max(every, 1), len(frames) - max(gaps), every):
+        checker = FallbackChecker(cfg.odometry, src.camera)
+        kf = frames[a]
+
+        def row(kind: str, n: int, frame, T) -> dict:
+            r = checker.check(a, kf.rgb, kf.depth_m, frame.rgb, frame.depth_m, T)
+            return {"kind": kind, "frame": a, "n": n, "fitness": r.fitness, "overlap": r.overlap, "ncc": r.ncc}
+
+        for k in gaps:
+            rows.append(row("right", k, frames[a + k], rel(a, a + k)))
+        for n in kidnaps:
+            b = a + 1 + n
+            if b >= len(frames):
+                continue
+            T = DepthICP(cfg.odometry, src.camera).register(a, kf.depth_m, frames[b].depth_m, np.eye(4), rel(a - 1, a))
+            if T is None:
+                rows.append({"kind": "icp_refused", "frame": a, "n": n})
+                continue
+            err = invert(rel(a, b)) @ T
+            near = np.linalg.norm(err[:3, 3]) < 0.10 and np.degrees(rotation_angle_rad(err)) < 5.0
+            rows.append(row("recovered" if near else "wrong", n, frames[b], T))
+    return rows
+
+
+def believed(r: dict, c, min_ncc: float) -> bool:
+    """The checks' verdict (frontend/fallback_check.py) with `min_ncc` for the correlation."""
+    photometric = np.isnan(r["ncc"]) or (r["overlap"] >= c.fallback_min_overlap and r["ncc"] >= min_ncc)
+    return r["fitness"] >= c.fallback_min_fitness and photometric
+
+
+def report(name: str, rows: list[dict], c, thresholds: list[float]) -> None:
+    right = [r for r in rows if r["kind"] == "right"]
+    wrong = [r for r in rows if r["kind"] == "wrong"]
+    counts = {k: sum(1 for r in rows if r["kind"] == k) for k in ("right", "wrong", "recovered", "icp_refused")}
+    geo = [r["ncc"] for r in right if r["fitness"] >= c.fallback_min_fitness and r["overlap"] >= c.fallback_min_overlap and not np.isnan(r["ncc"])]
+    wn = [r["ncc"] for r in wrong if not np.isnan(r["ncc"])]
+    print(f"\n{name}: {counts}")
+    if geo:
+        print(f"  right poses passing the geometry: ncc {min(geo):.3f} .. {max(geo):.3f} (5th percentile {np.percentile(geo, 5):.3f})")
+    if wn:
+        print(f"  wrong ICP poses: ncc {min(wn):.3f} .. {max(wn):.3f}, fitness up to {max(r['fitness'] for r in wrong):.3f}")
+    print("  | min ncc | right refused | wrong believed |")
+    print("  |---:|---:|---:|")
+    for t in thresholds:
+        mark = " (configured)" if abs(t - c.fallback_min_ncc) < 1e-9 else ""
+        rr = sum(1 for r in right if not believed(r, c, t))
+        wb = sum(1 for r in wrong if believed(r, c, t))
+        print(f"  | {t:g}{mark} | {rr} / {len(right)} | {wb} / {len(wrong)} |")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dataset", type=Path, action="append", required=True)
+    ap.add_argument("--every", type=int, default=5)
+    ap.add_argument("--gaps", default="1,2,4,8,12,16,24")
+    ap.add_argument("--kidnaps", default="15,30,60,90")
+    ap.add_argument("--ncc", default="0.5,0.75,0.8,0.85,0.9")
+    ap.add_argument("--json", type=Path)
+    ap.add_argument("--set", dest="sets", action="append", default=[])
+    a = ap.parse_args()
+
+    from slam.config import load_configs
+
+    cfg, _ = load_configs(overrides=a.sets)
+    gaps = [int(x) for x in a.gaps.split(",")]
+    kidnaps = [int(x) for x in a.kidnaps.split(",") if x]
+    thresholds = [float(x) for x in a.ncc.split(",")]
+    print(f"CPU: {cpu_model()}; fitness >= {cfg.odometry.fallback_min_fitness:g}, overlap >= {cfg.odometry.fallback_min_overlap:g}")
+    out = {}
+    for d in a.dataset:
+        rows = measure(d, cfg, a.every, gaps, kidnaps)
+        out[str(d)] = rows
+        report(str(d), rows, cfg.odometry, thresholds)
+    if a.json:
+        a.json.write_text(json.dumps(out, default=float) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
