@@ -78,7 +78,8 @@ odometry:
   check_inlier_fraction: 0.25  # a PnP pose against the keyframe with fewer inliers than this fraction of the keyframe's first tracked frame's is checked as a fallback pose is (a few matches near the prediction can fit a wrong pose after a kidnap; 0 = never), fraction
   fallback_min_fitness: 0.4  # fallback check: fewest frame depth points that fit the keyframe's cloud at the fallback pose (ICP, or PnP after a promotion), fraction
   fallback_min_overlap: 0.3  # fallback check: fewest keyframe pixels that land in the frame at the fallback pose (ICP, or PnP after a promotion), fraction
-  fallback_min_ncc: 0.85  # fallback check: lowest grey-value correlation between keyframe and frame at the fallback pose (benchmarks/fallback_checks.py: right poses 0.94-1.0 on three synthetic walks, 0.77-1.0 on 7-Scenes; ICP after kidnaps up to 0.82, periodic floor tiles and wallpaper), -1..1
+  fallback_min_ncc: 0.5  # fallback check: lowest grey-value correlation between keyframe and frame at the fallback pose, -1..1
+  fallback_min_ncc_previous: 0.85  # fallback check: lowest grey-value correlation between the previous frame and the frame at the relative pose the fallback pose implies (a frame later the view has hardly changed: right poses correlate far higher than against a keyframe 20 frames back, a kidnap's look-alike pose no better), -1..1
   fallback_min_gradient: 2.0  # fallback check: only keyframe pixels with at least this grey gradient (shrunk image) enter the correlation, grey levels/px
   fallback_min_textured_px: 100  # fallback check: fewer textured pixels than this in the frame and the correlation abstains (geometry decides), count
   fallback_image_scale: 0.25  # fallback check: images shrunk by this for the photometric check, factor

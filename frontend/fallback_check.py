@@ -4,8 +4,8 @@ When PnP fails the depth-only ICP fallback (frontend/icp.py) may still return a 
 motion prior by construction, since it starts there, and right or wrong alike on the planar walls
 and floors of a house. After a kidnap (the camera carried elsewhere, or frames missing) ICP
 settles on a wrong pose that is just as close to the prior as a right one. So a fallback pose
-`T_kf_cam` (the frame in its keyframe) must also pass two checks that do not come from ICP's
-own objective:
+`T_kf_cam` (the frame in its keyframe) must also pass checks that do not come from ICP's own
+objective:
 
 * geometry, `fitness`: the fraction of the frame's depth points that lie, at that pose, within
   `fallback_fitness_distance_m` of a point of the keyframe's depth cloud (points the keyframe
@@ -15,16 +15,17 @@ own objective:
   grey values at both ends compared by zero-mean normalised cross-correlation, on images shrunk
   by `fallback_image_scale` and smoothed, so that blur, noise and a change of exposure keep a
   right pose above `fallback_min_ncc` while another place's texture falls below it; `overlap`
-  is the fraction of the keyframe's sampled pixels that land in the frame. Measured by
-  `benchmarks/fallback_checks.py` (the true relative pose 1-24 frames from the keyframe, and the
-  pose ICP settles on from the motion prior after a kidnap of 15-90 frames): right poses that pass
-  the geometry correlate at 0.94-1.0 on the default, seed-1 and twin-room walks (one of 1367 at
-  0.84) and at 0.77-1.0 on 7-Scenes (8 of 712 under 0.85); the wrong ICP poses reach 0.73, 0.41,
-  0.80 and 0.82 there, with fitness up to 0.99: floors of periodic tiles and papered walls look
-  alike at a pose 80 deg off (`kidnap:30@120` on the default walk went on 41 cm off at the former
-  threshold 0.5). A view with fewer than `fallback_min_textured_px` textured pixels in the frame
-  (a bare wall) cannot be
-  judged by its grey values: there the geometry decides alone.
+  is the fraction of the keyframe's sampled pixels that land in the frame. Right poses 0.88-1.0
+  where the view has texture, down to 0.64 where ICP carries 20 frames through the texture-poor
+  doorway of the twin-room walk; the wrong poses after kidnaps 0.33-0.36 mostly, but up to 0.82
+  where periodic floor tiles and papered walls look alike at a pose 80 deg off
+  (benchmarks/fallback_checks.py; `kidnap:30@120` on the default walk went on 41 cm off);
+* photometry against the previous frame, `ncc_previous`: the same correlation with the frame
+  before (which may be the keyframe itself) at the relative pose the fallback pose implies. A
+  frame later a right view has hardly changed, whatever ICP's drift from the keyframe, so right
+  poses correlate at 0.94-1.0 there, and the stricter `fallback_min_ncc_previous` refuses the
+  look-alike. A view with fewer than `fallback_min_textured_px` textured pixels in the frame (a
+  bare wall) cannot be judged by its grey values: there the geometry decides alone.
 
 A pose that fails either is no pose: the frame is lost and the pipeline relocalises it or starts
 a new map segment (frontend/odometry.py, slam/tracking_loss.py).
@@ -54,6 +55,7 @@ class FallbackCheck:
     overlap: float  # fraction of the keyframe's textured pixels that land inside the frame
     ncc: float  # zero-mean normalised cross-correlation of the smoothed grey values, -1..1 (NaN: too little texture to tell)
     passed: bool
+    ncc_previous: float = float("nan")  # the same against the previous frame at the relative pose (NaN: none given, or too little texture)
 
 
 def small_grey(rgb: np.ndarray, scale: float) -> np.ndarray:
@@ -96,15 +98,20 @@ class FallbackChecker:
         kf_cloud_m = self._cloud(kf_depth_m)
         self._tree = cKDTree(kf_cloud_m) if len(kf_cloud_m) else None
         self._kf_grey = small_grey(kf_rgb, c.fallback_image_scale)
-        depth_small = cv2.resize(kf_depth_m, (cam.width, cam.height), interpolation=cv2.INTER_NEAREST)
-        gx = cv2.Sobel(self._kf_grey, cv2.CV_32F, 1, 0, ksize=3) / 8.0
-        gy = cv2.Sobel(self._kf_grey, cv2.CV_32F, 0, 1, ksize=3) / 8.0
-        textured = np.hypot(gx, gy) >= c.fallback_min_gradient  # grey levels per px of the small image
+        self._kf_points_m, self._kf_values = self._textured_points(self._kf_grey, kf_depth_m)
+        self._kf_id = kf_id
+
+    def _textured_points(self, grey: np.ndarray, depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The textured pixels with depth of a shrunk grey image (grey gradient at least
+        `fallback_min_gradient`), lifted into its camera (N, 3) m, and their grey values (N,)."""
+        cam = self.small_camera
+        depth_small = cv2.resize(depth_m, (cam.width, cam.height), interpolation=cv2.INTER_NEAREST)
+        gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+        gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+        textured = np.hypot(gx, gy) >= self.config.fallback_min_gradient  # grey levels per px of the small image
         v, u = np.nonzero((depth_small > 0) & textured)
         z = depth_small[v, u].astype(np.float64)
-        self._kf_points_m = np.stack([(u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z], axis=1)
-        self._kf_values = self._kf_grey[v, u]
-        self._kf_id = kf_id
+        return np.stack([(u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z], axis=1), grey[v, u]
 
     def check(
         self,
@@ -114,9 +121,11 @@ class FallbackChecker:
         rgb: np.ndarray,
         depth_m: np.ndarray,
         T_kf_cam: np.ndarray,
+        previous: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> FallbackCheck:
         """Check the pose `T_kf_cam` of the frame (`rgb`, `depth_m`) in keyframe `kf_id` (its
-        `kf_rgb`, `kf_depth_m`)."""
+        `kf_rgb`, `kf_depth_m`); with `previous` = (rgb, depth_m, T_kf_prev) of the frame before
+        it, also the grey values against that frame at the relative pose."""
         c = self.config
         self._prepare(kf_id, kf_rgb, kf_depth_m)
         cloud_m = self._cloud(depth_m)
@@ -125,20 +134,29 @@ class FallbackChecker:
             P_kf = transform_points(T_kf_cam, cloud_m)
             dist, _ = self._tree.query(P_kf, distance_upper_bound=c.fallback_fitness_distance_m)
             fitness = float(np.mean(np.isfinite(dist)))
-        overlap, score = self._photometric(small_grey(rgb, c.fallback_image_scale), invert(T_kf_cam))
+        grey = small_grey(rgb, c.fallback_image_scale)
+        overlap, score = self._photometric(grey, invert(T_kf_cam), self._kf_points_m, self._kf_values)
         photometric_ok = bool(np.isnan(score)) or (overlap >= c.fallback_min_overlap and score >= c.fallback_min_ncc)
+        score_prev = float("nan")
+        if previous is not None:
+            prev_rgb, prev_depth_m, T_kf_prev = previous
+            points_m, values = self._textured_points(small_grey(prev_rgb, c.fallback_image_scale), prev_depth_m)
+            _, score_prev = self._photometric(grey, invert(T_kf_cam) @ T_kf_prev, points_m, values)
+            photometric_ok &= bool(np.isnan(score_prev)) or score_prev >= c.fallback_min_ncc_previous
         passed = fitness >= c.fallback_min_fitness and photometric_ok
-        return FallbackCheck(fitness, overlap, score, passed)
+        return FallbackCheck(fitness, overlap, score, passed, score_prev)
 
-    def _photometric(self, grey: np.ndarray, T_cam_kf: np.ndarray) -> tuple[float, float]:
+    def _photometric(self, grey: np.ndarray, T_cam_ref: np.ndarray, points_m: np.ndarray, values: np.ndarray) -> tuple[float, float]:
+        """(overlap, ncc) of a reference image's textured `points_m` (its camera) with grey
+        `values`, carried by `T_cam_ref` into the frame's shrunk `grey`."""
         cam = self.small_camera
-        if len(self._kf_points_m) == 0:
+        if len(points_m) == 0:
             return 0.0, float("nan")
-        uv, z = project(T_cam_kf, self._kf_points_m, cam.K)
+        uv, z = project(T_cam_ref, points_m, cam.K)
         u, v = uv[:, 0], uv[:, 1]
         inside = (z > 1e-6) & (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)
         overlap = float(np.mean(inside))
         if inside.sum() < self.config.fallback_min_textured_px:
             return overlap, float("nan")  # too little texture to tell: photometry abstains
         ui, vi = np.rint(u[inside]).astype(int), np.rint(v[inside]).astype(int)
-        return overlap, ncc(self._kf_values[inside], grey[vi, ui])
+        return overlap, ncc(values[inside], grey[vi, ui])

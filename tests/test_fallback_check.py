@@ -1,7 +1,9 @@
 """The plausibility checks on a fallback pose (frontend/fallback_check.py), on real rendered
 frames of the default synthetic walk: the true relative pose of two nearby frames passes with
 margin, also with the frame blurred, noisy or darker; the same pose between frames 60 apart (what
-ICP returns after a kidnap: a pose near the motion prior, in a place the camera has left) fails."""
+ICP returns after a kidnap: a pose near the motion prior, in a place the camera has left) fails;
+and the kidnap whose look-alike floor and walls pass against the keyframe fails against the
+previous frame."""
 
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ from slam.sources import open_dataset
 def walk(small_synth):
     cfg = load_config()
     src = open_dataset(small_synth, cfg)
-    frames = list(itertools.islice(iter(src), 0, 110))
+    frames = list(itertools.islice(iter(src), 0, 151))
     gt = src.ground_truth
     return cfg, src.camera, frames, gt
 
@@ -65,3 +67,38 @@ def test_pose_after_a_kidnap_fails(walk):
         r = _check(cfg, camera, frames[a], frames[a + 62], _relative(gt, a, a + 2))
         assert not r.passed, (a, r)
         assert r.ncc < cfg.odometry.fallback_min_ncc - 0.2, (a, r)
+
+
+def test_right_pose_passes_against_the_previous_frame(walk):
+    cfg, camera, frames, gt = walk
+    c = cfg.odometry
+    for kf, a in [(7, 10), (36, 40), (80, 82)]:
+        b = a + 1
+        checker = FallbackChecker(c, camera)
+        r = checker.check(kf, frames[kf].rgb, frames[kf].depth_m, frames[b].rgb, frames[b].depth_m, _relative(gt, kf, b),
+                          (frames[a].rgb, frames[a].depth_m, _relative(gt, kf, a)))
+        assert r.passed, (a, r)
+        # right poses correlate with the frame before at 0.94 and more (benchmarks/fallback_checks.py)
+        assert r.ncc_previous > c.fallback_min_ncc_previous + 0.08, (a, r)
+
+
+def test_kidnap_onto_look_alike_floor_and_walls_fails_against_the_previous_frame(walk):
+    """`kidnap:30@120` on the default walk: the frame after frame 119 shows frame 150, 0.69 m and
+    79 deg away. PnP fails; depth ICP from the motion prior settles 80 deg off, where periodic floor
+    tiles and papered walls fit the keyframe (frame 119) in depth and correlate with it at about
+    0.68: enough for the keyframe threshold (that pose went on 41 cm off), not for the previous
+    frame's (here the keyframe itself), since a frame later a right view has hardly changed."""
+    from frontend.icp import DepthICP
+
+    cfg, camera, frames, gt = walk
+    c = cfg.odometry
+    kf, frame = frames[119], frames[150]
+    T = DepthICP(c, camera).register(119, kf.depth_m, frame.depth_m, np.eye(4), _relative(gt, 118, 119))
+    assert T is not None
+    err = invert(_relative(gt, 119, 150)) @ T
+    assert np.linalg.norm(err[:3, 3]) > 0.3  # m: a wrong pose
+    checker = FallbackChecker(c, camera)
+    alone = checker.check(119, kf.rgb, kf.depth_m, frame.rgb, frame.depth_m, T)
+    assert alone.fitness > c.fallback_min_fitness and alone.ncc > c.fallback_min_ncc, alone  # the keyframe checks pass
+    r = checker.check(119, kf.rgb, kf.depth_m, frame.rgb, frame.depth_m, T, (kf.rgb, kf.depth_m, np.eye(4)))
+    assert not r.passed and r.ncc_previous < c.fallback_min_ncc_previous - 0.1, r
