@@ -2,7 +2,7 @@
 poses ICP settles on after a kidnap, per sequence, at the configured thresholds and at others.
 
     python benchmarks/fallback_checks.py --dataset DIR [--dataset DIR2 ...] [--every 5]
-        [--gaps 1,2,4,8,12,16,24] [--kidnaps 15,30,60,90] [--ncc 0.75,0.8,0.85,0.9,0.95]
+        [--gaps 1,2,4,8,12,16,24] [--kidnaps 15,30,60,90] [--depth 0.4,0.5,0.6,0.7,0.8]
         [--json OUT.json] [--set section.key=value ...]
 
 DIR is any sequence with ground truth (a `slam synth` folder, 7-Scenes). Every `--every`-th
@@ -12,9 +12,10 @@ the frame a + k - 1 at its true pose as the previous frame. Wrong: a kidnap of N
 pose depth ICP (frontend/icp.py, as the odometry's fallback runs it) reaches from the
 constant-velocity prior; ICP poses within 10 cm and 5 deg of the truth (short kidnaps ICP
 recovers from) and those ICP itself refuses are counted apart. Prints, per sequence, the range
-of each correlation (`ncc` against the keyframe, `ncc_previous`) of each kind, and per threshold
-of `fallback_min_ncc_previous` (`--ncc`) the right poses the checks refuse and the wrong ones they
-believe (the other thresholds as configured), with the CPU model.
+of each figure (`fitness`, `ncc` against the keyframe, `depth_previous` against the previous
+frame) of each kind, and per threshold of `fallback_min_depth_previous` (`--depth`) the right
+poses the checks refuse and the wrong ones they believe (the other thresholds as configured),
+with the CPU model.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from compare import cpu_model  # noqa: E402
 
 def measure(dataset: Path, cfg, every: int, gaps: list[int], kidnaps: list[int]) -> list[dict]:
     """One row per checked pose: kind (right / wrong / recovered / icp_refused), keyframe frame,
-    gap or kidnap length, fitness, overlap, ncc, ncc_previous."""
+    gap or kidnap length, fitness, overlap, ncc, depth_previous."""
     from frontend.fallback_check import FallbackChecker
     from frontend.icp import DepthICP
     from slam.se3 import invert, rotation_angle_rad
@@ -53,11 +54,11 @@ def measure(dataset: Path, cfg, every: int, gaps: list[int], kidnaps: list[int])
         def row(kind: str, n: int, frame, T, previous) -> dict:
             r = checker.check(a, kf.rgb, kf.depth_m, frame.rgb, frame.depth_m, T, previous)
             return {"kind": kind, "frame": a, "n": n, "fitness": r.fitness, "overlap": r.overlap, "ncc": r.ncc,
-                    "ncc_previous": r.ncc_previous}
+                    "depth_previous": r.depth_previous}
 
         for k in gaps:
             p = frames[a + k - 1]
-            rows.append(row("right", k, frames[a + k], rel(a, a + k), (p.rgb, p.depth_m, rel(a, a + k - 1))))
+            rows.append(row("right", k, frames[a + k], rel(a, a + k), (p.depth_m, rel(a, a + k - 1))))
         for n in kidnaps:
             b = a + 1 + n
             if b >= len(frames):
@@ -68,14 +69,14 @@ def measure(dataset: Path, cfg, every: int, gaps: list[int], kidnaps: list[int])
                 continue
             err = invert(rel(a, b)) @ T
             near = np.linalg.norm(err[:3, 3]) < 0.10 and np.degrees(rotation_angle_rad(err)) < 5.0
-            rows.append(row("recovered" if near else "wrong", n, frames[b], T, (kf.rgb, kf.depth_m, np.eye(4))))
+            rows.append(row("recovered" if near else "wrong", n, frames[b], T, (kf.depth_m, np.eye(4))))
     return rows
 
 
-def believed(r: dict, c, min_ncc_previous: float) -> bool:
-    """The checks' verdict (frontend/fallback_check.py) with `min_ncc_previous` for the previous frame."""
+def believed(r: dict, c, min_depth_previous: float) -> bool:
+    """The checks' verdict (frontend/fallback_check.py) with `min_depth_previous` for the previous frame."""
     photometric = np.isnan(r["ncc"]) or (r["overlap"] >= c.fallback_min_overlap and r["ncc"] >= c.fallback_min_ncc)
-    previous = np.isnan(r["ncc_previous"]) or r["ncc_previous"] >= min_ncc_previous
+    previous = np.isnan(r["depth_previous"]) or r["depth_previous"] >= min_depth_previous
     return r["fitness"] >= c.fallback_min_fitness and photometric and previous
 
 
@@ -86,17 +87,17 @@ def report(name: str, rows: list[dict], c, thresholds: list[float]) -> None:
     geo = [r for r in right if r["fitness"] >= c.fallback_min_fitness and r["overlap"] >= c.fallback_min_overlap]
     print(f"\n{name}: {counts}")
     for label, rs in (("right poses passing the geometry", geo), ("wrong ICP poses", wrong)):
-        for key in ("ncc", "ncc_previous"):
+        for key in ("fitness", "ncc", "depth_previous"):
             v = [r[key] for r in rs if not np.isnan(r[key])]
             if v:
                 print(f"  {label}: {key} {min(v):.3f} .. {max(v):.3f} (5th / 95th percentile {np.percentile(v, 5):.3f} / {np.percentile(v, 95):.3f})")
     if wrong:
         print(f"  wrong ICP poses: fitness up to {max(r['fitness'] for r in wrong):.3f}; believed by the keyframe checks alone: "
               f"{sum(1 for r in wrong if believed(r, c, -1.0))} / {len(wrong)}")
-    print("  | min ncc_previous | right refused | wrong believed |")
+    print("  | min depth_previous | right refused | wrong believed |")
     print("  |---:|---:|---:|")
     for t in thresholds:
-        mark = " (configured)" if abs(t - c.fallback_min_ncc_previous) < 1e-9 else ""
+        mark = " (configured)" if abs(t - c.fallback_min_depth_previous) < 1e-9 else ""
         rr = sum(1 for r in right if not believed(r, c, t))
         wb = sum(1 for r in wrong if believed(r, c, t))
         print(f"  | {t:g}{mark} | {rr} / {len(right)} | {wb} / {len(wrong)} |")
@@ -108,7 +109,7 @@ def main() -> int:
     ap.add_argument("--every", type=int, default=5)
     ap.add_argument("--gaps", default="1,2,4,8,12,16,24")
     ap.add_argument("--kidnaps", default="15,30,60,90")
-    ap.add_argument("--ncc", default="0.75,0.8,0.85,0.9,0.95")
+    ap.add_argument("--depth", default="0.4,0.5,0.6,0.7,0.8")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--set", dest="sets", action="append", default=[])
     a = ap.parse_args()
@@ -118,7 +119,7 @@ def main() -> int:
     cfg, _ = load_configs(overrides=a.sets)
     gaps = [int(x) for x in a.gaps.split(",")]
     kidnaps = [int(x) for x in a.kidnaps.split(",") if x]
-    thresholds = [float(x) for x in a.ncc.split(",")]
+    thresholds = [float(x) for x in a.depth.split(",")]
     print(f"CPU: {cpu_model()}; fitness >= {cfg.odometry.fallback_min_fitness:g}, overlap >= {cfg.odometry.fallback_min_overlap:g}")
     out = {}
     for d in a.dataset:

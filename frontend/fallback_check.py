@@ -20,14 +20,18 @@ objective:
   doorway of the twin-room walk; the wrong poses after kidnaps 0.33-0.36 mostly, but up to 0.82
   where periodic floor tiles and papered walls look alike at a pose 80 deg off
   (benchmarks/fallback_checks.py; `kidnap:30@120` on the default walk went on 41 cm off);
-* photometry against the previous frame, `ncc_previous`: the same correlation with the frame
-  before (which may be the keyframe itself) at the relative pose the fallback pose implies. A
-  frame later a right view has hardly changed, whatever ICP's drift from the keyframe, so right
-  poses correlate at 0.94-1.0 there, and the stricter `fallback_min_ncc_previous` refuses the
-  look-alike. A view with fewer than `fallback_min_textured_px` textured pixels in the frame (a
-  bare wall) cannot be judged by its grey values: there the geometry decides alone.
+* depth against the previous frame, `depth_previous`: the previous frame's depth pixels (which
+  may be the keyframe's) carried into the frame at the relative pose the fallback pose implies
+  must find the frame's depth there (within `fallback_previous_depth_tolerance_m`) for at least
+  `fallback_min_depth_previous` of them. A frame later a right view has hardly changed, pixel
+  for pixel, whatever ICP's drift from an older keyframe; a look-alike pose 80 deg off repeats
+  the floor (a turn about the vertical maps the floor onto itself) but not the walls. Right
+  poses 0.74-1.0 (the lowest in the twin-room doorway), the wrong ones that pass the keyframe
+  checks 0.27-0.73 (benchmarks/fallback_checks.py).
 
-A pose that fails either is no pose: the frame is lost and the pipeline relocalises it or starts
+A view with fewer than `fallback_min_textured_px` textured pixels in the frame (a bare wall)
+cannot be judged by its grey values: there the geometry decides alone. A pose that fails any
+check is no pose: the frame is lost and the pipeline relocalises it or starts
 a new map segment (frontend/odometry.py, slam/tracking_loss.py).
 """
 
@@ -55,7 +59,7 @@ class FallbackCheck:
     overlap: float  # fraction of the keyframe's textured pixels that land inside the frame
     ncc: float  # zero-mean normalised cross-correlation of the smoothed grey values, -1..1 (NaN: too little texture to tell)
     passed: bool
-    ncc_previous: float = float("nan")  # the same against the previous frame at the relative pose (NaN: none given, or too little texture)
+    depth_previous: float = float("nan")  # fraction of the previous frame's depth pixels whose depth the frame repeats at the relative pose (NaN: no previous frame, or too few of its pixels land in the frame)
 
 
 def small_grey(rgb: np.ndarray, scale: float) -> np.ndarray:
@@ -121,11 +125,11 @@ class FallbackChecker:
         rgb: np.ndarray,
         depth_m: np.ndarray,
         T_kf_cam: np.ndarray,
-        previous: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        previous: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> FallbackCheck:
         """Check the pose `T_kf_cam` of the frame (`rgb`, `depth_m`) in keyframe `kf_id` (its
-        `kf_rgb`, `kf_depth_m`); with `previous` = (rgb, depth_m, T_kf_prev) of the frame before
-        it, also the grey values against that frame at the relative pose."""
+        `kf_rgb`, `kf_depth_m`); with `previous` = (depth_m, T_kf_prev) of the frame before it,
+        also the depth against that frame at the relative pose."""
         c = self.config
         self._prepare(kf_id, kf_rgb, kf_depth_m)
         cloud_m = self._cloud(depth_m)
@@ -137,14 +141,35 @@ class FallbackChecker:
         grey = small_grey(rgb, c.fallback_image_scale)
         overlap, score = self._photometric(grey, invert(T_kf_cam), self._kf_points_m, self._kf_values)
         photometric_ok = bool(np.isnan(score)) or (overlap >= c.fallback_min_overlap and score >= c.fallback_min_ncc)
-        score_prev = float("nan")
+        depth_prev = float("nan")
         if previous is not None:
-            prev_rgb, prev_depth_m, T_kf_prev = previous
-            points_m, values = self._textured_points(small_grey(prev_rgb, c.fallback_image_scale), prev_depth_m)
-            _, score_prev = self._photometric(grey, invert(T_kf_cam) @ T_kf_prev, points_m, values)
-            photometric_ok &= bool(np.isnan(score_prev)) or score_prev >= c.fallback_min_ncc_previous
-        passed = fitness >= c.fallback_min_fitness and photometric_ok
-        return FallbackCheck(fitness, overlap, score, passed, score_prev)
+            prev_depth_m, T_kf_prev = previous
+            depth_prev = self._depth_agreement(prev_depth_m, depth_m, invert(T_kf_cam) @ T_kf_prev)
+        previous_ok = bool(np.isnan(depth_prev)) or depth_prev >= c.fallback_min_depth_previous
+        passed = fitness >= c.fallback_min_fitness and photometric_ok and previous_ok
+        return FallbackCheck(fitness, overlap, score, passed, depth_prev)
+
+    def _depth_agreement(self, ref_depth_m: np.ndarray, depth_m: np.ndarray, T_cam_ref: np.ndarray) -> float:
+        """The fraction of a reference frame's depth pixels (on the shrunk grid) that land in the
+        frame at `T_cam_ref` where the frame's own depth is within `fallback_previous_depth_tolerance_m`
+        (that times the range beyond 1 m) of theirs; those landing on a depth hole count against.
+        NaN when fewer than 100 land in the frame."""
+        cam = self.small_camera
+        ref = cv2.resize(ref_depth_m, (cam.width, cam.height), interpolation=cv2.INTER_NEAREST)
+        cur = cv2.resize(depth_m, (cam.width, cam.height), interpolation=cv2.INTER_NEAREST)
+        v, u = np.nonzero(ref > 0)
+        z = ref[v, u].astype(np.float64)
+        P = np.stack([(u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z], axis=1)
+        uv, zc = project(T_cam_ref, P, cam.K)
+        ui, vi = np.rint(uv[:, 0]).astype(int), np.rint(uv[:, 1]).astype(int)
+        inside = (zc > 1e-6) & (ui >= 0) & (ui < cam.width) & (vi >= 0) & (vi < cam.height)
+        if inside.sum() < 100:
+            return float("nan")
+        zm = cur[vi[inside], ui[inside]]
+        ok = zm > 0
+        z_pred = zc[inside][ok]
+        agree = np.abs(zm[ok] - z_pred) < self.config.fallback_previous_depth_tolerance_m * np.maximum(1.0, z_pred)
+        return float(agree.sum() / inside.sum())
 
     def _photometric(self, grey: np.ndarray, T_cam_ref: np.ndarray, points_m: np.ndarray, values: np.ndarray) -> tuple[float, float]:
         """(overlap, ncc) of a reference image's textured `points_m` (its camera) with grey

@@ -384,14 +384,14 @@ class VisualOdometry:
         """The fallback checks (frontend/fallback_check.py) of a pose that a fallback gave the
         frame in the current keyframe: `kind` "icp" (depth ICP), "promoted" (PnP against the
         previous frame made keyframe) or "weak" (PnP against the keyframe with fewer inliers than
-        `check_inlier_fraction` of its reference), and against the previous frame (which may be the
-        keyframe itself). Recorded in `fallback_checks`."""
+        `check_inlier_fraction` of its reference), also against the previous frame's depth (that
+        frame may be the keyframe itself). Recorded in `fallback_checks`."""
         kf = self._kf
         assert kf is not None
         if self._kf_rgb is None or self._kf_depth is None:  # an earlier keyframe switched to by reuse: nothing to check against
             return True
         last = self._last
-        previous = None if last is None else (last.rgb, last.depth_m, last.T_kf_cam)
+        previous = None if last is None else (last.depth_m, last.T_kf_cam)
         check = self.fallback_check.check(kf.kf_id, self._kf_rgb, self._kf_depth, frame.rgb, frame.depth_m, T_kf_cam, previous)
         self.fallback_checks.append((frame.index, kind, check))
         return check.passed

@@ -76,18 +76,18 @@ def test_right_pose_passes_against_the_previous_frame(walk):
         b = a + 1
         checker = FallbackChecker(c, camera)
         r = checker.check(kf, frames[kf].rgb, frames[kf].depth_m, frames[b].rgb, frames[b].depth_m, _relative(gt, kf, b),
-                          (frames[a].rgb, frames[a].depth_m, _relative(gt, kf, a)))
+                          (frames[a].depth_m, _relative(gt, kf, a)))
         assert r.passed, (a, r)
-        # right poses correlate with the frame before at 0.94 and more (benchmarks/fallback_checks.py)
-        assert r.ncc_previous > c.fallback_min_ncc_previous + 0.08, (a, r)
+        # right poses of the synthetic walks repeat 0.92 and more of the previous frame's depth (benchmarks/fallback_checks.py)
+        assert r.depth_previous > c.fallback_min_depth_previous + 0.2, (a, r)
 
 
 def test_kidnap_onto_look_alike_floor_and_walls_fails_against_the_previous_frame(walk):
     """`kidnap:30@120` on the default walk: the frame after frame 119 shows frame 150, 0.69 m and
     79 deg away. PnP fails; depth ICP from the motion prior settles 80 deg off, where periodic floor
     tiles and papered walls fit the keyframe (frame 119) in depth and correlate with it at about
-    0.68: enough for the keyframe threshold (that pose went on 41 cm off), not for the previous
-    frame's (here the keyframe itself), since a frame later a right view has hardly changed."""
+    0.68: the keyframe checks believe it (that pose went on 41 cm off). Against the previous frame
+    (here the keyframe itself) only the floor's depth is repeated, about half of the pixels."""
     from frontend.icp import DepthICP
 
     cfg, camera, frames, gt = walk
@@ -99,6 +99,6 @@ def test_kidnap_onto_look_alike_floor_and_walls_fails_against_the_previous_frame
     assert np.linalg.norm(err[:3, 3]) > 0.3  # m: a wrong pose
     checker = FallbackChecker(c, camera)
     alone = checker.check(119, kf.rgb, kf.depth_m, frame.rgb, frame.depth_m, T)
-    assert alone.fitness > c.fallback_min_fitness and alone.ncc > c.fallback_min_ncc, alone  # the keyframe checks pass
-    r = checker.check(119, kf.rgb, kf.depth_m, frame.rgb, frame.depth_m, T, (kf.rgb, kf.depth_m, np.eye(4)))
-    assert not r.passed and r.ncc_previous < c.fallback_min_ncc_previous - 0.1, r
+    assert alone.passed, alone  # the keyframe checks alone believe it
+    r = checker.check(119, kf.rgb, kf.depth_m, frame.rgb, frame.depth_m, T, (kf.depth_m, np.eye(4)))
+    assert not r.passed and r.depth_previous < c.fallback_min_depth_previous - 0.05, r

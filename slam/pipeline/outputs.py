@@ -133,7 +133,7 @@ def odometry_section(st: Stages) -> dict:
         "fallback_checks": [
             {"frame_index": i, "kind": kind, "fitness": round(c.fitness, 3), "overlap": round(c.overlap, 3),
              "ncc": None if math.isnan(c.ncc) else round(c.ncc, 3),  # None: too little texture to tell
-             "ncc_previous": None if math.isnan(c.ncc_previous) else round(c.ncc_previous, 3), "passed": c.passed}
+             "depth_previous": None if math.isnan(c.depth_previous) else round(c.depth_previous, 3), "passed": c.passed}
             for i, kind, c in st.odometry.fallback_checks
         ],
         "reuse": None if reuse is None else {
