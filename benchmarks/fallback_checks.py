@@ -94,13 +94,15 @@ def report(name: str, rows: list[dict], c, thresholds: list[float]) -> None:
     if wrong:
         print(f"  wrong ICP poses: fitness up to {max(r['fitness'] for r in wrong):.3f}; believed by the keyframe checks alone: "
               f"{sum(1 for r in wrong if believed(r, c, -1.0))} / {len(wrong)}")
-    print("  | min depth_previous | right refused | wrong believed |")
+    right_kf = [r for r in right if believed(r, c, -1.0)]  # what the keyframe checks believe
+    wrong_kf = [r for r in wrong if believed(r, c, -1.0)]
+    print("  | min depth_previous | right poses refused (of those the keyframe checks believe) | wrong poses believed (of those the keyframe checks believe) |")
     print("  |---:|---:|---:|")
     for t in thresholds:
         mark = " (configured)" if abs(t - c.fallback_min_depth_previous) < 1e-9 else ""
-        rr = sum(1 for r in right if not believed(r, c, t))
-        wb = sum(1 for r in wrong if believed(r, c, t))
-        print(f"  | {t:g}{mark} | {rr} / {len(right)} | {wb} / {len(wrong)} |")
+        rr = sum(1 for r in right_kf if not believed(r, c, t))
+        wb = sum(1 for r in wrong_kf if believed(r, c, t))
+        print(f"  | {t:g}{mark} | {rr} / {len(right_kf)} | {wb} / {len(wrong_kf)} |")
 
 
 def main() -> int:
