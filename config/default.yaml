@@ -79,7 +79,7 @@ odometry:
   fallback_min_fitness: 0.4  # fallback check: fewest frame depth points that fit the keyframe's cloud at the fallback pose (ICP, or PnP after a promotion), fraction
   fallback_min_overlap: 0.3  # fallback check: fewest keyframe pixels that land in the frame at the fallback pose (ICP, or PnP after a promotion), fraction
   fallback_min_ncc: 0.5  # fallback check: lowest grey-value correlation between keyframe and frame at the fallback pose, -1..1
-  fallback_min_depth_previous: 0.6  # fallback check: fewest of the previous frame's depth pixels that the frame repeats at the relative pose the fallback pose implies (right poses 0.74-1.0, a kidnap's look-alike poses 0.27-0.73: benchmarks/fallback_checks.py), fraction
+  fallback_min_depth_previous: 0.6  # fallback check: fewest of the previous frame's depth pixels that the frame repeats at the relative pose the fallback pose implies (the true pose 0.76-1.0, a kidnap's look-alike poses that pass the keyframe checks 0.27-0.73: benchmarks/fallback_checks.py), fraction
   fallback_previous_depth_tolerance_m: 0.03  # ... a pixel's depth is repeated within this (times the range beyond 1 m), m
   fallback_min_gradient: 2.0  # fallback check: only keyframe pixels with at least this grey gradient (shrunk image) enter the correlation, grey levels/px
   fallback_min_textured_px: 100  # fallback check: fewer textured pixels than this in the frame and the correlation abstains (geometry decides), count

@@ -15,19 +15,23 @@ objective:
   grey values at both ends compared by zero-mean normalised cross-correlation, on images shrunk
   by `fallback_image_scale` and smoothed, so that blur, noise and a change of exposure keep a
   right pose above `fallback_min_ncc` while another place's texture falls below it; `overlap`
-  is the fraction of the keyframe's sampled pixels that land in the frame. Right poses 0.88-1.0
-  where the view has texture, down to 0.64 where ICP carries 20 frames through the texture-poor
-  doorway of the twin-room walk; the wrong poses after kidnaps 0.33-0.36 mostly, but up to 0.82
-  where periodic floor tiles and papered walls look alike at a pose 80 deg off
-  (benchmarks/fallback_checks.py; `kidnap:30@120` on the default walk went on 41 cm off);
+  is the fraction of the keyframe's sampled pixels that land in the frame. The true pose gives
+  0.79-1.0 on the synthetic walks and 0.61-1.0 on 7-Scenes; the wrong poses ICP reaches after
+  kidnaps mostly far less, but up to 0.82 where periodic floor tiles and papered walls look
+  alike at a pose 80 deg off (benchmarks/fallback_checks.py; `kidnap:30@120` on the default walk
+  went on 41 cm off);
 * depth against the previous frame, `depth_previous`: the previous frame's depth pixels (which
   may be the keyframe's) carried into the frame at the relative pose the fallback pose implies
   must find the frame's depth there (within `fallback_previous_depth_tolerance_m`) for at least
   `fallback_min_depth_previous` of them. A frame later a right view has hardly changed, pixel
   for pixel, whatever ICP's drift from an older keyframe; a look-alike pose 80 deg off repeats
-  the floor (a turn about the vertical maps the floor onto itself) but not the walls. Right
-  poses 0.74-1.0 (the lowest in the twin-room doorway), the wrong ones that pass the keyframe
-  checks 0.27-0.73 (benchmarks/fallback_checks.py).
+  the floor (a turn about the vertical maps the floor onto itself) but not the walls. The true
+  pose gives 0.91-1.0 on the synthetic walks and 0.76-1.0 on 7-Scenes, the wrong ones that pass
+  the keyframe checks 0.27-0.73 (benchmarks/fallback_checks.py).
+
+None of these sees ICP drifting a few cm per frame on a view that constrains it poorly (one
+wall under heavy blur, a texture-poor doorway): each frame agrees with the one before, and the
+keyframe's grey values still correlate (BENCHMARKS.md, 2026-12-25).
 
 A view with fewer than `fallback_min_textured_px` textured pixels in the frame (a bare wall)
 cannot be judged by its grey values: there the geometry decides alone. A pose that fails any
