@@ -15,7 +15,8 @@ recovers from) and those ICP itself refuses are counted apart. Prints, per seque
 of each figure (`fitness`, `ncc` against the keyframe, `depth_previous` against the previous
 frame) of each kind, and per threshold of `fallback_min_depth_previous` (`--depth`) the right
 poses the checks refuse and the wrong ones they believe (the other thresholds as configured),
-with the CPU model.
+with the CPU model. It holds the sequence in memory (about 2 GB for 1000 frames at 640x480);
+the four sequences of BENCHMARKS.md (2026-12-25) take about 6 min here.
 """
 
 from __future__ import annotations

@@ -43,8 +43,7 @@ def test_true_pose_passes_with_margin(walk):
     for a, b in [(10, 13), (40, 44), (80, 82)]:
         r = _check(cfg, camera, frames[a], frames[b], _relative(gt, a, b))
         assert r.passed, (a, b, r)
-        # right poses of the synthetic walks correlate at 0.94 and more (benchmarks/fallback_checks.py)
-        assert r.fitness > c.fallback_min_fitness + 0.2 and r.ncc > c.fallback_min_ncc + 0.08, (a, b, r)
+        assert r.fitness > c.fallback_min_fitness + 0.2 and r.ncc > c.fallback_min_ncc + 0.2, (a, b, r)
 
 
 def test_true_pose_passes_on_damaged_frames(walk):
