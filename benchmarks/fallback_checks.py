@@ -75,10 +75,12 @@ def measure(dataset: Path, cfg, every: int, gaps: list[int], kidnaps: list[int])
 
 
 def believed(r: dict, c, min_depth_previous: float) -> bool:
-    """The checks' verdict (frontend/fallback_check.py) with `min_depth_previous` for the previous frame."""
-    photometric = np.isnan(r["ncc"]) or (r["overlap"] >= c.fallback_min_overlap and r["ncc"] >= c.fallback_min_ncc)
-    previous = np.isnan(r["depth_previous"]) or r["depth_previous"] >= min_depth_previous
-    return r["fitness"] >= c.fallback_min_fitness and photometric and previous
+    """The checks' verdict (frontend.fallback_check.passes) with `min_depth_previous` for the
+    previous frame (0: the keyframe checks alone)."""
+    from frontend.fallback_check import passes
+
+    c = c.model_copy(update={"fallback_min_depth_previous": min_depth_previous})
+    return passes(c, r["fitness"], r["overlap"], r["ncc"], r["depth_previous"])
 
 
 def report(name: str, rows: list[dict], c, thresholds: list[float]) -> None:
@@ -94,9 +96,9 @@ def report(name: str, rows: list[dict], c, thresholds: list[float]) -> None:
                 print(f"  {label}: {key} {min(v):.3f} .. {max(v):.3f} (5th / 95th percentile {np.percentile(v, 5):.3f} / {np.percentile(v, 95):.3f})")
     if wrong:
         print(f"  wrong ICP poses: fitness up to {max(r['fitness'] for r in wrong):.3f}; believed by the keyframe checks alone: "
-              f"{sum(1 for r in wrong if believed(r, c, -1.0))} / {len(wrong)}")
-    right_kf = [r for r in right if believed(r, c, -1.0)]  # what the keyframe checks believe
-    wrong_kf = [r for r in wrong if believed(r, c, -1.0)]
+              f"{sum(1 for r in wrong if believed(r, c, 0.0))} / {len(wrong)}")
+    right_kf = [r for r in right if believed(r, c, 0.0)]  # what the keyframe checks believe
+    wrong_kf = [r for r in wrong if believed(r, c, 0.0)]
     print("  | min depth_previous | right poses refused (of those the keyframe checks believe) | wrong poses believed (of those the keyframe checks believe) |")
     print("  |---:|---:|---:|")
     for t in thresholds:

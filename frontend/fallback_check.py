@@ -81,6 +81,14 @@ def ncc(a: np.ndarray, b: np.ndarray) -> float:
     return float((a * b).sum() / den) if den > 1e-9 else 0.0
 
 
+def passes(config: OdometryConfig, fitness: float, overlap: float, ncc_kf: float, depth_previous: float) -> bool:
+    """The verdict on a fallback pose from its figures (NaN: that check abstains)."""
+    c = config
+    photometric_ok = bool(np.isnan(ncc_kf)) or (overlap >= c.fallback_min_overlap and ncc_kf >= c.fallback_min_ncc)
+    previous_ok = bool(np.isnan(depth_previous)) or depth_previous >= c.fallback_min_depth_previous
+    return fitness >= c.fallback_min_fitness and photometric_ok and previous_ok
+
+
 class FallbackChecker:
     """Checks fallback poses against the current keyframe; caches that keyframe's cloud tree and
     shrunk image (one keyframe at a time)."""
@@ -106,20 +114,15 @@ class FallbackChecker:
         kf_cloud_m = self._cloud(kf_depth_m)
         self._tree = cKDTree(kf_cloud_m) if len(kf_cloud_m) else None
         self._kf_grey = small_grey(kf_rgb, c.fallback_image_scale)
-        self._kf_points_m, self._kf_values = self._textured_points(self._kf_grey, kf_depth_m)
-        self._kf_id = kf_id
-
-    def _textured_points(self, grey: np.ndarray, depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The textured pixels with depth of a shrunk grey image (grey gradient at least
-        `fallback_min_gradient`), lifted into its camera (N, 3) m, and their grey values (N,)."""
-        cam = self.small_camera
-        depth_small = cv2.resize(depth_m, (cam.width, cam.height), interpolation=cv2.INTER_NEAREST)
-        gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3) / 8.0
-        gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3) / 8.0
-        textured = np.hypot(gx, gy) >= self.config.fallback_min_gradient  # grey levels per px of the small image
+        depth_small = cv2.resize(kf_depth_m, (cam.width, cam.height), interpolation=cv2.INTER_NEAREST)
+        gx = cv2.Sobel(self._kf_grey, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+        gy = cv2.Sobel(self._kf_grey, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+        textured = np.hypot(gx, gy) >= c.fallback_min_gradient  # grey levels per px of the small image
         v, u = np.nonzero((depth_small > 0) & textured)
         z = depth_small[v, u].astype(np.float64)
-        return np.stack([(u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z], axis=1), grey[v, u]
+        self._kf_points_m = np.stack([(u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z], axis=1)
+        self._kf_values = self._kf_grey[v, u]
+        self._kf_id = kf_id
 
     def check(
         self,
@@ -142,16 +145,12 @@ class FallbackChecker:
             P_kf = transform_points(T_kf_cam, cloud_m)
             dist, _ = self._tree.query(P_kf, distance_upper_bound=c.fallback_fitness_distance_m)
             fitness = float(np.mean(np.isfinite(dist)))
-        grey = small_grey(rgb, c.fallback_image_scale)
-        overlap, score = self._photometric(grey, invert(T_kf_cam), self._kf_points_m, self._kf_values)
-        photometric_ok = bool(np.isnan(score)) or (overlap >= c.fallback_min_overlap and score >= c.fallback_min_ncc)
+        overlap, score = self._photometric(small_grey(rgb, c.fallback_image_scale), invert(T_kf_cam))
         depth_prev = float("nan")
         if previous is not None:
             prev_depth_m, T_kf_prev = previous
             depth_prev = self._depth_agreement(prev_depth_m, depth_m, invert(T_kf_cam) @ T_kf_prev)
-        previous_ok = bool(np.isnan(depth_prev)) or depth_prev >= c.fallback_min_depth_previous
-        passed = fitness >= c.fallback_min_fitness and photometric_ok and previous_ok
-        return FallbackCheck(fitness, overlap, score, passed, depth_prev)
+        return FallbackCheck(fitness, overlap, score, passes(c, fitness, overlap, score, depth_prev), depth_prev)
 
     def _depth_agreement(self, ref_depth_m: np.ndarray, depth_m: np.ndarray, T_cam_ref: np.ndarray) -> float:
         """The fraction of a reference frame's depth pixels (on the shrunk grid) that land in the
@@ -161,10 +160,7 @@ class FallbackChecker:
         cam = self.small_camera
         ref = cv2.resize(ref_depth_m, (cam.width, cam.height), interpolation=cv2.INTER_NEAREST)
         cur = cv2.resize(depth_m, (cam.width, cam.height), interpolation=cv2.INTER_NEAREST)
-        v, u = np.nonzero(ref > 0)
-        z = ref[v, u].astype(np.float64)
-        P = np.stack([(u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z], axis=1)
-        uv, zc = project(T_cam_ref, P, cam.K)
+        uv, zc = project(T_cam_ref, depth_to_cloud(ref, cam, 1, 1e-6, np.inf), cam.K)
         ui, vi = np.rint(uv[:, 0]).astype(int), np.rint(uv[:, 1]).astype(int)
         inside = (zc > 1e-6) & (ui >= 0) & (ui < cam.width) & (vi >= 0) & (vi < cam.height)
         if inside.sum() < 100:
@@ -175,17 +171,15 @@ class FallbackChecker:
         agree = np.abs(zm[ok] - z_pred) < self.config.fallback_previous_depth_tolerance_m * np.maximum(1.0, z_pred)
         return float(agree.sum() / inside.sum())
 
-    def _photometric(self, grey: np.ndarray, T_cam_ref: np.ndarray, points_m: np.ndarray, values: np.ndarray) -> tuple[float, float]:
-        """(overlap, ncc) of a reference image's textured `points_m` (its camera) with grey
-        `values`, carried by `T_cam_ref` into the frame's shrunk `grey`."""
+    def _photometric(self, grey: np.ndarray, T_cam_kf: np.ndarray) -> tuple[float, float]:
         cam = self.small_camera
-        if len(points_m) == 0:
+        if len(self._kf_points_m) == 0:
             return 0.0, float("nan")
-        uv, z = project(T_cam_ref, points_m, cam.K)
+        uv, z = project(T_cam_kf, self._kf_points_m, cam.K)
         u, v = uv[:, 0], uv[:, 1]
         inside = (z > 1e-6) & (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)
         overlap = float(np.mean(inside))
         if inside.sum() < self.config.fallback_min_textured_px:
             return overlap, float("nan")  # too little texture to tell: photometry abstains
         ui, vi = np.rint(u[inside]).astype(int), np.rint(v[inside]).astype(int)
-        return overlap, ncc(values[inside], grey[vi, ui])
+        return overlap, ncc(self._kf_values[inside], grey[vi, ui])
