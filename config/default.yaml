@@ -72,6 +72,7 @@ odometry:
   icp_min_points: 500  # fewest valid depth points for ICP, count
   icp_max_correction_m: 0.15  # reject an ICP pose farther than this from the prior, m
   icp_max_correction_deg: 10.0  # reject an ICP pose rotated more than this from the prior, deg
+  icp_degenerate_ratio: 0.01  # an ICP translation direction whose normal-scatter eigenvalue is below this fraction of the largest keeps the motion prior's translation (a view of one wall lets ICP slide along it; 0 = off), ratio
   icp_sigma_rot_rad: 0.02  # rotation sigma of an ICP odometry edge, rad
   icp_sigma_trans_m: 0.03  # translation sigma of an ICP odometry edge, m
   fallback_fitness_distance_m: 0.05  # fallback check: a frame depth point within this of the keyframe's cloud fits, m
@@ -240,6 +241,8 @@ dense:
   min_correspondence_fraction: 0.2  # refuse an alignment with fewer pixels in correspondence, fraction of the image
   max_correction_m: 0.08  # refuse an alignment moving the sparse estimate farther than this, m
   max_correction_deg: 3.0  # refuse an alignment turning the sparse estimate more than this, deg
+  correction_sigmas: 2.0  # an alignment started from a sparse estimate with sigmas (a keyframe's odometry edge, a tracked frame: the PnP covariance x odometry.sigma_scale) is believed when its correction lies within this many of them (Mahalanobis distance over the 6 axes; frontend/alignment_gate.py), instead of max_correction_m / _deg; 0 = the fixed bounds, sigmas
+  correction_sigmas_max_m: 0.2  # ... and moves it at most this far, m
   convergence_check: false  # run one more pass after each keyframe alignment and refuse it when that still moves it (max_final_step_m/deg); about 130 ms of CPU more per keyframe
   max_final_step_m: 0.002  # refuse a keyframe alignment that one more pass moves farther than this (not converged), and a direct frame alignment whose last step does, m
   max_final_step_deg: 0.05  # refuse a keyframe alignment that one more pass turns more than this (not converged), and a direct frame alignment whose last step does, deg
@@ -448,6 +451,8 @@ input_checks:
   desync_min_peak: 1.6  # desync: only judged while the median over recent frames of best lag score / median lag score is at least this (depth registered to colour), ratio
   desync_window_frames: 15  # desync: a frame is flagged when the median vote of this many recent informative frames is its lag (within 1), frames
   desync_registration_frames: 60  # desync: the registration median (desync_min_peak) is over this many recent informative frames, frames
+  desync_geometry: true  # desync: a frame whose lag is carried over frames without depth-edge evidence of their own keeps its own depth when the motion prior says it repeats the last tracked frame's depth better (slam/pipeline/resync.py)
+  desync_geometry_margin: 0.1  # desync_geometry: ... by at least this much more of the last frame's depth pixels than the lagged depth, fraction
   desync_resync: true  # desync: a frame whose own lag (slam/input_checks.py) puts its depth l > 0 frames ahead of its colour takes the depth delivered l frames earlier, trusted then (slam/pipeline/resync.py)
 
 # ==== The tools' configuration (ToolsConfig) ====

@@ -5,7 +5,8 @@ photometric + depth term, coarse-to-fine on an image pyramid) aligns a new keyfr
 its recent predecessors, started from the sparse (PnP) estimate; with `refine_frames` every
 tracked frame is aligned with its keyframe too, by the direct alignment of frontend/direct.py
 (`frame_method: direct`, the default) or by Open3D's (`open3d`). A result is believed only when it agrees with the sparse estimate (its
-correction stays under `max_correction_m` / `max_correction_deg`) and enough pixels found a
+correction stays within the estimate's own sigmas where it has them, else under
+`max_correction_m` / `max_correction_deg`: frontend/alignment_gate.py) and enough pixels found a
 correspondence (`min_correspondence_fraction`); the pipeline then uses it instead of the sparse
 relative pose (slam/pipeline/steps.py). Depth not registered to the colour camera (7-Scenes) is
 first resampled onto the colour camera's pixel grid (zero baseline, as `frontend.features.lift_to_3d`).
@@ -25,6 +26,7 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from frontend.alignment_gate import correction_believed
 from frontend.depth_images import depth_on_colour_grid, downsample_depth
 from frontend.direct import DirectAligner, DirectReference
 from slam.config import DenseConfig, DepthNoiseConfig
@@ -111,10 +113,14 @@ class DenseAligner:
             depth_scale=1.0, depth_trunc=self.config.max_depth_m, convert_rgb_to_intensity=True,
         )
 
-    def align(self, source, target, T_target_source_guess: np.ndarray, frame: bool = False, loop: bool = False) -> DenseResult:
+    def align(
+        self, source, target, T_target_source_guess: np.ndarray, frame: bool = False, loop: bool = False,
+        guess_sigmas: np.ndarray | None = None,
+    ) -> DenseResult:
         """Dense alignment of RGB-D image `source` to `target` from the guess, with the keyframe
-        (or, `frame`, the frame) iterations; gated (module docstring). `loop`: a loop's two
-        keyframes, gated by `loop_max_correction_m` / `_deg` and always checked for convergence."""
+        (or, `frame`, the frame) iterations; gated (module docstring; `guess_sigmas`: the
+        guess's own, frontend/alignment_gate.py). `loop`: a loop's two keyframes, gated by
+        `loop_max_correction_m` / `_deg` and always checked for convergence."""
         c = self.config
         max_m, max_deg = (c.loop_max_correction_m, c.loop_max_correction_deg) if loop else (c.max_correction_m, c.max_correction_deg)
         guess = np.asarray(T_target_source_guess, np.float64)
@@ -128,7 +134,7 @@ class DenseAligner:
             reason = "open3d"
         elif fraction < c.min_correspondence_fraction:
             reason = "correspondences"
-        elif corr_m > max_m or corr_deg > max_deg:
+        elif not correction_believed(correction, max_m, max_deg, c, None if loop else guess_sigmas):
             reason = "correction"
         elif not frame and (c.convergence_check or loop) and not self._converged(source, target, T):
             reason = "not converged"
@@ -201,10 +207,13 @@ class DenseAligner:
             entry.pyramid = self._direct.pyramid(cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY), depth)
         return entry.pyramid
 
-    def keyframe_edges(self, kf_id: int, frame_index: int, guesses: dict[int, np.ndarray]) -> dict[int, DenseResult]:
+    def keyframe_edges(
+        self, kf_id: int, frame_index: int, guesses: dict[int, np.ndarray], sigmas: np.ndarray | None = None
+    ) -> dict[int, DenseResult]:
         """Align keyframe `kf_id` (made from frame `frame_index`, remembered) with every kept
         earlier keyframe that `guesses` gives a `T_earlier_new` guess for; then keep it. Returns
-        the results by earlier keyframe id (refused ones included)."""
+        the results by earlier keyframe id (refused ones included). `sigmas`: of the keyframe's
+        odometry edge (the guesses' uncertainty, at least)."""
         img = self.frame_image(frame_index)
         if img is None:
             return {}
@@ -213,7 +222,7 @@ class DenseAligner:
             target = self._keyframes.get(int(k))
             if target is None:
                 continue
-            r = self.align(img, target, guess)
+            r = self.align(img, target, guess, guess_sigmas=sigmas)
             self.stats["keyframe_pairs"] += 1
             self.stats["keyframe_pairs_used"] += int(r.ok)
             out[int(k)] = r
@@ -245,22 +254,26 @@ class DenseAligner:
         """The keyframes kept for alignment, oldest first."""
         return list(self._keyframes)
 
-    def refine_frame(self, kf_id: int, frame_index: int, T_kf_cam: np.ndarray) -> DenseResult | None:
+    def refine_frame(
+        self, kf_id: int, frame_index: int, T_kf_cam: np.ndarray, sigmas: np.ndarray | None = None
+    ) -> DenseResult | None:
         """A remembered frame's pose in its keyframe, refined densely by `frame_method` (None:
-        the keyframe or the frame not kept)."""
+        the keyframe or the frame not kept); `sigmas`: the tracked pose's."""
         entry = self._recent.get(int(frame_index))
         if entry is None or int(kf_id) not in self._keyframes:
             return None
         if self._direct is not None:
-            r = self._refine_direct(self._references[int(kf_id)], entry, T_kf_cam)
+            r = self._refine_direct(self._references[int(kf_id)], entry, T_kf_cam, sigmas)
         else:
-            r = self.align(self.frame_image(frame_index), self._keyframes[int(kf_id)], T_kf_cam, frame=True)
+            r = self.align(self.frame_image(frame_index), self._keyframes[int(kf_id)], T_kf_cam, frame=True, guess_sigmas=sigmas)
         self.stats["frames"] += 1
         self.stats["frames_used"] += int(r.ok)
         return r
 
-    def _refine_direct(self, reference: DirectReference, entry: _Remembered, T_kf_cam: np.ndarray) -> DenseResult:
-        d = self._direct.align(reference, self._frame_pyramid(entry), T_kf_cam)
+    def _refine_direct(
+        self, reference: DirectReference, entry: _Remembered, T_kf_cam: np.ndarray, sigmas: np.ndarray | None
+    ) -> DenseResult:
+        d = self._direct.align(reference, self._frame_pyramid(entry), T_kf_cam, sigmas)
         if d.reason:
             self.stats["refused"][d.reason] = self.stats["refused"].get(d.reason, 0) + 1
         return DenseResult(d.ok, d.T_kf_cam, d.correction_m, d.correction_deg, d.used_fraction, np.zeros(6), d.reason)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from frontend.alignment_gate import correction_believed
 from frontend.depth_images import downsample_depth
 from slam.config import DenseConfig, DepthNoiseConfig
 from slam.se3 import exp, invert, rotation_angle_rad
@@ -123,10 +124,13 @@ class DirectAligner:
             vals.append(lv.grey[..., 0].ravel()[idx].astype(np.float64))
         return DirectReference(tuple(pts), tuple(vals))
 
-    def align(self, ref: DirectReference, frame: list[_Level], T_kf_cam_guess: np.ndarray) -> DirectResult:
+    def align(
+        self, ref: DirectReference, frame: list[_Level], T_kf_cam_guess: np.ndarray, guess_sigmas: np.ndarray | None = None
+    ) -> DirectResult:
         """The frame's pose in the keyframe, from the guess; refused when too few points are
-        read, the correction exceeds `max_correction_m` / `max_correction_deg`, the steps made
-        the robust cost worse, or the last step still moves more than `max_final_step_m` /
+        read, the correction is not believed (frontend/alignment_gate.py: within the guess's own
+        `guess_sigmas`, or without them `max_correction_m` / `max_correction_deg`), the steps
+        made the robust cost worse, or the last step still moves more than `max_final_step_m` /
         `max_final_step_deg`."""
         c = self.config
         T_cam_kf = invert(np.asarray(T_kf_cam_guess, np.float64))
@@ -151,7 +155,7 @@ class DirectAligner:
             reason = "residual"  # the steps made the fit worse: not a minimum near the guess
         elif step is None or np.linalg.norm(step[3:]) > c.max_final_step_m or np.degrees(np.linalg.norm(step[:3])) > c.max_final_step_deg:
             reason = "not converged"  # still moving at the last step
-        elif corr_m > c.max_correction_m or corr_deg > c.max_correction_deg:
+        elif not correction_believed(correction, c.max_correction_m, c.max_correction_deg, c, guess_sigmas):
             reason = "correction"
         return DirectResult(not reason, T if not reason else np.asarray(T_kf_cam_guess, np.float64).copy(), corr_m, corr_deg, used, reason)
 

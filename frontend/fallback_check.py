@@ -149,10 +149,10 @@ class FallbackChecker:
         depth_prev = float("nan")
         if previous is not None:
             prev_depth_m, T_kf_prev = previous
-            depth_prev = self._depth_agreement(prev_depth_m, depth_m, invert(T_kf_cam) @ T_kf_prev)
+            depth_prev = self.depth_agreement(prev_depth_m, depth_m, invert(T_kf_cam) @ T_kf_prev)
         return FallbackCheck(fitness, overlap, score, passes(c, fitness, overlap, score, depth_prev), depth_prev)
 
-    def _depth_agreement(self, ref_depth_m: np.ndarray, depth_m: np.ndarray, T_cam_ref: np.ndarray) -> float:
+    def depth_agreement(self, ref_depth_m: np.ndarray, depth_m: np.ndarray, T_cam_ref: np.ndarray) -> float:
         """The fraction of a reference frame's depth pixels (on the shrunk grid) that land in the
         frame at `T_cam_ref` where the frame's own depth is within `fallback_previous_depth_tolerance_m`
         (that times the range beyond 1 m) of theirs; those landing on a depth hole count against.

@@ -59,6 +59,7 @@ class TrackResult:
     edges: tuple[OdometryEdge, ...] = ()
     keyframe_reason: str = ""
     reuse_edge: OdometryEdge | None = None  # the frame switched to an earlier keyframe (`kf_id`): relative pose from the keyframe it left
+    sigmas: np.ndarray | None = None  # of `T_kf_cam` (rotation rad x3, translation m x3; the odometry edge's when the frame became a keyframe)
 
 
 @dataclass
@@ -80,6 +81,7 @@ class _Stats:
     promotions: int = 0
     icp_attempts: int = 0
     icp_failures: int = 0  # ICP gave no pose, or one its own gates refused
+    icp_degenerate: int = 0  # ICP poses that kept the motion prior's translation along a direction the view left free
     reuse_attempts: int = 0  # PnP tries against earlier keyframes
     depth_refused: int = 0  # tracked frames whose depth the pose check refused (`depth_max_pose_chi2`)
     reasons: dict = field(default_factory=dict)
@@ -204,6 +206,17 @@ class VisualOdometry:
         if self._T_kf_before_last is None:
             return T_last.copy()
         return T_last @ invert(self._T_kf_before_last) @ T_last
+
+    def prior_depth_agreement(self, depth_m: np.ndarray) -> float:
+        """The fraction of the last tracked frame's depth pixels that `depth_m` repeats at the
+        pose the motion prior predicts for the next frame (FallbackChecker.depth_agreement); NaN
+        while lost, before a frame is tracked, or when the last frame's depth was doubted (it
+        may be of another instant itself). Which of two depth images belongs to the next frame's
+        colour (slam/pipeline/resync.py)."""
+        if self._lost or self._last is None or self._kf is None or not self._last.depth_trusted:
+            return float("nan")
+        T_cam_last = invert(self._prior()) @ self._last.T_kf_cam
+        return self.fallback_check.depth_agreement(self._last.depth_m, depth_m, T_cam_last)
 
     def _use_depth(self, kf: Keyframe) -> bool:
         """3D residuals for the frame being tracked against `kf`: both depths trusted."""
@@ -375,6 +388,7 @@ class VisualOdometry:
         if T is None:
             self.stats.icp_failures += 1
             return None
+        self.stats.icp_degenerate += int(self.icp.degenerate_directions > 0)
         if not self._plausible(frame, T, "icp"):
             self.icp.forget()  # its local map now holds the refused frame
             return None
@@ -428,7 +442,7 @@ class VisualOdometry:
             edges.append(edge)
         return TrackResult(
             frame.index, frame.stamp_s, self._kf.kf_id, cur.T_kf_cam.copy(), cur.method, inliers,
-            tuple(new_kfs), tuple(edges), reason, reuse_edge,
+            tuple(new_kfs), tuple(edges), reason, reuse_edge, cur.sigmas.copy(),
         )
 
     def _reuse(self, cur: _Frame) -> OdometryEdge | None:

@@ -505,6 +505,7 @@ class OdometryConfig(_Section):
     icp_min_points: int = Field(500, ge=10, description="fewest valid depth points for ICP, count")
     icp_max_correction_m: float = Field(0.15, gt=0.0, description="reject an ICP pose farther than this from the prior, m")
     icp_max_correction_deg: float = Field(10.0, gt=0.0, description="reject an ICP pose rotated more than this from the prior, deg")
+    icp_degenerate_ratio: float = Field(0.01, ge=0.0, lt=1.0, description="an ICP translation direction whose normal-scatter eigenvalue is below this fraction of the largest keeps the motion prior's translation (a view of one wall lets ICP slide along it; 0 = off), ratio")
     icp_sigma_rot_rad: float = Field(0.02, gt=0.0, description="rotation sigma of an ICP odometry edge, rad")
     icp_sigma_trans_m: float = Field(0.03, gt=0.0, description="translation sigma of an ICP odometry edge, m")
     fallback_fitness_distance_m: float = Field(0.05, gt=0.0, description="fallback check: a frame depth point within this of the keyframe's cloud fits, m")
@@ -686,6 +687,8 @@ class DenseConfig(_Section):
     min_correspondence_fraction: float = Field(0.2, ge=0.0, le=1.0, description="refuse an alignment with fewer pixels in correspondence, fraction of the image")
     max_correction_m: float = Field(0.08, gt=0.0, description="refuse an alignment moving the sparse estimate farther than this, m")
     max_correction_deg: float = Field(3.0, gt=0.0, description="refuse an alignment turning the sparse estimate more than this, deg")
+    correction_sigmas: float = Field(2.0, ge=0.0, description="an alignment started from a sparse estimate with sigmas (a keyframe's odometry edge, a tracked frame: the PnP covariance x odometry.sigma_scale) is believed when its correction lies within this many of them (Mahalanobis distance over the 6 axes; frontend/alignment_gate.py), instead of max_correction_m / _deg; 0 = the fixed bounds, sigmas")
+    correction_sigmas_max_m: float = Field(0.2, gt=0.0, description="... and moves it at most this far, m")
     convergence_check: bool = Field(False, description="run one more pass after each keyframe alignment and refuse it when that still moves it (max_final_step_m/deg); about 130 ms of CPU more per keyframe")
     max_final_step_m: float = Field(0.002, gt=0.0, description="refuse a keyframe alignment that one more pass moves farther than this (not converged), and a direct frame alignment whose last step does, m")
     max_final_step_deg: float = Field(0.05, gt=0.0, description="refuse a keyframe alignment that one more pass turns more than this (not converged), and a direct frame alignment whose last step does, deg")
@@ -915,6 +918,8 @@ class InputChecksConfig(_Section):
     desync_min_peak: float = Field(1.6, gt=1, description="desync: only judged while the median over recent frames of best lag score / median lag score is at least this (depth registered to colour), ratio")
     desync_window_frames: int = Field(15, ge=3, description="desync: a frame is flagged when the median vote of this many recent informative frames is its lag (within 1), frames")
     desync_registration_frames: int = Field(60, ge=3, description="desync: the registration median (desync_min_peak) is over this many recent informative frames, frames")
+    desync_geometry: bool = Field(True, description="desync: a frame whose lag is carried over frames without depth-edge evidence of their own keeps its own depth when the motion prior says it repeats the last tracked frame's depth better (slam/pipeline/resync.py)")
+    desync_geometry_margin: float = Field(0.1, ge=0.0, le=1.0, description="desync_geometry: ... by at least this much more of the last frame's depth pixels than the lagged depth, fraction")
     desync_resync: bool = Field(True, description="desync: a frame whose own lag (slam/input_checks.py) puts its depth l > 0 frames ahead of its colour takes the depth delivered l frames earlier, trusted then (slam/pipeline/resync.py)")
 
 

@@ -105,6 +105,9 @@ class FrameCheck:
     # that own lag where positive: the depth delivered this many frames earlier lines up with
     # this colour (slam/pipeline/resync.py), else 0
     depth_lag_frames: int = 0
+    # whether that lag is the frame's own finding (its depth edges scored), not carried over
+    # frames without evidence of their own (a view of walls: too few depth edges)
+    depth_lag_scored: bool = True
 
 
 @dataclass(frozen=True)
@@ -352,7 +355,8 @@ class InputMonitor:
             issues.append("desync")
         trusted = not self.lag_doubts_depth and not any(i in DEPTH_DOUBT_ISSUES for i in issues)
         lag = max(self.last_depth_lag, 0)
-        return self._note(frame.index, tuple(issues), skip=False, depth_trusted=trusted, depth_lag_frames=lag)
+        scored = self.last_lag_scores is not None
+        return self._note(frame.index, tuple(issues), skip=False, depth_trusted=trusted, depth_lag_frames=lag, depth_lag_scored=scored)
 
     def _desync_lag(self, newest: EdgeFrame) -> int | None:
         """The lag (frames, > 0: depth from later frames than its colour) when the newest frame is
@@ -441,10 +445,13 @@ class InputMonitor:
             return 0
         return sorted(votes)[len(votes) // 2]
 
-    def _note(self, index: int, issues: tuple[str, ...], skip: bool, depth_trusted: bool = True, depth_lag_frames: int = 0) -> FrameCheck:
+    def _note(
+        self, index: int, issues: tuple[str, ...], skip: bool, depth_trusted: bool = True, depth_lag_frames: int = 0,
+        depth_lag_scored: bool = True,
+    ) -> FrameCheck:
         for issue in issues:
             self._met.setdefault(issue, _Ranges()).add(int(index))
-        return FrameCheck(skip, issues, depth_trusted, depth_lag_frames)
+        return FrameCheck(skip, issues, depth_trusted, depth_lag_frames, depth_lag_scored)
 
     def report(self) -> dict:
         """report.json's "input_checks": {issue: {"frames", "ranges", "description"}} for each issue met."""

@@ -62,6 +62,12 @@ def log(T: np.ndarray) -> np.ndarray:
     return np.concatenate([w, np.linalg.solve(V, T[:3, 3])])
 
 
+def mahalanobis(T_correction: np.ndarray, sigmas: np.ndarray) -> float:
+    """Size of a small transform in multiples of per-axis `sigmas` (rotation rad x3, translation
+    m x3, the order of `log`): sqrt(sum((log(T) / sigmas)^2))."""
+    return float(np.sqrt(np.sum((log(T_correction) / np.asarray(sigmas, np.float64)) ** 2)))
+
+
 def invert(T: np.ndarray) -> np.ndarray:
     """Inverse of a rigid transform or of a stack of them (..., 4, 4): (R^T, -R^T t)."""
     T = np.asarray(T, dtype=np.float64)

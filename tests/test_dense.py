@@ -97,6 +97,61 @@ def test_dense_keyframe_pair_recovers_perturbed_guess_and_refuses_a_far_one(walk
     np.testing.assert_allclose(r.T_target_source, far)  # the guess is kept
 
 
+# sigmas (rad x3, m x3) of a PnP pose on a few blurred matches and of a well-matched one, as the
+# odometry gives them (covariance x odometry.sigma_scale; seed-1 house, blur:15@120-150)
+UNCERTAIN_SIGMAS = np.array([0.044, 0.046, 0.013, 0.168, 0.162, 0.035])
+MATCHED_SIGMAS = np.array([0.004, 0.004, 0.002, 0.018, 0.032, 0.008])
+
+
+def test_alignment_moves_an_uncertain_sparse_pose_beyond_the_fixed_bound(walk):
+    """Frame 6, motion-blurred 8 px (slam perturb's blur), as a keyframe against keyframe 0 from
+    a guess 9 cm and 1.1 deg off, over dense.max_correction_m (8 cm): with the sigmas of an
+    uncertain PnP pose (the correction within dense.correction_sigmas of them) the alignment brings
+    it within 5 mm (measured: 2.8 mm, the blur's); with a well-matched pose's sigmas, or none, the same guess is refused and
+    kept (frontend/alignment_gate.py)."""
+    import cv2
+
+    frames, gt = walk
+    blurred = cv2.filter2D(frames[6].rgb, -1, np.full((1, 8), 1.0 / 8, np.float32))
+    T_gt = invert(gt[0]) @ gt[6]
+    off = T_gt @ exp(np.array([0.0, 0.02, 0.0, 0.09, 0.0, 0.0]))  # a turn about y traded for a shift along x
+    assert 8.5 < _error_cm(off, T_gt)[0] < 9.5
+    dense = _aligner(frames, scale=1.0)
+    dense.remember_frame(0, frames[0].rgb, frames[0].depth_m)
+    dense.keyframe_edges(0, 0, {})
+    dense.remember_frame(6, blurred, frames[6].depth_m)
+    res = dense.keyframe_edges(1, 6, {0: off}, UNCERTAIN_SIGMAS)
+    assert res[0].ok, res[0]
+    t_cm, r_deg = _error_cm(res[0].T_target_source, T_gt)
+    assert t_cm < 0.5 and r_deg < 0.1, (t_cm, r_deg)
+    source = dense.image(blurred, frames[6].depth_m)
+    for sigmas in (MATCHED_SIGMAS, None):
+        r = dense.align(source, dense._keyframes[0], off, guess_sigmas=sigmas)
+        assert not r.ok and r.reason == "correction", r
+        np.testing.assert_allclose(r.T_target_source, off)
+
+
+def test_alignment_gate_bounds():
+    """frontend/alignment_gate.py: with the estimate's sigmas, within `correction_sigmas` of them
+    and `correction_sigmas_max_m` (a 5 cm correction of a well-matched estimate is refused, a 9 cm
+    one of an uncertain estimate believed); without, within the fixed bounds."""
+    from frontend.alignment_gate import correction_believed
+    from slam.config import load_config
+
+    c = load_config().dense
+    fixed = (c.max_correction_m, c.max_correction_deg)
+    tiny = exp(np.array([0.0, 0.002, 0.0, 0.01, 0.0, 0.0]))
+    five = exp(np.array([0.0, 0.01, 0.0, 0.05, 0.0, 0.0]))
+    nine = exp(np.array([0.0, 0.02, 0.0, 0.09, 0.0, 0.0]))
+    far = exp(np.array([0.0, 0.0, 0.0, 0.0, 0.21, 0.0]))  # within 2 of twice the uncertain sigmas, over 20 cm
+    assert correction_believed(tiny, *fixed, c, MATCHED_SIGMAS)
+    assert not correction_believed(five, *fixed, c, MATCHED_SIGMAS) and correction_believed(five, *fixed, c, None)
+    assert correction_believed(nine, *fixed, c, UNCERTAIN_SIGMAS) and not correction_believed(nine, *fixed, c, None)
+    assert not correction_believed(far, *fixed, c, UNCERTAIN_SIGMAS * 2)
+    off = c.model_copy(update={"correction_sigmas": 0.0})
+    assert not correction_believed(nine, *fixed, off, UNCERTAIN_SIGMAS) and correction_believed(five, *fixed, off, MATCHED_SIGMAS)
+
+
 def test_loop_refined_densely_from_a_pose_the_keyframe_gate_refuses(walk):
     """A loop between keyframes of frames 0 and 11 whose PnP pose is 10 cm and 1.1 deg off (a
     far wall trades rotation for translation, as on the seed-1 house): the loop alignment (its

@@ -3,7 +3,8 @@ frames of the default synthetic walk: the true relative pose of two nearby frame
 margin, also with the frame blurred, noisy or darker; the same pose between frames 60 apart (what
 ICP returns after a kidnap: a pose near the motion prior, in a place the camera has left) fails;
 and the kidnap whose look-alike floor and walls pass against the keyframe fails against the
-previous frame."""
+previous frame. Also the ICP fallback's degeneracy handling (frontend/icp.py), which makes the
+poses these checks judge."""
 
 from __future__ import annotations
 
@@ -101,3 +102,27 @@ def test_kidnap_onto_look_alike_floor_and_walls_fails_against_the_previous_frame
     assert alone.passed, alone  # the keyframe checks alone believe it
     r = checker.check(119, kf.rgb, kf.depth_m, frame.rgb, frame.depth_m, T, (kf.depth_m, np.eye(4)))
     assert not r.passed and r.depth_previous < c.fallback_min_depth_previous - 0.05, r
+
+
+def test_icp_keeps_the_prior_where_a_wall_leaves_it_free(walk):
+    """Frame 67 of the default walk sees one wall and the floor: from keyframe 65, the previous
+    frame at its true pose and the true motion as the prior, depth ICP alone slides 6.9 cm along
+    them; with the prior's translation kept along the two directions the normals leave free
+    (odometry.icp_degenerate_ratio) it is within 1 cm. Frame 140, with corners in view, has no
+    free direction and keeps ICP's pose."""
+    from frontend.icp import DepthICP
+
+    cfg, camera, frames, gt = walk
+    errors = {}
+    for ratio in (0.0, cfg.odometry.icp_degenerate_ratio):
+        c = cfg.odometry.model_copy(update={"icp_degenerate_ratio": ratio})
+        for i in (67, 140):
+            kf, T_prev = i - 2, _relative(gt, i - 2, i - 1)
+            T_prior = T_prev @ invert(_relative(gt, i - 2, i - 2)) @ T_prev
+            icp = DepthICP(c, camera)
+            T = icp.register(kf, frames[kf].depth_m, frames[i].depth_m, T_prev, T_prior)
+            assert T is not None
+            errors[ratio, i] = (100 * np.linalg.norm((invert(_relative(gt, kf, i)) @ T)[:3, 3]), icp.degenerate_directions)
+    ratio = cfg.odometry.icp_degenerate_ratio
+    assert errors[0.0, 67][0] > 5.0 and errors[ratio, 67][0] < 1.0 and errors[ratio, 67][1] == 2, errors
+    assert errors[ratio, 140][1] == 0 and errors[ratio, 140][0] == errors[0.0, 140][0], errors

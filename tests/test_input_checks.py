@@ -179,6 +179,46 @@ def test_desync_found_on_synthetic_frames(small_synth):
     assert _desync_frames(checks) == [] and mon.report() == {}
 
 
+def test_carried_lag_is_paired_by_geometry(small_synth):
+    """A lag of 3 carried over frames without depth-edge evidence (FrameCheck.depth_lag_scored
+    False), with the motion prior's agreement with the last frame's depth deciding
+    (slam/pipeline/resync.py): during desync:3@100-160 every such frame is still given the depth
+    delivered 3 frames before it, its own instant's; after the delay (160-190) every one keeps its
+    own depth. The motion prior here is the ground truth's velocity of the last two frames."""
+    from frontend.fallback_check import FallbackChecker
+    from frontend.features import FeatureExtractor
+    from slam.input_checks import FrameCheck
+    from slam.pipeline.reading import ReadFrame
+    from slam.pipeline.resync import DepthResync
+    from slam.se3 import invert
+
+    config = load_config()
+    base = _source(small_synth, 195)
+    gt = base.ground_truth.T_world_cam
+    clean = {f.index: f.depth_m for f in _source(small_synth, 195)}
+    extractor = FeatureExtractor(config.features, base.camera)
+    checker = FallbackChecker(config.odometry, base.camera)
+    resync = DepthResync(config.input_checks.desync_max_lag_frames, True, config.input_checks.desync_geometry_margin)
+    carried = FrameCheck(False, (), False, 3, depth_lag_scored=False)
+    repaired, kept, previous = [], [], None
+    for f in PerturbedSource(_source(small_synth, 195), [parse_fault("desync:3@100-160")], seed=1):
+        i = f.index
+        item = ReadFrame(f, extractor.extract(f.rgb, f.depth_m), 0.0)
+        if not (105 <= i < 190) or previous is None:
+            resync.apply(item, 0, extractor)
+        else:
+            T_cam_last = invert(invert(gt[i - 2]) @ gt[i - 1])  # the prior: the last two frames' motion again
+            agreement = lambda depth_m: checker.depth_agreement(previous, depth_m, T_cam_last)  # noqa: E731
+            out, own_instant = resync.apply(item, carried.depth_lag_frames, extractor, agreement)
+            assert own_instant
+            (kept if out is item else repaired).append(i)
+            assert np.array_equal(out.frame.depth_m, clean[i]) or 160 <= i < 163, i  # 160-162: both are
+        previous = clean[i]  # the last frame's depth, as paired right
+    assert [i for i in repaired if i < 160] == list(range(105, 160))
+    assert [i for i in kept if i >= 163] == list(range(163, 190))
+    assert resync.kept_by_geometry == kept
+
+
 def test_desync_depth_is_repaired_with_its_colour(small_synth):
     """With depth 3 frames ahead of its colour on frames 100-159 (desync:3), the frames whose own
     vote finds the lag are given the depth delivered 3 frames before them, which is the clean
@@ -195,7 +235,7 @@ def test_desync_depth_is_repaired_with_its_colour(small_synth):
     own_instant = set()  # frames processed with the depth taken with their colour
     for f in PerturbedSource(_source(small_synth, 200), [parse_fault("desync:3@100-160")], seed=1):
         check = mon.check(f)
-        item = resync.apply(ReadFrame(f, extractor.extract(f.rgb, f.depth_m), 0.0), check.depth_lag_frames, extractor)
+        item, _ = resync.apply(ReadFrame(f, extractor.extract(f.rgb, f.depth_m), 0.0), check.depth_lag_frames, extractor)
         if not np.array_equal(item.frame.depth_m, clean[f.index].depth_m):
             continue
         own_instant.add(f.index)
@@ -210,7 +250,7 @@ def test_desync_depth_is_repaired_with_its_colour(small_synth):
     off = DepthResync(config.input_checks.desync_max_lag_frames, enabled=False)  # input_checks.desync_resync=false
     first, second = (ReadFrame(clean[i], extractor.extract(clean[i].rgb, clean[i].depth_m), 0.0) for i in (120, 121))
     off.apply(first, 0, extractor)
-    assert off.apply(second, 1, extractor) is second and off.resynced_frames == []
+    assert off.apply(second, 1, extractor) == (second, False) and off.resynced_frames == []
 
 
 def test_desync_not_judged_on_unregistered_7scenes_depth(redkitchen):

@@ -128,6 +128,7 @@ def odometry_section(st: Stages) -> dict:
         "depth_refused_frames": stats.depth_refused,
         "icp_attempts": stats.icp_attempts,
         "icp_failures": stats.icp_failures,
+        "icp_degenerate": stats.icp_degenerate,
         "icp_rejected": sum(1 for _, kind, c in st.odometry.fallback_checks if kind == "icp" and not c.passed),
         "fallback_rejected": dict(Counter(kind for _, kind, c in st.odometry.fallback_checks if not c.passed)),
         "fallback_checks": [
@@ -189,7 +190,8 @@ def build_report(st: Stages, stopped: dict, sections: dict, timing: dict, attemp
         "problems": source.problems,
         "input_checks": st.monitor.report(),
         # frames given the depth of an earlier frame while a desync lasted (slam/pipeline/resync.py)
-        "depth_resync": {"frames": len(st.resync.resynced_frames), "ranges": ranges(st.resync.resynced_frames)},
+        "depth_resync": {"frames": len(st.resync.resynced_frames), "ranges": ranges(st.resync.resynced_frames),
+                         "kept_by_geometry": ranges(st.resync.kept_by_geometry)},
         "stopped": stopped,
     }
     if st.prior is not None:

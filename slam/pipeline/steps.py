@@ -123,7 +123,10 @@ class Stages:
         return cls(
             config, source, colour, FeatureExtractor(config.features, camera), odometry, detector,
             CovisibilityEdges(config.covisibility, colour), live_map, reuse, InputMonitor(config.input_checks),
-            DepthResync(config.input_checks.desync_max_lag_frames, config.input_checks.desync_resync),
+            DepthResync(
+                config.input_checks.desync_max_lag_frames, config.input_checks.desync_resync,
+                config.input_checks.desync_geometry_margin if config.input_checks.desync_geometry else None,
+            ),
             TrackingLoss(config.relocalisation, odometry, detector, graph), semantics, closer, clock, records, recording,
             dense=dense,
         )
@@ -137,8 +140,10 @@ def next_frame(st: Stages, frames):
     if item is None:
         return None, None
     check = st.monitor.check(item.frame, item.evidence)
-    resynced = st.resync.apply(item, check.depth_lag_frames, st.extractor)
-    if resynced is not item:  # re-paired with its colour: its depth counts again
+    carried = check.depth_lag_frames > 0 and not check.depth_lag_scored
+    agreement = st.odometry.prior_depth_agreement if carried else None
+    resynced, own_instant = st.resync.apply(item, check.depth_lag_frames, st.extractor, agreement)
+    if own_instant:  # re-paired with its colour, or its own depth confirmed by geometry: it counts again
         check = replace(check, depth_trusted=True)
     return resynced, check
 
@@ -197,7 +202,7 @@ def dense_keyframe_edges(st: Stages, kf, edge):
                 guesses[k] = np.asarray(edge.T_from_to)
             elif st.map.has_keyframe(k):
                 guesses[k] = invert(st.map.pose(k)) @ T_world_new
-    results = st.dense.keyframe_edges(kf.kf_id, kf.frame_index, guesses)
+    results = st.dense.keyframe_edges(kf.kf_id, kf.frame_index, guesses, None if edge is None else edge.sigmas)
     more = []
     for k, r in results.items():
         if not r.ok:
@@ -217,7 +222,7 @@ def dense_frame(st: Stages, frame, track) -> None:
     if any(kf.frame_index == frame.index for kf in track.new_keyframes):
         return
     with st.clock("dense"):
-        r = st.dense.refine_frame(rec.kf_id, frame.index, rec.T_kf_cam)
+        r = st.dense.refine_frame(rec.kf_id, frame.index, rec.T_kf_cam, track.sigmas)
     if r is not None and r.ok:
         st.records.frames[-1] = replace(rec, T_kf_cam=r.T_target_source.copy())
 
