@@ -19,7 +19,6 @@ the twin-room walk's doorway poses enough to merge its second room into the firs
 from __future__ import annotations
 
 import numpy as np
-import open3d as o3d
 from kiss_icp.config import KISSConfig
 from kiss_icp.kiss_icp import KissICP
 
@@ -56,7 +55,11 @@ def kiss_config(config: OdometryConfig) -> KISSConfig:
 def degenerate_directions(points_cam: np.ndarray, R_kf_cam: np.ndarray, voxel_m: float, ratio: float) -> np.ndarray:
     """(k,3) unit translation directions in the keyframe frame that the surface normals of
     `points_cam` hardly constrain: eigenvectors of the normals' scatter whose eigenvalue is
-    below `ratio` of the largest (k = 0 for a well-constrained view)."""
+    below `ratio` of the largest (k = 0 for a well-constrained view). Open3D is imported here,
+    on the first ICP pose, not with the module: importing it costs about 0.6 s, and a run that
+    never falls back to ICP need not pay it."""
+    import open3d as o3d
+
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points_cam)).voxel_down_sample(voxel_m)
     if len(pc.points) < 10:
         return np.zeros((0, 3))
