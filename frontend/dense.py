@@ -250,6 +250,13 @@ class DenseAligner:
         self.stats["loops_used"] += int(r.ok)
         return r
 
+    def forget(self, kf_ids) -> None:
+        """Keyframes whose depth is no longer believed (slam/pipeline/doubt.py): never aligned
+        again, neither with new keyframes and frames nor in loops."""
+        for k in kf_ids:
+            for kept in (self._keyframes, self._references, self._loop_images):
+                kept.pop(int(k), None)
+
     def neighbour_ids(self) -> list[int]:
         """The keyframes kept for alignment, oldest first."""
         return list(self._keyframes)

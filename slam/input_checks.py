@@ -91,6 +91,9 @@ from slam.types import RGBDFrame
 
 SKIP_ISSUES = ("duplicate_stamp", "out_of_order_stamp")
 DEPTH_DOUBT_ISSUES = ("desync", "noise")  # the frame's depth may not be where its colour is
+# a delay's start or end is looked for over this many informative frames after frames without evidence
+# (its first vote, or the episode's end at the second lag-0 best in a row, can take a few)
+UNSEEN_CHANGE_FRAMES = 4
 
 
 @dataclass(frozen=True)
@@ -108,6 +111,11 @@ class FrameCheck:
     # whether that lag is the frame's own finding (its depth edges scored), not carried over
     # frames without evidence of their own (a view of walls: too few depth edges)
     depth_lag_scored: bool = True
+    # set on the frame whose edges first show a delay, or its end, after frames without evidence
+    # (a view of walls): it may have begun or ended at any frame from this index on, unseen, and the
+    # depth of the keyframes made since is withdrawn from the dense edges (slam/pipeline/doubt.py);
+    # else None
+    lag_unseen_from: int | None = None
 
 
 @dataclass(frozen=True)
@@ -234,6 +242,9 @@ class _Desync:
     own_lags: deque = field(default_factory=lambda: deque([0, 0], maxlen=2))  # of the last two informative frames
     since_informative: int = 0  # frames since the last one
     episode_lag: int = 0  # the lag of the desync being flagged, kept until lag 0 beats it (0: none)
+    unseen_from: int | None = None  # the first of the frames without evidence up to the newest (None: it had evidence)
+    unseen_lag: int = 0  # the lag those frames were given
+    after_unseen: tuple[int, int, int] | None = None  # (unseen_from, unseen_lag, informative frames since) after such frames
     zero_best_run: int = 0  # informative frames in a row whose best lag is 0
 
 
@@ -356,7 +367,31 @@ class InputMonitor:
         trusted = not self.lag_doubts_depth and not any(i in DEPTH_DOUBT_ISSUES for i in issues)
         lag = max(self.last_depth_lag, 0)
         scored = self.last_lag_scores is not None
-        return self._note(frame.index, tuple(issues), skip=False, depth_trusted=trusted, depth_lag_frames=lag, depth_lag_scored=scored)
+        unseen_from = self._lag_change_unseen(int(frame.index)) if cfg.desync_doubt_unseen else None
+        return self._note(frame.index, tuple(issues), skip=False, depth_trusted=trusted, depth_lag_frames=lag,
+                          depth_lag_scored=scored, lag_unseen_from=unseen_from)
+
+    def _lag_change_unseen(self, index: int) -> int | None:
+        """Where a delay may have begun or ended unseen (`FrameCheck.lag_unseen_from`): the first
+        of the frames without evidence before the newest informative frame, when that frame's own
+        lag, or one of the next `UNSEEN_CHANGE_FRAMES` informative frames', differs from the lag
+        those frames were given (a positive one on either side: only that re-pairs depth)."""
+        st = self._desync
+        if st.since_informative > 0:  # no evidence of its own
+            if st.unseen_from is None:
+                st.unseen_from, st.unseen_lag = index, self.last_depth_lag
+            return None
+        if st.unseen_from is not None:
+            st.after_unseen, st.unseen_from = (st.unseen_from, st.unseen_lag, 0), None
+        if st.after_unseen is None:
+            return None
+        since, lag, n = st.after_unseen
+        own = self.last_depth_lag
+        st.after_unseen = (since, lag, n + 1) if n + 1 < UNSEEN_CHANGE_FRAMES else None
+        if own != lag and max(own, lag) > 0:
+            st.after_unseen = None
+            return since
+        return None
 
     def _desync_lag(self, newest: EdgeFrame) -> int | None:
         """The lag (frames, > 0: depth from later frames than its colour) when the newest frame is
@@ -447,11 +482,11 @@ class InputMonitor:
 
     def _note(
         self, index: int, issues: tuple[str, ...], skip: bool, depth_trusted: bool = True, depth_lag_frames: int = 0,
-        depth_lag_scored: bool = True,
+        depth_lag_scored: bool = True, lag_unseen_from: int | None = None,
     ) -> FrameCheck:
         for issue in issues:
             self._met.setdefault(issue, _Ranges()).add(int(index))
-        return FrameCheck(skip, issues, depth_trusted, depth_lag_frames, depth_lag_scored)
+        return FrameCheck(skip, issues, depth_trusted, depth_lag_frames, depth_lag_scored, lag_unseen_from)
 
     def report(self) -> dict:
         """report.json's "input_checks": {issue: {"frames", "ranges", "description"}} for each issue met."""

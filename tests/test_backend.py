@@ -173,6 +173,45 @@ def test_extra_edges_reduce_drift_and_are_written(tmp_path) -> None:
         graph.add_edges([OdometryEdge(0, 99, np.eye(4), ODOM_SIGMAS)])
 
 
+def test_edges_taken_out_again_leave_the_graph_as_without_them(tmp_path) -> None:
+    """PoseGraph.replace_edges (slam/pipeline/doubt.py): a tight extra edge that is 10 cm wrong
+    and a tight odometry edge that is 8 cm wrong pull the chain; taken out (the odometry edge
+    replaced by the loose one it had replaced), the poses are those of a graph never given them,
+    and the g2o file, the edge pairs and the extra-edge count no longer hold them."""
+    gt = _square()
+    tight = np.full(6, 0.001)
+    wrong_extra = OdometryEdge(4, 6, np.linalg.inv(gt[4]) @ gt[6] @ _T(t=(0.10, 0.0, 0.0)), tight)
+    sparse = OdometryEdge(9, 10, np.linalg.inv(gt[9]) @ gt[10], ODOM_SIGMAS)
+    dense = OdometryEdge(9, 10, sparse.T_from_to @ _T(t=(0.0, 0.08, 0.0)), tight)
+
+    def build(odometry_9_10: OdometryEdge) -> PoseGraph:
+        graph = PoseGraph(load_config().backend)
+        graph.add_keyframe(0, gt[0], None)
+        for i in range(1, len(gt)):
+            edge = odometry_9_10 if i == 10 else OdometryEdge(i - 1, i, np.linalg.inv(gt[i - 1]) @ gt[i], ODOM_SIGMAS)
+            graph.add_keyframe(i, gt[i], edge)
+        return graph
+
+    reference = build(sparse)
+    reference.optimise()
+    graph = build(dense)
+    assert graph.add_edges([wrong_extra]) == 1 and graph.num_extra_edges == 1
+    assert _position_errors_m(graph, gt).max() > 0.05
+    unrelated = OdometryEdge(2, 3, np.eye(4), ODOM_SIGMAS)  # no such factor: not found, nothing changes
+    removed = graph.replace_edges([wrong_extra, dense, unrelated], [sparse])
+    assert len(removed) == 2 and removed[0] is wrong_extra and removed[1] is dense
+    assert _position_errors_m(graph, gt).max() < 1e-6
+    for k, T in reference.poses().items():
+        assert np.allclose(graph.pose(k), T, atol=1e-6)
+    assert graph.num_extra_edges == 0 and not graph.has_edge(4, 6) and graph.has_edge(9, 10)
+    assert sorted(graph.edge_pairs()) == sorted(reference.edge_pairs())
+    graph.write_g2o(tmp_path / "g.g2o")
+    assert (tmp_path / "g.g2o").read_text().count("EDGE_SE3:QUAT") == len(gt) - 1
+    assert graph.replace_edges([wrong_extra]) == []  # gone already
+    graph.add_keyframe(len(gt), gt[1], OdometryEdge(len(gt) - 1, len(gt), np.linalg.inv(gt[-1]) @ gt[1], ODOM_SIGMAS))
+    assert np.allclose(graph.pose(len(gt)), gt[1], atol=1e-6)  # iSAM2 goes on from the re-seeded graph
+
+
 def _two_segments(offset: np.ndarray) -> tuple[PoseGraph, list[np.ndarray]]:
     """The square walked in two map segments: keyframes 0-7 and 8-16, the second started (as
     after a kidnap) with a prior at a wrong pose: its true pose composed with `offset`."""

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from collections import deque
 from dataclasses import replace
@@ -217,6 +218,63 @@ def test_carried_lag_is_paired_by_geometry(small_synth):
     assert [i for i in repaired if i < 160] == list(range(105, 160))
     assert [i for i in kept if i >= 163] == list(range(163, 190))
     assert resync.kept_by_geometry == kept
+
+
+def test_a_delay_first_seen_after_walls_says_where_it_may_have_begun(small_synth):
+    """Frames 64-75 of the walk face walls with too few depth edges to score a lag. A delay that
+    begins among them (desync:2@66-130) is seen at the first frame with evidence, which says that
+    it may have begun at the first frame after the last one with evidence
+    (FrameCheck.lag_unseen_from: slam/pipeline/doubt.py withdraws the dense edges since); one that
+    ends among them is said so too. A delay that begins and ends where it is seen at once
+    (desync:2@100-160), and the clean walk, say nothing."""
+    mon, checks = _monitor_over(PerturbedSource(_source(small_synth, 140), [parse_fault("desync:2@66-130")], seed=1))
+    said = [(i, c.lag_unseen_from) for i, c in enumerate(checks) if c.lag_unseen_from is not None]
+    assert len(said) == 1, said
+    at, since = said[0]
+    assert 66 < at <= 80 and since <= 66 < at and checks[at].depth_lag_frames == 2
+    assert checks[since - 1].depth_lag_scored and not any(c.depth_lag_scored for c in checks[since:at])
+    for faults in ([parse_fault("desync:2@100-160")], []):
+        _, checks = _monitor_over(PerturbedSource(_source(small_synth, 170), faults, seed=1))
+        assert all(c.lag_unseen_from is None for c in checks)
+    # and a delay that ends among them (desync:2@40-70): its lag, carried over them, may have outlasted it
+    _, checks = _monitor_over(PerturbedSource(_source(small_synth, 110), [parse_fault("desync:2@40-70")], seed=1))
+    said = [(i, c.lag_unseen_from) for i, c in enumerate(checks) if c.lag_unseen_from is not None]
+    assert len(said) == 1 and said[0][1] <= 70 < said[0][0] <= 85, said
+    assert checks[said[0][1]].depth_lag_frames == 2 and checks[said[0][0]].depth_lag_frames == 0
+    off = load_config(overrides=["input_checks.desync_doubt_unseen=false"]).input_checks
+    _, checks = _monitor_over(PerturbedSource(_source(small_synth, 140), [parse_fault("desync:2@66-130")], seed=1), off)
+    assert all(c.lag_unseen_from is None for c in checks)
+
+
+def test_dense_edges_of_a_delay_seen_late_are_withdrawn(small_synth, tmp_path):
+    """End to end (`slam perturb`, `slam run`) with desync:2@66-130, first seen at frame 74:
+    report.json lists the withdrawal, and no edge of the saved graph that touches a keyframe made
+    from the frame it names up to frame 74 has the millimetre sigmas of a dense alignment (the
+    keyframe made at frame 72 had one to the keyframe of frame 68)."""
+    from slam.maps.format import read_map
+    from slam.trajectory import read_tum
+
+    from .conftest import run_slam
+
+    damaged, out = tmp_path / "damaged", tmp_path / "run"
+    assert run_slam("perturb", small_synth, damaged, "--fault", "desync:2@66-130", "--seed", "0").returncode == 0
+    res = run_slam("run", "--dataset", damaged, "--out", out, "--set", "source.max_frames=140")
+    assert res.returncode == 0, res.stderr[-2000:]
+    [entry] = json.loads((out / "report.json").read_text())["depth_resync"]["withdrawn"]
+    assert entry["from_frame"] <= 66 < entry["seen_at_frame"] <= 80 and entry["keyframes"]
+    assert entry["odometry_edges_restored"] + entry["keyframe_edges"] >= 1
+    stamps = read_tum(out / "keyframes.tum").stamps_s
+    first_s = read_tum(damaged / "groundtruth.txt").stamps_s[0]
+    lines = (out / "graph.g2o").read_text().splitlines()
+    vertex_frame = {int(p[1]): round((s - first_s) * 15) for p, s in zip((l.split() for l in lines if l.startswith("VERTEX")), stamps)}
+    doubted = {v for v, f in vertex_frame.items() if entry["from_frame"] <= f < entry["seen_at_frame"]}
+    assert doubted == set(entry["keyframes"])
+    saved = {k.kf_id: k.depth_trusted for k in read_map(out / "map").keyframes}
+    assert not any(saved[k] for k in doubted)  # the saved map says their depth is doubted
+    for p in (l.split() for l in lines if l.startswith("EDGE")):
+        if int(p[1]) in doubted or int(p[2]) in doubted:
+            info = np.array(p[10:31], float)
+            assert (1 / np.sqrt(info[[0, 6, 11]])).min() > 0.003, p[:3]  # translation sigmas, m
 
 
 def test_desync_depth_is_repaired_with_its_colour(small_synth):

@@ -73,6 +73,11 @@ class LoopCloser:
         self.refine = refine
         self._loop_edges: dict[tuple[int, int], OdometryEdge] = {}  # (query, match) -> its refine edge, while held
         self.loop_edges = 0  # refine edges added to the graph
+        # those edges, and the accepted loops measured by their refinement, as edges match -> query
+        # (slam/pipeline/doubt.py may take both out again)
+        self.refine_edges: list[OdometryEdge] = []
+        self.refined_loops: list[OdometryEdge] = []
+        self._refined: dict[tuple[int, int], OdometryEdge] = {}  # (query, match) -> its loop factor's measurement, while held
         self.records: list[LoopRecord] = [] if records is None else records  # appended to, in the order verified
         self.geometric_failures: dict[str, int] = {}  # by verification reason
         self.partner: dict[int, int] = {}  # query keyframe -> match keyframe of its last accepted loop
@@ -138,6 +143,7 @@ class LoopCloser:
         record.decision, record.accepted, record.reason = decision, bool(decision.accepted), decision.reason
         if edge is not None and (decision.accepted or decision.merge_pending):
             self._loop_edges[(c.query_kf, c.match_kf)] = edge
+            self._refined[(c.query_kf, c.match_kf)] = OdometryEdge(c.match_kf, c.query_kf, c.T_match_query, c.sigmas)
         if decision.merge_pending:
             record.merge_pending = True
         if decision.accepted:
@@ -146,7 +152,7 @@ class LoopCloser:
             if before is not None:  # the two segments are one now
                 self.link_seam(before[seg_q], before[seg_m], stamp_s)
             if hooks:
-                self._after_correction()
+                self.graph_moved()
         if decision.confirms is not None:  # the held loop between the two segments is accepted with this one
             c = v.constraint
             for held in self.records:
@@ -295,11 +301,15 @@ class LoopCloser:
     def _add_loop_edges(self, pairs) -> None:
         """The refine edges of accepted loops (query, match), into the graph (segments merged)."""
         edges = [self._loop_edges.pop(p) for p in pairs if p is not None and p in self._loop_edges]
+        self.refined_loops += [self._refined.pop(p) for p in pairs if p is not None and p in self._refined]
         if edges:
             with self._stage("backend"):
                 self.loop_edges += self.graph.add_edges(edges)
+                self.refine_edges += edges
 
-    def _after_correction(self) -> None:
+    def graph_moved(self) -> None:
+        """After the graph moved (an accepted loop, or a withdrawal: slam/pipeline/doubt.py): map
+        reuse re-reads the poses and the after-correction hooks run."""
         if self.reuse is not None:
             self.reuse.invalidate()
         for stage, hook in self.after_correction:

@@ -11,13 +11,14 @@
   class distributions, which the live semantic map fuses at the graph's poses) and the object
   landmarks (semantics.landmarks.LandmarkMap), both written by the semantics stage.
 
-Stages change it through its methods (`add_keyframe`, `add_prior_keyframe`, `add_edges`,
+Stages change it through its methods (`add_keyframe`, `add_prior_keyframe`, `doubt_depth`, `add_edges`,
 `add_observation`, `set_landmarks`) and read it through the others; the pipeline's steps
 (slam/pipeline/steps.py) call them.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Iterable, Mapping
 
@@ -60,6 +61,14 @@ class Map:
         segment): in the store and the graph, not among this session's keyframes."""
         self.graph.add_keyframe(kf.kf_id, T_world_kf, edge, new_segment=new_segment)
         self._keyframes[kf.kf_id] = kf
+
+    def doubt_depth(self, kf_ids: Iterable[int]) -> None:
+        """Keyframes whose depth is doubted after the fact (slam/pipeline/doubt.py): they stay,
+        marked so (`Keyframe.depth_trusted`, also in the saved map)."""
+        for k in kf_ids:
+            kf = self._keyframes.get(int(k))
+            if kf is not None and kf.depth_trusted:
+                self._keyframes[int(k)] = replace(kf, depth_trusted=False)
 
     @property
     def keyframes(self) -> Mapping[int, Keyframe]:

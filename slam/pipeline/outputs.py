@@ -191,7 +191,9 @@ def build_report(st: Stages, stopped: dict, sections: dict, timing: dict, attemp
         "input_checks": st.monitor.report(),
         # frames given the depth of an earlier frame while a desync lasted (slam/pipeline/resync.py)
         "depth_resync": {"frames": len(st.resync.resynced_frames), "ranges": ranges(st.resync.resynced_frames),
-                         "kept_by_geometry": ranges(st.resync.kept_by_geometry)},
+                         "kept_by_geometry": ranges(st.resync.kept_by_geometry),
+                         # dense edges taken out when a delay was first seen after frames that could not show it (slam/pipeline/doubt.py)
+                         "withdrawn": st.withdrawal.withdrawn},
         "stopped": stopped,
     }
     if st.prior is not None:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import time
 from contextlib import nullcontext
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import TYPE_CHECKING, Callable, ContextManager
 
@@ -35,6 +35,7 @@ import slam.input_checks  # noqa: F401
 import slam.tracking_loss  # noqa: F401
 from slam.config import BundleConfig, DepthNoiseConfig, SlamConfig
 from slam.pipeline.clock import StageClock
+from slam.pipeline.doubt import DenseWithdrawal
 from slam.pipeline.loop_closing import LoopCloser
 from slam.pipeline.map import Map
 from slam.pipeline.recording import record_frame, record_loop
@@ -82,6 +83,7 @@ class Stages:
     prior: dict | None = None  # the saved map this session extends (report.json prior_map), slam/pipeline/prior_map.py
     dense: DenseAligner | None = None  # dense refinement (dense.enabled), frontend/dense.py
     dense_edges: int = 0  # extra graph edges from dense alignment with older keyframes
+    withdrawal: DenseWithdrawal = field(default_factory=DenseWithdrawal)  # dense edges of depth doubted after the fact (slam/pipeline/doubt.py)
 
     @classmethod
     def build(cls, source: Source, config: SlamConfig, semantics: SemanticStage, recording: RerunLogger | None = None) -> "Stages":
@@ -174,7 +176,7 @@ def keyframe(st: Stages, kf, track, edge) -> None:
             guess, lost_from, max_offset_m = start["guess"], start["lost_from"], start["max_offset_m"]
         else:
             guess = np.eye(4)
-    dense_more = []
+    dense_more, sparse = [], edge
     if st.dense is not None and kf.depth_trusted:  # doubted depth (slam/input_checks.py) is neither aligned nor kept
         with st.clock("dense"):
             edge, dense_more = dense_keyframe_edges(st, kf, edge)
@@ -182,6 +184,7 @@ def keyframe(st: Stages, kf, track, edge) -> None:
         st.map.add_keyframe(kf, guess, edge, new_segment=new_segment, lost_from=lost_from, max_offset_m=max_offset_m)
         if dense_more:
             st.dense_edges += st.map.add_edges(dense_more)
+        st.withdrawal.note_keyframe(sparse, edge, dense_more)
         window_poses = {k: st.map.pose(k) for k in (*st.covisibility.recent_kf_ids, kf.kf_id) if st.map.has_keyframe(k)}
         st.map.add_edges(st.covisibility.process(kf, window_poses))
 
@@ -227,6 +230,18 @@ def dense_frame(st: Stages, frame, track) -> None:
         st.records.frames[-1] = replace(rec, T_kf_cam=r.T_target_source.copy())
 
 
+def withdraw_dense(st: Stages, from_frame: int, at_frame: int) -> None:
+    """A delay first seen at frame `at_frame` may have begun unseen at `from_frame`: the dense
+    edges of the keyframes made since leave the graph (slam/pipeline/doubt.py), which then moved."""
+    with st.clock("backend"):
+        entry = st.withdrawal.withdraw(st.map.graph, st.dense, dict(st.map.keyframe_frames), st.closer.refine_edges,
+                                       st.closer.refined_loops, from_frame, at_frame)
+        st.map.doubt_depth(entry["keyframes"])
+    st.dense_edges -= entry["keyframe_edges"]
+    st.closer.loop_edges -= entry["loop_edges"]
+    st.closer.graph_moved()
+
+
 def reuse_edge(st: Stages, track) -> None:
     """The odometry switched to an earlier keyframe (frontend/reuse.py): the relative pose
     joins the two keyframes in the graph unless a factor already does."""
@@ -243,6 +258,9 @@ def process_frame(st: Stages, item: ReadFrame, check, commit: Callable[[], Conte
     semantics and loops, the edges) runs within `commit()` (the run's: a second signal waits
     for it, slam/pipeline/stop.py), so a stop leaves the map whole."""
     frame = item.frame
+    if check.lag_unseen_from is not None and st.dense is not None:
+        with commit():
+            withdraw_dense(st, check.lag_unseen_from, frame.index)
     track = tracking(st, item, check)
     if st.dense is not None:
         st.dense.remember_frame(frame.index, frame.rgb, frame.depth_m)
