@@ -61,8 +61,11 @@ the same way, 6 only in part, as 4). 7-Scenes depth is not registered to colour:
 present from the first frame is found too (`desync:3` on the whole walk: from frame 19, 305 of
 360 frames). A delay longer than K frames, or one while the camera barely moves, is not seen;
 its effect shows in the odometry instead. Nor are the frames of a delay before the view shows
-depth edges: on the seed-1 house `desync:2@180-240` faces a wall for its first 20 frames, whose
-late depth then bends the walk (5.9 cm ATE).
+depth edges: on the seed-1 house `desync:2@180-240` faces a wall for its first 20 frames. When a
+delay's start or end is first seen after frames without evidence of their own (a changed own lag
+within `UNSEEN_CHANGE_FRAMES` informative frames of them), the frame says where those frames began
+(`FrameCheck.lag_unseen_from`), and the keyframes made since lose their dense edges
+(slam/pipeline/doubt.py).
 
 Each frame's own lag (`FrameCheck.depth_lag_frames`, `depth_trusted`), judged only while depth
 looks registered: its vote; else its best lag when that is the window's median vote or the last

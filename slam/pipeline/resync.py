@@ -49,6 +49,11 @@ class DepthResync:
         self.resynced_frames: list[int] = []  # indices of the frames given an earlier frame's depth
         self.kept_by_geometry: list[int] = []  # frames with a carried lag that kept their own depth
 
+    def kept_since(self, index: int) -> bool:
+        """Whether a frame from `index` on kept its own depth by geometry: there a carried lag's
+        end was placed (slam/pipeline/doubt.py need not withdraw anything)."""
+        return bool(self.kept_by_geometry) and self.kept_by_geometry[-1] >= index
+
     def apply(
         self, item: ReadFrame, lag_frames: int, extractor: FeatureExtractor,
         agreement: Callable[[np.ndarray], float] | None = None,

@@ -258,7 +258,7 @@ def process_frame(st: Stages, item: ReadFrame, check, commit: Callable[[], Conte
     semantics and loops, the edges) runs within `commit()` (the run's: a second signal waits
     for it, slam/pipeline/stop.py), so a stop leaves the map whole."""
     frame = item.frame
-    if check.lag_unseen_from is not None and st.dense is not None:
+    if check.lag_unseen_from is not None and st.dense is not None and not st.resync.kept_since(check.lag_unseen_from):
         with commit():
             withdraw_dense(st, check.lag_unseen_from, frame.index)
     track = tracking(st, item, check)
