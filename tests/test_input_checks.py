@@ -218,6 +218,7 @@ def test_carried_lag_is_paired_by_geometry(small_synth):
     assert [i for i in repaired if i < 160] == list(range(105, 160))
     assert [i for i in kept if i >= 163] == list(range(163, 190))
     assert resync.kept_by_geometry == kept
+    assert resync.kept_since(105) and resync.kept_since(kept[-1]) and not resync.kept_since(kept[-1] + 1)
 
 
 def test_a_delay_first_seen_after_walls_says_where_it_may_have_begun(small_synth):

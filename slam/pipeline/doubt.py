@@ -18,8 +18,9 @@ takes out those of the keyframes made since `lag_unseen_from` (the odometry edge
 sparse estimates), optimises the graph and makes the dense aligner forget those keyframes. Their
 covisibility edges and the loops that were not refined stay. Which of those keyframes really had
 depth of another instant is not told apart (a geometric test at the delay's start does not
-separate: slam/pipeline/resync.py), so all of them lose their dense edges. On clean input no
-delay is seen, so nothing is withdrawn.
+separate: slam/pipeline/resync.py), so all of them lose their dense edges. Nothing is withdrawn
+where the resync's geometry already placed a carried lag's end among those frames (frames that
+kept their own depth: `DepthResync.kept_since`), nor on clean input, where no delay is seen.
 """
 
 from __future__ import annotations
