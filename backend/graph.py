@@ -165,20 +165,22 @@ class PoseGraph(LoopGate, Segments, Landmarks, BundleAdjustment, G2oWriter):
         (a keyframe's sparse odometry edge in place of the dense one that had replaced it: each
         new edge stands for an odometry edge among `old`), then optimise in batch from the
         current estimate and re-seed iSAM2. Returns the old edges found and taken out."""
-        wanted = {i: (X(int(e.from_kf)), X(int(e.to_kf)), pose3(e.T_from_to)) for i, e in enumerate(old)}
+        wanted = {j: (int(e.from_kf), int(e.to_kf), pose3(e.T_from_to)) for j, e in enumerate(old)}
         found: list[int] = []
         for i in range(self._graph.size()):
             f = self._graph.at(i)
             if not isinstance(f, gtsam.BetweenFactorPose3):
                 continue
             keys = list(f.keys())
-            hit = next((j for j, (a, b, T) in wanted.items() if keys == [a, b] and f.measured().equals(T, 1e-9)), None)
-            if hit is not None:
-                del wanted[hit]
-                found.append(hit)
-                self._graph.remove(i)  # an empty slot: the factor indices kept (segment priors) stay valid
-        gone = [(int(old[j].from_kf), int(old[j].to_kf), pose3(old[j].T_from_to)) for j in found]
-        self._edges = [e for e in self._edges if not any(e[0] == a and e[1] == b and e[2].equals(T, 1e-9) for a, b, T in gone)]
+            hit = next((j for j, (a, b, T) in wanted.items() if keys == [X(a), X(b)] and f.measured().equals(T, 1e-9)), None)
+            if hit is None:
+                continue
+            a, b, T = wanted.pop(hit)
+            found.append(hit)
+            self._graph.remove(i)  # an empty slot: the factor indices kept (segment priors) stay valid
+            at = next((k for k, e in enumerate(self._edges) if e[0] == a and e[1] == b and e[2].equals(T, 1e-9)), None)
+            if at is not None:
+                del self._edges[at]  # its g2o / edge-pair record
         self._pairs, self._pairs_seen = set(), 0
         added = self.add_edges(list(new)) if new else 0
         self._extra_edges -= len(found)  # the old extra edges, and one per new edge: it is an odometry edge

@@ -11,11 +11,12 @@ of a few millimetres. On the seed-1 house with `desync:2@180-240` (unseen on wal
 155-199), keyframe 181's depth is that of frame 183; its dense loop edges to keyframes 0 and
 339-357 err by 14.8-16.4 cm and its dense keyframe edges by up to 15 cm, ATE 3.50 cm (clean 0.09).
 
-`DenseWithdrawal` keeps the dense edges that entered the graph (each keyframe's odometry edge
-that a dense alignment replaced, with the sparse edge it replaced; the extra dense keyframe edges;
-the loops' refine edges and the loop factors measured by that refinement) and, on such a frame,
-takes out those of the keyframes made since `lag_unseen_from` (the odometry edges go back to their
-sparse estimates), optimises the graph and makes the dense aligner forget those keyframes. Their
+`DenseWithdrawal` keeps the dense keyframe edges that entered the graph (each keyframe's odometry
+edge that a dense alignment replaced, with the sparse edge it replaced; the extra dense keyframe
+edges; the loop closer keeps its refined loops: `LoopCloser.take_refined`) and, on such a frame,
+takes out those of the keyframes made since `lag_unseen_from` with the refined loops that touch
+them (refine edge and loop factor; the odometry edges go back to their sparse estimates),
+optimises the graph and makes the dense aligner forget those keyframes. Their
 covisibility edges and the loops that were not refined stay. Which of those keyframes really had
 depth of another instant is not told apart (a geometric test at the delay's start does not
 separate: slam/pipeline/resync.py), so all of them lose their dense edges. Nothing is withdrawn
@@ -43,27 +44,23 @@ class DenseWithdrawal:
             self._odometry[int(used.to_kf)] = (used, sparse)
         self._extra += extra
 
-    def withdraw(self, graph, dense, keyframe_frames: dict[int, int], refine_edges: list[OdometryEdge],
-                 refined_loops: list[OdometryEdge], from_frame: int, at_frame: int) -> dict:
-        """Take out the dense edges of the keyframes made from frame `from_frame` on (by
-        `keyframe_frames`, kf -> frame index), the loops' `refine_edges` that touch them and those
-        loops themselves (`refined_loops`: measured by the refinement); the graph is optimised
+    def withdraw(self, graph, dense, kf_ids: set[int], refined: list[tuple[OdometryEdge, OdometryEdge]],
+                 from_frame: int, at_frame: int) -> dict:
+        """Take out the dense edges of keyframes `kf_ids` (those made from frame `from_frame` on)
+        and the `refined` loops that touch them (LoopCloser.take_refined: each loop's refine edge
+        and the loop factor measured by the refinement); the graph is optimised
         (backend.graph.PoseGraph.replace_edges) and `dense` forgets them. The entry it adds to
         `withdrawn` (its "keyframes": their ids)."""
-        kfs = {int(k) for k, f in keyframe_frames.items() if f >= from_frame}
-        touches = lambda e: int(e.from_kf) in kfs or int(e.to_kf) in kfs  # noqa: E731
+        touches = lambda e: int(e.from_kf) in kf_ids or int(e.to_kf) in kf_ids  # noqa: E731
         extra = [e for e in self._extra if touches(e)]
-        edges = [e for e in refine_edges if touches(e)]
-        loops = [e for e in refined_loops if touches(e)]
-        odometry = [self._odometry.pop(k) for k in sorted(kfs) if k in self._odometry]
+        edges, loops = [e for e, _ in refined], [lp for _, lp in refined]
+        odometry = [self._odometry.pop(k) for k in sorted(kf_ids) if k in self._odometry]
         old = extra + edges + loops + [d for d, _ in odometry]
         gone = {id(e) for e in graph.replace_edges(old, [s for _, s in odometry])} if old else set()
         self._extra = [e for e in self._extra if not touches(e)]
-        refine_edges[:] = [e for e in refine_edges if not touches(e)]
-        refined_loops[:] = [e for e in refined_loops if not touches(e)]
-        dense.forget(kfs)
+        dense.forget(kf_ids)
         count = lambda es: sum(id(e) in gone for e in es)  # noqa: E731
-        entry = {"seen_at_frame": int(at_frame), "from_frame": int(from_frame), "keyframes": sorted(kfs),
+        entry = {"seen_at_frame": int(at_frame), "from_frame": int(from_frame), "keyframes": sorted(kf_ids),
                  "keyframe_edges": count(extra), "loop_edges": count(edges), "loops": count(loops),
                  "odometry_edges_restored": count([d for d, _ in odometry])}
         self.withdrawn.append(entry)

@@ -71,13 +71,10 @@ class LoopCloser:
         # a verified loop -> the constraint the graph's gate sees and an edge to add once it is
         # accepted (dense.refine_loops: frontend.dense.refined_loop)
         self.refine = refine
-        self._loop_edges: dict[tuple[int, int], OdometryEdge] = {}  # (query, match) -> its refine edge, while held
+        # (query, match) -> (its refine edge, the loop factor's measurement as an edge match -> query), while held
+        self._loop_edges: dict[tuple[int, int], tuple[OdometryEdge, OdometryEdge]] = {}
         self.loop_edges = 0  # refine edges added to the graph
-        # those edges, and the accepted loops measured by their refinement, as edges match -> query
-        # (slam/pipeline/doubt.py may take both out again)
-        self.refine_edges: list[OdometryEdge] = []
-        self.refined_loops: list[OdometryEdge] = []
-        self._refined: dict[tuple[int, int], OdometryEdge] = {}  # (query, match) -> its loop factor's measurement, while held
+        self._refined: list[tuple[OdometryEdge, OdometryEdge]] = []  # those pairs of accepted loops (`take_refined`)
         self.records: list[LoopRecord] = [] if records is None else records  # appended to, in the order verified
         self.geometric_failures: dict[str, int] = {}  # by verification reason
         self.partner: dict[int, int] = {}  # query keyframe -> match keyframe of its last accepted loop
@@ -142,8 +139,7 @@ class LoopCloser:
             decision = graph.add_loop(c)
         record.decision, record.accepted, record.reason = decision, bool(decision.accepted), decision.reason
         if edge is not None and (decision.accepted or decision.merge_pending):
-            self._loop_edges[(c.query_kf, c.match_kf)] = edge
-            self._refined[(c.query_kf, c.match_kf)] = OdometryEdge(c.match_kf, c.query_kf, c.T_match_query, c.sigmas)
+            self._loop_edges[(c.query_kf, c.match_kf)] = (edge, OdometryEdge(c.match_kf, c.query_kf, c.T_match_query, c.sigmas))
         if decision.merge_pending:
             record.merge_pending = True
         if decision.accepted:
@@ -300,12 +296,19 @@ class LoopCloser:
 
     def _add_loop_edges(self, pairs) -> None:
         """The refine edges of accepted loops (query, match), into the graph (segments merged)."""
-        edges = [self._loop_edges.pop(p) for p in pairs if p is not None and p in self._loop_edges]
-        self.refined_loops += [self._refined.pop(p) for p in pairs if p is not None and p in self._refined]
-        if edges:
+        refined = [self._loop_edges.pop(p) for p in pairs if p is not None and p in self._loop_edges]
+        if refined:
             with self._stage("backend"):
-                self.loop_edges += self.graph.add_edges(edges)
-                self.refine_edges += edges
+                self.loop_edges += self.graph.add_edges([edge for edge, _ in refined])
+            self._refined += refined
+
+    def take_refined(self, kf_ids: set[int]) -> list[tuple[OdometryEdge, OdometryEdge]]:
+        """The accepted refined loops touching keyframes `kf_ids`, as (refine edge, loop factor's
+        measurement) pairs, no longer this closer's (slam/pipeline/doubt.py takes them out of the graph)."""
+        touches = [int(e.from_kf) in kf_ids or int(e.to_kf) in kf_ids for e, _ in self._refined]
+        taken = [r for r, t in zip(self._refined, touches) if t]
+        self._refined = [r for r, t in zip(self._refined, touches) if not t]
+        return taken
 
     def graph_moved(self) -> None:
         """After the graph moved (an accepted loop, or a withdrawal: slam/pipeline/doubt.py): map

@@ -233,10 +233,10 @@ def dense_frame(st: Stages, frame, track) -> None:
 def withdraw_dense(st: Stages, from_frame: int, at_frame: int) -> None:
     """A delay first seen at frame `at_frame` may have begun unseen at `from_frame`: the dense
     edges of the keyframes made since leave the graph (slam/pipeline/doubt.py), which then moved."""
+    kf_ids = {int(k) for k, f in st.map.keyframe_frames.items() if f >= from_frame}
     with st.clock("backend"):
-        entry = st.withdrawal.withdraw(st.map.graph, st.dense, dict(st.map.keyframe_frames), st.closer.refine_edges,
-                                       st.closer.refined_loops, from_frame, at_frame)
-        st.map.doubt_depth(entry["keyframes"])
+        entry = st.withdrawal.withdraw(st.map.graph, st.dense, kf_ids, st.closer.take_refined(kf_ids), from_frame, at_frame)
+        st.map.doubt_depth(kf_ids)
     st.dense_edges -= entry["keyframe_edges"]
     st.closer.loop_edges -= entry["loop_edges"]
     st.closer.graph_moved()
