@@ -30,7 +30,10 @@ several views of the same side keeps) is inside the chi-square (3 dof) `gate_pro
 the distance under `max_association_distance_m` — or, for partial views of large objects, when
 at least `overlap_fraction` of its points lie inside the landmark's oriented box grown by
 `box_margin_m`. The observations of one keyframe are assigned jointly (Hungarian, at most one
-observation per landmark); the others start landmarks. A landmark is a function of its
+observation per landmark); the others start landmarks. Association and the duplicate merges
+below stay within one map segment (the `segments` the pipeline hands in: until a merge joins
+them, the poses of two segments are in unrelated frames, and a match across them would move a
+landmark onto another object once the merge puts both right). A landmark is a function of its
 observations and the current poses: `reanchor(poses)` recomputes the landmarks whose keyframes
 moved and then merges duplicates — two same-class landmarks that no keyframe saw together and
 that pass the same test (the smaller one, by points, against the other), or that share a surface
@@ -499,13 +502,16 @@ class LandmarkMap:
 
     def update(
         self, kf_id: int, observations: Sequence[ObjectObservation], poses: Mapping[int, np.ndarray],
-        positions: Mapping[int, np.ndarray] | None = None,
+        positions: Mapping[int, np.ndarray] | None = None, segments: Mapping[int, int] | None = None,
     ) -> LandmarkUpdate:
         """Re-anchor to `poses` (T_world_cam by keyframe id; must hold `kf_id` and every keyframe
         that saw a landmark) and `positions` (the graph's landmark positions, world m, by id:
-        the centroids of the landmarks it holds), then associate the observations of keyframe `kf_id`."""
+        the centroids of the landmarks it holds), then associate the observations of keyframe `kf_id`.
+        `segments`: the map segment of each keyframe (None: one segment); a landmark is matched
+        and merged only within its segment, as the poses of two unjoined segments are unrelated."""
         positions = {} if positions is None else positions
-        merged = list(self.reanchor(poses, positions))
+        merged = list(self.reanchor(poses, positions, segments))
+        segment = None if segments is None else segments[int(kf_id)]
         T = np.asarray(poses[int(kf_id)], np.float64)
         R, t = T[:3, :3], T[:3, 3]
         obs = list(observations)
@@ -521,6 +527,8 @@ class LandmarkMap:
             for j, lm_id in enumerate(ids):
                 lm = self._tracks[lm_id].value
                 if lm.class_id != o.class_id or int(kf_id) in lm.keyframes:
+                    continue
+                if segment is not None and segments[lm.keyframes[0]] != segment:
                     continue
                 cost[i, j] = self._match_cost(c_w, S_o, p_w, lm)
         assigned = [-1] * len(obs)
@@ -540,7 +548,7 @@ class LandmarkMap:
             tr = self._tracks[assigned[i]]
             tr.observations.append(o)
             self._recompute(tr, poses, positions)
-        merged += self._merge_duplicates(poses, set(assigned), positions)
+        merged += self._merge_duplicates(poses, set(assigned), positions, segments)
         final = [self._resolve(a, merged) for a in assigned]
         return LandmarkUpdate(tuple(final), tuple(c for c in created if c in self._tracks), tuple(merged))
 
@@ -558,12 +566,14 @@ class LandmarkMap:
         self._recompute(tr, poses, positions or {})
 
     def reanchor(
-        self, poses: Mapping[int, np.ndarray], positions: Mapping[int, np.ndarray] | None = None
+        self, poses: Mapping[int, np.ndarray], positions: Mapping[int, np.ndarray] | None = None,
+        segments: Mapping[int, int] | None = None,
     ) -> list[tuple[int, int]]:
         """Recompute the landmarks whose keyframes' poses changed (only those: a keyframe moved
         when its origin or the point 1 m in front of it moved by more than `reanchor_tolerance_m`),
-        then merge the duplicates the new poses reveal; every other landmark takes its position in
-        `positions` (the graph's, by id) as it is. Returns the (kept id, dropped id) merges."""
+        then merge the duplicates the new poses reveal (within a map segment, `update`); every other
+        landmark takes its position in `positions` (the graph's, by id) as it is. Returns the
+        (kept id, dropped id) merges."""
         positions = {} if positions is None else positions
         self.recomputed = []
         tol = self.config.reanchor_tolerance_m
@@ -578,7 +588,7 @@ class LandmarkMap:
                 # the extent and the duplicate checks depend on the poses alone)
                 tr.value = replace(tr.value, centroid_m=np.array(p, np.float64))
                 tr.position_used = tr.value.centroid_m.copy()
-        return self._merge_duplicates(poses, set(self.recomputed), positions)
+        return self._merge_duplicates(poses, set(self.recomputed), positions, segments)
 
     @property
     def up(self) -> np.ndarray | None:
@@ -602,12 +612,13 @@ class LandmarkMap:
             self._recompute(tr, poses, positions or {})
 
     def merge_duplicates(
-        self, poses: Mapping[int, np.ndarray], positions: Mapping[int, np.ndarray] | None = None
+        self, poses: Mapping[int, np.ndarray], positions: Mapping[int, np.ndarray] | None = None,
+        segments: Mapping[int, int] | None = None,
     ) -> list[tuple[int, int]]:
         """Apply the duplicate test of `reanchor` to every landmark at `poses` (not only those
         whose keyframes moved): after `set_ground`, whose up axis and floor band change the
         extents the test compares. Returns the (kept id, dropped id) merges."""
-        return self._merge_duplicates(poses, set(self._tracks), {} if positions is None else positions)
+        return self._merge_duplicates(poses, set(self._tracks), {} if positions is None else positions, segments)
 
     def split_moved(self, first_session_kf: int, poses: Mapping[int, np.ndarray]) -> list[tuple[int, int]]:
         """A new session of a saved map (its keyframes from `first_session_kf` on): split each
@@ -806,10 +817,12 @@ class LandmarkMap:
         return float(np.mean(np.isfinite(dist_m)))
 
     def _merge_duplicates(
-        self, poses: Mapping[int, np.ndarray], touched: set[int], positions: Mapping[int, np.ndarray]
+        self, poses: Mapping[int, np.ndarray], touched: set[int], positions: Mapping[int, np.ndarray],
+        segments: Mapping[int, int] | None,
     ) -> list[tuple[int, int]]:
-        """Merge duplicate pairs with at least one landmark in `touched` (those that changed);
-        the one with more observations (then the lower id) is kept and counts as changed."""
+        """Merge duplicate pairs with at least one landmark in `touched` (those that changed), in
+        one map segment (`update`); the one with more observations (then the lower id) is kept
+        and counts as changed."""
         merged: list[tuple[int, int]] = []
         touched = {t for t in touched if t in self._tracks}
         while touched:
@@ -819,6 +832,8 @@ class LandmarkMap:
             for b in sorted(self._tracks.values(), key=lambda tr: (-len(tr.observations), tr.id)):
                 la, lb = a.value, b.value
                 if b.id == a.id or la.class_id != lb.class_id:
+                    continue
+                if segments is not None and segments[la.keyframes[0]] != segments[lb.keyframes[0]]:
                     continue
                 if set(la.keyframes) & set(lb.keyframes):  # seen together: one only where their boxes coincide
                     if min(self._box_inside(la, lb), self._box_inside(lb, la)) < self.config.coincident_box_fraction:

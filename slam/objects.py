@@ -18,6 +18,12 @@ from backend.graph import LandmarkMeasurement, PoseGraph
 from semantics.landmarks import LandmarkMap, LandmarkUpdate, ObjectObservation
 
 
+def _segments(graph: PoseGraph) -> dict[int, int]:
+    """The map segment of every keyframe in the graph: landmarks are associated and merged
+    within one (semantics/landmarks.py `LandmarkMap.update`)."""
+    return {k: graph.segment_of(k) for k in graph.keyframe_ids}
+
+
 def _apply_merges(lmap: LandmarkMap, graph: PoseGraph, merged: Sequence[tuple[int, int]]) -> None:
     for keep, drop in merged:
         if not graph.has_landmark(drop):
@@ -31,7 +37,7 @@ def add_keyframe_objects(
     lmap: LandmarkMap, graph: PoseGraph, kf_id: int, observations: Sequence[ObjectObservation]
 ) -> LandmarkUpdate:
     """Associate keyframe `kf_id`'s observations and add their factors (module docstring)."""
-    update = lmap.update(kf_id, observations, graph.poses(), graph.landmark_positions())
+    update = lmap.update(kf_id, observations, graph.poses(), graph.landmark_positions(), _segments(graph))
     _apply_merges(lmap, graph, update.merged)
     for lm_id in dict.fromkeys(update.assigned):
         if not graph.has_landmark(lm_id):
@@ -54,13 +60,13 @@ def restore_objects(lmap: LandmarkMap, graph: PoseGraph, lm_id: int, observation
 def merge_duplicate_objects(lmap: LandmarkMap, graph: PoseGraph) -> list[tuple[int, int]]:
     """Merge every duplicate pair at the graph's current poses (LandmarkMap.merge_duplicates),
     in both the map and the graph."""
-    merged = lmap.merge_duplicates(graph.poses(), graph.landmark_positions())
+    merged = lmap.merge_duplicates(graph.poses(), graph.landmark_positions(), _segments(graph))
     _apply_merges(lmap, graph, merged)
     return merged
 
 
 def reanchor_objects(lmap: LandmarkMap, graph: PoseGraph) -> list[tuple[int, int]]:
     """Re-anchor the landmarks to the graph's current poses; merge the duplicates in both."""
-    merged = lmap.reanchor(graph.poses(), graph.landmark_positions())
+    merged = lmap.reanchor(graph.poses(), graph.landmark_positions(), _segments(graph))
     _apply_merges(lmap, graph, merged)
     return merged

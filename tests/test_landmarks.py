@@ -209,6 +209,43 @@ def test_observations_associate_and_a_corrected_pose_merges_the_duplicate():
     np.testing.assert_allclose(lm.covariance_m2, np.eye(3) * 0.03**2 / 3, atol=1e-12)
 
 
+def test_landmarks_are_associated_only_within_a_map_segment():
+    """Two chairs 0.7 m apart. Keyframes 0 and 1 (segment 0) see chair A; keyframes 2 and 3
+    start segment 2 after a tracking loss, its frame unrelated, and see chair B where their
+    guessed poses put it 0.10 m from A: a match within one segment, none across two. Once the
+    segments are joined (2's poses moved to the truth, one segment), B is a landmark of its own
+    beside A, and a third view of A from the joined segment goes to A."""
+    cfg = _cfg(up_axis="-y", min_observations=1)
+    lmap = LandmarkMap(cfg.landmarks, ("chair", "table", "cup"))
+    chair_a, chair_b = np.array([0.0, 0.0, 2.0]), np.array([0.7, 0.0, 2.0])
+    truth = {0: np.eye(4), 1: _T(0.2, (0.3, 0.0, 0.0)), 2: _T(-0.1, (0.9, 0.0, 0.1)), 3: _T(0.1, (1.1, 0.0, 0.0)), 4: _T(0.0, (0.2, 0.0, 0.2))}
+    guessed = dict(truth)  # segment 2's frame: off by the distance between the chairs (less 0.10 m)
+    for k in (2, 3):
+        guessed[k] = _T(0.0, (-0.6, 0.0, 0.0)) @ truth[k]
+
+    def seen_from(k, obj):
+        return _box_obs(k, (np.linalg.inv(truth[k]) @ np.append(obj, 1.0))[:3])
+
+    split = {0: 0, 1: 0, 2: 2, 3: 2, 4: 0}
+    assert lmap.update(0, [seen_from(0, chair_a)], guessed, segments=split).assigned == (0,)
+    assert lmap.update(1, [seen_from(1, chair_a)], guessed, segments=split).assigned == (0,)
+    # without the segments the guessed poses would match B to A's landmark
+    other = LandmarkMap(cfg.landmarks, ("chair", "table", "cup"))
+    for k in (0, 1):
+        other.update(k, [seen_from(k, chair_a)], guessed)
+    assert other.update(2, [seen_from(2, chair_b)], guessed).assigned == (0,)
+    up = lmap.update(2, [seen_from(2, chair_b)], guessed, segments=split)
+    assert up.assigned == (1,) and up.created == (1,)
+    assert lmap.update(3, [seen_from(3, chair_b)], guessed, segments=split).assigned == (1,)
+    assert lmap.merge_duplicates(guessed, segments=split) == []  # coincident, but in two segments
+    joined = dict.fromkeys(truth, 0)
+    assert lmap.reanchor(truth, segments=joined) == []  # at the true poses: two chairs
+    assert lmap.update(4, [seen_from(4, chair_a)], truth, segments=joined).assigned == (0,)
+    by_id = {lm.id: lm for lm in lmap.landmarks()}
+    assert by_id[0].keyframes == (0, 1, 4) and by_id[1].keyframes == (2, 3)
+    np.testing.assert_allclose(by_id[1].box_centre_m, chair_b, atol=1e-9)
+
+
 def test_reanchor_moves_landmarks_rigidly_and_keeps_two_objects_seen_together():
     """Two chairs 0.35 m apart seen together by both keyframes stay two landmarks (never merged,
     though within the gate); moving every pose by one rigid motion moves every landmark by it."""
