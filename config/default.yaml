@@ -453,7 +453,7 @@ input_checks:
   desync_registration_frames: 60  # desync: the registration median (desync_min_peak) is over this many recent informative frames, frames
   desync_geometry: true  # desync: a frame whose lag is carried over frames without depth-edge evidence of their own keeps its own depth when the motion prior says it repeats the last tracked frame's depth better (slam/pipeline/resync.py)
   desync_geometry_margin: 0.1  # desync_geometry: ... by at least this much more of the last frame's depth pixels than the lagged depth, fraction
-  desync_doubt_unseen: true  # desync: when a delay's start or end is first seen after frames without depth-edge evidence, the keyframes made since (it may have happened among them, unseen) lose their dense edges and are marked doubted (slam/pipeline/doubt.py; seed-1 house desync:2@180-240: ATE 3.50 -> 0.53 cm)
+  desync_doubt_unseen: true  # desync: when a delay's start or end is first seen after frames without depth-edge evidence, the keyframes made since (it may have happened among them, unseen) lose their dense edges and are marked doubted; where the depth stream's jump places the change, those before it keep theirs and those after are given the depth the new lag names and aligned again (slam/pipeline/doubt.py; seed-1 house desync:2@180-240: ATE 3.50 -> 0.11 cm)
   desync_resync: true  # desync: a frame whose own lag (slam/input_checks.py) puts its depth l > 0 frames ahead of its colour takes the depth delivered l frames earlier, trusted then (slam/pipeline/resync.py)
 
 # ==== The tools' configuration (ToolsConfig) ====

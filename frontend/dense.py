@@ -83,6 +83,7 @@ class DenseAligner:
         self._option = options(config.iterations_per_level)
         self._frame_option = options(config.frame_iterations_per_level)
         self._jacobian = o3d.pipelines.odometry.RGBDOdometryJacobianFromHybridTerm()
+        self._colour_jacobian = o3d.pipelines.odometry.RGBDOdometryJacobianFromColorTerm()
         self._keyframes: OrderedDict[int, object] = OrderedDict()  # kf_id -> RGBD image, the last `neighbours`
         self._references: OrderedDict[int, DirectReference] = OrderedDict()  # kf_id -> its direct points (frame_method direct)
         self._recent: OrderedDict[int, _Remembered] = OrderedDict()  # frame index -> the frame, the last two
@@ -115,7 +116,7 @@ class DenseAligner:
 
     def align(
         self, source, target, T_target_source_guess: np.ndarray, frame: bool = False, loop: bool = False,
-        guess_sigmas: np.ndarray | None = None,
+        guess_sigmas: np.ndarray | None = None, colour_only: bool = False,
     ) -> DenseResult:
         """Dense alignment of RGB-D image `source` to `target` from the guess, with the keyframe
         (or, `frame`, the frame) iterations; gated (module docstring; `guess_sigmas`: the
@@ -124,7 +125,7 @@ class DenseAligner:
         c = self.config
         max_m, max_deg = (c.loop_max_correction_m, c.loop_max_correction_deg) if loop else (c.max_correction_m, c.max_correction_deg)
         guess = np.asarray(T_target_source_guess, np.float64)
-        ok, T, info = self._odometry(source, target, guess, self._frame_option if frame else self._option)
+        ok, T, info = self._odometry(source, target, guess, self._frame_option if frame else self._option, colour_only)
         T, info = np.asarray(T), np.asarray(info)
         correction = invert(guess) @ T
         corr_m, corr_deg = float(np.linalg.norm(correction[:3, 3])), float(np.degrees(rotation_angle_rad(correction)))
@@ -136,30 +137,31 @@ class DenseAligner:
             reason = "correspondences"
         elif not correction_believed(correction, max_m, max_deg, c, None if loop else guess_sigmas):
             reason = "correction"
-        elif not frame and (c.convergence_check or loop) and not self._converged(source, target, T):
+        elif not frame and (c.convergence_check or loop) and not self._converged(source, target, T, colour_only):
             reason = "not converged"
         sigmas = self._sigmas(info) if not reason else np.zeros(6)
         if reason:
             self.stats["refused"][reason] = self.stats["refused"].get(reason, 0) + 1
         return DenseResult(not reason, T if not reason else guess, corr_m, corr_deg, fraction, sigmas, reason)
 
-    def _odometry(self, source, target, guess: np.ndarray, option):
+    def _odometry(self, source, target, guess: np.ndarray, option, colour_only: bool = False):
         """Open3D's RGB-D odometry on one thread: its sums over pixels are OpenMP reductions whose
         rounding depends on the thread count, so with the machine's threads a run on 2 cores and
         one in a 1-CPU Ray task (OMP_NUM_THREADS=1) gave other trajectories. (success, T, info)."""
         threads = self.o3d.utility.get_max_threads()
         self.o3d.utility.set_max_threads(1)
         try:
-            return self.o3d.pipelines.odometry.compute_rgbd_odometry(source, target, self._intrinsic, guess, self._jacobian, option)
+            jacobian = self._colour_jacobian if colour_only else self._jacobian
+            return self.o3d.pipelines.odometry.compute_rgbd_odometry(source, target, self._intrinsic, guess, jacobian, option)
         finally:
             self.o3d.utility.set_max_threads(threads)
 
-    def _converged(self, source, target, T_target_source: np.ndarray) -> bool:
+    def _converged(self, source, target, T_target_source: np.ndarray, colour_only: bool = False) -> bool:
         """Whether a keyframe alignment had converged: one more pass from its result (the frame
         iterations: `frame_iterations_per_level`) moves it by at most `max_final_step_m` and
         `max_final_step_deg` (an alignment stopped short of a far optimum still moves)."""
         c = self.config
-        ok, T, _ = self._odometry(source, target, T_target_source, self._frame_option)
+        ok, T, _ = self._odometry(source, target, T_target_source, self._frame_option, colour_only)
         if not ok:
             return False
         step = invert(T_target_source) @ np.asarray(T)
@@ -256,6 +258,50 @@ class DenseAligner:
         for k in kf_ids:
             for kept in (self._keyframes, self._references, self._loop_images):
                 kept.pop(int(k), None)
+
+    def scaled_depth(self, depth_m: np.ndarray) -> np.ndarray:
+        """A depth image (m) on the colour grid at `scale`, as the alignments use it."""
+        c = self.camera
+        depth = depth_on_colour_grid(np.asarray(depth_m, np.float32), self.depth_camera, self.colour)
+        return downsample_depth(depth, c.width, c.height, self.config.max_depth_spread_m) if self.config.scale != 1.0 else depth
+
+    def scaled_frame(self, frame_index: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """A remembered frame's colour and depth at `scale` (None: not among the last two)."""
+        entry = self._recent.get(int(frame_index))
+        return None if entry is None else self._frame_scaled(entry)
+
+    def kept_image(self, kf_id: int):
+        """The RGB-D image of a keyframe still aligned with (a neighbour, or its loop images);
+        None when forgotten or never kept."""
+        img = self._keyframes.get(int(kf_id))
+        if img is None and int(kf_id) in self._loop_images:
+            img = self._image(*_unpng_pair(*self._loop_images[int(kf_id)]))
+        return img
+
+    def scaled_image(self, rgb: np.ndarray, depth: np.ndarray) -> object:
+        """The RGB-D image of colour and depth already at `scale` (kept nowhere)."""
+        return self._image(rgb, depth)
+
+    def restore(self, kf_id: int, rgb: np.ndarray, depth: np.ndarray) -> object:
+        """A forgotten keyframe back with colour and depth at `scale` (its depth re-paired,
+        slam/pipeline/doubt.py): a neighbour again when among the newest, aligned in loops.
+        Returns its RGB-D image."""
+        img = self._image(rgb, depth)
+        k = int(kf_id)
+        if not self._keyframes or k > min(self._keyframes):
+            self._keyframes[k] = img
+            for key in sorted(self._keyframes):
+                self._keyframes.move_to_end(key)
+            while len(self._keyframes) > max(1, self.config.neighbours):
+                self._keyframes.popitem(last=False)
+            if self._direct is not None and k in self._keyframes:
+                grey = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY) if rgb.ndim == 3 else rgb
+                self._references[k] = self._direct.reference(self._direct.pyramid(grey, depth))
+                for key in [key for key in self._references if key not in self._keyframes]:
+                    del self._references[key]
+        if self.config.refine_loops:
+            self._loop_images[k] = _png_pair(rgb, depth)
+        return img
 
     def neighbour_ids(self) -> list[int]:
         """The keyframes kept for alignment, oldest first."""

@@ -247,11 +247,16 @@ def test_a_delay_first_seen_after_walls_says_where_it_may_have_begun(small_synth
     assert all(c.lag_unseen_from is None for c in checks)
 
 
-def test_dense_edges_of_a_delay_seen_late_are_withdrawn(small_synth, tmp_path):
-    """End to end (`slam perturb`, `slam run`) with desync:2@66-130, first seen at frame 74:
-    report.json lists the withdrawal, and no edge of the saved graph that touches a keyframe made
-    from the frame it names up to frame 74 has the millimetre sigmas of a dense alignment (the
-    keyframe made at frame 72 had one to the keyframe of frame 68)."""
+def test_a_delay_seen_late_has_its_keyframes_repaired_from_where_the_depth_jumped(small_synth, tmp_path):
+    """End to end (`slam perturb`, `slam run`) with desync:2@66-130, first seen at frame 74
+    after frames without evidence from about 64: the depth stream's jump places the delay's start
+    at frame 66 (report.json `onset_frame`). The keyframes made before it keep their dense edges;
+    those made later lose theirs (doubted in the saved map) and are given the depth delivered 2
+    frames before them and aligned again: each has a dense edge again, and every edge with the
+    millimetre sigmas of a dense alignment that touches a keyframe made since frame 64 is within
+    5 mm and 0.3 deg of the true relative pose (the withdrawn ones stood on depth 2 frames late)."""
+    from scipy.spatial.transform import Rotation
+
     from slam.maps.format import read_map
     from slam.trajectory import read_tum
 
@@ -262,20 +267,31 @@ def test_dense_edges_of_a_delay_seen_late_are_withdrawn(small_synth, tmp_path):
     res = run_slam("run", "--dataset", damaged, "--out", out, "--set", "source.max_frames=140")
     assert res.returncode == 0, res.stderr[-2000:]
     [entry] = json.loads((out / "report.json").read_text())["depth_resync"]["withdrawn"]
-    assert entry["from_frame"] <= 66 < entry["seen_at_frame"] <= 80 and entry["keyframes"]
-    assert entry["odometry_edges_restored"] + entry["keyframe_edges"] >= 1
-    stamps = read_tum(out / "keyframes.tum").stamps_s
-    first_s = read_tum(damaged / "groundtruth.txt").stamps_s[0]
+    assert entry["from_frame"] <= 66 < entry["seen_at_frame"] <= 80 and entry["onset_frame"] == 66
+    assert entry["repaired"] and set(entry["repaired"]) <= set(entry["keyframes"]) and entry["repaired_edges"] >= 1
+    kf_traj, gt = read_tum(out / "keyframes.tum"), read_tum(damaged / "groundtruth.txt")
+    first_s = gt.stamps_s[0]
     lines = (out / "graph.g2o").read_text().splitlines()
-    vertex_frame = {int(p[1]): round((s - first_s) * 15) for p, s in zip((l.split() for l in lines if l.startswith("VERTEX")), stamps)}
-    doubted = {v for v, f in vertex_frame.items() if entry["from_frame"] <= f < entry["seen_at_frame"]}
-    assert doubted == set(entry["keyframes"])
+    vertices = [int(p[1]) for p in (l.split() for l in lines if l.startswith("VERTEX"))]
+    frame_of = {v: round((s - first_s) * 15) for v, s in zip(vertices, kf_traj.stamps_s)}
+    since = {v for v, f in frame_of.items() if entry["from_frame"] <= f < entry["seen_at_frame"]}
+    assert since == set(entry["keyframes"]) | set(entry["kept"])
+    assert all(frame_of[v] < 66 for v in entry["kept"]) and all(frame_of[v] >= 68 for v in entry["repaired"])
     saved = {k.kf_id: k.depth_trusted for k in read_map(out / "map").keyframes}
-    assert not any(saved[k] for k in doubted)  # the saved map says their depth is doubted
+    assert not any(saved[k] for k in entry["keyframes"])  # the saved map says their (lifted) depth is doubted
+    T_gt = {v: gt.T_world_cam[int(np.argmin(np.abs(gt.stamps_s - kf_traj.stamps_s[i])))] for i, v in enumerate(vertices)}
+    realigned = set()
     for p in (l.split() for l in lines if l.startswith("EDGE")):
-        if int(p[1]) in doubted or int(p[2]) in doubted:
-            info = np.array(p[10:31], float)
-            assert (1 / np.sqrt(info[[0, 6, 11]])).min() > 0.003, p[:3]  # translation sigmas, m
+        a, b = int(p[1]), int(p[2])
+        info = np.array(p[10:31], float)
+        dense = (1 / np.sqrt(info[[0, 6, 11]])).min() <= 0.003  # translation sigmas, m
+        if dense and (a in since or b in since):
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = Rotation.from_quat(np.array(p[6:10], float)).as_matrix(), np.array(p[3:6], float)
+            err = np.linalg.inv(np.linalg.inv(T_gt[a]) @ T_gt[b]) @ T
+            assert np.linalg.norm(err[:3, 3]) < 0.005 and np.degrees(np.arccos(np.clip((np.trace(err[:3, :3]) - 1) / 2, -1, 1))) < 0.3, p[:3]
+            realigned |= {a, b}
+    assert set(entry["repaired"]) <= realigned
 
 
 def test_desync_depth_is_repaired_with_its_colour(small_synth):
@@ -356,3 +372,28 @@ def test_stamp_rules(redkitchen, stamps, skips, issues):
     checks = [mon.check(replace(f, index=i, stamp_s=s)) for i, s in enumerate(stamps)]
     assert [c.skip for c in checks] == skips
     assert [c.issues for c in checks] == issues
+
+
+def test_the_frame_where_the_depth_stream_jumped_places_an_unseen_lag_change():
+    """`UnseenStretch.onset` (slam/pipeline/doubt.py) on the agreements measured on the default
+    walk with desync:2@66-130 (frames 65-73: 0.74 at frame 66 against 0.99-0.998): frame 66. A
+    stretch where every frame agrees alike (no jump shows) places the change where the last
+    frame's own depth agrees at least as well as the frame's (the depth changed least: frame
+    178 of the seed-1 house's desync:1@180-240, 0.9956 against 0.9962), else nowhere. Records
+    go once enough frames with evidence followed."""
+    from slam.pipeline.doubt import FORGET_AFTER, UnseenStretch
+
+    s = UnseenStretch(5)
+    for i, a in zip(range(65, 74), (0.9981, 0.7415, 0.9976, 0.9979, 0.9958, 0.9964, 0.9971, 0.9943, 0.9931)):
+        s.note_frame(i, (a, a - 0.1))
+    assert s.onset(64, 74) == 66 and s.onset(67, 74) is None  # frames 67-73: moving, no jump
+    s = UnseenStretch(5)
+    for i, (a, b) in enumerate([(0.9973, 0.9965), (0.9978, 0.9971), (0.9956, 0.9962), (0.9975, 0.9761), (0.998, 0.9969)], start=176):
+        s.note_frame(i, (a, b))
+    assert s.onset(176, 181) == 178
+    s.note_frame(181, None)
+    s.note_keyframe(7, 180, np.zeros((2, 2, 3), np.uint8), {178: np.ones((2, 2), np.float32)})
+    assert s.repaired(7, 178) is not None and s.repaired(7, 179) is None
+    for i in range(182, 182 + FORGET_AFTER):
+        s.note_frame(i, None)
+    assert s.onset(176, 181) is None and s.repaired(7, 178) is None

@@ -1,4 +1,4 @@
-"""Dense edges taken out again when a colour-depth delay's start or end is seen late.
+"""Dense edges taken out again, and keyframes re-paired, when a colour-depth delay's start or end is seen late.
 
 The input checks see a colour-depth delay only where the view has depth edges
 (slam/input_checks.py). A delay that begins while the camera faces a wall goes unseen until the
@@ -17,16 +17,50 @@ edges; the loop closer keeps its refined loops: `LoopCloser.take_refined`) and, 
 takes out those of the keyframes made since `lag_unseen_from` with the refined loops that touch
 them (refine edge and loop factor; the odometry edges go back to their sparse estimates),
 optimises the graph and makes the dense aligner forget those keyframes. Their
-covisibility edges and the loops that were not refined stay. Which of those keyframes really had
-depth of another instant is not told apart (a geometric test at the delay's start does not
-separate: slam/pipeline/resync.py), so all of them lose their dense edges. Nothing is withdrawn
-where the resync's geometry already placed a carried lag's end among those frames (frames that
-kept their own depth: `DepthResync.kept_since`), nor on clean input, where no delay is seen.
+covisibility edges and the loops that were not refined stay. Nothing is withdrawn where the
+resync's geometry already placed a carried lag's end among those frames (frames that kept their
+own depth: `DepthResync.kept_since`), nor on clean input, where no delay is seen.
+
+Where the change happened is told by the depth stream itself (`UnseenStretch`): on each frame
+without evidence, the agreement of its depth with the last frame's, carried by the motion prior
+(`VisualOdometry.prior_depth_agreement`), is 0.99-0.998 while the lag stays what it is, whatever
+it is, and falls on the one frame where the stream jumps by the lag's change (on the walk above,
+0.93 at frame 180 against a median of 0.997; on the default walk with `desync:2@66-130`, 0.74 at
+frame 66 against 0.99). The frame that falls `ONSET_DROP` under the stretch's median is the
+change (`onset_frame`); a change of one frame's motion seldom falls that far (0.996 there), and
+then the change is put where the depth changed least: the frame at which the last frame's own
+depth agrees at least as well as the frame's (none: the change stays unplaced). With the change placed:
+- the keyframes made before it keep their dense edges (their depth was paired right);
+- the later ones are withdrawn and re-paired: each keyframe made on a frame without evidence
+  kept its colour and the depths delivered with its frame and the `max_lag` frames before (at the
+  dense aligner's scale, the newest `STASH_KEYFRAMES`), and is given the one the new lag names,
+  delivered `lag` frames before it. It is aligned again, from the graph's pose, with the newest
+  keyframe before it whose depth is believed (a dense edge), and stays a dense neighbour and loop
+  partner with that depth;
+- a keyframe within the lag of the jump, whose own instant's depth was never delivered, is
+  aligned photometrically (Open3D's colour term) with the believed keyframes on either side,
+  their depth warping their pixels into it (its own nearest depth, the first delivered after the
+  jump, only pairs pixels). On the walk above: keyframe 181 (depth of frame 183) is aligned so,
+  keyframes 192 and 197 are re-paired, those of frames 158-170 keep their edges; ATE 0.53 -> 0.11 cm.
+Their stored keypoints were lifted with the old depth, so the saved map still calls them doubted.
+With the change unplaced every keyframe since the first frame without evidence loses its dense
+edges.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict, deque
+
+import numpy as np
+
+from slam.input_checks import UNSEEN_CHANGE_FRAMES
 from slam.types import OdometryEdge
+
+STASH_KEYFRAMES = 16  # keyframes of frames without evidence whose candidate depths are kept (the newest)
+# frames with evidence after which a stretch's records go (a change is told within
+# slam.input_checks.UNSEEN_CHANGE_FRAMES informative frames; those are counted a little differently)
+FORGET_AFTER = 2 * UNSEEN_CHANGE_FRAMES
+ONSET_DROP = 0.03  # a lag's change: a frame whose depth agreement falls this far under the stretch's median
 
 
 class DenseWithdrawal:
@@ -65,3 +99,62 @@ class DenseWithdrawal:
                  "odometry_edges_restored": count([d for d, _ in odometry])}
         self.withdrawn.append(entry)
         return entry
+
+
+class UnseenStretch:
+    """What re-pairing the keyframes of frames without lag evidence needs (module docstring):
+    each such frame's depth agreement with the last frame's (`VisualOdometry.prior_depth_agreement`),
+    and for each keyframe made there its colour and the depths delivered with its frame and the
+    `max_lag` frames before (at the dense aligner's scale), the newest `STASH_KEYFRAMES`."""
+
+    def __init__(self, max_lag: int) -> None:
+        self.max_lag = int(max_lag)
+        self._agreement: deque[tuple[int, float, float]] = deque(maxlen=4096)  # (frame index, its depth's agreement, the last frame's)
+        self.last_depth_m: np.ndarray | None = None  # the depth the last frame was given
+        self._stash: OrderedDict[int, tuple[int, np.ndarray, dict[int, np.ndarray]]] = OrderedDict()
+        self._informative = 0  # frames with evidence since the last without
+
+    def note_frame(self, index: int, agreement: tuple[float, float] | None) -> None:
+        """A frame without evidence of its own and its depth's agreement with the last frame's,
+        and that of the last frame's own depth (NaN: none measured), or (None) one with evidence:
+        after `FORGET_AFTER` of those nothing kept is needed."""
+        if agreement is None:
+            self._informative += 1
+            if self._informative == FORGET_AFTER:
+                self._agreement.clear()
+                self._stash.clear()
+            return
+        self._informative = 0
+        self._agreement.append((int(index), float(agreement[0]), float(agreement[1])))
+
+    def note_keyframe(self, kf_id: int, frame_index: int, rgb: np.ndarray, depths: dict[int, np.ndarray]) -> None:
+        """A keyframe made on a frame without evidence: its colour and the candidate depths
+        (delivered with frame index -> depth, both at the dense aligner's scale)."""
+        self._stash[int(kf_id)] = (int(frame_index), rgb, dict(depths))
+        while len(self._stash) > STASH_KEYFRAMES:
+            self._stash.popitem(last=False)
+
+    def onset(self, from_frame: int, at_frame: int) -> int | None:
+        """The frame among `from_frame` .. `at_frame` - 1 where the depth stream jumped (the delay
+        began or ended there): the one whose depth agrees least with the frame before it, when
+        that falls `ONSET_DROP` under the median of those frames. Else (a jump of one frame's
+        motion does not show) the frame where the camera's depth changed least, when the last
+        frame's own depth agrees at least as well as the frame's: a change of lag there moves
+        nothing. None when neither."""
+        seen = [(i, a, b) for i, a, b in self._agreement if from_frame <= i < at_frame and np.isfinite(a)]
+        if len(seen) < 3:
+            return None
+        i, a, _ = min(seen, key=lambda x: x[1])
+        if a <= float(np.median([x[1] for x in seen])) - ONSET_DROP:
+            return i
+        still = [(a - b, i) for i, a, b in seen if np.isfinite(b)]
+        return min(still)[1] if still and min(still)[0] <= 0.0 else None
+
+    def repaired(self, kf_id: int, delivered_with: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Keyframe `kf_id`'s colour with the depth delivered with frame `delivered_with`
+        (scaled), None when not kept."""
+        entry = self._stash.get(int(kf_id))
+        if entry is None or int(delivered_with) not in entry[2]:
+            return None
+        return entry[1], entry[2][int(delivered_with)]
+

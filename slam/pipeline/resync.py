@@ -49,6 +49,10 @@ class DepthResync:
         self.resynced_frames: list[int] = []  # indices of the frames given an earlier frame's depth
         self.kept_by_geometry: list[int] = []  # frames with a carried lag that kept their own depth
 
+    def delivered(self, index: int) -> np.ndarray | None:
+        """The depth delivered with frame `index` while it is among the kept ones, else None."""
+        return self._depth_by_index.get(int(index))
+
     def kept_since(self, index: int) -> bool:
         """Whether a frame from `index` on kept its own depth by geometry: there a carried lag's
         end was placed (slam/pipeline/doubt.py need not withdraw anything)."""

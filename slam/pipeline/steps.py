@@ -35,7 +35,7 @@ import slam.input_checks  # noqa: F401
 import slam.tracking_loss  # noqa: F401
 from slam.config import BundleConfig, DepthNoiseConfig, SlamConfig
 from slam.pipeline.clock import StageClock
-from slam.pipeline.doubt import DenseWithdrawal
+from slam.pipeline.doubt import DenseWithdrawal, UnseenStretch
 from slam.pipeline.loop_closing import LoopCloser
 from slam.pipeline.map import Map
 from slam.pipeline.recording import record_frame, record_loop
@@ -84,6 +84,7 @@ class Stages:
     dense: DenseAligner | None = None  # dense refinement (dense.enabled), frontend/dense.py
     dense_edges: int = 0  # extra graph edges from dense alignment with older keyframes
     withdrawal: DenseWithdrawal = field(default_factory=DenseWithdrawal)  # dense edges of depth doubted after the fact (slam/pipeline/doubt.py)
+    stretch: UnseenStretch | None = None  # frames without lag evidence, for re-pairing their keyframes (slam/pipeline/doubt.py)
 
     @classmethod
     def build(cls, source: Source, config: SlamConfig, semantics: SemanticStage, recording: RerunLogger | None = None) -> "Stages":
@@ -131,6 +132,7 @@ class Stages:
             ),
             TrackingLoss(config.relocalisation, odometry, detector, graph), semantics, closer, clock, records, recording,
             dense=dense,
+            stretch=UnseenStretch(config.input_checks.desync_max_lag_frames) if dense is not None and config.input_checks.desync_doubt_unseen else None,
         )
 
 
@@ -230,16 +232,105 @@ def dense_frame(st: Stages, frame, track) -> None:
         st.records.frames[-1] = replace(rec, T_kf_cam=r.T_target_source.copy())
 
 
-def withdraw_dense(st: Stages, from_frame: int, at_frame: int) -> None:
-    """A delay first seen at frame `at_frame` may have begun unseen at `from_frame`: the dense
-    edges of the keyframes made since leave the graph (slam/pipeline/doubt.py), which then moved."""
-    kf_ids = {int(k) for k, f in st.map.keyframe_frames.items() if f >= from_frame}
+def withdraw_dense(st: Stages, from_frame: int, at_frame: int, lag_frames: int) -> None:
+    """A delay first seen at frame `at_frame` (its lag `lag_frames`) may have begun unseen at
+    `from_frame`: the dense edges of the keyframes made since leave the graph, which then moved;
+    where the depth stream's jump places the change, those made before it keep theirs and those
+    made on depth delivered after it are re-paired and aligned again (slam/pipeline/doubt.py)."""
+    frames = st.map.keyframe_frames
+    kf_ids = {int(k) for k, f in frames.items() if f >= from_frame}
+    onset = None if st.stretch is None else st.stretch.onset(from_frame, at_frame)
+    kept = {k for k in kf_ids if onset is not None and frames[k] < onset}
+    kf_ids -= kept
+    repaired, gap = {}, {}
+    for k in sorted(kf_ids) if onset is not None else ():
+        # delivered after the jump: this keyframe's instant under the new lag; a keyframe within
+        # the lag of the jump, whose own instant's depth was never delivered, gets the nearest
+        # (the first after the jump), good enough to pair pixels for a photometric alignment
+        pair = st.stretch.repaired(k, max(frames[k] - lag_frames, onset))
+        if pair is not None:
+            (repaired if frames[k] - lag_frames >= onset else gap)[k] = pair
     with st.clock("backend"):
         entry = st.withdrawal.withdraw(st.map.graph, st.dense, kf_ids, st.closer.take_refined(kf_ids), from_frame, at_frame)
         st.map.doubt_depth(kf_ids)
     st.dense_edges -= entry["keyframe_edges"]
+    edges = []
+    if repaired or gap:
+        with st.clock("dense"):
+            edges = repaired_edges(st, repaired, gap, min(frames[k] for k in kf_ids | kept))
+        with st.clock("backend"):
+            st.dense_edges += st.map.add_edges(edges)
+        st.withdrawal.note_keyframe(None, None, edges)
+    entry.update(onset_frame=onset, kept=sorted(kept), repaired=sorted(repaired), photometric=sorted(gap), repaired_edges=len(edges))
     st.closer.loop_edges -= entry["loop_edges"]
     st.closer.graph_moved()
+
+
+def repaired_edges(st: Stages, repaired: dict, gap: dict, first_frame: int) -> list:
+    """Dense edges of the re-paired keyframes (kf_id -> colour, depth at the dense scale; the
+    keyframes from frame `first_frame` on, and the newest believed one before, are the chain),
+    each aligned with the newest keyframe before it whose depth is believed (kept, or re-paired)
+    from the graph's relative pose; the re-paired keyframes are aligned with again later. Each
+    `gap` keyframe (colour, the nearest depth) is aligned photometrically with the believed ones
+    on either side, warped by their depth."""
+    from frontend.dense import dense_edge
+    from slam.se3 import invert
+
+    frames = st.map.keyframe_frames
+    chain = {k: st.dense.kept_image(k) for k in sorted(frames) if frames[k] >= first_frame}
+    for k in sorted((k for k in frames if frames[k] < first_frame), reverse=True)[:4]:  # the newest believed one before
+        img = st.dense.kept_image(k)
+        if img is not None:
+            chain[k] = img
+            break
+    edges = []
+    for k in sorted(repaired):
+        chain[k] = st.dense.restore(k, *repaired[k])
+        prev = sorted(a for a in chain if a < k and chain[a] is not None)
+        if not prev:
+            continue
+        a = prev[-1]
+        r = st.dense.align(chain[k], chain[a], invert(st.map.pose(a)) @ st.map.pose(k), loop=True)
+        if r.ok:
+            edges.append(dense_edge(a, k, r))
+    for k in sorted(gap):  # warped from the believed neighbours on each side by their depth
+        target = st.dense.scaled_image(*gap[k])
+        for a in [max((a for a in chain if a < k and chain[a] is not None), default=None),
+                  min((a for a in chain if a > k and chain[a] is not None), default=None)]:
+            if a is None:
+                continue
+            r = st.dense.align(chain[a], target, invert(st.map.pose(k)) @ st.map.pose(a), loop=True, colour_only=True)
+            if r.ok:
+                edges.append(dense_edge(k, a, r))
+    return edges
+
+
+def note_unseen(st: Stages, frame, check) -> bool:
+    """Whether the frame has no lag evidence of its own; such a frame's depth agreement with the
+    last frame's is noted, where a delay's unseen start or end would show (slam/pipeline/doubt.py)."""
+    if st.stretch is None:
+        return False
+    unseen, last = not check.depth_lag_scored, st.stretch.last_depth_m
+    with st.clock("odometry"):
+        agree = st.odometry.prior_depth_agreement
+        st.stretch.note_frame(frame.index, (agree(frame.depth_m), np.nan if last is None else agree(last)) if unseen else None)
+    st.stretch.last_depth_m = frame.depth_m
+    return unseen
+
+
+def stash_keyframe(st: Stages, kf) -> None:
+    """A keyframe made without lag evidence: its colour and the depths delivered with its frame
+    and the ones before, kept for re-pairing (slam/pipeline/doubt.py `UnseenStretch`)."""
+    scaled = st.dense.scaled_frame(kf.frame_index)
+    if scaled is None:
+        return
+    with st.clock("dense"):
+        depths = {}
+        for i in range(kf.frame_index - st.stretch.max_lag, kf.frame_index + 1):
+            d = st.resync.delivered(i)
+            if d is not None:
+                depths[i] = st.dense.scaled_depth(d)
+        st.stretch.note_keyframe(kf.kf_id, kf.frame_index, scaled[0], depths)
 
 
 def reuse_edge(st: Stages, track) -> None:
@@ -260,7 +351,8 @@ def process_frame(st: Stages, item: ReadFrame, check, commit: Callable[[], Conte
     frame = item.frame
     if check.lag_unseen_from is not None and st.dense is not None and not st.resync.kept_since(check.lag_unseen_from):
         with commit():
-            withdraw_dense(st, check.lag_unseen_from, frame.index)
+            withdraw_dense(st, check.lag_unseen_from, frame.index, check.depth_lag_frames)
+    unseen = note_unseen(st, frame, check)
     track = tracking(st, item, check)
     if st.dense is not None:
         st.dense.remember_frame(frame.index, frame.rgb, frame.depth_m)
@@ -271,6 +363,8 @@ def process_frame(st: Stages, item: ReadFrame, check, commit: Callable[[], Conte
         edges = {e.to_kf: e for e in track.edges}
         for kf in track.new_keyframes:
             keyframe(st, kf, track, edges.get(kf.kf_id))
+            if unseen:
+                stash_keyframe(st, kf)
             with st.clock("semantics"):
                 st.semantics.on_keyframe(kf.kf_id, kf.frame_index)
             if st.recording is not None:
