@@ -380,7 +380,8 @@ def test_the_frame_where_the_depth_stream_jumped_places_an_unseen_lag_change():
     stretch where every frame agrees alike (no jump shows) places the change where the last
     frame's own depth agrees at least as well as the frame's (the depth changed least: frame
     178 of the seed-1 house's desync:1@180-240, 0.9956 against 0.9962), else nowhere. Records
-    go once enough frames with evidence followed."""
+    go once enough frames with evidence followed. A lag rise seen as it happened names the frames
+    of the rise that had no depth of their own instant (`note_lag`)."""
     from slam.pipeline.doubt import FORGET_AFTER, UnseenStretch
 
     s = UnseenStretch(5)
@@ -397,3 +398,10 @@ def test_the_frame_where_the_depth_stream_jumped_places_an_unseen_lag_change():
     for i in range(182, 182 + FORGET_AFTER):
         s.note_frame(i, None)
     assert s.onset(176, 181) is None and s.repaired(7, 178) is None
+    # a rise seen as it happened (the seed-1 house's desync:3@120-180 votes, all with evidence):
+    # once lag 3 is confirmed at frame 124, frames 120-122 are the ones without depth of their instant
+    s = UnseenStretch(5)
+    said = {i: s.note_lag(i, lag, True) for i, lag in zip(range(115, 127), (0, 0, 0, 0, 0, 2, 0, 0, 3, 3, 3, 3))}
+    assert {i: g for i, g in said.items() if g is not None} == {124: (120, 123)}
+    s = UnseenStretch(5)  # the same with frames 119-121 without evidence: the unseen case's
+    assert all(s.note_lag(i, lag, not 119 <= i <= 121) is None for i, lag in zip(range(115, 127), (0, 0, 0, 0, 0, 0, 0, 0, 3, 3, 3, 3)))

@@ -45,6 +45,14 @@ depth agrees at least as well as the frame's (none: the change stays unplaced). 
 Their stored keypoints were lifted with the old depth, so the saved map still calls them doubted.
 With the change unplaced every keyframe since the first frame without evidence loses its dense
 edges.
+
+A lag that rises where the view has evidence is seen as it happens, but the frames within the rise
+of its first confirmed frame never had depth of their own instant (the stream jumped ahead), and
+their votes say anything (`UnseenStretch.note_lag`: on the seed-1 house with `desync:3@120-180`,
+2, 0, 0 on frames 120-122, so frames 121 and 122 kept depth 3 frames ahead, trusted, and the
+keyframe made on frame 122 was 2.7 cm off). The keyframes made on them lose their dense edges,
+are doubted, and are aligned photometrically with their neighbours, as a keyframe within the lag
+of an unseen jump (`steps.doubt_jump_gap`).
 """
 
 from __future__ import annotations
@@ -113,6 +121,7 @@ class UnseenStretch:
         self.last_depth_m: np.ndarray | None = None  # the depth the last frame was given
         self._stash: OrderedDict[int, tuple[int, np.ndarray, dict[int, np.ndarray]]] = OrderedDict()
         self._informative = 0  # frames with evidence since the last without
+        self._lags: deque[tuple[int, int, bool]] = deque(maxlen=self.max_lag + 3)  # (frame index, lag, scored)
 
     def note_frame(self, index: int, agreement: tuple[float, float] | None) -> None:
         """A frame without evidence of its own and its depth's agreement with the last frame's,
@@ -126,6 +135,26 @@ class UnseenStretch:
             return
         self._informative = 0
         self._agreement.append((int(index), float(agreement[0]), float(agreement[1])))
+
+    def note_lag(self, index: int, lag: int, scored: bool) -> tuple[int, int] | None:
+        """A frame's lag (`FrameCheck.depth_lag_frames`, `depth_lag_scored`). When it confirms a
+        lag L that rose, seen as it happened, from L0 (the lag L frames before the first frame of
+        it, with evidence on every frame since): the frames (first, end) within the rise of that
+        first frame F, (F - (L - L0), F), which had no depth of their own instant (the stream jumped
+        L - L0 frames ahead: their votes are anything; on the seed-1 house with desync:3@120-180,
+        2, 0, 0 on frames 120-122 and 3 from 123). Else None."""
+        self._lags.append((int(index), int(lag), bool(scored)))
+        h = {i: (l, sc) for i, l, sc in self._lags}
+        first = int(index) - 1
+        if lag <= 0 or h.get(first, (None,))[0] != lag or h.get(first - 1, (lag,))[0] == lag:
+            return None
+        base = h.get(first - lag - 1)
+        if base is None or base[0] >= lag:
+            return None
+        start = first - (lag - base[0])
+        if not all(h.get(i, (0, False))[1] for i in range(start - 1, first + 1)):
+            return None  # frames without evidence among them: the unseen case's (`onset`)
+        return start, first
 
     def note_keyframe(self, kf_id: int, frame_index: int, rgb: np.ndarray, depths: dict[int, np.ndarray]) -> None:
         """A keyframe made on a frame without evidence: its colour and the candidate depths

@@ -293,16 +293,53 @@ def repaired_edges(st: Stages, repaired: dict, gap: dict, first_frame: int) -> l
         r = st.dense.align(chain[k], chain[a], invert(st.map.pose(a)) @ st.map.pose(k), loop=True)
         if r.ok:
             edges.append(dense_edge(a, k, r))
-    for k in sorted(gap):  # warped from the believed neighbours on each side by their depth
-        target = st.dense.scaled_image(*gap[k])
-        for a in [max((a for a in chain if a < k and chain[a] is not None), default=None),
-                  min((a for a in chain if a > k and chain[a] is not None), default=None)]:
-            if a is None:
-                continue
-            r = st.dense.align(chain[a], target, invert(st.map.pose(k)) @ st.map.pose(a), loop=True, colour_only=True)
-            if r.ok:
-                edges.append(dense_edge(k, a, r))
+    for k in sorted(gap):
+        edges += photometric_edges(st, k, st.dense.scaled_image(*gap[k]), chain)
     return edges
+
+
+def photometric_edges(st: Stages, k: int, target, chain: dict) -> list:
+    """Keyframe `k` (RGB-D image `target`, its depth only pairing pixels) aligned by the colour
+    term alone with the believed keyframes on either side in `chain` (kf_id -> RGB-D image or
+    None), their depth warping their pixels into it: dense edges k -> neighbour."""
+    from frontend.dense import dense_edge
+    from slam.se3 import invert
+
+    edges = []
+    for a in [max((a for a in chain if a < k and chain[a] is not None), default=None),
+              min((a for a in chain if a > k and chain[a] is not None), default=None)]:
+        if a is None:
+            continue
+        r = st.dense.align(chain[a], target, invert(st.map.pose(k)) @ st.map.pose(a), loop=True, colour_only=True)
+        if r.ok:
+            edges.append(dense_edge(k, a, r))
+    return edges
+
+
+def doubt_jump_gap(st: Stages, first: int, end: int, at_frame: int) -> None:
+    """A lag rise seen as it happened (slam/pipeline/doubt.py `UnseenStretch.note_lag`): frames
+    `first` .. `end` - 1 had no depth of their own instant, whatever their votes said. Keyframes
+    made on them lose their dense edges and are aligned photometrically with their neighbours."""
+    frames = st.map.keyframe_frames
+    kf_ids = {int(k) for k, f in frames.items() if first <= f < end}
+    targets = {k: st.dense.kept_image(k) for k in kf_ids}
+    if not any(t is not None for t in targets.values()):
+        return  # none aligned densely: nothing to take out
+    with st.clock("backend"):
+        entry = st.withdrawal.withdraw(st.map.graph, st.dense, kf_ids, st.closer.take_refined(kf_ids), first, at_frame)
+        st.map.doubt_depth(kf_ids)
+    st.dense_edges -= entry["keyframe_edges"]
+    before = sorted((k for k, f in frames.items() if f < first), reverse=True)[:4]
+    after = sorted(k for k, f in frames.items() if f >= end)
+    chain = {k: st.dense.kept_image(k) for k in [*before, *after]}
+    with st.clock("dense"):
+        edges = [e for k in sorted(kf_ids) if targets[k] is not None for e in photometric_edges(st, k, targets[k], chain)]
+    with st.clock("backend"):
+        st.dense_edges += st.map.add_edges(edges)
+    st.withdrawal.note_keyframe(None, None, edges)
+    entry.update(onset_frame=first, kept=[], repaired=[], photometric=sorted(kf_ids), repaired_edges=len(edges))
+    st.closer.loop_edges -= entry["loop_edges"]
+    st.closer.graph_moved()
 
 
 def note_unseen(st: Stages, frame, check) -> bool:
@@ -352,6 +389,10 @@ def process_frame(st: Stages, item: ReadFrame, check, commit: Callable[[], Conte
     if check.lag_unseen_from is not None and st.dense is not None and not st.resync.kept_since(check.lag_unseen_from):
         with commit():
             withdraw_dense(st, check.lag_unseen_from, frame.index, check.depth_lag_frames)
+    gap = None if st.stretch is None else st.stretch.note_lag(frame.index, check.depth_lag_frames, check.depth_lag_scored)
+    if gap is not None and st.dense is not None:
+        with commit():
+            doubt_jump_gap(st, *gap, frame.index)
     unseen = note_unseen(st, frame, check)
     track = tracking(st, item, check)
     if st.dense is not None:
