@@ -207,16 +207,17 @@ class VisualOdometry:
             return T_last.copy()
         return T_last @ invert(self._T_kf_before_last) @ T_last
 
-    def prior_depth_agreement(self, depth_m: np.ndarray) -> float:
-        """The fraction of the last tracked frame's depth pixels that `depth_m` repeats at the
-        pose the motion prior predicts for the next frame (FallbackChecker.depth_agreement); NaN
-        while lost, before a frame is tracked, or when the last frame's depth was doubted (it
+    def prior_depth_agreement(self, depth_m: np.ndarray, last_depth_m: np.ndarray | None = None) -> float:
+        """The fraction of the last tracked frame's depth pixels (or those of `last_depth_m`,
+        another depth image of that frame) that `depth_m` repeats at the pose the motion prior
+        predicts for the next frame (FallbackChecker.depth_agreement); NaN while lost, before a
+        frame is tracked, or when the last frame's depth was doubted and no other is given (it
         may be of another instant itself). Which of two depth images belongs to the next frame's
-        colour (slam/pipeline/resync.py)."""
-        if self._lost or self._last is None or self._kf is None or not self._last.depth_trusted:
+        colour (slam/pipeline/resync.py); where the depth stream jumped (slam/pipeline/doubt.py)."""
+        if self._lost or self._last is None or self._kf is None or (last_depth_m is None and not self._last.depth_trusted):
             return float("nan")
         T_cam_last = invert(self._prior()) @ self._last.T_kf_cam
-        return self.fallback_check.depth_agreement(self._last.depth_m, depth_m, T_cam_last)
+        return self.fallback_check.depth_agreement(self._last.depth_m if last_depth_m is None else last_depth_m, depth_m, T_cam_last)
 
     def _use_depth(self, kf: Keyframe) -> bool:
         """3D residuals for the frame being tracked against `kf`: both depths trusted."""

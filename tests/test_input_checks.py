@@ -398,10 +398,15 @@ def test_the_frame_where_the_depth_stream_jumped_places_an_unseen_lag_change():
     for i in range(182, 182 + FORGET_AFTER):
         s.note_frame(i, None)
     assert s.onset(176, 181) is None and s.repaired(7, 178) is None
-    # a rise seen as it happened (the seed-1 house's desync:3@120-180 votes, all with evidence):
-    # once lag 3 is confirmed at frame 124, frames 120-122 are the ones without depth of their instant
-    s = UnseenStretch(5)
-    said = {i: s.note_lag(i, lag, True) for i, lag in zip(range(115, 127), (0, 0, 0, 0, 0, 2, 0, 0, 3, 3, 3, 3))}
-    assert {i: g for i, g in said.items() if g is not None} == {124: (120, 123)}
-    s = UnseenStretch(5)  # the same with frames 119-121 without evidence: the unseen case's
-    assert all(s.note_lag(i, lag, not 119 <= i <= 121) is None for i, lag in zip(range(115, 127), (0, 0, 0, 0, 0, 0, 0, 0, 3, 3, 3, 3)))
+    # a rise seen as it happened (the seed-1 house's desync:3@120-180 votes, all with evidence,
+    # the delivered depth jumping at frame 120): once lag 3 is confirmed at frame 124, frames
+    # 120-122 are the ones without depth of their instant; with no jump shown, none is named
+    def said(lags, scored=lambda i: True, jump_at=120):
+        s = UnseenStretch(5)
+        out = {i: s.note_lag(i, lag, scored(i), 0.7 if i == jump_at else 0.99) for i, lag in zip(range(115, 115 + len(lags)), lags)}
+        return {i: g for i, g in out.items() if g is not None}
+
+    assert said((0, 0, 0, 0, 0, 2, 0, 0, 3, 3, 3, 3)) == {124: (120, 123)}
+    assert said((0, 0, 0, 0, 0, 1, 1, 1)) == {121: (120, 121)}  # voted at once: frame 120 had none of its own
+    assert said((0, 0, 0, 0, 0, 2, 0, 0, 3, 3, 3, 3), jump_at=None) == {}
+    assert said((0, 0, 0, 0, 0, 0, 0, 0, 3, 3, 3, 3), scored=lambda i: not 119 <= i <= 121) == {}  # the unseen case's

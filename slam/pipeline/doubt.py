@@ -46,13 +46,15 @@ Their stored keypoints were lifted with the old depth, so the saved map still ca
 With the change unplaced every keyframe since the first frame without evidence loses its dense
 edges.
 
-A lag that rises where the view has evidence is seen as it happens, but the frames within the rise
-of its first confirmed frame never had depth of their own instant (the stream jumped ahead), and
-their votes say anything (`UnseenStretch.note_lag`: on the seed-1 house with `desync:3@120-180`,
-2, 0, 0 on frames 120-122, so frames 121 and 122 kept depth 3 frames ahead, trusted, and the
-keyframe made on frame 122 was 2.7 cm off). The keyframes made on them lose their dense edges,
-are doubted, and are aligned photometrically with their neighbours, as a keyframe within the lag
-of an unseen jump (`steps.doubt_jump_gap`).
+A lag that rises where the view has evidence is seen as it happens, but the frames within the
+rise from the frame where the stream jumped ahead never had depth of their own instant, and their
+votes say anything (on the seed-1 house with `desync:3@120-180`, 2, 0, 0 on frames 120-122, so
+frames 121 and 122 kept depth 3 frames ahead, trusted, and the keyframe made on frame 122 was
+2.7 cm off). Once the risen lag is confirmed, the frame where the depth delivered with it agrees
+least with the depth delivered with the frame before (`UnseenStretch.note_lag`) is where the
+stream jumped; the keyframes made within the rise from it lose their dense edges, are doubted,
+and are aligned photometrically with their neighbours, as a keyframe within the lag of an unseen
+jump (`steps.doubt_jump_gap`). No jump shown: nothing is done.
 """
 
 from __future__ import annotations
@@ -121,7 +123,7 @@ class UnseenStretch:
         self.last_depth_m: np.ndarray | None = None  # the depth the last frame was given
         self._stash: OrderedDict[int, tuple[int, np.ndarray, dict[int, np.ndarray]]] = OrderedDict()
         self._informative = 0  # frames with evidence since the last without
-        self._lags: deque[tuple[int, int, bool]] = deque(maxlen=self.max_lag + 3)  # (frame index, lag, scored)
+        self._lags: deque[tuple[int, int, bool, float]] = deque(maxlen=2 * self.max_lag + 6)  # (frame index, lag, scored, jump)
 
     def note_frame(self, index: int, agreement: tuple[float, float] | None) -> None:
         """A frame without evidence of its own and its depth's agreement with the last frame's,
@@ -136,25 +138,31 @@ class UnseenStretch:
         self._informative = 0
         self._agreement.append((int(index), float(agreement[0]), float(agreement[1])))
 
-    def note_lag(self, index: int, lag: int, scored: bool) -> tuple[int, int] | None:
-        """A frame's lag (`FrameCheck.depth_lag_frames`, `depth_lag_scored`). When it confirms a
-        lag L that rose, seen as it happened, from L0 (the lag L frames before the first frame of
-        it, with evidence on every frame since): the frames (first, end) within the rise of that
-        first frame F, (F - (L - L0), F), which had no depth of their own instant (the stream jumped
-        L - L0 frames ahead: their votes are anything; on the seed-1 house with desync:3@120-180,
-        2, 0, 0 on frames 120-122 and 3 from 123). Else None."""
-        self._lags.append((int(index), int(lag), bool(scored)))
-        h = {i: (l, sc) for i, l, sc in self._lags}
+    def note_lag(self, index: int, lag: int, scored: bool, jump: float) -> tuple[int, int] | None:
+        """A frame's lag (`FrameCheck.depth_lag_frames`, `depth_lag_scored`) and the agreement of
+        the depth delivered with it with the depth delivered with the frame before (`jump`, NaN:
+        not measured). When it confirms a lag L that rose, seen as it happened, from L0 (the lag
+        L frames before the first frame of it, with evidence on every frame since), and the
+        delivered depth jumped on one frame J among those (`ONSET_DROP` under the median of the
+        frames kept): the frames (J, J + L - L0), the ones that had no depth of their own instant
+        (their votes are anything: on the seed-1 house with desync:3@120-180, 2, 0, 0 on frames
+        120-122 and 3 from 123), those up to this frame. Else None."""
+        self._lags.append((int(index), int(lag), bool(scored), float(jump)))
+        h = {i: (l, sc, j) for i, l, sc, j in self._lags}
         first = int(index) - 1
         if lag <= 0 or h.get(first, (None,))[0] != lag or h.get(first - 1, (lag,))[0] == lag:
             return None
         base = h.get(first - lag - 1)
         if base is None or base[0] >= lag:
             return None
-        start = first - (lag - base[0])
-        if not all(h.get(i, (0, False))[1] for i in range(start - 1, first + 1)):
+        if not all(h.get(i, (0, False))[1] for i in range(first - lag - 1, first + 1)):
             return None  # frames without evidence among them: the unseen case's (`onset`)
-        return start, first
+        jumps = [(h[i][2], i) for i in range(first - lag - 1, int(index) + 1) if i in h and np.isfinite(h[i][2])]
+        every = [j for _, _, _, j in self._lags if np.isfinite(j)]
+        if not jumps or min(jumps)[0] > float(np.median(every)) - ONSET_DROP:
+            return None
+        start = min(jumps)[1]
+        return start, min(start + lag - base[0], int(index) + 1)
 
     def note_keyframe(self, kf_id: int, frame_index: int, rgb: np.ndarray, depths: dict[int, np.ndarray]) -> None:
         """A keyframe made on a frame without evidence: its colour and the candidate depths

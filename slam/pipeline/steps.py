@@ -342,17 +342,22 @@ def doubt_jump_gap(st: Stages, first: int, end: int, at_frame: int) -> None:
     st.closer.graph_moved()
 
 
-def note_unseen(st: Stages, frame, check) -> bool:
-    """Whether the frame has no lag evidence of its own; such a frame's depth agreement with the
-    last frame's is noted, where a delay's unseen start or end would show (slam/pipeline/doubt.py)."""
+def note_depth_stream(st: Stages, frame, check) -> tuple[bool, tuple[int, int] | None]:
+    """What the depth stream says about a lag change (slam/pipeline/doubt.py `UnseenStretch`):
+    whether the frame has no lag evidence of its own (its depth's agreement with the last
+    frame's is noted, where an unseen start or end would show), and the frames without depth of
+    their own instant that a lag rise seen as it happens left (None: none). Every frame's
+    delivered depth is compared with the last frame's delivered depth: where it jumped."""
     if st.stretch is None:
-        return False
+        return False, None
     unseen, last = not check.depth_lag_scored, st.stretch.last_depth_m
+    delivered, delivered_last = st.resync.delivered(frame.index), st.resync.delivered(frame.index - 1)
     with st.clock("odometry"):
         agree = st.odometry.prior_depth_agreement
         st.stretch.note_frame(frame.index, (agree(frame.depth_m), np.nan if last is None else agree(last)) if unseen else None)
+        jump = np.nan if delivered is None or delivered_last is None else agree(delivered, delivered_last)
     st.stretch.last_depth_m = frame.depth_m
-    return unseen
+    return unseen, st.stretch.note_lag(frame.index, check.depth_lag_frames, check.depth_lag_scored, jump)
 
 
 def stash_keyframe(st: Stages, kf) -> None:
@@ -389,11 +394,10 @@ def process_frame(st: Stages, item: ReadFrame, check, commit: Callable[[], Conte
     if check.lag_unseen_from is not None and st.dense is not None and not st.resync.kept_since(check.lag_unseen_from):
         with commit():
             withdraw_dense(st, check.lag_unseen_from, frame.index, check.depth_lag_frames)
-    gap = None if st.stretch is None else st.stretch.note_lag(frame.index, check.depth_lag_frames, check.depth_lag_scored)
-    if gap is not None and st.dense is not None:
+    unseen, gap = note_depth_stream(st, frame, check)
+    if gap is not None:
         with commit():
             doubt_jump_gap(st, *gap, frame.index)
-    unseen = note_unseen(st, frame, check)
     track = tracking(st, item, check)
     if st.dense is not None:
         st.dense.remember_frame(frame.index, frame.rgb, frame.depth_m)
