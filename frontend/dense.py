@@ -96,11 +96,9 @@ class DenseAligner:
     def _scaled(self, rgb: np.ndarray, depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Colour and depth (m, on the colour grid) at `scale`."""
         c = self.camera
-        depth = depth_on_colour_grid(np.asarray(depth_m, np.float32), self.depth_camera, self.colour)
         if self.config.scale != 1.0:
             rgb = cv2.resize(rgb, (c.width, c.height), interpolation=cv2.INTER_AREA)
-            depth = downsample_depth(depth, c.width, c.height, self.config.max_depth_spread_m)
-        return rgb, depth
+        return rgb, self.scaled_depth(depth_m)
 
     def image(self, rgb: np.ndarray, depth_m: np.ndarray):
         """The Open3D RGB-D image of a frame at `scale` (grey intensity, depth in m on the colour grid)."""
@@ -288,17 +286,16 @@ class DenseAligner:
         Returns its RGB-D image."""
         img = self._image(rgb, depth)
         k = int(kf_id)
-        if not self._keyframes or k > min(self._keyframes):
-            self._keyframes[k] = img
-            for key in sorted(self._keyframes):
-                self._keyframes.move_to_end(key)
-            while len(self._keyframes) > max(1, self.config.neighbours):
-                self._keyframes.popitem(last=False)
-            if self._direct is not None and k in self._keyframes:
-                grey = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY) if rgb.ndim == 3 else rgb
-                self._references[k] = self._direct.reference(self._direct.pyramid(grey, depth))
-                for key in [key for key in self._references if key not in self._keyframes]:
-                    del self._references[key]
+        self._keyframes[k] = img
+        for key in sorted(self._keyframes):  # oldest first, as they were made
+            self._keyframes.move_to_end(key)
+        while len(self._keyframes) > max(1, self.config.neighbours):
+            self._keyframes.popitem(last=False)
+        if self._direct is not None and k in self._keyframes:
+            grey = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY) if rgb.ndim == 3 else rgb
+            self._references[k] = self._direct.reference(self._direct.pyramid(grey, depth))
+            for key in [key for key in self._references if key not in self._keyframes]:
+                del self._references[key]
         if self.config.refine_loops:
             self._loop_images[k] = _png_pair(rgb, depth)
         return img

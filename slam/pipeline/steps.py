@@ -258,10 +258,17 @@ def withdraw_dense(st: Stages, from_frame: int, at_frame: int, lag_frames: int) 
     if repaired or gap:
         with st.clock("dense"):
             edges = repaired_edges(st, repaired, gap, min(frames[k] for k in kf_ids | kept))
+    realigned(st, entry, edges, onset_frame=onset, kept=sorted(kept), repaired=sorted(repaired), photometric=sorted(gap))
+
+
+def realigned(st: Stages, entry: dict, edges: list, **report) -> None:
+    """After a withdrawal: the dense edges aligned again enter the graph (and the withdrawal's
+    ledger), the report entry is completed, and the loop closer learns that the graph moved."""
+    if edges:
         with st.clock("backend"):
             st.dense_edges += st.map.add_edges(edges)
         st.withdrawal.note_keyframe(None, None, edges)
-    entry.update(onset_frame=onset, kept=sorted(kept), repaired=sorted(repaired), photometric=sorted(gap), repaired_edges=len(edges))
+    entry.update(**report, repaired_edges=len(edges))
     st.closer.loop_edges -= entry["loop_edges"]
     st.closer.graph_moved()
 
@@ -334,12 +341,7 @@ def doubt_jump_gap(st: Stages, first: int, end: int, at_frame: int) -> None:
     chain = {k: st.dense.kept_image(k) for k in [*before, *after]}
     with st.clock("dense"):
         edges = [e for k in sorted(kf_ids) if targets[k] is not None for e in photometric_edges(st, k, targets[k], chain)]
-    with st.clock("backend"):
-        st.dense_edges += st.map.add_edges(edges)
-    st.withdrawal.note_keyframe(None, None, edges)
-    entry.update(onset_frame=first, kept=[], repaired=[], photometric=sorted(kf_ids), repaired_edges=len(edges))
-    st.closer.loop_edges -= entry["loop_edges"]
-    st.closer.graph_moved()
+    realigned(st, entry, edges, onset_frame=first, kept=[], repaired=[], photometric=sorted(kf_ids))
 
 
 def note_depth_stream(st: Stages, frame, check) -> tuple[bool, tuple[int, int] | None]:
