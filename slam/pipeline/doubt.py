@@ -176,8 +176,8 @@ class UnseenStretch:
         began or ended there): the one whose depth agrees least with the frame before it, when
         that falls `ONSET_DROP` under the median of those frames. Else (a jump of one frame's
         motion does not show) the frame where the camera's depth changed least, when the last
-        frame's own depth agrees at least as well as the frame's: a change of lag there moves
-        nothing. None when neither."""
+        frame's own depth agrees at least as well as the frame's: a wrong pairing there costs
+        least. None when neither."""
         seen = [(i, a, b) for i, a, b in self._agreement if from_frame <= i < at_frame and np.isfinite(a)]
         if len(seen) < 3:
             return None
