@@ -219,6 +219,11 @@ class VisualOdometry:
         T_cam_last = invert(self._prior()) @ self._last.T_kf_cam
         return self.fallback_check.depth_agreement(self._last.depth_m if last_depth_m is None else last_depth_m, depth_m, T_cam_last)
 
+    def prior_depth_change(self) -> float:
+        """`prior_depth_agreement` of the last tracked frame's own depth: how much of it the
+        predicted motion leaves where it was (near 1: the depth changes least; slam/pipeline/doubt.py)."""
+        return float("nan") if self._last is None else self.prior_depth_agreement(self._last.depth_m)
+
     def _use_depth(self, kf: Keyframe) -> bool:
         """3D residuals for the frame being tracked against `kf`: both depths trusted."""
         return self.depth_residual and self._depth_trusted and kf.depth_trusted

@@ -120,7 +120,6 @@ class UnseenStretch:
     def __init__(self, max_lag: int) -> None:
         self.max_lag = int(max_lag)
         self._agreement: deque[tuple[int, float, float]] = deque(maxlen=4096)  # (frame index, its depth's agreement, the last frame's)
-        self.last_depth_m: np.ndarray | None = None  # the depth the last frame was given
         self._stash: OrderedDict[int, tuple[int, np.ndarray, dict[int, np.ndarray]]] = OrderedDict()
         self._informative = 0  # frames with evidence since the last without
         self._lags: deque[tuple[int, int, bool, float]] = deque(maxlen=2 * self.max_lag + 6)  # (frame index, lag, scored, jump)

@@ -250,15 +250,35 @@ def withdraw_dense(st: Stages, from_frame: int, at_frame: int, lag_frames: int) 
         pair = st.stretch.repaired(k, max(frames[k] - lag_frames, onset))
         if pair is not None:
             (repaired if frames[k] - lag_frames >= onset else gap)[k] = pair
-    with st.clock("backend"):
-        entry = st.withdrawal.withdraw(st.map.graph, st.dense, kf_ids, st.closer.take_refined(kf_ids), from_frame, at_frame)
-        st.map.doubt_depth(kf_ids)
-    st.dense_edges -= entry["keyframe_edges"]
+    entry = withdrawn(st, kf_ids, from_frame, at_frame)
     edges = []
     if repaired or gap:
         with st.clock("dense"):
             edges = repaired_edges(st, repaired, gap, min(frames[k] for k in kf_ids | kept))
     realigned(st, entry, edges, onset_frame=onset, kept=sorted(kept), repaired=sorted(repaired), photometric=sorted(gap))
+
+
+def withdrawn(st: Stages, kf_ids: set[int], from_frame: int, at_frame: int) -> dict:
+    """The dense edges of keyframes `kf_ids` (and their refined loops) out of the graph, the
+    keyframes doubted (slam/pipeline/doubt.py `DenseWithdrawal`); the report entry."""
+    with st.clock("backend"):
+        entry = st.withdrawal.withdraw(st.map.graph, st.dense, kf_ids, st.closer.take_refined(kf_ids), from_frame, at_frame)
+        st.map.doubt_depth(kf_ids)
+    st.dense_edges -= entry["keyframe_edges"]
+    return entry
+
+
+def believed_chain(st: Stages, first_frame: int) -> dict:
+    """kf_id -> the dense RGB-D image (None: forgotten, never kept) of every keyframe from frame
+    `first_frame` on, and of the newest one before it whose image is kept (of the 4 newest)."""
+    frames = st.map.keyframe_frames
+    chain = {k: st.dense.kept_image(k) for k in sorted(frames) if frames[k] >= first_frame}
+    for k in sorted((k for k in frames if frames[k] < first_frame), reverse=True)[:4]:
+        img = st.dense.kept_image(k)
+        if img is not None:
+            chain[k] = img
+            break
+    return chain
 
 
 def realigned(st: Stages, entry: dict, edges: list, **report) -> None:
@@ -283,13 +303,7 @@ def repaired_edges(st: Stages, repaired: dict, gap: dict, first_frame: int) -> l
     from frontend.dense import dense_edge
     from slam.se3 import invert
 
-    frames = st.map.keyframe_frames
-    chain = {k: st.dense.kept_image(k) for k in sorted(frames) if frames[k] >= first_frame}
-    for k in sorted((k for k in frames if frames[k] < first_frame), reverse=True)[:4]:  # the newest believed one before
-        img = st.dense.kept_image(k)
-        if img is not None:
-            chain[k] = img
-            break
+    chain = believed_chain(st, first_frame)
     edges = []
     for k in sorted(repaired):
         chain[k] = st.dense.restore(k, *repaired[k])
@@ -332,13 +346,8 @@ def doubt_jump_gap(st: Stages, first: int, end: int, at_frame: int) -> None:
     targets = {k: st.dense.kept_image(k) for k in kf_ids}
     if not any(t is not None for t in targets.values()):
         return  # none aligned densely: nothing to take out
-    with st.clock("backend"):
-        entry = st.withdrawal.withdraw(st.map.graph, st.dense, kf_ids, st.closer.take_refined(kf_ids), first, at_frame)
-        st.map.doubt_depth(kf_ids)
-    st.dense_edges -= entry["keyframe_edges"]
-    before = sorted((k for k, f in frames.items() if f < first), reverse=True)[:4]
-    after = sorted(k for k, f in frames.items() if f >= end)
-    chain = {k: st.dense.kept_image(k) for k in [*before, *after]}
+    entry = withdrawn(st, kf_ids, first, at_frame)
+    chain = believed_chain(st, first)  # the gap's own keyframes forgotten now
     with st.clock("dense"):
         edges = [e for k in sorted(kf_ids) if targets[k] is not None for e in photometric_edges(st, k, targets[k], chain)]
     realigned(st, entry, edges, onset_frame=first, kept=[], repaired=[], photometric=sorted(kf_ids))
@@ -352,13 +361,12 @@ def note_depth_stream(st: Stages, frame, check) -> tuple[bool, tuple[int, int] |
     delivered depth is compared with the last frame's delivered depth: where it jumped."""
     if st.stretch is None:
         return False, None
-    unseen, last = not check.depth_lag_scored, st.stretch.last_depth_m
+    unseen = not check.depth_lag_scored
     delivered, delivered_last = st.resync.delivered(frame.index), st.resync.delivered(frame.index - 1)
     with st.clock("odometry"):
         agree = st.odometry.prior_depth_agreement
-        st.stretch.note_frame(frame.index, (agree(frame.depth_m), np.nan if last is None else agree(last)) if unseen else None)
+        st.stretch.note_frame(frame.index, (agree(frame.depth_m), st.odometry.prior_depth_change()) if unseen else None)
         jump = np.nan if delivered is None or delivered_last is None else agree(delivered, delivered_last)
-    st.stretch.last_depth_m = frame.depth_m
     return unseen, st.stretch.note_lag(frame.index, check.depth_lag_frames, check.depth_lag_scored, jump)
 
 
