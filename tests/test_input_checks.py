@@ -269,6 +269,7 @@ def test_a_delay_seen_late_has_its_keyframes_repaired_from_where_the_depth_jumpe
     [entry] = json.loads((out / "report.json").read_text())["depth_resync"]["withdrawn"]
     assert entry["from_frame"] <= 66 < entry["seen_at_frame"] <= 80 and entry["onset_frame"] == 66
     assert entry["repaired"] and set(entry["repaired"]) <= set(entry["keyframes"]) and entry["repaired_edges"] >= 1
+    assert entry["odometry_edges_restored"] + entry["keyframe_edges"] >= 1  # the late-paired edges were taken out
     kf_traj, gt = read_tum(out / "keyframes.tum"), read_tum(damaged / "groundtruth.txt")
     first_s = gt.stamps_s[0]
     lines = (out / "graph.g2o").read_text().splitlines()
