@@ -454,6 +454,9 @@ input_checks:
   desync_geometry: true  # desync: a frame whose lag is carried over frames without depth-edge evidence of their own keeps its own depth when the motion prior says it repeats the last tracked frame's depth better (slam/pipeline/resync.py)
   desync_geometry_margin: 0.1  # desync_geometry: ... by at least this much more of the last frame's depth pixels than the lagged depth, fraction
   desync_doubt_unseen: true  # desync: when a delay's start or end is first seen after frames without depth-edge evidence, the keyframes made since (it may have happened among them, unseen) lose their dense edges and are marked doubted; where the depth stream's jump places the change, those before it keep theirs and those after are given the depth the new lag names and aligned again (slam/pipeline/doubt.py; seed-1 house desync:2@180-240: ATE 3.50 -> 0.11 cm)
+  desync_unseen_change_frames: 4  # desync_doubt_unseen: a delay's start or end is looked for over this many informative frames after frames without evidence (its first vote, or the episode's end at the second lag-0 best in a row, can take a few); their records are dropped after twice as many, frames
+  desync_onset_drop: 0.03  # desync_doubt_unseen: the depth stream jumped (a delay began or ended) on the frame whose depth agrees with the last frame's this far under the median over the stretch (seed-1 house desync:2@180-240: 0.930 against 0.993-0.998), fraction
+  desync_stash_keyframes: 16  # desync_doubt_unseen: keyframes of frames without evidence whose colour and candidate depths are kept for re-pairing (the newest; about 2 MB each at the dense scale), keyframes
   desync_resync: true  # desync: a frame whose own lag (slam/input_checks.py) puts its depth l > 0 frames ahead of its colour takes the depth delivered l frames earlier, trusted then (slam/pipeline/resync.py)
 
 # ==== The tools' configuration (ToolsConfig) ====

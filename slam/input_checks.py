@@ -63,7 +63,7 @@ present from the first frame is found too (`desync:3` on the whole walk: from fr
 its effect shows in the odometry instead. Nor are the frames of a delay before the view shows
 depth edges: on the seed-1 house `desync:2@180-240` faces a wall for its first 20 frames. When a
 delay's start or end is first seen after frames without evidence of their own (a changed own lag
-within `UNSEEN_CHANGE_FRAMES` informative frames of them), the frame says where those frames began
+within `desync_unseen_change_frames` informative frames of them), the frame says where those frames began
 (`FrameCheck.lag_unseen_from`), and the keyframes made since lose their dense edges
 (slam/pipeline/doubt.py).
 
@@ -94,9 +94,6 @@ from slam.types import RGBDFrame
 
 SKIP_ISSUES = ("duplicate_stamp", "out_of_order_stamp")
 DEPTH_DOUBT_ISSUES = ("desync", "noise")  # the frame's depth may not be where its colour is
-# a delay's start or end is looked for over this many informative frames after frames without evidence
-# (its first vote, or the episode's end at the second lag-0 best in a row, can take a few)
-UNSEEN_CHANGE_FRAMES = 4
 
 
 @dataclass(frozen=True)
@@ -377,7 +374,7 @@ class InputMonitor:
     def _lag_change_unseen(self, index: int) -> int | None:
         """Where a delay may have begun or ended unseen (`FrameCheck.lag_unseen_from`): the first
         of the frames without evidence before the newest informative frame, when that frame's own
-        lag, or one of the next `UNSEEN_CHANGE_FRAMES` informative frames', differs from the lag
+        lag, or one of the next `desync_unseen_change_frames` informative frames', differs from the lag
         those frames were given (a positive one on either side: only that re-pairs depth)."""
         st = self._desync
         if st.since_informative > 0:  # no evidence of its own
@@ -390,7 +387,7 @@ class InputMonitor:
             return None
         since, lag, n = st.after_unseen
         own = self.last_depth_lag
-        st.after_unseen = (since, lag, n + 1) if n + 1 < UNSEEN_CHANGE_FRAMES else None
+        st.after_unseen = (since, lag, n + 1) if n + 1 < self.config.desync_unseen_change_frames else None
         if own != lag and max(own, lag) > 0:
             st.after_unseen = None
             return since

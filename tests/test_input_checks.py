@@ -383,27 +383,29 @@ def test_the_frame_where_the_depth_stream_jumped_places_an_unseen_lag_change():
     178 of the seed-1 house's desync:1@180-240, 0.9956 against 0.9962), else nowhere. Records
     go once enough frames with evidence followed. A lag rise seen as it happened names the frames
     of the rise that had no depth of their own instant (`note_lag`)."""
-    from slam.pipeline.doubt import FORGET_AFTER, UnseenStretch
+    from slam.config import InputChecksConfig
+    from slam.pipeline.doubt import UnseenStretch
 
-    s = UnseenStretch(5)
+    config = InputChecksConfig()
+    s = UnseenStretch(config)
     for i, a in zip(range(65, 74), (0.9981, 0.7415, 0.9976, 0.9979, 0.9958, 0.9964, 0.9971, 0.9943, 0.9931)):
         s.note_frame(i, (a, a - 0.1))
     assert s.onset(64, 74) == 66 and s.onset(67, 74) is None  # frames 67-73: moving, no jump
-    s = UnseenStretch(5)
+    s = UnseenStretch(config)
     for i, (a, b) in enumerate([(0.9973, 0.9965), (0.9978, 0.9971), (0.9956, 0.9962), (0.9975, 0.9761), (0.998, 0.9969)], start=176):
         s.note_frame(i, (a, b))
     assert s.onset(176, 181) == 178
     s.note_frame(181, None)
     s.note_keyframe(7, 180, np.zeros((2, 2, 3), np.uint8), {178: np.ones((2, 2), np.float32)})
     assert s.repaired(7, 178) is not None and s.repaired(7, 179) is None
-    for i in range(182, 182 + FORGET_AFTER):
+    for i in range(182, 182 + s.forget_after):
         s.note_frame(i, None)
     assert s.onset(176, 181) is None and s.repaired(7, 178) is None
     # a rise seen as it happened (the seed-1 house's desync:3@120-180 votes, all with evidence,
     # the delivered depth jumping at frame 120): once lag 3 is confirmed at frame 124, frames
     # 120-122 are the ones without depth of their instant; with no jump shown, none is named
     def said(lags, scored=lambda i: True, jump_at=120):
-        s = UnseenStretch(5)
+        s = UnseenStretch(config)
         out = {i: s.note_lag(i, lag, scored(i), 0.7 if i == jump_at else 0.99) for i, lag in zip(range(115, 115 + len(lags)), lags)}
         return {i: g for i, g in out.items() if g is not None}
 

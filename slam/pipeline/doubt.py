@@ -26,14 +26,14 @@ without evidence, the agreement of its depth with the last frame's, carried by t
 (`VisualOdometry.prior_depth_agreement`), is 0.99-0.998 while the lag stays what it is, whatever
 it is, and falls on the one frame where the stream jumps by the lag's change (on the walk above,
 0.93 at frame 180 against a median of 0.997; on the default walk with `desync:2@66-130`, 0.74 at
-frame 66 against 0.99). The frame that falls `ONSET_DROP` under the stretch's median is the
+frame 66 against 0.99). The frame that falls `desync_onset_drop` under the stretch's median is the
 change (`onset_frame`); a change of one frame's motion seldom falls that far (0.996 there), and
 then the change is put where the depth changed least: the frame at which the last frame's own
 depth agrees at least as well as the frame's (none: the change stays unplaced). With the change placed:
 - the keyframes made before it keep their dense edges (their depth was paired right);
 - the later ones are withdrawn and re-paired: each keyframe made on a frame without evidence
   kept its colour and the depths delivered with its frame and the `max_lag` frames before (at the
-  dense aligner's scale, the newest `STASH_KEYFRAMES`), and is given the one the new lag names,
+  dense aligner's scale, the newest `desync_stash_keyframes`), and is given the one the new lag names,
   delivered `lag` frames before it. It is aligned again, from the graph's pose, with the newest
   keyframe before it whose depth is believed (a dense edge), and stays a dense neighbour and loop
   partner with that depth;
@@ -63,14 +63,8 @@ from collections import OrderedDict, deque
 
 import numpy as np
 
-from slam.input_checks import UNSEEN_CHANGE_FRAMES
+from slam.config import InputChecksConfig
 from slam.types import OdometryEdge
-
-STASH_KEYFRAMES = 16  # keyframes of frames without evidence whose candidate depths are kept (the newest)
-# frames with evidence after which a stretch's records go (a change is told within
-# slam.input_checks.UNSEEN_CHANGE_FRAMES informative frames; those are counted a little differently)
-FORGET_AFTER = 2 * UNSEEN_CHANGE_FRAMES
-ONSET_DROP = 0.03  # a lag's change: a frame whose depth agreement falls this far under the stretch's median
 
 
 class DenseWithdrawal:
@@ -115,10 +109,16 @@ class UnseenStretch:
     """What re-pairing the keyframes of frames without lag evidence needs (module docstring):
     each such frame's depth agreement with the last frame's (`VisualOdometry.prior_depth_agreement`),
     and for each keyframe made there its colour and the depths delivered with its frame and the
-    `max_lag` frames before (at the dense aligner's scale), the newest `STASH_KEYFRAMES`."""
+    `desync_max_lag_frames` before (at the dense aligner's scale), the newest
+    `desync_stash_keyframes`. Its records go after `forget_after` frames with evidence: twice
+    `desync_unseen_change_frames`, within which slam.input_checks tells a change (counting frames
+    a little differently)."""
 
-    def __init__(self, max_lag: int) -> None:
-        self.max_lag = int(max_lag)
+    def __init__(self, config: InputChecksConfig) -> None:
+        self.max_lag = int(config.desync_max_lag_frames)
+        self.forget_after = 2 * int(config.desync_unseen_change_frames)
+        self.onset_drop = float(config.desync_onset_drop)
+        self.stash_keyframes = int(config.desync_stash_keyframes)
         self._agreement: deque[tuple[int, float, float]] = deque(maxlen=4096)  # (frame index, its depth's agreement, the last frame's)
         self._stash: OrderedDict[int, tuple[int, np.ndarray, dict[int, np.ndarray]]] = OrderedDict()
         self._informative = 0  # frames with evidence since the last without
@@ -127,10 +127,10 @@ class UnseenStretch:
     def note_frame(self, index: int, agreement: tuple[float, float] | None) -> None:
         """A frame without evidence of its own and its depth's agreement with the last frame's,
         and that of the last frame's own depth (NaN: none measured), or (None) one with evidence:
-        after `FORGET_AFTER` of those nothing kept is needed."""
+        after `forget_after` of those nothing kept is needed."""
         if agreement is None:
             self._informative += 1
-            if self._informative == FORGET_AFTER:
+            if self._informative == self.forget_after:
                 self._agreement.clear()
                 self._stash.clear()
             return
@@ -142,7 +142,7 @@ class UnseenStretch:
         the depth delivered with it with the depth delivered with the frame before (`jump`, NaN:
         not measured). When it confirms a lag L that rose, seen as it happened, from L0 (the lag
         L frames before the first frame of it, with evidence on every frame since), and the
-        delivered depth jumped on one frame J among those (`ONSET_DROP` under the median of the
+        delivered depth jumped on one frame J among those (`desync_onset_drop` under the median of the
         frames kept): the frames (J, J + L - L0), the ones that had no depth of their own instant
         (their votes are anything: on the seed-1 house with desync:3@120-180, 2, 0, 0 on frames
         120-122 and 3 from 123), those up to this frame. Else None."""
@@ -158,7 +158,7 @@ class UnseenStretch:
             return None  # frames without evidence among them: the unseen case's (`onset`)
         jumps = [(h[i][2], i) for i in range(first - lag - 1, int(index) + 1) if i in h and np.isfinite(h[i][2])]
         every = [j for _, _, _, j in self._lags if np.isfinite(j)]
-        if not jumps or min(jumps)[0] > float(np.median(every)) - ONSET_DROP:
+        if not jumps or min(jumps)[0] > float(np.median(every)) - self.onset_drop:
             return None
         start = min(jumps)[1]
         return start, min(start + lag - base[0], int(index) + 1)
@@ -167,13 +167,13 @@ class UnseenStretch:
         """A keyframe made on a frame without evidence: its colour and the candidate depths
         (delivered with frame index -> depth, both at the dense aligner's scale)."""
         self._stash[int(kf_id)] = (int(frame_index), rgb, dict(depths))
-        while len(self._stash) > STASH_KEYFRAMES:
+        while len(self._stash) > self.stash_keyframes:
             self._stash.popitem(last=False)
 
     def onset(self, from_frame: int, at_frame: int) -> int | None:
         """The frame among `from_frame` .. `at_frame` - 1 where the depth stream jumped (the delay
         began or ended there): the one whose depth agrees least with the frame before it, when
-        that falls `ONSET_DROP` under the median of those frames. Else (a jump of one frame's
+        that falls `desync_onset_drop` under the median of those frames. Else (a jump of one frame's
         motion does not show) the frame where the camera's depth changed least, when the last
         frame's own depth agrees at least as well as the frame's: a wrong pairing there costs
         least. None when neither."""
@@ -181,7 +181,7 @@ class UnseenStretch:
         if len(seen) < 3:
             return None
         i, a, _ = min(seen, key=lambda x: x[1])
-        if a <= float(np.median([x[1] for x in seen])) - ONSET_DROP:
+        if a <= float(np.median([x[1] for x in seen])) - self.onset_drop:
             return i
         still = [(a - b, i) for i, a, b in seen if np.isfinite(b)]
         return min(still)[1] if still and min(still)[0] <= 0.0 else None

@@ -106,7 +106,7 @@ class Stages:
         semantics.attach_map(live_map)
         reuse = KeyframeReuse(config.keyframes, graph, detector) if config.keyframes.reuse else None
         odometry.reuse = reuse
-        clock, records = StageClock(), RunRecords()
+        clock, records, ic = StageClock(), RunRecords(), config.input_checks
         dense = None
         if config.dense.enabled and (source.depth_registered or config.dense.unregistered_depth):
             from frontend.dense import DenseAligner
@@ -125,14 +125,11 @@ class Stages:
         )
         return cls(
             config, source, colour, FeatureExtractor(config.features, camera), odometry, detector,
-            CovisibilityEdges(config.covisibility, colour), live_map, reuse, InputMonitor(config.input_checks),
-            DepthResync(
-                config.input_checks.desync_max_lag_frames, config.input_checks.desync_resync,
-                config.input_checks.desync_geometry_margin if config.input_checks.desync_geometry else None,
-            ),
+            CovisibilityEdges(config.covisibility, colour), live_map, reuse, InputMonitor(ic),
+            DepthResync(ic.desync_max_lag_frames, ic.desync_resync, ic.desync_geometry_margin if ic.desync_geometry else None),
             TrackingLoss(config.relocalisation, odometry, detector, graph), semantics, closer, clock, records, recording,
             dense=dense,
-            stretch=UnseenStretch(config.input_checks.desync_max_lag_frames) if dense is not None and config.input_checks.desync_doubt_unseen else None,
+            stretch=UnseenStretch(ic) if dense is not None and ic.enabled and ic.desync_doubt_unseen else None,
         )
 
 
