@@ -458,6 +458,29 @@ def test_depth_that_passes_the_median_test_but_pulls_the_pose_is_refused():
     assert not agreeing.depth_refused and not np.allclose(agreeing.T_cam_ref, pixels.T_cam_ref, atol=1e-6)
 
 
+def test_the_default_pose_check_refuses_depth_that_pulls_as_far_as_one_frame_of_lag():
+    """Under the default `depth_max_pose_chi2`, depth 0.85 sigma off along x (chi2 about 74
+    here: between the at most 26 of tracked clean frames on the two test houses and the 93-98
+    of the seed-1 house's desync:1 from frame 180, whose pose with depth was 5 cm off) is
+    refused; 0.4 sigma off (chi2 about 17, as clean frames) still enters."""
+    rng = np.random.default_rng(6)
+    pts, pix, T_true = _scene(rng, 150)
+    noisy = pix + rng.normal(0, 0.3, pix.shape)
+    pts_cam = pts @ T_true[:3, :3].T + T_true[:3, 3]
+    dn, kw = DepthNoiseConfig(), dict(reprojection_px=4.0, iterations=200)
+    pixels = solve_pnp(pts, noisy, CAM.K, **kw)
+
+    def with_depth(sigmas: float, chi2: float):
+        off = pts_cam + np.c_[sigmas * dn.sigma_m(pts_cam[:, 2]), np.zeros((len(pts), 2))]
+        return solve_pnp(pts, noisy, CAM.K, points_cam_m=off, depth_noise=dn, depth_max_pose_chi2=chi2, **kw)
+
+    default = OdometryConfig().depth_max_pose_chi2
+    far, near = with_depth(0.85, math.inf), with_depth(0.4, math.inf)
+    assert 50 < pose_chi2(far.T_cam_ref, pixels.T_cam_ref, pixels.covariance) < 100
+    assert pose_chi2(near.T_cam_ref, pixels.T_cam_ref, pixels.covariance) < 30
+    assert with_depth(0.85, default).depth_refused and not with_depth(0.4, default).depth_refused
+
+
 def test_a_wide_loop_needs_registered_depth_that_agrees_closely():
     """A loop turning 40 deg (over `loops.wide_rotation_deg`, under `max_rotation_deg`) passes
     with registered depth whose 3D points agree; it fails "wide" when the depth is not
