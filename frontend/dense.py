@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass, replace
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -203,9 +204,13 @@ class DenseAligner:
     def _frame_pyramid(self, entry: _Remembered) -> list:
         """The direct aligner's pyramid of a remembered frame (grey as Open3D's intensity)."""
         if entry.pyramid is None:
-            rgb, depth = self._frame_scaled(entry)
-            entry.pyramid = self._direct.pyramid(cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY), depth)
+            entry.pyramid = self._pyramid(*self._frame_scaled(entry))
         return entry.pyramid
+
+    def _pyramid(self, rgb: np.ndarray, depth: np.ndarray) -> list:
+        """The direct aligner's pyramid of colour and depth at `scale` (grey as Open3D's intensity)."""
+        grey = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY) if rgb.ndim == 3 else rgb
+        return self._direct.pyramid(grey, depth)
 
     def keyframe_edges(
         self, kf_id: int, frame_index: int, guesses: dict[int, np.ndarray], sigmas: np.ndarray | None = None
@@ -226,17 +231,26 @@ class DenseAligner:
             self.stats["keyframe_pairs"] += 1
             self.stats["keyframe_pairs_used"] += int(r.ok)
             out[int(k)] = r
-        self._keyframes[int(kf_id)] = img
-        if self.config.refine_loops:
-            rgb, depth = self._frame_scaled(self._recent[int(frame_index)])
-            self._loop_images[int(kf_id)] = _png_pair(rgb, depth)
+        entry = self._recent[int(frame_index)]
+        self._keep(kf_id, img, self._frame_scaled(entry), lambda: self._frame_pyramid(entry))
+        return out
+
+    def _keep(self, kf_id: int, img, scaled: tuple[np.ndarray, np.ndarray], pyramid: Callable[[], list]) -> None:
+        """Keep keyframe `kf_id` (RGB-D image `img`; `scaled`: its colour and depth at `scale`;
+        `pyramid`: makes its direct pyramid) as a neighbour while among the newest `neighbours`
+        by id, with its direct reference, and for loop refinement."""
+        k = int(kf_id)
+        self._keyframes[k] = img
+        for key in sorted(self._keyframes):  # oldest first, as they were made (a restored one may be older)
+            self._keyframes.move_to_end(key)
         while len(self._keyframes) > max(1, self.config.neighbours):
             self._keyframes.popitem(last=False)
-        if self._direct is not None:
-            self._references[int(kf_id)] = self._direct.reference(self._frame_pyramid(self._recent[int(frame_index)]))
-            while len(self._references) > max(1, self.config.neighbours):
-                self._references.popitem(last=False)
-        return out
+        if self._direct is not None and k in self._keyframes:
+            self._references[k] = self._direct.reference(pyramid())
+            for key in [key for key in self._references if key not in self._keyframes]:
+                del self._references[key]
+        if self.config.refine_loops:
+            self._loop_images[k] = _png_pair(*scaled)
 
     def refine_loop(self, query_kf: int, match_kf: int, T_match_query: np.ndarray) -> DenseResult | None:
         """A verified loop's pose of keyframe `query_kf` in `match_kf`'s frame, aligned densely
@@ -285,19 +299,7 @@ class DenseAligner:
         slam/pipeline/doubt.py): a neighbour again when among the newest, aligned in loops.
         Returns its RGB-D image."""
         img = self._image(rgb, depth)
-        k = int(kf_id)
-        self._keyframes[k] = img
-        for key in sorted(self._keyframes):  # oldest first, as they were made
-            self._keyframes.move_to_end(key)
-        while len(self._keyframes) > max(1, self.config.neighbours):
-            self._keyframes.popitem(last=False)
-        if self._direct is not None and k in self._keyframes:
-            grey = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY) if rgb.ndim == 3 else rgb
-            self._references[k] = self._direct.reference(self._direct.pyramid(grey, depth))
-            for key in [key for key in self._references if key not in self._keyframes]:
-                del self._references[key]
-        if self.config.refine_loops:
-            self._loop_images[k] = _png_pair(rgb, depth)
+        self._keep(kf_id, img, (rgb, depth), lambda: self._pyramid(rgb, depth))
         return img
 
     def neighbour_ids(self) -> list[int]:
