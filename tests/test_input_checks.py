@@ -396,7 +396,7 @@ def test_the_frame_where_the_depth_stream_jumped_places_an_unseen_lag_change():
         s.note_frame(i, (a, b))
     assert s.onset(176, 181) == 178
     s.note_frame(181, None)
-    s.note_keyframe(7, 180, np.zeros((2, 2, 3), np.uint8), {178: np.ones((2, 2), np.float32)})
+    s.note_keyframe(7, np.zeros((2, 2, 3), np.uint8), {178: np.ones((2, 2), np.float32)})
     assert s.repaired(7, 178) is not None and s.repaired(7, 179) is None
     for i in range(182, 182 + s.forget_after):
         s.note_frame(i, None)

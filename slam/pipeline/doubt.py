@@ -120,7 +120,7 @@ class UnseenStretch:
         self.onset_drop = float(config.desync_onset_drop)
         self.stash_keyframes = int(config.desync_stash_keyframes)
         self._agreement: deque[tuple[int, float, float]] = deque(maxlen=4096)  # (frame index, its depth's agreement, the last frame's)
-        self._stash: OrderedDict[int, tuple[int, np.ndarray, dict[int, np.ndarray]]] = OrderedDict()
+        self._stash: OrderedDict[int, tuple[np.ndarray, dict[int, np.ndarray]]] = OrderedDict()  # kf_id -> (colour, depths)
         self._informative = 0  # frames with evidence since the last without
         self._lags: deque[tuple[int, int, bool, float]] = deque(maxlen=2 * self.max_lag + 6)  # (frame index, lag, scored, jump)
 
@@ -163,10 +163,10 @@ class UnseenStretch:
         start = min(jumps)[1]
         return start, min(start + lag - base[0], int(index) + 1)
 
-    def note_keyframe(self, kf_id: int, frame_index: int, rgb: np.ndarray, depths: dict[int, np.ndarray]) -> None:
+    def note_keyframe(self, kf_id: int, rgb: np.ndarray, depths: dict[int, np.ndarray]) -> None:
         """A keyframe made on a frame without evidence: its colour and the candidate depths
         (delivered with frame index -> depth, both at the dense aligner's scale)."""
-        self._stash[int(kf_id)] = (int(frame_index), rgb, dict(depths))
+        self._stash[int(kf_id)] = (rgb, dict(depths))
         while len(self._stash) > self.stash_keyframes:
             self._stash.popitem(last=False)
 
@@ -190,7 +190,7 @@ class UnseenStretch:
         """Keyframe `kf_id`'s colour with the depth delivered with frame `delivered_with`
         (scaled), None when not kept."""
         entry = self._stash.get(int(kf_id))
-        if entry is None or int(delivered_with) not in entry[2]:
+        if entry is None or int(delivered_with) not in entry[1]:
             return None
-        return entry[1], entry[2][int(delivered_with)]
+        return entry[0], entry[1][int(delivered_with)]
 

@@ -379,7 +379,7 @@ def stash_keyframe(st: Stages, kf) -> None:
             d = st.resync.delivered(i)
             if d is not None:
                 depths[i] = st.dense.scaled_depth(d)
-        st.stretch.note_keyframe(kf.kf_id, kf.frame_index, scaled[0], depths)
+        st.stretch.note_keyframe(kf.kf_id, scaled[0], depths)
 
 
 def reuse_edge(st: Stages, track) -> None:
